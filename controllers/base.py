@@ -1,0 +1,105 @@
+"""The controller protocol every policy follows, and the registry that builds controllers from short specs.
+
+A controller is used as::
+
+    ctrl = make_controller("law:k=3,mapping=near_identity")
+    ctrl.reset(env)                      # once per episode, after env.reset(...)
+    actions = ctrl(observations)         # every step
+
+``reset`` may read only ``env.task`` (``.A`` (N, N) int, ``.rho``, ``.collision_distance``, ``.n``),
+``env.agents`` / ``env.possible_agents`` and ``env.config`` (``v_max``, ``omega_max``, ``dt``). ``__call__`` maps
+the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a[0] = v / v_max``,
+``a[1] = omega / omega_max``), one for every agent present in ``observations``.
+
+Specs: ``name`` or ``name:key=value,key=value``; values are read as int, float, bool (``true``/``false``),
+``none``, else kept as strings. The keys are the keyword arguments of the registered class.
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+_REGISTRY: dict[str, type] = {}
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A policy for all agents of a ``minik_env`` episode."""
+
+    def reset(self, env: Any) -> None:
+        """Start an episode: read the task, agents and config of ``env`` (nothing else)."""
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Actions (float32, shape (2,), in [-1, 1]) for every agent in ``observations``."""
+
+
+def register(name: str) -> Callable[[type], type]:
+    """Class decorator: make a controller class available to :func:`make_controller` under ``name``."""
+
+    def decorate(cls: type) -> type:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"controller name {name!r} is already registered to {_REGISTRY[name].__name__}")
+        _REGISTRY[name] = cls
+        return cls
+
+    return decorate
+
+
+def available() -> dict[str, list[str]]:
+    """Registered controller names and the parameters each accepts."""
+    return {name: _parameters(cls) for name, cls in sorted(_REGISTRY.items())}
+
+
+def make_controller(spec: str) -> Controller:
+    """Build a controller from a spec such as ``law``, ``law:k=3``, ``law:k=3,mapping=near_identity``, ``random``."""
+    name, _, arg_text = spec.strip().partition(":")
+    name = name.strip()
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown controller {name!r} in spec {spec!r}; available: {_describe()}")
+    cls = _REGISTRY[name]
+    kwargs: dict[str, Any] = {}
+    for item in filter(None, (part.strip() for part in arg_text.split(","))):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ValueError(f"malformed parameter {item!r} in spec {spec!r}; expected key=value")
+        if key in kwargs:
+            raise ValueError(f"parameter {key!r} given twice in spec {spec!r}")
+        kwargs[key] = _parse_value(value.strip())
+    unknown = sorted(set(kwargs) - set(_parameters(cls)))
+    if unknown:
+        raise ValueError(f"unknown parameter(s) {unknown} for controller {name!r}; "
+                         f"it accepts: {_parameters(cls)}")
+    return cls(**kwargs)
+
+
+def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) -> np.ndarray:
+    """Normalised, clipped float32 actions ``(..., 2)`` from velocities in m/s and rad/s."""
+    return np.clip(np.stack([v / v_max, omega / omega_max], axis=-1), -1.0, 1.0).astype(np.float32)
+
+
+def _parameters(cls: type) -> list[str]:
+    params = inspect.signature(cls.__init__).parameters.values()
+    return [p.name for p in params if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+
+
+def _describe() -> str:
+    return "; ".join(f"{name}({', '.join(params)})" for name, params in available().items()) or "none"
+
+
+def _parse_value(text: str) -> Any:
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    if lowered == "none":
+        return None
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text

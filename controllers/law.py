@@ -1,0 +1,108 @@
+"""The analytic realization law (navigation function with slack variables) as a decentralised controller."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.base import register, to_action
+from controllers.mapping import heading_error_mapping, near_identity_mapping
+from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
+from minik_env.observation import unpack
+
+MAPPINGS = ("heading", "near_identity")
+
+
+@register("law")
+class RealizationLaw:
+    """Each robot descends phi = gamma / (gamma^k + beta)^(1/k) from its own observation (controllers.navigation).
+
+    Arguments
+        k: navigation exponent (reference: 6).
+        v_max, omega_max: speed limits of the law in m/s and rad/s; None takes ``env.config``'s. Actions are
+            normalised by ``env.config``'s limits, so a smaller value here makes the law slower.
+        mapping: ``"heading"`` (reference: v = v_max cos(delta), omega = omega_max sin(delta), delta the angle of
+            -grad phi in the ego frame; backs up when delta is beyond pi/2) or ``"near_identity"`` (look-ahead point
+            driven with velocity v_max * unit(-grad phi)); see controllers.mapping.
+        eta_dt: Euler step of the slack dynamics eta' = -d phi / d eta; None takes ``env.config.dt`` (reference:
+            0.1 s). The true, unscaled slack gradient is integrated, as in the reference: it is about 1e-13 away from
+            the goal, so the slacks stay essentially at their initial values (rho -+ rho_ij) unless eta_dt is made
+            very large.
+        stop_when_realized: reference behaviour after realization: once the robot's own estimate of the whole
+            configuration has realized the goal for ``hold_s`` seconds (hold_s / dt consecutive calls), it
+            outputs zero; it resumes the moment its estimate is no longer realized (the reference stops for good).
+        hold_s: that hold time (reference: 10 s).
+        look_ahead: look-ahead distance of the near-identity mapping, m.
+
+    Reads at ``reset(env)``: ``env.task`` (A, rho, collision_distance, n), ``env.possible_agents`` (robot index =
+    position in that list) and ``env.config`` (v_max, omega_max, dt). Reads at each call: every agent's own
+    observation only, through ``minik_env.observation.unpack`` (positions of all robots in its ego body frame, own
+    heading 0 there, and the known flags).
+
+    Keeps, per robot: its own slack matrix (``eta``, (N, N), integrated from its own view only) and the number of
+    consecutive calls at which its estimate was realized (``realized_steps``).
+
+    Per call, for every agent present: if some other robot is unknown in its observation the robot outputs zero
+    and its state is frozen (discovery is another component's job); otherwise it evaluates the whole gradient of
+    phi from its own view (one vectorised evaluation for all agents), uses its own row as the motion direction,
+    updates its slacks, and maps the direction to (v, omega). Observations are float32, so near symmetric
+    configurations the outcome depends on their rounding (the reference is just as sensitive).
+    """
+
+    def __init__(self, k: float = 6, v_max: float | None = None, omega_max: float | None = None,
+                 mapping: str = "heading", eta_dt: float | None = None, stop_when_realized: bool = True,
+                 hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
+        if mapping not in MAPPINGS:
+            raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
+        if not k > 0:
+            raise ValueError(f"k must be > 0, got {k!r}")
+        self.k = float(k)
+        self.v_max, self.omega_max = v_max, omega_max
+        self.mapping = mapping
+        self.eta_dt = eta_dt
+        self.stop_when_realized = bool(stop_when_realized)
+        self.hold_s = float(hold_s)
+        self.look_ahead = float(look_ahead)
+
+    def reset(self, env: Any) -> None:
+        task, config = env.task, env.config
+        self._A = np.asarray(task.A, dtype=int)
+        self._n = int(task.n)
+        self._rho = float(task.rho)
+        self._rho_ij = float(task.collision_distance)
+        self._index = {name: i for i, name in enumerate(env.possible_agents)}
+        self._env_v_max, self._env_omega_max = float(config.v_max), float(config.omega_max)
+        self._v = self._env_v_max if self.v_max is None else float(self.v_max)
+        self._omega = self._env_omega_max if self.omega_max is None else float(self.omega_max)
+        self._eta_dt = float(config.dt) if self.eta_dt is None else float(self.eta_dt)
+        self._hold_steps = int(round(self.hold_s / float(config.dt)))
+        self.eta = np.tile(initial_slacks(self._A, self._rho, self._rho_ij), (self._n, 1, 1))  # (N, N, N)
+        self.realized_steps = np.zeros(self._n, dtype=int)  # (N,)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        names = list(observations)
+        if not names:
+            return {}
+        idx = np.array([self._index[name] for name in names])  # (M,) robot index of each agent present
+        views = [unpack(observations[name], self._n, i) for name, i in zip(names, idx)]
+        rel = np.stack([view.rel for view in views])  # (M, N, 2) everyone in each agent's ego frame
+        sees_all = np.stack([view.known for view in views]).all(axis=1)  # (M,)
+
+        nav = navigation_gradient(rel, self.eta[idx], self._A, self._rho, self._rho_ij, self.k)
+        own = nav.direction[np.arange(idx.size), idx]  # (M, 2) own row of unit(-grad phi), ego frame
+
+        active = idx[sees_all]
+        self.eta[active] = slack_step(self.eta[active], nav.grad_eta[sees_all], self._eta_dt)
+        realized = realized_from_pair_d2(nav.pair_d2, self._A, self._rho) & sees_all  # (M,) on its own estimate
+        self.realized_steps[idx] = np.where(realized, self.realized_steps[idx] + 1, 0)
+        holding = self.stop_when_realized & (self.realized_steps[idx] > self._hold_steps)  # (M,)
+
+        if self.mapping == "heading":
+            v, omega = heading_error_mapping(own, self._v, self._omega)
+        else:
+            v, omega = near_identity_mapping(own * self._v, self.look_ahead, self._v, self._omega)
+        moving = sees_all & ~holding
+        actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
+                            self._env_v_max, self._env_omega_max)  # (M, 2)
+        return {name: actions[m] for m, name in enumerate(names)}

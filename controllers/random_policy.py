@@ -1,0 +1,29 @@
+"""Uniformly random actions: a baseline and a smoke-test policy."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from controllers.base import register
+
+
+@register("random")
+class RandomController:
+    """Actions drawn uniformly from [-1, 1]^2 for every agent present, independently at every call.
+
+    seed: seeds the generator once, at construction (episodes continue the same stream, so a run of episodes is
+    reproducible without repeating itself). ``reset`` reads nothing from the environment.
+    """
+
+    def __init__(self, seed: int | None = None) -> None:
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, env: Any) -> None:
+        """Nothing to read: the actions do not depend on the task."""
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        actions = self._rng.uniform(-1.0, 1.0, size=(len(observations), 2)).astype(np.float32)  # (M, 2)
+        return {name: actions[m] for m, name in enumerate(observations)}

@@ -1,0 +1,121 @@
+"""One episode of one controller in one environment, and the record of what happened.
+
+Controllers see only their observations; every metric here comes from the environment's true state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from minik_env.env import MinikParallelEnv
+
+
+@dataclass
+class EpisodeRecord:
+    """Metrics of one episode (the per-episode schema of ``results.json``; later versions only add fields)."""
+
+    realized: bool  # terminated by success: realized at the true positions and held for hold_steps
+    time_to_first_realize: float | None  # s, first time the goal held at the true positions
+    time_to_realize: float | None  # s, time of success (end of the hold)
+    steps: int
+    sim_time: float  # s
+    path_length: list[float]  # m, per robot
+    collisions: int  # robot-robot contact begins, all pairs
+    wall_contacts: int
+    min_separation: float  # m, smallest centre distance over the episode
+    final_satisfied_fraction: float  # fraction of goal pairs satisfied at the end
+    estimate_error: float | None  # m, median completed-position error at the end (on-board sensing)
+    estimate_error_max: float | None
+    realized_on_estimates_not_truth: bool  # every robot's estimates satisfy the goal, the true positions do not
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class EpisodeTrace:
+    """What an episode leaves for plots: true poses ``(T + 1, N, 3)``, estimate errors over time, frames."""
+
+    trajectory: np.ndarray
+    times: np.ndarray
+    estimate_error: np.ndarray  # (T + 1,) median completed-position error (NaN where not applicable)
+    frames: list[np.ndarray]
+
+
+def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, initial_poses=None,
+                record_frames: bool = False, frame_every: int = 5, progress=None) -> tuple[EpisodeRecord, EpisodeTrace]:
+    """Run ``controller`` in ``env`` until termination or truncation.
+
+    Args:
+        env: a minik ``MinikParallelEnv``.
+        controller: object with ``reset(env)`` and ``__call__(observations) -> actions``.
+        seed: reset seed (random starts, sensor noise).
+        initial_poses: ``(N, 2)`` or ``(N, 3)`` start poses, or None for random starts.
+        record_frames: keep an RGB frame every ``frame_every`` steps (for a GIF).
+        progress: optional callable ``progress(step, max_steps, realized_now)`` called every step.
+    """
+    options = {"initial_poses": initial_poses} if initial_poses is not None else None
+    observations, _ = env.reset(seed=seed, options=options)
+    controller.reset(env)
+    poses = [env.world.poses.copy()]
+    errors = [_median_error(env)]
+    frames = [env.render_frame()] if record_frames else []
+    terminated = truncated = False
+    while env.agents:
+        actions = controller(observations)
+        observations, _, terms, truncs, _ = env.step(actions)
+        terminated, truncated = any(terms.values()), any(truncs.values())
+        poses.append(env.world.poses.copy())
+        errors.append(_median_error(env))
+        if record_frames and (env.step_count % frame_every == 0 or not env.agents):
+            frames.append(env.render_frame())
+        if progress is not None:
+            progress(env.step_count, env.config.max_steps, env.realized)
+    trajectory = np.stack(poses)
+    final_errors = env.estimate_errors()
+    finite = final_errors[np.isfinite(final_errors)] if final_errors is not None else np.array([])
+    satisfied = env.task.satisfied(trajectory[-1, :, :2])
+    record = EpisodeRecord(
+        realized=bool(terminated),
+        time_to_first_realize=env.time_first_realized,
+        time_to_realize=env.time if terminated else None,
+        steps=env.step_count,
+        sim_time=env.time,
+        path_length=[float(x) for x in env.path_length],
+        collisions=int(np.triu(env.world.total_contacts, 1).sum()),
+        wall_contacts=int(env.world.wall_contacts.sum()),
+        min_separation=float(env.min_separation),
+        final_satisfied_fraction=float(satisfied.mean()),
+        estimate_error=float(np.median(finite)) if finite.size else None,
+        estimate_error_max=float(finite.max()) if finite.size else None,
+        realized_on_estimates_not_truth=bool(_realized_on_estimates(env) and not env.realized),
+        extra={"truncated": bool(truncated)},
+    )
+    times = np.arange(len(trajectory)) * env.config.dt
+    return record, EpisodeTrace(trajectory, times, np.array(errors), frames)
+
+
+def _median_error(env: MinikParallelEnv) -> float:
+    errors = env.estimate_errors()
+    if errors is None:
+        return math.nan
+    finite = errors[np.isfinite(errors)]
+    return float(np.median(finite)) if finite.size else math.nan
+
+
+def _realized_on_estimates(env: MinikParallelEnv) -> bool:
+    """Whether every robot's own estimated configuration (its ego view) satisfies the goal."""
+    estimates = env.provider.estimates()
+    n = env.task.n
+    for i in range(n):
+        if not np.delete(estimates.known[i], i).all():
+            return False
+        view = estimates.rel[i].copy()
+        view[i] = 0.0
+        if not env.task.is_realized(view):
+            return False
+    return True

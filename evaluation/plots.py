@@ -1,0 +1,103 @@
+"""Benchmark figures: success rate versus noise, time-to-realize distributions, trajectories of a few episodes."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from evaluation.metrics import SummaryRow, summarize
+from evaluation.suite import Suite
+from minik_env.config import EnvConfig
+from minik_env.rendering import plot_trajectories
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _series(row: SummaryRow) -> str:
+    return f"{row.controller} ({row.sensor})"
+
+
+def plot_success_vs_noise(episodes: Sequence[dict], path: str | Path) -> Path:
+    """Success rate (pooled over tasks) with its 95% Wilson interval against the noise level, one line per
+    controller x sensor."""
+    plt = _pyplot()
+    pooled = summarize(episodes, pool_tasks=True)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name in dict.fromkeys(_series(r) for r in pooled):
+        series = sorted((r for r in pooled if _series(r) == name), key=lambda r: r.noise)
+        x = np.array([r.noise for r in series])
+        y = np.array([r.success_rate for r in series])
+        err = np.array([[r.success_rate - r.ci_low for r in series], [r.ci_high - r.success_rate for r in series]])
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=name)
+    models = sorted({r.noise_model for r in pooled})
+    ax.set_xlabel(f"noise level ({', '.join(models)})")
+    ax.set_ylabel("success rate (95% Wilson interval)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_time_to_realize(episodes: Sequence[dict], path: str | Path) -> Path:
+    """Box plots of the time to realize of the successful episodes, per task, one box per controller x sensor x
+    noise level."""
+    plt = _pyplot()
+    tasks = list(dict.fromkeys(e["task"] for e in episodes))
+    series = list(dict.fromkeys((e["controller"], e["sensor"], e["noise_model"], e["noise"]) for e in episodes))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(tasks) * max(1, len(series)) ** 0.5), 4))
+    width = 0.8 / len(series)
+    for s, (controller, sensor, model, noise) in enumerate(series):
+        data = [[e["time_to_realize"] for e in episodes if e["task"] == t and e["realized"]
+                 and (e["controller"], e["sensor"], e["noise_model"], e["noise"]) == (controller, sensor, model, noise)]
+                for t in tasks]
+        positions = np.arange(len(tasks)) - 0.4 + width * (s + 0.5)
+        kept = [(p, d) for p, d in zip(positions, data) if d]
+        color = f"C{s % 10}"
+        if kept:
+            ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width,
+                       patch_artist=True, boxprops={"facecolor": color, "alpha": 0.5}, medianprops={"color": "k"})
+        label = f"{controller} ({sensor})" + ("" if model == "none" else f", {model} {noise:g}")
+        ax.plot([], [], "s", color=color, alpha=0.5, label=label)
+    ax.set_xticks(np.arange(len(tasks)), tasks, rotation=20)
+    ax.set_ylabel("time to realize [s] (successes)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_episode_trajectories(episodes: Sequence[dict], suite: Suite, folder: str | Path) -> list[Path]:
+    """``minik_env.rendering.plot_trajectories`` of every episode that kept its trajectory."""
+    written = []
+    for e in episodes:
+        if "trajectory" not in e:
+            continue
+        task = suite.task(e["task"])
+        radius = EnvConfig.from_kwargs(**{**suite.env, **task.env}).radius
+        start = f"pos{e['layout']}" if e["layout"] is not None else f"seed {e['seed']}"
+        outcome = f"realized at {e['time_to_realize']:.0f} s" if e["realized"] else "not realized"
+        name = f"{e['task']}_{start.replace(' ', '')}_{e['controller']}_{e['sensor']}".replace(":", "-")
+        written.append(plot_trajectories(np.array(e["trajectory"]["poses"]), task.task, Path(folder) / f"{name}.png",
+                                         title=f"{e['controller']} on {e['task']}, {start} ({e['sensor']}): "
+                                               f"{outcome}", radius=radius))
+    return written
+
+
+def _save(fig, path: str | Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

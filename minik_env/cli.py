@@ -1,0 +1,121 @@
+"""The ``minik`` command line: ``minik demo``, ``minik tasks``, ``minik run``, ``minik bench``.
+
+``minik demo`` runs the realization law (after the discovery turn, on on-board sensing) on the tree5 goal from
+the reference layout pos1 until it is realized, with a progress line, then prints the result and writes a GIF of
+the run and a PNG of the trajectories into ``--out`` (default ``out/demo``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+def _progress_line(label: str):
+    """A one-line progress display on stderr, redrawn in place."""
+    start = time.perf_counter()
+
+    def show(step: int, max_steps: int, realized: bool) -> None:
+        if step % 10 and step != max_steps:
+            return
+        frac = step / max_steps
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r{label} [{bar:<30}] step {step}/{max_steps} t={step / 10:6.1f} s "
+                         f"{'realized' if realized else 'moving  '} ({time.perf_counter() - start:5.1f} s wall)")
+        sys.stderr.flush()
+
+    return show
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    import minik_env
+    from controllers import make_controller
+    from evaluation.episode import run_episode
+    from minik_env import tasks
+    from minik_env.rendering import plot_trajectories, write_video
+
+    task = tasks.reference_task(args.goal)
+    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation=args.sensor,
+                                 max_steps=args.max_steps)
+    spec = args.controller if args.sensor == "oracle" else f"discovery+{args.controller}"
+    controller = make_controller(spec)
+    layout = tasks.reference_layout(args.layout)
+    print(f"minik demo: {spec} on {args.goal} from reference layout pos{args.layout}, {args.sensor} sensing, "
+          f"seed {args.seed}")
+    record, trace = run_episode(env, controller, seed=args.seed, initial_poses=layout, record_frames=True,
+                                progress=_progress_line("  running"))
+    sys.stderr.write("\n")
+    out = Path(args.out)
+    gif = write_video(trace.frames, out / "demo.gif", fps=20)
+    png = plot_trajectories(trace.trajectory, task, out / "trajectories.png",
+                            title=f"{spec} on {args.goal}, pos{args.layout} ({args.sensor})")
+    status = "REALIZED" if record.realized else "NOT realized"
+    when = f"at t = {record.time_to_realize:.1f} s" if record.realized else f"within {record.sim_time:.0f} s"
+    print(f"result: {status} {when} (first realized at "
+          f"{record.time_to_first_realize if record.time_to_first_realize is not None else '-'} s)")
+    print("path length per robot [m]: " + ", ".join(f"{p:.2f}" for p in record.path_length))
+    print(f"collisions: {record.collisions} robot-robot, {record.wall_contacts} wall; "
+          f"min separation {record.min_separation:.2f} m")
+    if record.estimate_error is not None:
+        print(f"completed-position error at the end: median {record.estimate_error:.3f} m, "
+              f"max {record.estimate_error_max:.3f} m")
+    print(f"wrote {gif} and {png}")
+    return 0 if record.realized else 1
+
+
+def cmd_tasks(args: argparse.Namespace) -> int:
+    from minik_env import tasks
+
+    print("reference goals (5 robots, rho = 3 m; data from berkaygumus/minik-simulation 516103d):")
+    for name in tasks.REFERENCE_GOALS:
+        A = tasks.reference_goal(name)
+        edges = [f"{i}-{j}" for i in range(5) for j in range(i + 1, 5) if A[i, j]]
+        print(f"  {name:<16} edges {' '.join(edges)}")
+    print(f"reference layouts: pos1..pos{len(tasks.reference_data()['layouts'])}")
+    print("goal builders: " + ", ".join(f"{k}N" for k in tasks.GOAL_BUILDERS) + " (e.g. cycle6)")
+    try:
+        from evaluation.suite import list_suites
+    except ImportError:
+        return 0
+    print("benchmark suites:")
+    for name, description in list_suites():
+        print(f"  {name:<16} {description}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="minik", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="the realization law on tree5 from pos1, with a GIF and a PNG")
+    demo.add_argument("--goal", default="tree5", help="reference goal (default tree5)")
+    demo.add_argument("--layout", type=int, default=1, help="reference layout 1..10 (default 1)")
+    demo.add_argument("--sensor", choices=["onboard", "oracle"], default="onboard")
+    demo.add_argument("--controller", default="law", help="controller spec (default law)")
+    demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--max-steps", type=int, default=6000, help="episode limit in 0.1 s steps (default 600 s)")
+    demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    demo.set_defaults(func=cmd_demo)
+    tasks_p = sub.add_parser("tasks", help="list goals, layouts and benchmark suites")
+    tasks_p.set_defaults(func=cmd_tasks)
+    try:
+        from evaluation.cli import add_commands
+    except ImportError:
+        pass
+    else:
+        add_commands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"minik {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

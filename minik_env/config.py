@@ -1,0 +1,180 @@
+"""Frozen configuration dataclasses.
+
+`EnvConfig` is the one configuration of the environment; its fields are the keyword arguments of
+:func:`minik_env.parallel_env`. The sensing, odometry and estimation modules take their own narrow configs
+(`CameraConfig`, `SensorConfig`, `EstimatorConfig`), which `EnvConfig` builds for them.
+Defaults come from the reference implementation (``minik_env/data/reference_scenarios.json``) unless noted.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+OBSERVATIONS = ("onboard", "oracle")
+SENSORS = ("marker", "aruco_image")
+NOISE_MODELS = ("none", "gaussian_relative", "uniform", "stereo")
+ESTIMATORS = ("seed", "lsq")
+
+#: Noise level used when a noise model is chosen without a level. ``gaussian_relative``: sigma = s * distance
+#: (0.05 is what the reference implementation used); ``uniform``: +-a metres (the seed's turtlesim tests used
+#: 0.1, 0.5, 1, 2); ``stereo``: disparity noise in pixels.
+DEFAULT_NOISE_LEVEL = {"none": 0.0, "gaussian_relative": 0.05, "uniform": 0.1, "stereo": 0.5}
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole camera and ArUco marker cube of a minik robot (reference "camera" constants)."""
+
+    image_width: int = 640
+    image_height: int = 480
+    fx: float = 278.0
+    fy: float = 278.0
+    cx: float = 320.0
+    cy: float = 240.0
+    horizontal_fov: float = 1.71103427  # rad
+    forward_offset: float = 0.15  # camera ahead of the robot centre, m
+    stereo_baseline: float = 0.10  # two webcams, left one 0.05 m off the axis
+    aruco_dictionary: str = "DICT_6X6_250"
+    marker_side: float = 0.15  # m
+    marker_offset: float = 0.15  # marker face centre from robot centre, m
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Detection gates and noise of the on-board camera sensor (fast model and image pipeline)."""
+
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    max_range: float = 4.0  # m, set by calibration against the image pipeline (docs/sensing.md)
+    max_view_angle: float = math.radians(70.0)  # between a face normal and the line of sight
+    min_pixel_size: float = 12.0  # apparent marker width in pixels
+    occlusion_radius: float = 0.21  # bodies of other robots block lines of sight
+    noise_model: str = "gaussian_relative"
+    noise_level: float = 0.02  # calibrated default for the fast model (docs/sensing.md)
+    heading_noise: float = 0.05  # rad, std of the heading of a detection
+    dropout_rate: float = 0.0  # probability a true detection is lost
+    outlier_rate: float = 0.0  # probability a detection is replaced by a gross outlier
+    outlier_scale: float = 2.0  # m, spread of outliers
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Frame-transformation estimator (seed's pos_calculator) and robot-to-robot messaging."""
+
+    method: str = "lsq"
+    window_s: float = 10.0  # observations older than this are forgotten (reference)
+    min_displacement: float = 0.3  # m between the two observations used by the seed's methods
+    comm_delay_steps: int = 0
+    comm_drop_rate: float = 0.0
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Every setting of :class:`minik_env.MinikParallelEnv`. See the module card in ``minik_env/env.py``."""
+
+    # world
+    radius: float = 0.21  # m, circle around the reference 0.3 m box
+    v_max: float = 0.2  # m/s
+    omega_max: float = math.pi / 3  # rad/s
+    dt: float = 0.1  # s, control step (10 Hz)
+    substeps: int = 10  # physics substeps per control step
+    arena: tuple[float, float, float, float] | None = (-14.0, 6.0, -10.0, 10.0)  # xmin, xmax, ymin, ymax
+    # episode
+    max_steps: int = 3000
+    hold_steps: int = 100
+    # observation
+    observation: str = "onboard"
+    sensor: str = "marker"
+    noise_model: str = "gaussian_relative"
+    noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
+    # DEFAULT_NOISE_LEVEL for the other models
+    heading_noise: float = 0.05
+    dropout_rate: float = 0.0
+    outlier_rate: float = 0.0
+    odometry_noise: float = 0.0  # per-step multiplicative std on v and omega (reference: off)
+    estimator: str = "lsq"
+    window_s: float = 10.0
+    min_displacement: float = 0.3
+    comm_delay_steps: int = 0
+    comm_drop_rate: float = 0.0
+    # reward
+    progress_weight: float = 1.0
+    collision_penalty: float = 1.0
+    success_bonus: float = 10.0
+    # rendering
+    render_mode: str | None = None
+    render_size: int = 640
+    show_rho: bool = False
+
+    def __post_init__(self) -> None:
+        _check_choice("observation", self.observation, OBSERVATIONS)
+        _check_choice("sensor", self.sensor, SENSORS)
+        _check_choice("noise_model", self.noise_model, NOISE_MODELS)
+        _check_choice("estimator", self.estimator, ESTIMATORS)
+        if self.render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
+        for name in ("radius", "v_max", "omega_max", "dt", "window_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("substeps", "max_steps", "hold_steps", "render_size"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
+            value = getattr(self, name)
+            if not (0.0 <= value < 1.0):
+                raise ValueError(f"{name} must be in [0, 1), got {value!r}")
+        for name in ("heading_noise", "odometry_noise", "min_displacement"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.noise_level is not None and not (math.isfinite(self.noise_level) and self.noise_level >= 0):
+            raise ValueError(f"noise_level must be a finite number >= 0, got {self.noise_level!r}")
+        if not (isinstance(self.comm_delay_steps, int) and self.comm_delay_steps >= 0):
+            raise ValueError(f"comm_delay_steps must be an integer >= 0, got {self.comm_delay_steps!r}")
+        if self.arena is not None:
+            if len(self.arena) != 4 or not all(math.isfinite(v) for v in self.arena):
+                raise ValueError(f"arena must be (xmin, xmax, ymin, ymax) or None, got {self.arena!r}")
+            xmin, xmax, ymin, ymax = self.arena
+            if xmax - xmin <= 4 * self.radius or ymax - ymin <= 4 * self.radius:
+                raise ValueError(f"arena {self.arena!r} is too small for robots of radius {self.radius}")
+            object.__setattr__(self, "arena", tuple(float(v) for v in self.arena))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs) -> EnvConfig:
+        """Build a config from keyword arguments, rejecting unknown names with the list of valid ones."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(kwargs) - names)
+        if unknown:
+            raise TypeError(f"unknown EnvConfig field(s) {unknown}; valid fields: {sorted(names)}")
+        return cls(**kwargs)
+
+    def sensor_config(self) -> SensorConfig:
+        """The camera-sensor config this environment config describes."""
+        level = self.noise_level
+        if level is None:
+            level = SensorConfig.noise_level if self.noise_model == "gaussian_relative" else (
+                DEFAULT_NOISE_LEVEL[self.noise_model])
+        return SensorConfig(
+            noise_model=self.noise_model,
+            noise_level=float(level),
+            heading_noise=self.heading_noise,
+            dropout_rate=self.dropout_rate,
+            outlier_rate=self.outlier_rate,
+            occlusion_radius=self.radius,
+        )
+
+    def estimator_config(self) -> EstimatorConfig:
+        return EstimatorConfig(
+            method=self.estimator,
+            window_s=self.window_s,
+            min_displacement=self.min_displacement,
+            comm_delay_steps=self.comm_delay_steps,
+            comm_drop_rate=self.comm_drop_rate,
+        )
+
+
+def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")

@@ -1,0 +1,368 @@
+"""Multi-robot realization of a goal topology with on-board sensing.
+
+====================  =====================================================================================
+Import                ``import minik_env; env = minik_env.parallel_env(A, rho)``
+Actions               Continuous
+Parallel API          Yes
+Manual control        No
+Agents                ``agents = ["robot_0", ..., "robot_{N-1}"]``
+Agents count          N (from A, >= 2)
+Action shape          (2,)
+Action values         Box(-1, 1, (2,), float32): ``v = a[0] * v_max``, ``omega = a[1] * omega_max``
+Observation shape     (4 + 6 (N - 1) + 1,)
+Observation values    Box (see ``minik_env.observation``); positions in metres, ages in seconds
+State shape           (3 N,): true world poses x, y, theta of every robot
+====================  =====================================================================================
+
+N "minik" differential-drive robots start anywhere; the goal topology is an adjacency matrix A and a threshold
+rho: robots i and j must end closer than rho where ``a_ij = 1`` and at least rho apart where ``a_ij = 0``.
+pymunk does the physics (robots push each other, never pass through each other).
+
+**Observation** of robot i (flat float32 vector, its own frame; layout in ``minik_env.observation``):
+own odometry pose in its initial frame F^i(0) (x, y, cos, sin), then for every other robot j in index order its
+position in i's current body frame, distance / rho, a "known" flag, the age of the estimate, and a_ij; then rho.
+``observation="onboard"`` (default): the robots have no overhead camera; each sees the others through its own
+camera and their ArUco marker cubes (fast marker model, or the rendered-image ArUco pipeline with
+``sensor="aruco_image"``), knows its own motion by odometry, and estimates the transforms between the robots'
+initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``).
+``observation="oracle"``: complete information from the true poses (the reference's overhead-camera mode).
+
+**Rewards** (cooperative, every agent gets the same): progress on the pairwise margins, a penalty per new
+robot-robot contact, and a success bonus; see ``minik_env.reward``.
+
+**Termination**: the goal is realized at the *true* positions and stays realized for ``hold_steps`` consecutive
+steps (default 100 = 10 s, as the reference). **Truncation**: after ``max_steps`` steps (default 3000 = 300 s).
+
+**Infos** (per agent): ``collisions`` (contact begins of this robot with other robots so far), ``wall_contacts``,
+``realized`` (bool, true positions), ``hold`` (consecutive realized steps), ``margins`` (per pair i<j, positive =
+satisfied), ``time`` (s), and with on-board sensing ``estimate_error`` (mean error of this robot's completed
+positions of the robots it knows, m) and ``known`` (how many robots it knows).
+
+**Arguments** of ``parallel_env(A, rho, collision_distance=0.5, **config)``, all fields of
+:class:`minik_env.config.EnvConfig`:
+
+- ``radius=0.21``: robot body radius (m). ``v_max=0.2`` (m/s), ``omega_max=pi/3`` (rad/s): action scaling.
+- ``dt=0.1``: control step (s); ``substeps=10``: physics substeps per step.
+- ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
+  ``None`` for an open plane.
+- ``max_steps=3000``, ``hold_steps=100``.
+- ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``.
+- ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
+  default), ``heading_noise=0.05`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
+- ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
+- ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0``;
+  ``comm_drop_rate=0``.
+- ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``: reward weights.
+- ``render_mode=None | "rgb_array" | "human"``; ``render_size=640``; ``show_rho=False``.
+
+``reset(seed=None, options=None)``: ``options["initial_poses"]`` (N x 2 or N x 3, headings 0 when omitted) gives
+exact start poses (the reference layouts are ``minik_env.tasks.reference_layout(k)``); otherwise robots start at
+random non-overlapping poses inside the arena.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+from pettingzoo.utils import parallel_to_aec
+
+from minik_env.config import EnvConfig
+from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
+from minik_env.observation import (BOUND, ObservationProvider, OracleProvider, build_observations,
+                                   observation_space)
+from minik_env.odometry import Odometry
+from minik_env.rendering import View, render_frame
+from minik_env.reward import team_reward
+from minik_env.task import Task
+from minik_env.world import World
+
+RESET_OPTIONS = ("initial_poses",)
+
+
+class MinikParallelEnv(ParallelEnv):
+    """The minik realization environment (see the module docstring for the full card)."""
+
+    metadata = {
+        "name": "minik_v0",
+        "render_modes": ["rgb_array", "human"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, task: Task, config: EnvConfig | None = None) -> None:
+        self.task = task
+        self.config = config or EnvConfig()
+        if self.task.collision_distance < 2 * self.config.radius - 1e-9:
+            warnings.warn(f"collision_distance {self.task.collision_distance} is smaller than two robot radii "
+                          f"({2 * self.config.radius}): the law's barrier will not keep bodies apart", stacklevel=2)
+        n = task.n
+        self.render_mode = self.config.render_mode
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        obs_space = observation_space(n)
+        act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self._observation_spaces = {a: obs_space for a in self.possible_agents}
+        self._action_spaces = {a: act_space for a in self.possible_agents}
+        self.state_space = spaces.Box(-BOUND, BOUND, (3 * n,), dtype=np.float32)
+        self.world = World(n, self.config)
+        self.provider = self._make_provider()
+        self._rng = np.random.default_rng()
+        self.odometry = Odometry(n, self.config.odometry_noise, self._rng)
+        self._view: View | None = None
+        self._human_figure = None
+
+    # --- spaces -----------------------------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Box:
+        return self._action_spaces[agent]
+
+    # --- episode ----------------------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            warnings.warn(f"ignoring unknown reset options {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        if options.get("initial_poses") is not None:
+            poses = self._check_initial_poses(options["initial_poses"])
+        else:
+            poses = self._random_poses()
+        self.world.reset(poses)
+        self.odometry = Odometry(self.task.n, self.config.odometry_noise, self._rng)
+        self.odometry.reset()
+        self.initial_poses = poses.copy()
+        self.provider.reset(poses, self._rng)
+        self.provider.update(poses, self.odometry.poses, 0.0)
+        self.agents = self.possible_agents[:]
+        self.step_count = 0
+        self.time = 0.0
+        self.hold = 0
+        self.time_first_realized: float | None = None
+        self.path_length = np.zeros(self.task.n)
+        self.min_separation = self._min_separation(poses)
+        self._margins = self.task.pair_margins(poses[:, :2])
+        self._view = None
+        return self._observations(), self._infos(poses)
+
+    def step(self, actions: dict):
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        command = self._check_actions(actions)
+        v = command[:, 0] * self.config.v_max
+        omega = command[:, 1] * self.config.omega_max
+        before = self.world.poses
+        new_contacts = self.world.step(v, omega)
+        poses = self.world.poses
+        self.odometry.update(*self.world.body_velocities.T, self.config.dt)
+        self.step_count += 1
+        self.time = self.step_count * self.config.dt
+        self.provider.update(poses, self.odometry.poses, self.time)
+        self.path_length += np.hypot(*(poses[:, :2] - before[:, :2]).T)
+        self.min_separation = min(self.min_separation, self._min_separation(poses))
+
+        prev_margins, self._margins = self._margins, self.task.pair_margins(poses[:, :2])
+        realized = self.task.is_realized(poses[:, :2])
+        self.hold = self.hold + 1 if realized else 0
+        if realized and self.time_first_realized is None:
+            self.time_first_realized = self.time
+        success = self.hold >= self.config.hold_steps
+        truncate = self.step_count >= self.config.max_steps and not success
+        reward = team_reward(prev_margins, self._margins, self.task.rho, int(np.triu(new_contacts, 1).sum()),
+                             success, self.config.progress_weight, self.config.collision_penalty,
+                             self.config.success_bonus)
+        agents = self.agents
+        observations = self._observations()
+        infos = self._infos(poses)
+        rewards = {a: reward for a in agents}
+        terminations = {a: success for a in agents}
+        truncations = {a: truncate for a in agents}
+        if success or truncate:
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """True world poses ``(3 N,)`` float32: x, y, theta of robot 0, then robot 1, ..."""
+        return self.world.poses.astype(np.float32).ravel()
+
+    @property
+    def realized(self) -> bool:
+        """Whether the goal holds at the true positions now."""
+        return self.task.is_realized(self.world.poses[:, :2])
+
+    def estimate_errors(self) -> np.ndarray | None:
+        """``(N, N)`` error (m) of each robot's completed position of each other robot, NaN where unknown.
+
+        None for providers without initial-frame estimates (oracle).
+        """
+        estimated = self.provider.initial_frame_positions()
+        if estimated is None:
+            return None
+        truth = world_to_body(self.initial_poses[:, None, :], self.world.poses[None, :, :2])  # (N, N, 2)
+        errors = np.linalg.norm(estimated - truth, axis=-1)
+        np.fill_diagonal(errors, np.nan)
+        return errors
+
+    # --- rendering --------------------------------------------------------------------------------------------
+    def render(self):
+        if self.render_mode is None:
+            warnings.warn("render() called with render_mode=None; pass render_mode='rgb_array'", stacklevel=2)
+            return None
+        frame = self.render_frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def render_frame(self) -> np.ndarray:
+        """The current frame as ``uint8 (render_size, render_size, 3)`` RGB, whatever the render mode."""
+        poses = self.world.poses
+        if self._view is None:
+            if self.config.arena is not None:
+                xmin, xmax, ymin, ymax = self.config.arena
+                pts = np.array([[xmin, ymin], [xmax, ymax]])
+                self._view = View.around(pts, 0.5, self.config.render_size)
+            else:
+                self._view = View.around(poses[:, :2], self.task.rho, self.config.render_size)
+        status = "realized" if self.realized else "not realized"
+        caption = f"t = {self.time:6.1f} s   {status}   hold {self.hold}/{self.config.hold_steps}"
+        return render_frame(poses, self.task, self._view, radius=self.config.radius,
+                            fov=self.provider.field_of_view if hasattr(self.provider, "field_of_view") else None,
+                            arena=self.config.arena, show_rho=self.config.show_rho, caption=caption)
+
+    def _show(self, frame: np.ndarray) -> None:
+        # human mode through matplotlib: it works with any backend (a no-op window with Agg on headless machines)
+        import matplotlib.pyplot as plt
+
+        if self._human_figure is None:
+            plt.ion()
+            self._human_figure = plt.figure("minik")
+            self._human_image = self._human_figure.gca().imshow(frame)
+            self._human_figure.gca().axis("off")
+        else:
+            self._human_image.set_data(frame)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # Agg: "figure is non-interactive"
+            plt.pause(1.0 / self.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._human_figure is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._human_figure)
+            self._human_figure = None
+
+    # --- internals --------------------------------------------------------------------------------------------
+    def _make_provider(self) -> ObservationProvider:
+        if self.config.observation == "oracle":
+            return OracleProvider()
+        from minik_env.onboard import OnboardProvider
+
+        return OnboardProvider(self.task.n, self.config.sensor_config(), self.config.estimator_config(),
+                               sensor=self.config.sensor)
+
+    def _observations(self) -> dict[str, np.ndarray]:
+        obs = build_observations(self.odometry.poses, self.provider.estimates(), self.task.A, self.task.rho)
+        return {a: obs[self._index[a]] for a in self.agents}
+
+    def _infos(self, poses: np.ndarray) -> dict[str, dict]:
+        contacts = self.world.total_contacts.sum(axis=1)
+        walls = self.world.wall_contacts
+        realized = self.task.is_realized(poses[:, :2])
+        errors = self.estimate_errors()
+        known = self.provider.estimates().known
+        infos = {}
+        for a in self.agents:
+            i = self._index[a]
+            info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": realized,
+                    "hold": self.hold, "margins": self._margins.copy(), "time": self.time,
+                    "known": int(known[i].sum() - known[i, i])}
+            if errors is not None:
+                row = np.delete(errors[i], i)
+                info["estimate_error"] = float(np.nanmean(row)) if np.any(np.isfinite(row)) else math.nan
+            infos[a] = info
+        return infos
+
+    def _check_actions(self, actions: dict) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise ValueError(f"actions must be a dict keyed by agent, got {type(actions).__name__}")
+        unknown = sorted(set(actions) - set(self.agents))
+        if unknown:
+            raise ValueError(f"actions for unknown or finished agents {unknown}; live agents: {self.agents}")
+        command = np.zeros((self.task.n, 2))
+        for agent, action in actions.items():
+            a = np.asarray(action, dtype=np.float64).reshape(-1)
+            if a.shape != (2,):
+                raise ValueError(f"action of {agent} must have shape (2,), got {np.shape(action)}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"action of {agent} is not finite: {a.tolist()}")
+            command[self._index[agent]] = np.clip(a, -1.0, 1.0)
+        return command
+
+    def _check_initial_poses(self, poses) -> np.ndarray:
+        poses = np.asarray(poses, dtype=float)
+        n = self.task.n
+        if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (2, 3):
+            raise ValueError(f"initial_poses must have shape ({n}, 2) or ({n}, 3), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
+            raise ValueError("initial_poses contains NaN or infinite values")
+        if poses.shape[1] == 2:
+            poses = np.concatenate([poses, np.zeros((n, 1))], axis=1)
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        d = pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)]
+        if np.any(d < 2 * self.config.radius):
+            i, j = np.array(np.triu_indices(n, 1))[:, np.argmin(d)]
+            raise ValueError(f"initial_poses: robots {i} and {j} overlap ({d.min():.3f} m apart, "
+                             f"bodies need {2 * self.config.radius:.3f} m)")
+        if self.config.arena is not None:
+            xmin, xmax, ymin, ymax = self.config.arena
+            r = self.config.radius
+            outside = ((poses[:, 0] - r < xmin) | (poses[:, 0] + r > xmax) | (poses[:, 1] - r < ymin)
+                       | (poses[:, 1] + r > ymax))
+            if np.any(outside):
+                raise ValueError(f"initial_poses: robots {np.flatnonzero(outside).tolist()} are outside the arena "
+                                 f"{self.config.arena}")
+        return poses
+
+    def _random_poses(self) -> np.ndarray:
+        n, r = self.task.n, self.config.radius
+        if self.config.arena is not None:
+            xmin, xmax, ymin, ymax = self.config.arena
+            lo, hi = np.array([xmin + 2 * r, ymin + 2 * r]), np.array([xmax - 2 * r, ymax - 2 * r])
+        else:
+            half = self.task.rho * math.sqrt(n)
+            lo, hi = np.array([-half, -half]), np.array([half, half])
+        min_gap = 2 * r + max(self.task.collision_distance - 2 * r, 0.0) + 0.1
+        for _ in range(10_000):
+            xy = self._rng.uniform(lo, hi, size=(n, 2))
+            if pairwise_distances(xy)[np.triu_indices(n, 1)].min() >= min_gap:
+                theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
+                return np.concatenate([xy, theta], axis=1)
+        raise RuntimeError(f"could not place {n} robots without overlap in the arena {self.config.arena}")
+
+    @staticmethod
+    def _min_separation(poses: np.ndarray) -> float:
+        n = len(poses)
+        return float(pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)].min())
+
+
+def raw_env(A, rho: float, collision_distance: float = 0.5, **config) -> MinikParallelEnv:
+    """The parallel environment without wrappers (same as :func:`parallel_env`)."""
+    return MinikParallelEnv(Task(A, rho, collision_distance), EnvConfig.from_kwargs(**config))
+
+
+def parallel_env(A, rho: float, collision_distance: float = 0.5, **config) -> MinikParallelEnv:
+    """``minik_env.parallel_env(A, rho, **config)``: the PettingZoo ``ParallelEnv`` (see the module card)."""
+    return raw_env(A, rho, collision_distance, **config)
+
+
+def env(A, rho: float, collision_distance: float = 0.5, **config):
+    """The AEC version, through PettingZoo's ``parallel_to_aec``."""
+    return parallel_to_aec(raw_env(A, rho, collision_distance, **config))

@@ -1,0 +1,508 @@
+"""Transformations between the robots' initial frames (the seed's pos_calculator) and robot-to-robot messages.
+
+Card
+----
+- :class:`Message`: what robot s broadcasts at time t: its odometry pose in F^s(0) and the robots it saw, placed in
+  F^s(0) (its odometry pose composed with the body-frame detection, seed eq. 2), with their headings if measured.
+- :class:`MessageBus`: the channel: a robot gets its own messages at once, the others' after ``delay_steps``
+  deliveries, each dropped with ``drop_rate`` independently per receiver.
+- :class:`Weighting`: the detection noise model behind the least-squares weights (:meth:`Weighting.from_sensor`).
+- :class:`FrameEstimator`: one robot's estimator. ``update(t, inbox)`` every step; ``transforms(root)`` gives
+  T_ij = (theta_ij, d^i_j), F^j(0) into F^i(0), for every j with known flags and ages; ``positions(...)`` applies
+  them to the latest received odometry (seed eq. 25).
+
+Notation (seed section 3.3, docs/estimation.md): ``P^a = R(theta_ab) P^b + d^a_b``. A *correspondence* of the pair
+(a, b) at time t is one point known in both frames: when a sees b, (P^a_b(t) seen by a, P^b_b(t) b's odometry); when b
+sees a, (P^a_a(t) a's odometry, P^a_b... i.e. P^b_a(t) seen by b). Observations and odometry are matched on the
+message time stamps, so delayed or dropped messages never pair a sighting with the wrong odometry.
+
+Methods (``EstimatorConfig.method``)
+- ``"seed"``: the seed's Method 1 (eq. 3-11), Method 2 (eq. 12-21) and completion through chains (eq. 22-24), with
+  the reference implementation's bookkeeping: a sighting is stored only if it moved more than ``min_displacement``
+  from the last stored one, the two newest stored sightings are used, stored data expire after ``window_s``,
+  Method 2 overwrites Method 1, completion fills a missing transform from the first chain found and never revises it.
+- ``"lsq"``: every correspondence of a pair in the window enters a weighted closed-form 2-D rigid alignment
+  (weights 1/sigma(r)^2, sigma growing with the detection range r), measured headings add rotation constraints,
+  outliers are rejected and the fit repeated; each pair keeps an uncertainty, and chains follow the most certain path
+  (Dijkstra on the summed variances).
+
+Cost: each update resolves the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
+with new correspondences, all such pairs in one vectorised pass (``np.bincount`` over pair ids).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from minik_env.config import ESTIMATORS, EstimatorConfig, SensorConfig
+from minik_env.geometry import apply, compose, invert, rotate, wrap_angle
+
+_TIME_QUANTUM = 1e-6  # s; message times are matched on this grid
+_RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))  # median of |r| / sigma for a 2-D gaussian residual
+_NORMAL_MAD = 0.6744897501960817  # median of |e| / sigma for a 1-D gaussian residual
+_OUTLIER_SCALE = 3.0  # a residual is an outlier past 3 robust scales ...
+_OUTLIER_FLOOR = 3.0  # ... and past 3 nominal sigmas
+
+
+def _time_key(t: float) -> int:
+    return round(t / _TIME_QUANTUM)
+
+
+@dataclass(frozen=True, eq=False)
+class Message:
+    """One robot's broadcast of one step (the seed's odometry and detection topics in one record)."""
+
+    sender: int
+    time: float
+    odometry: np.ndarray  # (3,) x, y, theta of the sender in its own F^s(0)
+    observed: np.ndarray  # (K,) int, indices of the robots seen
+    positions: np.ndarray  # (K, 2) their centres in F^s(0)
+    headings: np.ndarray  # (K,) their headings in F^s(0), NaN where not measured
+
+    @classmethod
+    def from_detections(cls, sender: int, time: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
+                        heading: np.ndarray | None = None) -> Message:
+        """Build a message from one observer's row of a DetectionBatch.
+
+        odometry ``(3,)`` in F^s(0); seen ``(N,)`` bool; rel ``(N, 2)`` centres in the sender's body frame;
+        heading ``(N,)`` headings relative to the sender's, or None if not measured.
+        """
+        odometry = np.array(odometry, dtype=float)
+        idx = np.flatnonzero(seen)
+        positions = apply((odometry[2], odometry[:2]), np.asarray(rel, dtype=float)[idx])  # (K, 2), seed eq. 2
+        if heading is None:
+            headings = np.full(idx.size, np.nan)
+        else:
+            headings = wrap_angle(odometry[2] + np.asarray(heading, dtype=float)[idx])
+        return cls(int(sender), float(time), odometry, idx, positions, headings)
+
+
+class MessageBus:
+    """Broadcast channel between n robots.
+
+    ``post`` messages during a step, then ``deliver()`` once per step: receiver r gets its own messages of this step
+    and the others' posted ``delay_steps`` deliveries ago, each of those dropped with probability ``drop_rate``
+    independently per receiver (decided at posting, from ``rng``).
+    """
+
+    def __init__(self, n: int, delay_steps: int = 0, drop_rate: float = 0.0,
+                 rng: np.random.Generator | None = None) -> None:
+        if not (isinstance(delay_steps, int) and delay_steps >= 0):
+            raise ValueError(f"delay_steps must be an integer >= 0, got {delay_steps!r}")
+        if not 0.0 <= drop_rate < 1.0:
+            raise ValueError(f"drop_rate must be in [0, 1), got {drop_rate!r}")
+        if drop_rate > 0.0 and rng is None:
+            raise ValueError("a lossy MessageBus needs an rng")
+        self.n, self.delay_steps, self.drop_rate, self._rng = n, delay_steps, drop_rate, rng
+        self._own: list[list[Message]] = [[] for _ in range(n)]
+        # _queue[k][r]: messages for receiver r due at the k-th next delivery
+        self._queue: deque[list[list[Message]]] = deque([[] for _ in range(n)] for _ in range(delay_steps + 1))
+
+    @property
+    def perfect(self) -> bool:
+        """True when every robot receives every message at once (delay 0, no drops)."""
+        return self.delay_steps == 0 and self.drop_rate == 0.0
+
+    def post(self, msg: Message) -> None:
+        latest = self._queue[-1]
+        for r in range(self.n):
+            if r == msg.sender:
+                self._own[r].append(msg)
+            elif self.drop_rate == 0.0 or self._rng.random() >= self.drop_rate:
+                latest[r].append(msg)
+
+    def deliver(self) -> list[list[Message]]:
+        """Per receiver, the messages it gets now: its own first, then the others' in posting order."""
+        due = self._queue.popleft()
+        self._queue.append([[] for _ in range(self.n)])
+        inboxes = [own + others for own, others in zip(self._own, due)]
+        self._own = [[] for _ in range(self.n)]
+        return inboxes
+
+
+@dataclass(frozen=True)
+class Weighting:
+    """Noise model of the detections, for the least-squares weights.
+
+    A detected position at range r has per-axis std ``sigma0 + sigma1 r + sigma2 r^2`` (m); a detected heading has
+    std ``heading_sigma`` (rad), or headings are ignored when it is None. ``lever_arm`` (m) turns the rotation
+    uncertainty into a position variance when ranking chains (variance of a point that far from the data).
+    """
+
+    sigma0: float = 0.01
+    sigma1: float = 0.02
+    sigma2: float = 0.0
+    heading_sigma: float | None = 0.05
+    lever_arm: float = 3.0
+
+    @classmethod
+    def from_sensor(cls, config: SensorConfig, use_headings: bool = True) -> Weighting:
+        """The weighting matching a sensor config's noise model (floors keep every weight finite)."""
+        level = config.noise_level
+        sigma0, sigma1, sigma2 = 0.005, 0.0, 0.0
+        if config.noise_model == "gaussian_relative":
+            sigma1 = level
+        elif config.noise_model == "uniform":
+            sigma0 = max(sigma0, level / math.sqrt(3.0))  # std of U(-a, a)
+        elif config.noise_model == "stereo":
+            sigma2 = level / (config.camera.fx * config.camera.stereo_baseline)  # depth error ~ r^2 / (f b)
+        heading = max(config.heading_noise, 0.005) if use_headings else None
+        return cls(sigma0, sigma1, sigma2, heading)
+
+    def position_sigma(self, distance: np.ndarray) -> np.ndarray:
+        return self.sigma0 + distance * (self.sigma1 + self.sigma2 * distance)
+
+
+@dataclass(frozen=True)
+class _Correspondences:
+    """Sightings matched with the odometry of the robot seen, at the sighting's time stamp (K rows)."""
+
+    time: np.ndarray  # (K,)
+    observer: np.ndarray  # (K,) int, a
+    observed: np.ndarray  # (K,) int, b
+    seen: np.ndarray  # (K, 2) P^a_b(t), seen by a, in F^a(0)
+    odometry: np.ndarray  # (K, 2) P^b_b(t), b's odometry in F^b(0)
+    rotation: np.ndarray  # (K,) theta_ab from the headings (a's measured heading of b minus b's own), NaN if none
+    distance: np.ndarray  # (K,) range of the sighting, m
+
+
+class FrameEstimator:
+    """One robot's estimate of the transformations between all robots' initial frames.
+
+    Every robot runs one on what it receives; it estimates every pair (a, b), then expresses all robots in a root
+    frame (its own by default). With a perfect bus all robots receive the same messages, so one estimator fed one
+    inbox serves every root exactly as N estimators would (``transforms(root=i)``).
+    """
+
+    def __init__(self, index: int, n: int, config: EstimatorConfig, weighting: Weighting | None = None) -> None:
+        if config.method not in ESTIMATORS:
+            raise ValueError(f"method must be one of {list(ESTIMATORS)}, got {config.method!r}")
+        self.index, self.n, self.config = index, n, config
+        self._solver = _SeedSolver(n, config) if config.method == "seed" else (
+            _LsqSolver(n, config, weighting or Weighting()))
+        self._t = 0.0
+        self._odometry: list[dict[int, np.ndarray]] = [{} for _ in range(n)]  # per sender: time key -> (3,) pose
+        self._latest = np.zeros((n, 3))  # latest received odometry of every robot
+        self._latest_time = np.full(n, -np.inf)
+        self._pending: list[tuple] = []  # sightings waiting for the odometry of the robot seen
+
+    @property
+    def time(self) -> float:
+        return self._t
+
+    def update(self, t: float, inbox: list[Message]) -> None:
+        """Take one step's messages (any order, possibly delayed or incomplete) and re-estimate."""
+        self._t = float(t)
+        for msg in inbox:
+            key = _time_key(msg.time)
+            self._odometry[msg.sender][key] = msg.odometry
+            if msg.time > self._latest_time[msg.sender]:
+                self._latest[msg.sender], self._latest_time[msg.sender] = msg.odometry, msg.time
+            ranges = np.hypot(*(msg.positions - msg.odometry[:2]).T).tolist()  # (K,)
+            for k, observed in enumerate(msg.observed.tolist()):
+                self._pending.append((key, msg.time, msg.sender, observed, msg.positions[k],
+                                      float(msg.headings[k]), ranges[k]))
+        cutoff = self._t - self.config.window_s
+        matched = self._match(cutoff)
+        cutoff_key = _time_key(cutoff)
+        for log in self._odometry:  # keys arrive in time order per sender
+            while log and next(iter(log)) < cutoff_key:
+                del log[next(iter(log))]
+        self._solver.update(self._t, matched)
+
+    def _match(self, cutoff: float) -> _Correspondences | None:
+        """Pair pending sightings with the seen robot's odometry at the same time; forget those past the window."""
+        rows, waiting = [], []
+        for sighting in self._pending:
+            key, time, _, observed, _, _, _ = sighting
+            odo = self._odometry[observed].get(key)
+            if odo is not None:
+                rows.append(sighting + (odo,))
+            elif time >= cutoff:
+                waiting.append(sighting)
+        self._pending = waiting
+        if not rows:
+            return None
+        rows.sort(key=lambda row: (row[1], row[2], row[3]))
+        _, time, observer, observed, seen, heading, distance, odo = zip(*rows)
+        odo = np.array(odo)  # (K, 3)
+        return _Correspondences(np.array(time), np.array(observer), np.array(observed), np.array(seen),
+                                odo[:, :2], wrap_angle(np.array(heading) - odo[:, 2]), np.array(distance))
+
+    def transforms(self, root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """T_root,j for every j: theta ``(N,)``, d ``(N, 2)`` (F^j(0) into F^root(0)), known ``(N,)``, age ``(N,)`` s.
+
+        Age: time since the newest data behind the transform (for a chain, of its stalest link); inf if unknown.
+        """
+        root = self.index if root is None else root
+        theta, d, known, updated = self._solver.transforms(root)
+        age = np.where(known, self._t - updated, np.inf)
+        age[root] = 0.0
+        return theta, d, known, age
+
+    def latest_odometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """The latest received odometry pose of every robot ``(N, 3)`` (each in its own F^j(0)) and its time ``(N,)``."""
+        return self._latest.copy(), self._latest_time.copy()
+
+    def positions(self, odometry: np.ndarray | None = None,
+                  root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every robot in F^root(0) now (seed eq. 25): positions ``(N, 2)`` (NaN if unknown), known ``(N,)``, age ``(N,)``.
+
+        odometry ``(N, 3)``, each robot in its own initial frame; by default the latest received, and then the age is
+        also at least the age of that odometry.
+        """
+        theta, d, known, age = self.transforms(root)
+        if odometry is None:
+            odometry = self._latest
+            age = np.maximum(age, self._t - self._latest_time)
+        positions = apply((theta, d), np.asarray(odometry, dtype=float)[:, :2])  # (N, 2)
+        positions[~known] = np.nan
+        return positions, known, age
+
+
+class _SeedSolver:
+    """The seed's pos_calculator on one robot's data: Method 1, Method 2, completion (one table for all roots)."""
+
+    def __init__(self, n: int, config: EstimatorConfig) -> None:
+        self.n, self.config = n, config
+        self.theta = np.zeros((n, n))  # theta_ij
+        self.d = np.zeros((n, n, 2))  # d^i_j
+        self.connected = np.eye(n, dtype=bool)
+        self.updated = np.full((n, n), -np.inf)  # time of the newest data behind T_ij
+        # stored[a][b]: the two newest stored sightings of b by a, (time, P^a_b, P^b_b), oldest first
+        self.stored = [[deque(maxlen=2) for _ in range(n)] for _ in range(n)]
+
+    def update(self, t: float, corr: _Correspondences | None) -> None:
+        changed = False
+        if corr is not None:
+            for k in range(corr.time.size):
+                store = self.stored[corr.observer[k]][corr.observed[k]]
+                if not store or np.hypot(*(corr.seen[k] - store[-1][1])) > self.config.min_displacement:
+                    store.append((corr.time[k], corr.seen[k], corr.odometry[k]))
+                    changed = True
+        for row in self.stored:
+            for store in row:
+                while store and t - store[0][0] > self.config.window_s:
+                    store.popleft()
+                    changed = True
+        if changed:
+            self._methods()
+        if not self.connected.all():
+            self._complete()
+
+    def _methods(self) -> None:
+        """Recompute every transform a method allows, Method 1 then Method 2 (later results overwrite, as the seed)."""
+        n, dmin = self.n, self.config.min_displacement
+        pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
+        for i, j in pairs:  # Method 1: i sees j at t1 < t2 (eq. 5-10)
+            store = self.stored[i][j]
+            if len(store) == 2:
+                (_, seen1, odo1), (t2, seen2, odo2) = store
+                self._from_displacements(i, j, seen2 - seen1, odo2 - odo1, seen2, odo2, t2, dmin)
+        for i, j in pairs:  # Method 2: i sees j at t1, j sees i at t2 (eq. 15-20)
+            if self.stored[i][j] and self.stored[j][i]:
+                t1, seen_j, odo_j = self.stored[i][j][-1]  # P^i_j(t1), P^j_j(t1)
+                t2, seen_i, odo_i = self.stored[j][i][-1]  # P^j_i(t2), P^i_i(t2)
+                self._from_displacements(i, j, odo_i - seen_j, seen_i - odo_j, seen_j, odo_j, max(t1, t2), dmin)
+
+    def _from_displacements(self, i: int, j: int, delta_i: np.ndarray, delta_j: np.ndarray, p_i: np.ndarray,
+                            p_j: np.ndarray, time: float, dmin: float) -> None:
+        """theta_ij from one displacement seen in both frames (eq. 8-9), d from one point (eq. 10/20), reverse eq. 11.
+
+        The seed gates only the sighting displacement; both vectors must be long enough here, so atan2 never sees a
+        zero vector (a robot standing still while noise moves its sighting).
+        """
+        if np.hypot(*delta_i) < dmin or np.hypot(*delta_j) < dmin:
+            return
+        theta = wrap_angle(math.atan2(delta_i[1], delta_i[0]) - math.atan2(delta_j[1], delta_j[0]))
+        self._set(i, j, (theta, p_i - rotate(theta, p_j)), time)
+
+    def _set(self, i: int, j: int, t_ij: tuple, time: float) -> None:
+        (self.theta[i, j], self.d[i, j]), (self.theta[j, i], self.d[j, i]) = t_ij, invert(t_ij)
+        self.connected[i, j] = self.connected[j, i] = True
+        self.updated[i, j] = self.updated[j, i] = time
+
+    def _complete(self) -> None:
+        """One pass of eq. 22-24 in the seed's loop order: T_ik = T_ij o T_jk for the first j found."""
+        n = self.n
+        for i in range(n):
+            for j in range(n):
+                if j == i or not self.connected[i, j]:
+                    continue
+                for k in range(n):
+                    if k != i and self.connected[j, k] and not self.connected[i, k]:
+                        t_ik = compose((self.theta[i, j], self.d[i, j]), (self.theta[j, k], self.d[j, k]))
+                        self._set(i, k, t_ik, min(self.updated[i, j], self.updated[j, k]))
+
+    def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return (self.theta[root].copy(), self.d[root].copy(), self.connected[root].copy(),
+                self.updated[root].copy())
+
+
+class _LsqSolver:
+    """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
+
+    def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting) -> None:
+        self.n, self.config, self.weighting = n, config, weighting
+        a, b = np.triu_indices(n, 1)
+        self.pair_a, self.pair_b = a, b  # (P,) pair p = (a, b), a < b, estimates T_ab
+        self.pair_id = np.full((n, n), -1)
+        self.pair_id[a, b] = self.pair_id[b, a] = np.arange(a.size)
+        npairs = a.size
+        # correspondence log (M rows): pair, time, P^a, P^b, position weight, rotation theta_ab, its weight
+        self.rows_pair = np.zeros(0, dtype=int)
+        self.rows_time = np.zeros(0)
+        self.rows_pa = np.zeros((0, 2))
+        self.rows_pb = np.zeros((0, 2))
+        self.rows_w = np.zeros(0)
+        self.rows_rot = np.zeros(0)
+        self.rows_wr = np.zeros(0)
+        # per-pair estimates
+        self.theta = np.zeros(npairs)
+        self.d = np.zeros((npairs, 2))
+        self.var = np.full(npairs, np.inf)  # m^2, ranks chains
+        self.known = np.zeros(npairs, dtype=bool)
+        self.updated = np.full(npairs, -np.inf)
+        self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
+        self.dirty = np.zeros(npairs, dtype=bool)
+        self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
+
+    def update(self, t: float, corr: _Correspondences | None) -> None:
+        if corr is not None:
+            self._append(corr)
+        keep = self.rows_time >= t - self.config.window_s
+        if not keep.all():
+            for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
+                setattr(self, name, getattr(self, name)[keep])
+        if self.dirty.any():
+            self._solve()
+            self._chains.clear()
+
+    def _append(self, corr: _Correspondences) -> None:
+        """Log correspondences in the canonical orientation (a < b): when b sees a, P^a is a's odometry."""
+        forward = corr.observer < corr.observed  # (K,) a saw b
+        pair = self.pair_id[corr.observer, corr.observed]
+        pa = np.where(forward[:, None], corr.seen, corr.odometry)
+        pb = np.where(forward[:, None], corr.odometry, corr.seen)
+        rot = np.where(forward, corr.rotation, -corr.rotation)  # theta_ba = -theta_ab
+        w = self.weighting.position_sigma(corr.distance) ** -2.0
+        has_rot = np.isfinite(rot) & (self.weighting.heading_sigma is not None)
+        wr = np.where(has_rot, (self.weighting.heading_sigma or 1.0) ** -2.0, 0.0)
+        self.rows_pair = np.concatenate([self.rows_pair, pair])
+        self.rows_time = np.concatenate([self.rows_time, corr.time])
+        self.rows_pa = np.concatenate([self.rows_pa, pa])
+        self.rows_pb = np.concatenate([self.rows_pb, pb])
+        self.rows_w = np.concatenate([self.rows_w, w])
+        self.rows_rot = np.concatenate([self.rows_rot, np.where(has_rot, rot, 0.0)])
+        self.rows_wr = np.concatenate([self.rows_wr, wr])
+        np.maximum.at(self.newest, pair, corr.time)
+        self.dirty[pair] = True
+
+    def _solve(self) -> None:
+        """Fit, reject outliers, refit, for every dirty pair at once; keep the fits that pin the transform down."""
+        npairs = self.theta.size
+        sel = self.dirty[self.rows_pair]
+        g, pa, pb = self.rows_pair[sel], self.rows_pa[sel], self.rows_pb[sel]
+        w, rot, wr = self.rows_w[sel], self.rows_rot[sel], self.rows_wr[sel]
+        theta, d = _align(g, pa, pb, w, rot, wr, npairs)
+        # outliers: normalised residuals beyond max(3 robust scales, 3 nominal sigmas)
+        z = np.hypot(*(pa - rotate(theta[g], pb) - d[g]).T) * np.sqrt(w)  # (K,)
+        scale = _group_median(g, z, npairs) / _RAYLEIGH_MEDIAN
+        w = np.where(z <= np.maximum(_OUTLIER_SCALE * scale[g], _OUTLIER_FLOOR), w, 0.0)
+        has_rot = wr > 0
+        e = np.abs(wrap_angle(rot - theta[g])) * np.sqrt(wr)  # (K,), 0 where no heading
+        scale_r = _group_median(g[has_rot], e[has_rot], npairs) / _NORMAL_MAD
+        wr = np.where(e <= np.maximum(_OUTLIER_SCALE * np.nan_to_num(scale_r[g]), _OUTLIER_FLOOR), wr, 0.0)
+        theta, d = _align(g, pa, pb, w, rot, wr, npairs)
+        # uncertainty: variance inflation from the residuals, centroid and rotation variances
+        r2 = np.sum((pa - rotate(theta[g], pb) - d[g]) ** 2, axis=1) * w  # (K,) chi^2 terms
+        weight = np.bincount(g, w, npairs)  # (P,)
+        count = np.bincount(g, (w > 0).astype(float), npairs)
+        inflation = np.maximum(1.0, np.bincount(g, r2, npairs) / np.maximum(2.0 * count - 3.0, 1.0))
+        cb = _weighted_mean(g, pb, w, weight)  # (P, 2)
+        spread2 = np.bincount(g, w * np.sum((pb - cb[g]) ** 2, axis=1), npairs)  # (P,) sum w |b - b_mean|^2
+        rot_info = spread2 / inflation + np.bincount(g, wr, npairs)  # (P,) 1 / var(theta)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            var = inflation / weight + self.weighting.lever_arm ** 2 / rot_info
+            pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (np.bincount(g, wr, npairs) > 0)
+        good = self.dirty & (weight > 0) & pinned
+        self.theta[good], self.d[good], self.var[good] = theta[good], d[good], var[good]
+        self.known |= good
+        self.updated[good] = self.newest[good]
+        self.dirty[:] = False
+
+    def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if root not in self._chains:
+            self._chains[root] = self._chain(root)
+        return tuple(x.copy() for x in self._chains[root])
+
+    def _chain(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Dijkstra from root on the pair variances; compose the transforms along the tree (eq. 22-23)."""
+        n = self.n
+        pid = self.pair_id
+        known = pid >= 0
+        known[known] = self.known[pid[known]]
+        var = np.full((n, n), np.inf)  # (N, N) pair variances, inf where unknown
+        var[known] = self.var[pid[known]]
+        theta, d = np.zeros(n), np.zeros((n, 2))
+        updated = np.full(n, -np.inf)
+        cost, parent = np.full(n, np.inf), np.full(n, -1)
+        done = np.zeros(n, dtype=bool)
+        cost[root], updated[root] = 0.0, np.inf
+        while True:
+            u = int(np.argmin(np.where(done, np.inf, cost)))
+            if done[u] or not np.isfinite(cost[u]):
+                break
+            done[u] = True
+            if u != root:
+                p = parent[u]
+                theta[u], d[u] = compose((theta[p], d[p]), self._edge(p, u))
+                updated[u] = min(updated[p], self.updated[pid[p, u]])
+            relax = ~done & (cost[u] + var[u] < cost)
+            cost[relax], parent[relax] = cost[u] + var[u, relax], u
+        return theta, d, done, updated
+
+    def _edge(self, a: int, b: int) -> tuple[float, np.ndarray]:
+        """T_ab from the pair's estimate (stored for the smaller index first)."""
+        p = self.pair_id[a, b]
+        t = (self.theta[p], self.d[p])
+        return t if a < b else invert(t)
+
+
+def _weighted_mean(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per-group weighted mean of points x ``(K, 2)``; groups g ``(K,)``; weight ``(P,)`` the group sums of w."""
+    npairs = weight.size
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.stack([np.bincount(g, w * x[:, 0], npairs), np.bincount(g, w * x[:, 1], npairs)], axis=1) / (
+            weight[:, None])
+
+
+def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np.ndarray, wr: np.ndarray,
+           npairs: int) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted 2-D rigid alignment per group: minimise sum w |pa - R pb - d|^2 + sum wr 2 (1 - cos(theta - rot)).
+
+    Closed form: with centred points, theta = atan2(sum w (b x a) + sum wr sin rot, sum w (b . a) + sum wr cos rot),
+    then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``; pa, pb ``(K, 2)``; returns ``(P,)``, ``(P, 2)``.
+    """
+    weight = np.bincount(g, w, npairs)
+    ca, cb = _weighted_mean(g, pa, w, weight), _weighted_mean(g, pb, w, weight)  # (P, 2)
+    a, b = pa - ca[g], pb - cb[g]
+    s = np.bincount(g, w * (b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]) + wr * np.sin(rot), npairs)
+    c = np.bincount(g, w * (b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1]) + wr * np.cos(rot), npairs)
+    theta = np.arctan2(s, c)
+    return theta, np.nan_to_num(ca - rotate(theta, cb))
+
+
+def _group_median(g: np.ndarray, x: np.ndarray, npairs: int) -> np.ndarray:
+    """Lower median of x ``(K,)`` per group g ``(K,)``; NaN for empty groups. Returns ``(P,)``."""
+    order = np.lexsort((x, g))
+    counts = np.bincount(g, minlength=npairs)
+    starts = np.cumsum(counts) - counts
+    med = np.full(npairs, np.nan)
+    has = counts > 0
+    med[has] = x[order][starts[has] + (counts[has] - 1) // 2]
+    return med

@@ -1,0 +1,153 @@
+"""Per-agent observation vectors and the providers that fill them.
+
+Layout for agent i of N robots (``obs_size(N) = 4 + 6 (N - 1) + 1``):
+
+====================  ==========================================================================
+slice                 content
+====================  ==========================================================================
+``[0:4]``             own odometry pose in F^i(0): x, y, cos(theta), sin(theta)
+``[4+6k : 10+6k]``    k-th other robot j (index order, skipping i): x_j, y_j in i's current body
+                      frame, distance / rho, known flag (0/1), age of the estimate (s), a_ij
+``[-1]``              rho
+====================  ==========================================================================
+
+Unknown slots hold zeros for position and distance, known = 0, and the age since the last estimate
+(``MAX_AGE`` if there never was one). A provider turns world truth into :class:`Estimates`; only the
+oracle provider reads true poses for the estimates themselves.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from minik_env.geometry import world_to_body
+
+OWN = 4
+PER_OTHER = 6
+MAX_AGE = 1000.0  # s, age of a slot that was never estimated; ages are capped here
+BOUND = 1.0e4  # m, finite bound of positions and distances (a robot at 0.2 m/s cannot get near it)
+
+
+def obs_size(n: int) -> int:
+    """Length of one agent's observation vector."""
+    return OWN + PER_OTHER * (n - 1) + 1
+
+
+def observation_space(n: int) -> spaces.Box:
+    """The ``Box`` every agent's observation lies in."""
+    low = np.full(obs_size(n), -BOUND, dtype=np.float32)
+    high = np.full(obs_size(n), BOUND, dtype=np.float32)
+    low[2:4], high[2:4] = -1.0, 1.0
+    others = slice(OWN, OWN + PER_OTHER * (n - 1))
+    low_o, high_o = low[others].reshape(n - 1, PER_OTHER), high[others].reshape(n - 1, PER_OTHER)
+    low_o[:, 2] = 0.0  # distance / rho
+    low_o[:, 3:6], high_o[:, 3:6] = 0.0, 1.0  # known, age (rescaled below), a_ij
+    high_o[:, 4] = MAX_AGE
+    low[others], high[others] = low_o.ravel(), high_o.ravel()
+    low[-1] = 0.0
+    return spaces.Box(low, high, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """What every robot currently believes about every other robot.
+
+    rel: ``(N, N, 2)`` position of j in i's current body frame; known: ``(N, N)`` bool; age: ``(N, N)`` seconds.
+    Diagonal entries are ignored.
+    """
+
+    rel: np.ndarray
+    known: np.ndarray
+    age: np.ndarray
+
+
+@dataclass(frozen=True)
+class ObservationView:
+    """One agent's observation, unpacked. Arrays are indexed by robot (own row: zeros, known True)."""
+
+    odometry: np.ndarray  # (3,) x, y, theta in F^i(0)
+    rel: np.ndarray  # (N, 2) positions in the ego body frame
+    known: np.ndarray  # (N,) bool
+    age: np.ndarray  # (N,)
+    adjacency_row: np.ndarray  # (N,) a_ij
+    rho: float
+
+
+def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np.ndarray,
+                       rho: float) -> np.ndarray:
+    """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, obs_size(N))`` float32."""
+    n = odometry.shape[0]
+    others = ~np.eye(n, dtype=bool)
+    known = estimates.known & others
+    rel = np.where(known[..., None], estimates.rel, 0.0)
+    dist = np.hypot(rel[..., 0], rel[..., 1]) / rho
+    age = np.clip(estimates.age, 0.0, MAX_AGE)
+    per_other = np.stack([rel[..., 0], rel[..., 1], dist, known.astype(float), age,
+                          adjacency.astype(float)], axis=-1)  # (N, N, 6)
+    per_other = per_other[others].reshape(n, n - 1, PER_OTHER)
+    own = np.stack([odometry[:, 0], odometry[:, 1], np.cos(odometry[:, 2]), np.sin(odometry[:, 2])], axis=-1)
+    rho_col = np.full((n, 1), rho)
+    obs = np.concatenate([own, per_other.reshape(n, -1), rho_col], axis=-1)
+    return np.clip(obs, -BOUND, BOUND).astype(np.float32)
+
+
+def unpack(obs: np.ndarray, n: int, i: int) -> ObservationView:
+    """Read agent i's observation vector back into arrays indexed by robot."""
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.shape != (obs_size(n),):
+        raise ValueError(f"observation of shape {obs.shape} does not match {n} robots ({obs_size(n)},)")
+    per_other = obs[OWN:-1].reshape(n - 1, PER_OTHER)
+    idx = [j for j in range(n) if j != i]
+    rel = np.zeros((n, 2))
+    known = np.ones(n, dtype=bool)
+    age = np.zeros(n)
+    a_row = np.zeros(n)
+    rel[idx] = per_other[:, 0:2]
+    known[idx] = per_other[:, 3] > 0.5
+    age[idx] = per_other[:, 4]
+    a_row[idx] = per_other[:, 5]
+    theta = float(np.arctan2(obs[3], obs[2]))
+    return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row, float(obs[-1]))
+
+
+class ObservationProvider(ABC):
+    """Turns the world into per-robot :class:`Estimates` (world -> sensors -> estimator)."""
+
+    name: str
+
+    @abstractmethod
+    def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
+        """Start an episode. poses: true world poses ``(N, 3)`` at t = 0."""
+
+    @abstractmethod
+    def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
+        """Sense and estimate after a step. poses: true ``(N, 3)``; odometry: ``(N, 3)`` each in F^i(0)."""
+
+    @abstractmethod
+    def estimates(self) -> Estimates:
+        """The current estimates."""
+
+    def initial_frame_positions(self) -> np.ndarray | None:
+        """``(N, N, 2)`` estimated position of j in F^i(0) (NaN where unknown), or None if not applicable."""
+        return None
+
+
+class OracleProvider(ObservationProvider):
+    """Complete information from the true poses (the reference's overhead-camera mode)."""
+
+    name = "oracle"
+
+    def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
+        self._poses = np.array(poses, dtype=float)
+
+    def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
+        self._poses = np.array(poses, dtype=float)
+
+    def estimates(self) -> Estimates:
+        n = self._poses.shape[0]
+        rel = world_to_body(self._poses[:, None, :], self._poses[None, :, :2])
+        return Estimates(rel, np.ones((n, n), dtype=bool), np.zeros((n, n)))

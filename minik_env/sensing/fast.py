@@ -1,0 +1,165 @@
+"""Fast marker sensor model: which marker faces each camera sees, and what it measures (the env's default sensor).
+
+Card
+====
+Robot j is detected by observer i when at least one face f of j's marker cube passes every gate below. All gates use
+the true poses; noise only changes what is measured. Geometry and gates are vectorised over all
+(observer, observed, face) triples; occlusion is then tested for the faces that passed the other gates against
+every possible occluder at once.
+
+========================= ================= ==========================================================================
+field                     default           role
+========================= ================= ==========================================================================
+camera.forward_offset     0.15 m            camera ahead of the robot centre, optical axis along the heading
+camera.horizontal_fov     1.71103427 rad    field of view: *both* vertical edges of the face must lie in front of
+                                            the camera (depth > 0) within ``|bearing| <= fov / 2`` (the image
+                                            pipeline cuts markers at the border, so a half-visible face is lost)
+camera.fx                 278.0 px          focal length of the apparent-size gate and of the stereo noise
+camera.marker_side        0.15 m            marker side length
+camera.marker_offset      0.15 m            face centre from the robot centre
+camera.stereo_baseline    0.10 m            baseline of the ``stereo`` noise model
+max_range                 4.0 m             camera-to-face-centre distance ``<= max_range``
+max_view_angle            70 deg            angle between the face's outward normal and the direction from the
+                                            face centre to the camera ``<= max_view_angle``
+min_pixel_size            12.0 px           apparent width ``fx * marker_side * cos(view angle) / depth >= 12``
+                                            (depth = face centre along the optical axis); head-on this alone
+                                            limits the range to ``fx * side / 12 = 3.475 m``
+occlusion_radius          0.21 m            the segment camera -> face centre must not enter the body disc of any
+                                            third robot (neither observer nor target; the target's own faces are
+                                            handled by the view-angle gate)
+noise_model               gaussian_relative position noise on the measured marker centre, see :mod:`.noise`
+noise_level               0.02              level of the noise model (meaning per model in :mod:`.noise`)
+heading_noise             0.05 rad          std of the measured marker normal
+dropout_rate              0.0               probability a true detection is lost
+outlier_rate              0.0               probability a detection is replaced by a gross outlier
+outlier_scale             2.0 m             half-width of the outlier box around the true centre
+========================= ================= ==========================================================================
+
+The vertical field of view is not modelled: the camera is at the height of the marker centres and a marker fits in
+the 480 px image height down to a depth of ``fy * side / (2 cy) = 0.087 m``, closer than two robots can be.
+
+Measurement: for each seen face the camera measures the marker centre ``p`` and outward normal angle ``n`` in its own
+frame (same axes as the body frame), noise is added (:mod:`.noise`), the robot centre follows from
+:func:`~minik_env.sensing.markers.centre_from_marker` (``p - marker_offset * (cos n, sin n)``, heading = n minus the
+side's normal angle), and the camera offset ``(forward_offset, 0)`` moves it into the body frame. When several faces
+of one robot are seen (at most two with ``max_view_angle < 90 deg``) the detection is their merge as in the seed:
+mean of the centre estimates and circular mean of the headings. Then dropout and outliers apply per detection.
+
+Randomness: with ``rng=None`` a config with ``noise_model="none"`` and zero ``heading_noise``, ``dropout_rate`` and
+``outlier_rate`` is deterministic; any random term draws from a fresh ``np.random.default_rng()``. Pass a seeded
+generator for reproducible runs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from minik_env.config import SensorConfig
+from minik_env.geometry import world_to_body, wrap_angle
+from minik_env.sensing import noise
+from minik_env.sensing.markers import SIDES, camera_poses, centre_from_marker, face_centres, face_edges, face_normals
+from minik_env.sensing.types import Detection, DetectionBatch
+
+_SIDES = np.array(SIDES)  # (4,)
+
+
+def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorConfig,
+                   observer_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Visibility gates of every (observer, target, face) triple.
+
+    observers ``(A, 3)``, targets ``(B, 3)`` world poses; ``observer_index`` ``(A,)``: the index of each observer in
+    ``targets`` (it neither detects nor occludes itself), or -1 when it is not among them.
+    Returns ``visible (A, B, 4)`` bool, marker centres ``(A, B, 4, 2)``, marker normal angles ``(A, B, 4)`` and the
+    target poses ``(A, B, 3)``, all in the observers' camera frames.
+    """
+    cam = config.camera
+    n_obs, n_targets = len(observers), len(targets)
+    cams = camera_poses(observers, cam.forward_offset)  # (A, 3)
+    # Target poses in each observer's camera frame, so the cube helpers give camera-frame faces directly.
+    local = np.concatenate([world_to_body(cams[:, None, :], targets[None, :, :2]),
+                            (targets[None, :, 2] - cams[:, None, 2])[..., None]], axis=-1)  # (A, B, 3)
+    flat = local.reshape(-1, 3)  # (A B, 3)
+    centres = face_centres(flat, cam.marker_offset).reshape(n_obs, n_targets, 4, 2)
+    normals = face_normals(flat).reshape(n_obs, n_targets, 4)
+    edges = face_edges(flat, cam.marker_offset, cam.marker_side).reshape(n_obs, n_targets, 4, 2, 2)
+
+    depth = centres[..., 0]  # (A, B, 4)
+    dist2 = np.einsum("...k,...k->...", centres, centres)  # (A, B, 4)
+    dist = np.sqrt(dist2)
+    edge_depth = edges[..., 0]  # (A, B, 4, 2)
+    in_fov = np.all((edge_depth > 0) & (np.abs(edges[..., 1]) <= edge_depth * np.tan(0.5 * cam.horizontal_fov)),
+                    axis=-1)  # (A, B, 4)
+    # cos of the angle between the outward normal and the face -> camera direction (-centres / dist).
+    cos_view = -(np.cos(normals) * centres[..., 0] + np.sin(normals) * centres[..., 1]) / np.maximum(dist, 1e-12)
+    pixels = cam.fx * cam.marker_side * cos_view / np.where(depth > 0, depth, np.inf)  # (A, B, 4)
+    k = np.arange(n_targets)
+    visible = (in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle))
+               & (pixels >= config.min_pixel_size)
+               & (k[None, :] != observer_index[:, None])[..., None])  # (A, B, 4); an observer does not see itself
+
+    # Occlusion, only for the F faces that passed so far: closest point of the segment camera -> face centre to the
+    # centre of every third robot (occluders = targets other than this target and the observer).
+    a, b, f = np.nonzero(visible)  # (F,) each
+    seg = centres[a, b, f]  # (F, 2)
+    occluders = local[a, :, :2]  # (F, K, 2)
+    t = np.clip(np.einsum("fkc,fc->fk", occluders, seg) / dist2[a, b, f][:, None], 0.0, 1.0)  # (F, K)
+    gap = t[..., None] * seg[:, None, :] - occluders  # (F, K, 2)
+    third = (k[None, :] != b[:, None]) & (k[None, :] != observer_index[a][:, None])  # (F, K)
+    blocked = np.any((np.einsum("fkc,fkc->fk", gap, gap) < config.occlusion_radius ** 2) & third, axis=-1)  # (F,)
+    visible[a[blocked], b[blocked], f[blocked]] = False
+    return visible, centres, normals, local
+
+
+def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | None,
+            rng: np.random.Generator | None, observer_index: np.ndarray) -> DetectionBatch:
+    """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)``; shapes of the batch are ``(A, B, ...)``."""
+    config = config if config is not None else SensorConfig()
+    rng = noise.resolve_rng(config, rng)
+    visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index)
+    offset = np.array([config.camera.forward_offset, 0.0])  # camera frame -> body frame
+
+    markers = noise.noisy_marker_positions(centres, config, rng)  # (A, B, 4, 2)
+    measured_normals = noise.noisy_normals(normals, config, rng)  # (A, B, 4)
+    face_rel, face_heading = centre_from_marker(markers, measured_normals, _SIDES, config.camera.marker_offset)
+
+    weight = visible.astype(float)  # (A, B, 4)
+    count = weight.sum(axis=-1)  # (A, B)
+    seen = count > 0
+    rel_cam = np.einsum("abf,abfk->abk", weight, face_rel) / np.maximum(count, 1.0)[..., None]  # (A, B, 2)
+    rel = rel_cam + offset  # (A, B, 2) body frame
+    heading = np.arctan2(np.sum(weight * np.sin(face_heading), axis=-1),
+                         np.sum(weight * np.cos(face_heading), axis=-1))  # (A, B), 0 where unseen
+
+    seen = noise.dropout(seen, config, rng)
+    rel, heading = noise.outliers(rel, heading, local[..., :2] + offset, config, rng)
+    return DetectionBatch(seen=seen, rel=np.where(seen[..., None], rel, 0.0),
+                          heading=np.where(seen, wrap_angle(heading), 0.0), faces=visible & seen[..., None])
+
+
+def detect_all(poses: np.ndarray, config: SensorConfig | None = None,
+               rng: np.random.Generator | None = None) -> DetectionBatch:
+    """Every robot's detections of every other robot. poses ``(N, 3)`` world -> batch of shape ``(N, N, ...)``.
+
+    Entries where ``seen`` is False hold zeros.
+    """
+    poses = np.asarray(poses, dtype=float)
+    return _detect(poses, poses, config, rng, np.arange(len(poses)))
+
+
+def detect(observer_pose: np.ndarray, target_poses: np.ndarray, config: SensorConfig | None = None,
+           rng: np.random.Generator | None = None) -> list[Detection]:
+    """Detections by one observer ``(3,)`` of targets ``(M, 3)`` (world poses), in target order.
+
+    The targets occlude each other; the observer does not occlude and must not be among the targets.
+    ``Detection.index`` is the index in ``target_poses``.
+    """
+    observer = np.asarray(observer_pose, dtype=float).reshape(1, 3)
+    targets = np.asarray(target_poses, dtype=float).reshape(-1, 3)
+    return _detect(observer, targets, config, rng, np.array([-1])).for_observer(0)
+
+
+def visible_faces(poses: np.ndarray, config: SensorConfig | None = None) -> np.ndarray:
+    """Noise-free face visibility ``(N, N, 4)`` bool: ``[i, j, s - 1]`` = robot i's camera sees side s of robot j."""
+    poses = np.asarray(poses, dtype=float)
+    config = config if config is not None else SensorConfig()
+    return _face_geometry(poses, poses, config, np.arange(len(poses)))[0]

@@ -1,0 +1,264 @@
+"""Top-down pymunk physics of N differential-drive robots (metres, seconds, no gravity).
+
+Model
+-----
+Each robot is a dynamic disc (radius ``config.radius``, mass 1.5 kg). Its motors are modelled as in pymunk's
+top-down "tank" example: a kinematic *control body* per robot is given the commanded velocity, and two
+constraints with ``max_bias = 0`` pull the robot's velocity towards it with bounded effort:
+
+- a ``PivotJoint`` at the robot centre (bounded ``max_force``) ties the robot's linear velocity to the control
+  body's. It resists sideways motion as well, which is the no-slip constraint of a differential drive;
+- a ``GearJoint`` (bounded ``max_force``, a torque) ties the yaw rate.
+
+Why this and not setting the robot velocities directly: with joints, the motors are ordinary constraints that the
+solver balances against the contact constraints in the same iterations, so robots push one another with finite
+force and the contact solver, not the controller, decides where they end up; they cannot be driven through one
+another. ``max_bias = 0`` makes the joints velocity-only, so they never drag a robot back to where the control
+body "thinks" it is after a collision.
+
+The motor limits are set from the config so that a robot can reverse from full speed within one substep
+(``2 * v_max`` and ``2 * omega_max`` per substep, with a factor 2 margin). In free space the joints are therefore
+never saturated and the constraints are solved exactly: the robot follows the command with no lag.
+
+Free-space motion is the exact unicycle. In each substep ``h`` with constant ``(v, omega)`` the exact arc moves the
+robot along the chord at angle ``theta + omega h / 2``, of length ``v h sinc(omega h / 2)``; pymunk integrates
+positions with a constant velocity over the substep, so commanding that chord velocity (from the robot's actual
+heading at the start of the substep) reproduces the arc to rounding error, whatever the number of substeps.
+
+Pending motion: Chipmunk's ``space.step(h)`` first moves every body with its current velocity and only then
+detects contacts and solves the new velocities (motors and contacts together). The velocity solved in the last
+substep of a control step is therefore the motion of that substep, already decided but not yet applied. The world
+reports poses *including* it, ``position + velocity h`` and ``angle + angular_velocity h``: that is exactly where
+the shapes will be when contacts are next detected, and it makes a control step contain precisely ``substeps``
+substeps of the current command (otherwise every step would lag one substep, about 2 mm at full speed).
+
+``body_velocities`` inverts the same arc over the whole control step: the yaw rate is the heading change over
+``dt``, and the forward speed is the displacement along the chord direction divided by ``dt sinc(dtheta / 2)``.
+Sideways displacement (being pushed) is not seen, as with wheel encoders. In free space, integrating these
+values with the exact arc (``minik_env.odometry``) gives back the true motion.
+
+Contacts: ``space.on_collision(..., begin=..., separate=...)`` counts contact begins, per robot pair and per robot
+with the arena walls (static segments whose inner faces lie on ``config.arena``). A persisting contact is one
+begin. The solver can open a touching pair for a single substep (e.g. two robots sliding past each other, at the
+point where the contact normal turns sideways), which pymunk reports as separate + begin; a begin is therefore
+only counted when the pair had been apart for longer than one control step (``config.substeps`` substeps).
+
+Determinism: ``reset`` builds a fresh space, adding bodies in index order, so equal inputs give bitwise equal
+outputs, including across resets.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+
+from minik_env.config import EnvConfig
+from minik_env.geometry import wrap_angle
+
+ROBOT_MASS = 1.5  # kg
+ROBOT_FRICTION = 0.5
+WALL_FRICTION = 0.5
+WALL_RADIUS = 0.05  # m, half thickness of the wall segments
+COLLISION_SLOP = 1e-3  # m; pymunk's default 0.1 is meant for pixel units
+SOLVER_ITERATIONS = 20
+MOTOR_MARGIN = 2.0  # motor effort / effort needed to reverse full speed in one substep
+
+_ROBOT = 1
+_WALL = 2
+
+
+class _ContactLog:
+    """Contact counters of one episode.
+
+    A fresh log per space: a discarded space may still call ``separate`` when it is garbage-collected, and those
+    late calls must land in its own, forgotten log.
+    """
+
+    def __init__(self, n: int, debounce: int):
+        self.substep = 0
+        self.debounce = debounce
+        self.new = np.zeros((n, n), dtype=np.int64)
+        self.total = np.zeros((n, n), dtype=np.int64)
+        self.walls = np.zeros(n, dtype=np.int64)
+        never = -(debounce + 1)
+        self.robot_apart_since = np.full((n, n), never, dtype=np.int64)
+        self.wall_apart_since = np.full((n, 4), never, dtype=np.int64)
+
+    def robot_begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        i, j = (shape.robot_index for shape in arbiter.shapes)
+        if self.substep - self.robot_apart_since[i, j] > self.debounce:
+            self.new[i, j] += 1
+            self.new[j, i] += 1
+
+    def robot_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        i, j = (shape.robot_index for shape in arbiter.shapes)
+        self.robot_apart_since[i, j] = self.robot_apart_since[j, i] = self.substep
+
+    def wall_begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        robot, wall = arbiter.shapes
+        if self.substep - self.wall_apart_since[robot.robot_index, wall.wall_index] > self.debounce:
+            self.walls[robot.robot_index] += 1
+
+    def wall_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data) -> None:
+        robot, wall = arbiter.shapes
+        self.wall_apart_since[robot.robot_index, wall.wall_index] = self.substep
+
+
+class World:
+    """Physics of ``n`` robots. Call :meth:`reset` before :meth:`step`."""
+
+    def __init__(self, n: int, config: EnvConfig):
+        if not (isinstance(n, (int, np.integer)) and n >= 1):
+            raise ValueError(f"n must be an integer >= 1, got {n!r}")
+        self.n = int(n)
+        self.config = config
+        self._h = config.dt / config.substeps
+        self._moment = pymunk.moment_for_circle(ROBOT_MASS, 0.0, config.radius)
+        self._max_force = MOTOR_MARGIN * ROBOT_MASS * 2.0 * config.v_max / self._h
+        self._max_torque = MOTOR_MARGIN * self._moment * 2.0 * config.omega_max / self._h
+        self._space: pymunk.Space | None = None
+        self._bodies: list[pymunk.Body] = []
+        self._controls: list[pymunk.Body] = []
+        self._contacts = _ContactLog(self.n, config.substeps)
+        self._poses = np.zeros((self.n, 3))
+        self._velocities = np.zeros((self.n, 2))
+
+    # ------------------------------------------------------------------ state
+    def reset(self, poses: np.ndarray) -> None:
+        """Place the robots exactly at ``poses`` (N, 3), at rest, with all contact counters at zero."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (self.n, 3):
+            raise ValueError(f"poses must have shape ({self.n}, 3), got {poses.shape}")
+        if not np.all(np.isfinite(poses)):
+            raise ValueError(f"poses must be finite, got non-finite rows {np.flatnonzero(~np.isfinite(poses).all(1))}")
+
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.collision_slop = COLLISION_SLOP
+        space.iterations = SOLVER_ITERATIONS
+        self._bodies, self._controls = [], []
+        for i, (x, y, theta) in enumerate(poses):
+            body = pymunk.Body(ROBOT_MASS, self._moment)
+            body.position = (float(x), float(y))
+            body.angle = float(theta)
+            shape = pymunk.Circle(body, self.config.radius)
+            shape.friction = ROBOT_FRICTION
+            shape.elasticity = 0.0
+            shape.collision_type = _ROBOT
+            shape.robot_index = i
+            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            control.position = body.position
+            control.angle = body.angle
+            pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+            pivot.max_bias = 0.0  # velocity-only: never pull the robot back after a collision
+            pivot.max_force = self._max_force
+            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = self._max_torque
+            space.add(body, shape, control, pivot, gear)
+            self._bodies.append(body)
+            self._controls.append(control)
+        if self.config.arena is not None:
+            space.add(*self._walls(space.static_body, self.config.arena))
+        log = _ContactLog(self.n, self.config.substeps)
+        space.on_collision(_ROBOT, _ROBOT, begin=log.robot_begin, separate=log.robot_separate)
+        space.on_collision(_ROBOT, _WALL, begin=log.wall_begin, separate=log.wall_separate)
+        self._space, self._contacts = space, log
+        self._velocities = np.zeros((self.n, 2))
+        self._poses = self._read_poses()
+
+    @staticmethod
+    def _walls(static: pymunk.Body, arena: tuple[float, float, float, float]) -> list[pymunk.Segment]:
+        # Segment centre lines sit WALL_RADIUS outside the arena, so the inner faces are exactly on its edges.
+        xmin, xmax, ymin, ymax = arena
+        r = WALL_RADIUS
+        x0, x1, y0, y1 = xmin - r, xmax + r, ymin - r, ymax + r
+        corners = ((x0, y0), (x1, y0), (x1, y1), (x0, y1))
+        walls = []
+        for k in range(4):
+            wall = pymunk.Segment(static, corners[k], corners[(k + 1) % 4], r)
+            wall.friction = WALL_FRICTION
+            wall.elasticity = 0.0
+            wall.collision_type = _WALL
+            wall.wall_index = k
+            walls.append(wall)
+        return walls
+
+    def _read_poses(self) -> np.ndarray:
+        # Poses including the pending substep (module docstring). Unwrapped angles: step() differences them.
+        h = self._h
+        return np.array(
+            [(b.position.x + h * b.velocity.x, b.position.y + h * b.velocity.y, b.angle + h * b.angular_velocity)
+             for b in self._bodies],
+            dtype=np.float64,
+        )
+
+    # ------------------------------------------------------------------- step
+    def step(self, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        """Drive for ``config.dt``; return the (N, N) counts of robot-pair contacts that began in this step."""
+        if self._space is None:
+            raise RuntimeError("World.reset(poses) must be called before step()")
+        v = np.asarray(v, dtype=np.float64)
+        omega = np.asarray(omega, dtype=np.float64)
+        for name, arr in (("v", v), ("omega", omega)):
+            if arr.shape != (self.n,):
+                raise ValueError(f"{name} must have shape ({self.n},), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name} must be finite, got {arr}")
+        v = np.clip(v, -self.config.v_max, self.config.v_max)
+        omega = np.clip(omega, -self.config.omega_max, self.config.omega_max)
+
+        h = self._h
+        half = (0.5 * h) * omega
+        chord_speed = (v * np.sinc(half / np.pi)).tolist()  # exact arc over a substep (np.sinc is sin(pi x)/(pi x))
+        half = half.tolist()
+        for control, w in zip(self._controls, omega.tolist()):
+            control.angular_velocity = w
+
+        log = self._contacts
+        log.new[:] = 0
+        start = self._poses
+        bodies, controls = self._bodies, self._controls
+        for _ in range(self.config.substeps):
+            for body, control, s, a in zip(bodies, controls, chord_speed, half):
+                # Chord direction of the substep about to be decided, from the heading after the pending one.
+                chord = body.angle + h * body.angular_velocity + a
+                control.velocity = (s * math.cos(chord), s * math.sin(chord))
+            log.substep += 1
+            self._space.step(h)
+        log.total += log.new
+        self._poses = self._read_poses()
+
+        # Invert the arc over the whole step (see module docstring).
+        dt = self.config.dt
+        dtheta = self._poses[:, 2] - start[:, 2]
+        mid = start[:, 2] + 0.5 * dtheta
+        d = self._poses[:, :2] - start[:, :2]
+        along = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
+        self._velocities = np.stack([along / (dt * np.sinc(0.5 * dtheta / np.pi)), dtheta / dt], axis=1)
+        return log.new.copy()
+
+    # ------------------------------------------------------------- read-outs
+    @property
+    def poses(self) -> np.ndarray:
+        """(N, 3) x, y, theta with theta in [-pi, pi)."""
+        poses = self._poses.copy()
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        return poses
+
+    @property
+    def body_velocities(self) -> np.ndarray:
+        """(N, 2) forward speed along the heading and yaw rate achieved over the last step (zeros after reset)."""
+        return self._velocities.copy()
+
+    @property
+    def total_contacts(self) -> np.ndarray:
+        """(N, N) robot-pair contact begins since reset (symmetric, zero diagonal)."""
+        return self._contacts.total.copy()
+
+    @property
+    def wall_contacts(self) -> np.ndarray:
+        """(N,) robot-wall contact begins since reset."""
+        return self._contacts.walls.copy()

@@ -1,0 +1,249 @@
+"""Calibrate the fast marker model against the image ArUco pipeline (docs/sensing.md).
+
+Card
+====
+One observer at the origin facing +x, one target robot; for every sample the target is placed so that its *front*
+face centre lies at camera-to-face distance ``d`` and bearing ``b`` from the camera, its normal turned by the view
+angle ``a`` away from the line of sight. The image is rendered with a little blur and pixel noise
+(:func:`minik_env.sensing.aruco_image.render_camera_view`) and decoded with
+:func:`~minik_env.sensing.aruco_image.detect_markers`. A sample counts as a detection of the front face when marker
+id 1 decodes; its errors are those of that marker alone, in the fast model's terms (:mod:`minik_env.sensing.fast`,
+:mod:`minik_env.sensing.noise`): marker centre in the camera frame (x depth, y left), normal angle, and the robot centre
+derived from them. Distances, view angles and the apparent width ``fx * side * cos(a) / depth`` are the fast model's.
+
+sweeps    distance: d = 0.5 .. 6 m (0.25 m steps), |b| <= 35 deg, |a| <= 15 deg;
+          view angle: a = 0 .. 85 deg (5 deg steps) at d = 1, 2, 3 m, |b| <= 20 deg.
+derived   max_range, max_view_angle, min_pixel_size: the hard gates (grid search) that best agree with the image
+          pipeline's detections over all samples (fewest disagreements; ties: smallest max_range);
+          noise_level s of ``gaussian_relative``: RMS over both axes of (marker centre error / d), detected samples
+          inside the gates; heading_noise: RMS normal-angle error there.
+outputs   docs/img/sensor_calibration.png, docs/data/sensor_calibration.json (all numbers, plus the Gazebo table).
+
+Run: ``python scripts/calibrate_sensor.py --seed 0`` (about 1.5 min on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from minik_env.config import CameraConfig, SensorConfig  # noqa: E402
+from minik_env.geometry import wrap_angle  # noqa: E402
+from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DISTANCES = np.arange(0.5, 6.0 + 1e-9, 0.25)
+VIEW_ANGLES = np.arange(0.0, 85.0 + 1e-9, 5.0)
+ANGLE_SWEEP_DISTANCES = (1.0, 2.0, 3.0)
+GAZEBO_TABLE = {(2, -2): (2.05, -2.04), (2, 0): (2.04, 0.04), (2, 2): (2.05, 2.05), (3, -2): (3.08, -2.05),
+                (3, 2): (3.15, 2.12)}
+
+
+def sample(camera: CameraConfig, distance: float, bearing: float, view_angle: float, rng: np.random.Generator,
+           blur: float, pixel_noise: float) -> dict:
+    """Render one target whose front face is at (distance, bearing) from the camera, turned by view_angle."""
+    cam_xy = np.array([camera.forward_offset, 0.0])
+    face = cam_xy + distance * np.array([np.cos(bearing), np.sin(bearing)])
+    normal = bearing + np.pi + view_angle  # front face normal = robot heading
+    centre = face - camera.marker_offset * np.array([np.cos(normal), np.sin(normal)])
+    image = render_camera_view(np.zeros(3), np.array([[*centre, normal]]), camera, blur_sigma=blur,
+                               pixel_noise=pixel_noise, rng=rng)
+    ids, xy, normals = detect_markers(image, camera)
+    depth = distance * np.cos(bearing)
+    row = {"distance": distance, "bearing": bearing, "view_angle": abs(view_angle),
+           "pixels": camera.fx * camera.marker_side * np.cos(view_angle) / depth, "detected": bool(np.any(ids == 1)),
+           "error_x": np.nan, "error_y": np.nan, "error_normal": np.nan, "error_centre": np.nan}
+    if row["detected"]:
+        k = int(np.flatnonzero(ids == 1)[0])
+        measured = xy[k]  # body frame; the camera frame is the same axes shifted by forward_offset
+        row["error_x"], row["error_y"] = measured - face
+        row["error_normal"] = float(wrap_angle(normals[k] - normal))
+        robot = measured - camera.marker_offset * np.array([np.cos(normals[k]), np.sin(normals[k])])
+        row["error_centre"] = float(np.hypot(*(robot - centre)))
+    return row
+
+
+def sweep(camera: CameraConfig, trials: int, rng: np.random.Generator, blur: float, pixel_noise: float) -> dict:
+    """Both sweeps; returns column arrays with a ``sweep`` label (0 distance, 1 view angle) and the grid value."""
+    jobs = [(0, d, 35.0, 15.0, None) for d in DISTANCES]
+    jobs += [(1, d, 20.0, None, a) for d in ANGLE_SWEEP_DISTANCES for a in VIEW_ANGLES]
+    rows, start = [], time.perf_counter()
+    for j, (kind, d, max_bearing, max_angle, angle) in enumerate(jobs):
+        for _ in range(trials):
+            bearing = np.radians(rng.uniform(-max_bearing, max_bearing))
+            view = np.radians(rng.uniform(-max_angle, max_angle) if angle is None else angle * rng.choice([-1, 1]))
+            rows.append({"sweep": kind, "grid": d if kind == 0 else angle,
+                         **sample(camera, d, bearing, view, rng, blur, pixel_noise)})
+        elapsed = time.perf_counter() - start
+        print(f"\r[{j + 1}/{len(jobs)}] {len(rows)} renders, {elapsed:.0f} s", end="", file=sys.stderr, flush=True)
+    print(file=sys.stderr)
+    return {key: np.array([r[key] for r in rows]) for key in rows[0]}
+
+
+def fit_gates(data: dict, camera: CameraConfig) -> dict:
+    """Hard gates (max_range, max_view_angle, min_pixel_size) that disagree least with the image detections."""
+    ranges = np.round(np.arange(1.0, 6.0 + 1e-9, 0.05), 2)
+    angles = np.arange(40.0, 89.0 + 1e-9, 1.0)
+    pixels = np.arange(4.0, 24.0 + 1e-9, 0.25)
+    detected = data["detected"]
+    by_px = data["pixels"][None, :] >= pixels[:, None]  # (P, S)
+    by_angle = np.degrees(data["view_angle"])[None, :] <= angles[:, None]  # (A, S)
+    best = (np.inf, None)
+    for r in ranges:  # ascending: ties keep the smallest range
+        gate = (data["distance"] <= r)[None, None, :] & by_angle[:, None, :] & by_px[None, :, :]  # (A, P, S)
+        errors = np.sum(gate != detected, axis=-1)
+        a, p = np.unravel_index(np.argmin(errors), errors.shape)
+        if errors[a, p] < best[0]:
+            best = (int(errors[a, p]), (float(r), float(angles[a]), float(pixels[p])))
+    r, a, p = best[1]
+    return {"max_range": r, "max_view_angle_deg": a, "min_pixel_size": p, "disagreements": best[0],
+            "samples": int(len(detected)), "head_on_range_of_min_pixel_size": camera.fx * camera.marker_side / p,
+            "pixels_90_percent": float(_reliable_width(data, 0.9)),
+            "pixels_50_percent": float(_reliable_width(data, 0.5))}
+
+
+def _reliable_width(data: dict, rate: float) -> float:
+    """Smallest 1 px bin of apparent width from which on every wider bin the detection rate is >= ``rate``."""
+    edges = np.arange(0.0, 60.0 + 1e-9, 1.0)
+    which = np.digitize(data["pixels"], edges)
+    rates = np.array([data["detected"][which == k].mean() if np.any(which == k) else 1.0
+                      for k in range(1, len(edges))])
+    below = np.flatnonzero(rates < rate)
+    return edges[below[-1] + 1] if len(below) else edges[0]
+
+
+def statistics(data: dict, mask: np.ndarray) -> dict:
+    """Detection rate and error statistics of the samples in ``mask``."""
+    hit = mask & data["detected"]
+    d = data["distance"][hit]
+    out = {"n": int(mask.sum()), "detection_rate": float(data["detected"][mask].mean()) if mask.any() else np.nan}
+    if hit.sum() >= 5:
+        e = np.hypot(data["error_x"][hit], data["error_y"][hit])
+        out |= {"marker_error_median": float(np.median(e)), "marker_error_p90": float(np.percentile(e, 90)),
+                "centre_error_median": float(np.median(data["error_centre"][hit])),
+                "centre_error_p90": float(np.percentile(data["error_centre"][hit], 90)),
+                "rel_std_x": float(np.std(data["error_x"][hit] / d)), "rel_std_y": float(np.std(data["error_y"][hit] / d)),
+                "rel_bias_x": float(np.mean(data["error_x"][hit] / d)),
+                "rel_bias_y": float(np.mean(data["error_y"][hit] / d)),
+                "normal_error_rms_deg": float(np.degrees(np.sqrt(np.mean(data["error_normal"][hit] ** 2))))}
+    return out
+
+
+def gazebo_table(config: SensorConfig) -> list[dict]:
+    """The seed's section 4.2.1 table, noiseless rendering (same set-up as tests/test_sensing_image.py)."""
+    rows = []
+    for (x, y), seed in GAZEBO_TABLE.items():
+        turn = np.sign(y) * np.radians(10.0) if x == 2 else 0.0
+        observer = np.array([0.0, 0.0, turn])
+        (d,) = detect_image(observer, np.array([[x, y, np.arctan2(-y, -x)]]), config)
+        c, s = np.cos(turn), np.sin(turn)
+        ours = (c * d.x - s * d.y, s * d.x + c * d.y)  # back to the world frame
+        rows.append({"real": [x, y], "seed": list(seed), "ours": [round(v, 3) for v in ours],
+                     "seed_error": float(np.hypot(seed[0] - x, seed[1] - y)),
+                     "our_error": float(np.hypot(ours[0] - x, ours[1] - y)),
+                     "our_heading_error_deg": float(np.degrees(wrap_angle(d.heading + turn - np.arctan2(-y, -x))))})
+    return rows
+
+
+def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
+    fig, ax = plt.subplots(2, 3, figsize=(15, 8.5))
+    dist = data["sweep"] == 0
+    stats = [statistics(data, dist & (data["grid"] == d)) for d in DISTANCES]
+    get = lambda key, rows: np.array([s.get(key, np.nan) for s in rows])  # noqa: E731
+    ax[0, 0].plot(DISTANCES, get("detection_rate", stats), "o-", label="image pipeline (front face)")
+    ax[0, 0].axvline(gates["max_range"], color="k", ls="--", label=f"max_range {gates['max_range']:.2f} m")
+    ax[0, 0].axvline(gates["head_on_range_of_min_pixel_size"], color="r", ls=":",
+                     label=f"head-on min_pixel_size limit {gates['head_on_range_of_min_pixel_size']:.2f} m")
+    ax[0, 0].set(xlabel="camera-to-marker distance (m)", ylabel="detection rate", title="detection vs distance")
+    ax[0, 1].plot(DISTANCES, get("centre_error_median", stats), "o-", label="robot centre, median")
+    ax[0, 1].plot(DISTANCES, get("centre_error_p90", stats), "s--", label="robot centre, 90th pct")
+    ax[0, 1].plot(DISTANCES, get("marker_error_median", stats), "^-", label="marker centre, median")
+    ax[0, 1].set(xlabel="camera-to-marker distance (m)", ylabel="position error (m)", yscale="log",
+                 title="position error vs distance")
+    ax[0, 2].plot(DISTANCES, get("rel_std_x", stats), "o-", label="std(err x) / d (depth)")
+    ax[0, 2].plot(DISTANCES, get("rel_std_y", stats), "s-", label="std(err y) / d (lateral)")
+    ax[0, 2].plot(DISTANCES, get("rel_bias_x", stats), "^:", label="mean(err x) / d")
+    ax[0, 2].axhline(noise_level, color="k", ls="--", label=f"fitted s = {noise_level:.4f}")
+    ax[0, 2].set(xlabel="camera-to-marker distance (m)", ylabel="relative error", title="marker centre error / d")
+    angle = data["sweep"] == 1
+    for d in ANGLE_SWEEP_DISTANCES:
+        rows = [statistics(data, angle & (data["distance"] == d) & (data["grid"] == a)) for a in VIEW_ANGLES]
+        ax[1, 0].plot(VIEW_ANGLES, get("detection_rate", rows), "o-", label=f"d = {d:.0f} m")
+        ax[1, 1].plot(VIEW_ANGLES, get("centre_error_median", rows), "o-", label=f"d = {d:.0f} m")
+    ax[1, 0].axvline(gates["max_view_angle_deg"], color="k", ls="--",
+                     label=f"max_view_angle {gates['max_view_angle_deg']:.0f} deg")
+    ax[1, 0].set(xlabel="view angle (deg)", ylabel="detection rate", title="detection vs view angle")
+    ax[1, 1].set(xlabel="view angle (deg)", ylabel="robot centre error, median (m)", yscale="log",
+                 title="position error vs view angle")
+    edges = np.arange(4.0, 40.0 + 1e-9, 1.0)
+    which = np.digitize(data["pixels"], edges)
+    rate = [data["detected"][which == k].mean() if np.any(which == k) else np.nan for k in range(1, len(edges))]
+    ax[1, 2].plot(edges[:-1] + 0.5, rate, "o-", label="all samples")
+    ax[1, 2].axvline(gates["min_pixel_size"], color="k", ls="--", label=f"min_pixel_size {gates['min_pixel_size']:g} px")
+    ax[1, 2].set(xlabel="apparent width fx side cos(a) / depth (px)", ylabel="detection rate",
+                 title="detection vs apparent marker width")
+    for a in ax.ravel():
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle("Image ArUco pipeline vs distance and view angle (blur + pixel noise); gates fitted for the fast model")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--trials", type=int, default=100, help="renders per grid point")
+    parser.add_argument("--blur", type=float, default=0.5, help="gaussian blur sigma, pixels")
+    parser.add_argument("--pixel-noise", type=float, default=2.0, help="std of pixel noise, grey levels")
+    parser.add_argument("--png", type=Path, default=ROOT / "docs/img/sensor_calibration.png")
+    parser.add_argument("--json", type=Path, default=ROOT / "docs/data/sensor_calibration.json")
+    args = parser.parse_args()
+
+    config = SensorConfig()
+    data = sweep(config.camera, args.trials, np.random.default_rng(args.seed), args.blur, args.pixel_noise)
+    gates = fit_gates(data, config.camera)
+    inside = (data["detected"] & (data["distance"] <= gates["max_range"])
+              & (np.degrees(data["view_angle"]) <= gates["max_view_angle_deg"])
+              & (data["pixels"] >= gates["min_pixel_size"]))
+    rel = np.concatenate([data["error_x"][inside], data["error_y"][inside]]) / np.tile(data["distance"][inside], 2)
+    noise_level = float(np.sqrt(np.mean(rel ** 2)))
+    heading_noise = float(np.sqrt(np.mean(data["error_normal"][inside] ** 2)))
+    dist, angle = data["sweep"] == 0, data["sweep"] == 1
+    result = {
+        "command": f"python scripts/calibrate_sensor.py --seed {args.seed} --trials {args.trials} "
+                   f"--blur {args.blur} --pixel-noise {args.pixel_noise}",
+        "renders": int(len(data["detected"])),
+        "derived": {**gates, "noise_model": "gaussian_relative", "noise_level": noise_level,
+                    "heading_noise_rad": heading_noise,
+                    "noise_level_depth_only": float(np.sqrt(np.mean((data["error_x"] / data["distance"])[inside] ** 2))),
+                    "noise_level_lateral_only": float(np.sqrt(np.mean((data["error_y"] / data["distance"])[inside] ** 2))),
+                    "inside_gates": statistics(data, inside)},
+        "distance_sweep": {f"{d:.2f}": statistics(data, dist & (data["grid"] == d)) for d in DISTANCES},
+        "view_angle_sweep": {f"{d:.0f}m": {f"{a:.0f}": statistics(data, angle & (data["distance"] == d)
+                                                                  & (data["grid"] == a)) for a in VIEW_ANGLES}
+                             for d in ANGLE_SWEEP_DISTANCES},
+        "gazebo_table": gazebo_table(config),
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(result, indent=1, allow_nan=True) + "\n")
+    plot(data, gates, noise_level, args.png)
+    g = result["derived"]
+    print(f"max_range {g['max_range']:.2f} m, max_view_angle {g['max_view_angle_deg']:.0f} deg, "
+          f"min_pixel_size {g['min_pixel_size']:g} px ({g['disagreements']}/{g['samples']} disagreements), "
+          f"noise_level {noise_level:.4f}, heading_noise {heading_noise:.4f} rad -> {args.json}, {args.png}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,137 @@
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, render_test
+from pettingzoo.utils import parallel_to_aec
+
+import minik_env
+from minik_env import tasks
+from minik_env.observation import obs_size, unpack
+
+TREE5 = tasks.reference_goal("tree5")
+
+
+def make(**kwargs):
+    kwargs.setdefault("max_steps", 300)
+    return minik_env.parallel_env(TREE5, 3.0, **kwargs)
+
+
+@pytest.mark.parametrize("observation", ["oracle", "onboard"])
+def test_parallel_api(observation):
+    parallel_api_test(make(observation=observation), num_cycles=200)
+
+
+@pytest.mark.parametrize("observation", ["oracle", "onboard"])
+def test_aec_api_checks_observations_against_spaces(observation):
+    api_test(parallel_to_aec(make(observation=observation)), num_cycles=100)
+
+
+def test_render_modes():
+    render_test(lambda render_mode=None: parallel_to_aec(make(observation="oracle", render_mode=render_mode, max_steps=50)))
+    env = make(observation="oracle", render_mode="rgb_array", render_size=320)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (320, 320, 3) and frame.dtype == np.uint8
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 5  # robots, edges and grid were drawn
+
+
+def test_metadata_and_cached_spaces():
+    env = make()
+    assert env.metadata["name"] and env.metadata["is_parallelizable"]
+    assert set(env.metadata["render_modes"]) == {"rgb_array", "human"}
+    assert env.possible_agents == [f"robot_{i}" for i in range(5)]
+    assert env.observation_space("robot_0") is env.observation_space("robot_0")
+    assert env.action_space("robot_3") is env.action_space("robot_3")
+    assert env.observation_space("robot_0").shape == (obs_size(5),) == (4 + 6 * 4 + 1,)
+    assert env.action_space("robot_0").shape == (2,)
+
+
+@pytest.mark.parametrize("observation", ["oracle", "onboard"])
+def test_multi_step_determinism(observation):
+    action_rng = np.random.default_rng(7)
+    actions = [action_rng.uniform(-1, 1, (5, 2)).astype(np.float32) for _ in range(200)]
+    runs = []
+    for _ in range(2):
+        env = make(observation=observation, noise_model="gaussian_relative", noise_level=0.05)
+        obs, _ = env.reset(seed=123)
+        trace = [np.stack([obs[a] for a in env.possible_agents])]
+        for step_actions in actions:
+            obs, *_ = env.step({a: step_actions[i] for i, a in enumerate(env.agents)})
+            trace.append(np.stack([obs[a] for a in env.possible_agents]))
+        runs.append((np.stack(trace), env.state()))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
+def test_reference_layout_is_reproduced_exactly():
+    env = make(observation="oracle")
+    layout = tasks.reference_layout(2)
+    env.reset(seed=0, options={"initial_poses": layout[:, :2]})
+    np.testing.assert_array_equal(env.state().reshape(5, 3), layout.astype(np.float32))
+    obs, _ = env.reset(options={"initial_poses": layout})
+    view = unpack(obs["robot_2"], 5, 2)  # robot 2 at (-4, 0) heading 0 sees robot 0 at (-8, 4) as (-4, 4)
+    np.testing.assert_allclose(view.rel[0], [-4.0, 4.0], atol=1e-6)
+    assert view.known.all() and view.rho == 3.0
+    np.testing.assert_array_equal(view.adjacency_row, TREE5[2])
+
+
+def test_bad_actions_raise_and_leave_state_unchanged():
+    env = make(observation="oracle")
+    env.reset(seed=1)
+    state = env.state().copy()
+    good = {a: np.zeros(2, np.float32) for a in env.agents}
+    for bad, match in [({**good, "robot_0": np.array([np.nan, 0.0])}, "not finite"),
+                       ({**good, "robot_9": np.zeros(2)}, "unknown"),
+                       ({**good, "robot_1": np.zeros(3)}, "shape")]:
+        with pytest.raises(ValueError, match=match):
+            env.step(bad)
+        np.testing.assert_array_equal(env.state(), state)
+        assert env.step_count == 0
+    env.step({a: np.array([5.0, -5.0]) for a in env.agents})  # clipped, not rejected
+    moved = np.linalg.norm(env.state().reshape(5, 3)[:, :2] - state.reshape(5, 3)[:, :2], axis=1)
+    assert np.all(moved <= env.config.v_max * env.config.dt + 1e-6)
+
+
+def test_bad_config_and_reset_options():
+    with pytest.raises(TypeError, match="unknown EnvConfig field"):
+        make(speed=3)
+    with pytest.raises(ValueError, match="observation must be one of"):
+        make(observation="overhead")
+    env = make()
+    with pytest.raises(ValueError, match="shape"):
+        env.reset(options={"initial_poses": np.zeros((4, 2))})
+    with pytest.raises(ValueError, match="overlap"):
+        env.reset(options={"initial_poses": np.zeros((5, 2))})
+    with pytest.raises(ValueError, match="outside the arena"):
+        env.reset(options={"initial_poses": tasks.reference_layout(1) + [100, 0, 0]})
+
+
+def test_termination_after_hold_and_truncation():
+    # A goal realized at the start terminates after exactly hold_steps steps of standing still.
+    A, positions = tasks.random_feasible(4, 3.0, 0, connected=True)
+    env = minik_env.parallel_env(A, 3.0, observation="oracle", hold_steps=5, max_steps=50, arena=None)
+    env.reset(options={"initial_poses": positions})
+    for step in range(1, 6):
+        _, rewards, terms, truncs, infos = env.step({a: np.zeros(2) for a in env.agents})
+        assert infos["robot_0"]["realized"]
+    assert all(terms.values()) and not any(truncs.values()) and env.agents == []
+    assert rewards["robot_0"] == pytest.approx(env.config.success_bonus)
+    # An unrealized goal standing still truncates at max_steps.
+    env = make(observation="oracle", max_steps=7)
+    env.reset(options={"initial_poses": tasks.reference_layout(1)})
+    for _ in range(7):
+        _, _, terms, truncs, _ = env.step({a: np.zeros(2) for a in env.agents})
+    assert all(truncs.values()) and not any(terms.values())
+    with pytest.raises(RuntimeError, match="finished episode"):
+        env.step({})
+
+
+def test_collisions_are_counted_and_penalised():
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="oracle", arena=None)
+    env.reset(options={"initial_poses": [[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]})
+    penalties = []
+    for _ in range(60):
+        _, rewards, _, _, infos = env.step({"robot_0": np.array([1.0, 0.0]), "robot_1": np.array([1.0, 0.0])})
+        penalties.append(rewards["robot_0"])
+    assert infos["robot_0"]["collisions"] >= 1 and infos["robot_1"]["collisions"] >= 1
+    assert min(penalties) < -0.5  # the contact step is penalised
+    assert env.min_separation >= 2 * env.config.radius - 0.02

@@ -1,0 +1,85 @@
+"""Tests of dead reckoning: exact arcs, agreement with the world in free space, reproducible drift, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from minik_env.config import EnvConfig
+from minik_env.geometry import world_to_body, wrap_angle
+from minik_env.odometry import Odometry
+from minik_env.world import World
+
+
+def test_starts_at_origin_and_integrates_exact_arcs():
+    odometry = Odometry(3)
+    np.testing.assert_array_equal(odometry.poses, np.zeros((3, 3)))
+    for _ in range(10):  # straight, quarter circle of radius 1 in 10 updates, turn on the spot
+        odometry.update(np.array([0.2, np.pi / 2, 0.0]), np.array([0.0, np.pi / 2, -1.0]), 0.1)
+    np.testing.assert_allclose(odometry.poses[0], [0.2, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(odometry.poses[1], [1.0, 1.0, np.pi / 2], atol=1e-12)
+    np.testing.assert_allclose(odometry.poses[2], [0.0, 0.0, -1.0], atol=1e-12)
+    odometry.reset()
+    np.testing.assert_array_equal(odometry.poses, np.zeros((3, 3)))
+
+
+def _free_drive(world: World, odometry: Odometry, seed: int, steps: int = 200):
+    rng = np.random.default_rng(seed)
+    n = world.n
+    start = np.c_[np.arange(n) * 6.0, rng.uniform(-1, 1, n), rng.uniform(-np.pi, np.pi, n)]
+    world.reset(start)
+    odometry.reset()
+    for _ in range(steps):
+        contacts = world.step(rng.uniform(-0.1, 0.2, n), rng.uniform(-1.0, 1.0, n))
+        assert not contacts.any()
+        odometry.update(*world.body_velocities.T, world.config.dt)
+    return start
+
+
+def test_noiseless_odometry_matches_the_world_in_free_space():
+    config = EnvConfig(arena=None)
+    n = 5
+    world, odometry = World(n, config), Odometry(n)
+    start = _free_drive(world, odometry, seed=3)
+    truth = world.poses
+    expected_xy = world_to_body(start, truth[:, :2])  # true pose in each robot's F^i(0)
+    expected_theta = wrap_angle(truth[:, 2] - start[:, 2])
+    assert np.abs(odometry.poses[:, :2] - expected_xy).max() < 1e-3
+    assert np.abs(wrap_angle(odometry.poses[:, 2] - expected_theta)).max() < 1e-3
+    # in fact to rounding error
+    np.testing.assert_allclose(odometry.poses[:, :2], expected_xy, atol=1e-9)
+    assert np.linalg.norm(expected_xy, axis=1).min() > 0.5  # every robot did go somewhere
+
+
+def test_noisy_odometry_drifts_reproducibly():
+    config = EnvConfig(arena=None)
+    n = 5
+
+    def run(noise: float, seed: int) -> np.ndarray:
+        world = World(n, config)
+        odometry = Odometry(n, noise=noise, rng=np.random.default_rng(seed))
+        _free_drive(world, odometry, seed=7)
+        return odometry.poses
+
+    exact = run(0.0, 0)
+    drifted = run(0.05, 11)
+    drift = np.linalg.norm(drifted[:, :2] - exact[:, :2], axis=1)
+    assert drift.max() > 1e-3
+    np.testing.assert_array_equal(drifted, run(0.05, 11))
+    assert not np.array_equal(drifted, run(0.05, 12))
+    assert np.linalg.norm(run(0.2, 11)[:, :2] - exact[:, :2], axis=1).mean() > drift.mean()
+
+
+def test_bad_inputs_raise():
+    odometry = Odometry(2)
+    with pytest.raises(ValueError, match="v_body must have shape"):
+        odometry.update(np.zeros(3), np.zeros(2), 0.1)
+    with pytest.raises(ValueError, match="omega must be finite"):
+        odometry.update(np.zeros(2), np.array([0.0, np.nan]), 0.1)
+    with pytest.raises(ValueError, match="dt"):
+        odometry.update(np.zeros(2), np.zeros(2), 0.0)
+    np.testing.assert_array_equal(odometry.poses, np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="noise"):
+        Odometry(2, noise=-0.1)
+    with pytest.raises(ValueError, match="n must be"):
+        Odometry(0)

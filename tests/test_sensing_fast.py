@@ -1,0 +1,336 @@
+"""Tests of the fast marker sensor model and its noise models (minik_env.sensing.fast, minik_env.sensing.noise)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from minik_env.config import SensorConfig
+from minik_env.geometry import relative_positions, wrap_angle
+from minik_env.sensing import Detection, DetectionBatch, detect, detect_all, visible_faces
+
+EXACT = SensorConfig(noise_model="none", heading_noise=0.0)
+CAM = EXACT.camera
+SIDE_ANGLES = (0.0, -math.pi / 2, math.pi, math.pi / 2)
+
+
+def config(**changes) -> SensorConfig:
+    return dataclasses.replace(EXACT, **changes)
+
+
+def truth(poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """True centres (N, N, 2) of j in i's body frame and headings (N, N) of j relative to i."""
+    return relative_positions(poses), wrap_angle(poses[None, :, 2] - poses[:, None, 2])
+
+
+def to_camera(cam: tuple[float, float, float], px: float, py: float) -> tuple[float, float]:
+    dx, dy = px - cam[0], py - cam[1]
+    c, s = math.cos(cam[2]), math.sin(cam[2])
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def camera_of(pose: np.ndarray) -> tuple[float, float, float]:
+    x, y, theta = pose
+    return x + CAM.forward_offset * math.cos(theta), y + CAM.forward_offset * math.sin(theta), theta
+
+
+def face_of(pose: np.ndarray, f: int) -> tuple[float, float, float]:
+    """Centre and outward normal angle of face f (0..3) of a robot."""
+    normal = pose[2] + SIDE_ANGLES[f]
+    return pose[0] + CAM.marker_offset * math.cos(normal), pose[1] + CAM.marker_offset * math.sin(normal), normal
+
+
+def hidden(poses: np.ndarray, i: int, j: int, f: int, radius: float) -> bool:
+    """Whether the segment from i's camera to the centre of face f of j passes through a third robot's disc."""
+    cam, (px, py, _) = camera_of(poses[i]), face_of(poses[j], f)
+    sx, sy = px - cam[0], py - cam[1]
+    for k in range(len(poses)):
+        if k in (i, j):
+            continue
+        ox, oy = poses[k, 0] - cam[0], poses[k, 1] - cam[1]
+        t = min(1.0, max(0.0, (ox * sx + oy * sy) / (sx * sx + sy * sy)))
+        if math.hypot(t * sx - ox, t * sy - oy) < radius:
+            return True
+    return False
+
+
+def reference_faces(poses: np.ndarray, cfg: SensorConfig) -> np.ndarray:
+    """Scalar re-implementation of the visibility gates, (N, N, 4) bool, one triple at a time."""
+    n = len(poses)
+    out = np.zeros((n, n, 4), dtype=bool)
+    for i, j, f in np.ndindex(n, n, 4):
+        if i == j:
+            continue
+        cam = camera_of(poses[i])
+        px, py, normal = face_of(poses[j], f)
+        half = CAM.marker_side / 2
+        edges = [to_camera(cam, px + sgn * half * math.sin(normal), py - sgn * half * math.cos(normal))
+                 for sgn in (1, -1)]
+        in_fov = all(e[0] > 0 and abs(math.atan2(e[1], e[0])) <= CAM.horizontal_fov / 2 for e in edges)
+        depth, lateral = to_camera(cam, px, py)
+        dist = math.hypot(depth, lateral)
+        cos_view = (math.cos(normal) * (cam[0] - px) + math.sin(normal) * (cam[1] - py)) / dist
+        pixels = CAM.fx * CAM.marker_side * cos_view / depth if depth > 0 else 0.0
+        out[i, j, f] = (in_fov and dist <= cfg.max_range and math.acos(min(1.0, cos_view)) <= cfg.max_view_angle
+                        and pixels >= cfg.min_pixel_size and not hidden(poses, i, j, f, cfg.occlusion_radius))
+    return out
+
+
+@st.composite
+def scenes(draw, max_robots: int = 6, half_width: float = 3.0) -> np.ndarray:
+    """Non-overlapping robots (centres >= 2 * occlusion_radius apart) in a square."""
+    n = draw(st.integers(2, max_robots))
+    coord = st.floats(-half_width, half_width, allow_nan=False)
+    angle = st.floats(-math.pi, math.pi, allow_nan=False)
+    poses = np.array([[draw(coord), draw(coord), draw(angle)] for _ in range(n)])
+    d = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1)
+    assume(np.all(d[~np.eye(n, dtype=bool)] >= 2 * EXACT.occlusion_radius))
+    return poses
+
+
+def single(observer, target, cfg=EXACT) -> list[Detection]:
+    return detect(np.array(observer, dtype=float), np.array([target], dtype=float), cfg)
+
+
+# ---------------------------------------------------------------------------------------------------------- exactness
+
+def test_noiseless_detection_is_exact_single_face():
+    (d,) = single([0.3, -0.2, 0.4], [0.3 + 2 * math.cos(0.5), -0.2 + 2 * math.sin(0.5), 0.4 + math.pi])
+    assert d.faces == (1,)
+    assert d.x == pytest.approx(2 * math.cos(0.1), abs=1e-9)
+    assert d.y == pytest.approx(2 * math.sin(0.1), abs=1e-9)
+    assert abs(wrap_angle(d.heading - math.pi)) < 1e-9
+
+
+def test_noiseless_two_face_merge_is_exact():
+    (d,) = single([0.0, 0.0, 0.0], [2.0, 0.3, 0.8])
+    assert d.faces == (3, 4)
+    assert (d.x, d.y) == (pytest.approx(2.0, abs=1e-9), pytest.approx(0.3, abs=1e-9))
+    assert d.heading == pytest.approx(0.8, abs=1e-9)
+
+
+@settings(max_examples=150, deadline=None)
+@given(scenes())
+def test_noiseless_batch_equals_truth(poses):
+    batch = detect_all(poses, EXACT)
+    rel, heading = truth(poses)
+    seen = batch.seen
+    np.testing.assert_allclose(batch.rel[seen], rel[seen], atol=1e-9, rtol=0)
+    assert np.all(np.abs(wrap_angle(batch.heading[seen] - heading[seen])) < 1e-9)
+    assert np.array_equal(seen, batch.faces.any(axis=-1))
+
+
+# --------------------------------------------------------------------------------------------------------- properties
+
+@settings(max_examples=200, deadline=None)
+@given(scenes())
+def test_visibility_matches_scalar_reference(poses):
+    assert np.array_equal(visible_faces(poses, EXACT), reference_faces(poses, EXACT))
+
+
+@settings(max_examples=200, deadline=None)
+@given(scenes(max_robots=8, half_width=4.0), st.integers(0, 2 ** 32 - 1))
+def test_never_reports_hidden_robots(poses, seed):
+    cfg = SensorConfig(dropout_rate=0.1, outlier_rate=0.1)  # noise never changes what is seen
+    batch = detect_all(poses, cfg, np.random.default_rng(seed))
+    n = len(poses)
+    assert not batch.seen[np.arange(n), np.arange(n)].any()
+    rel = relative_positions(poses)  # (N, N, 2) centre of j in i's body frame
+    depth = rel[..., 0] - CAM.forward_offset
+    assert not batch.seen[depth <= 0].any(), "a robot behind the camera was reported"
+    gap = np.linalg.norm(rel - np.array([CAM.forward_offset, 0.0]), axis=-1) - CAM.marker_offset
+    assert not batch.seen[gap > cfg.max_range].any(), "a robot out of range was reported"
+    for i, j in np.ndindex(n, n):
+        if i != j and all(hidden(poses, i, j, f, cfg.occlusion_radius) for f in range(4)):
+            assert not batch.seen[i, j], "a robot hidden behind others was reported"
+
+
+@settings(max_examples=100, deadline=None)
+@given(scenes())
+def test_detect_matches_detect_all(poses):
+    batch = detect_all(poses, EXACT)
+    for i in range(len(poses)):
+        others = [j for j in range(len(poses)) if j != i]
+        single_view = detect(poses[i], poses[others], EXACT)
+        expected = batch.for_observer(i)
+        assert [others[d.index] for d in single_view] == [d.index for d in expected]
+        for a, b in zip(single_view, expected, strict=True):
+            assert a.faces == b.faces
+            assert (a.x, a.y) == pytest.approx((b.x, b.y), abs=1e-12)
+            assert abs(wrap_angle(a.heading - b.heading)) < 1e-12
+
+
+# ------------------------------------------------------------------------------------------------------------- scenes
+
+def test_target_ahead_facing_observer_shows_front_face():
+    (d,) = single([0.0, 0.0, 0.0], [2.0, 0.0, math.pi])
+    assert d.index == 0 and d.faces == (1,)
+    assert (d.x, d.y) == (pytest.approx(2.0), pytest.approx(0.0))
+
+
+def test_target_facing_away_shows_back_face():
+    (d,) = single([0.0, 0.0, 0.0], [2.0, 0.0, 0.0])
+    assert d.faces == (3,)
+    assert d.heading == pytest.approx(0.0, abs=1e-12)
+
+
+def test_range_gate():
+    cfg = config(max_range=3.0)
+    # Front face 0.3 m nearer the camera than the centre (camera offset + marker offset).
+    assert single([0.0, 0.0, 0.0], [3.25, 0.0, math.pi], cfg)
+    assert not single([0.0, 0.0, 0.0], [3.35, 0.0, math.pi], cfg)
+    assert not single([0.0, 0.0, 0.0], [4.5, 0.0, math.pi])  # beyond the default max_range
+
+
+def test_pixel_size_gate():
+    # 278 px * 0.15 m / 12 px = 3.475 m head-on: the default pixel gate binds before max_range = 4.
+    assert single([0.0, 0.0, 0.0], [3.45 + 0.3, 0.0, math.pi])
+    assert not single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi])
+    assert single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi], config(min_pixel_size=11.0))
+
+
+def test_view_angle_gate():
+    # Target 2 m ahead, turned by `turn` from facing the camera; the front face is then seen about 4.5 deg more
+    # obliquely than `turn` (its centre is off the observer's axis). The pixel gate is off to isolate the view angle.
+    cfg = config(min_pixel_size=0.0)
+    for turn, front_seen in ((55, True), (80, False)):
+        faces = single([0.0, 0.0, 0.0], [2.0, 0.0, math.pi + math.radians(turn)], cfg)[0].faces
+        assert (1 in faces) is front_seen and 2 in faces  # the right side is seen at 90 - turn (+-4.5) deg
+    assert single([0.0, 0.0, 0.0], [2.0, 0.0, math.pi + math.radians(45)])[0].faces == (1, 2)
+
+
+def test_third_robot_between_blocks():
+    observer, target, blocker = [0.0, 0.0, 0.0], [2.0, 0.0, math.pi], [1.0, 0.0, 0.3]
+    assert [d.index for d in detect(np.array(observer), np.array([target, blocker]), EXACT)] == [1]
+    batch = detect_all(np.array([observer, target, blocker]), EXACT)
+    assert not batch.seen[0, 1] and not batch.seen[1, 0]
+    assert batch.seen[0, 2]
+    # Moved 0.5 m aside it no longer blocks.
+    assert detect(np.array(observer), np.array([target, [1.0, 0.5, 0.3]]), EXACT)[0].index == 0
+
+
+def test_observer_does_not_occlude_its_own_view():
+    # Robot 0 looks at robot 1 straight through nothing; robot 2 sits right behind robot 0 and must not block.
+    batch = detect_all(np.array([[0.0, 0.0, 0.0], [2.0, 0.0, math.pi], [-0.5, 0.0, 0.0]]), EXACT)
+    assert batch.seen[0, 1]
+    assert not batch.seen[2, 1]  # robot 2 looks at robot 1 through robot 0's body
+
+
+@pytest.mark.parametrize("bearing_deg, seen", [(0, True), (30, True), (45, True), (60, False), (100, False),
+                                                (-100, False), (180, False)])
+def test_field_of_view(bearing_deg, seen):
+    b = math.radians(bearing_deg)
+    target = [2 * math.cos(b) + 0.15, 2 * math.sin(b), b + math.pi]  # 2 m from the camera, facing it
+    assert bool(single([0.0, 0.0, 0.0], target)) is seen
+
+
+def test_face_must_be_wholly_inside_field_of_view():
+    # Face centre 2 m from the camera, facing it, at bearing fov/2 (outer edge outside) or 0.05 rad inside (the
+    # edges are +-0.019 rad off the centre).
+    for bearing, seen in ((CAM.horizontal_fov / 2, False), (CAM.horizontal_fov / 2 - 0.05, True)):
+        target = [0.15 + 2.15 * math.cos(bearing), 2.15 * math.sin(bearing), bearing + math.pi]
+        assert bool(single([0.0, 0.0, 0.0], target)) is seen
+
+
+def test_batch_layout():
+    poses = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, math.pi], [5.0, 5.0, 0.0]])
+    batch = detect_all(poses, EXACT)
+    assert isinstance(batch, DetectionBatch)
+    assert batch.seen.shape == (3, 3) and batch.rel.shape == (3, 3, 2)
+    assert batch.heading.shape == (3, 3) and batch.faces.shape == (3, 3, 4)
+    assert batch.seen.tolist() == [[False, True, False], [True, False, False], [False, False, False]]
+    assert np.all(batch.rel[~batch.seen] == 0) and np.all(batch.heading[~batch.seen] == 0)
+
+
+# -------------------------------------------------------------------------------------------------------------- noise
+
+FACING = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, math.pi]])  # each sees the other's front face, 1.7 m camera-marker
+
+
+def errors(poses: np.ndarray, cfg: SensorConfig, runs: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked position (M, 2) and heading (M,) errors of every detection over ``runs`` calls."""
+    rng = np.random.default_rng(seed)
+    rel, heading = truth(poses)
+    pos_err, head_err = [], []
+    for _ in range(runs):
+        batch = detect_all(poses, cfg, rng)
+        pos_err.append(batch.rel[batch.seen] - rel[batch.seen])
+        head_err.append(wrap_angle(batch.heading[batch.seen] - heading[batch.seen]))
+    return np.concatenate(pos_err), np.concatenate(head_err)
+
+
+def test_gaussian_relative_std_scales_with_distance():
+    for gap in (2.0, 3.0):
+        poses = np.array([[0.0, 0.0, 0.0], [gap, 0.0, math.pi]])
+        err, _ = errors(poses, config(noise_model="gaussian_relative", noise_level=0.05), runs=4000)
+        expected = 0.05 * (gap - 0.3)  # camera-to-marker distance
+        assert np.all(np.abs(err.std(axis=0) / expected - 1) < 0.1), (err.std(axis=0), expected)
+        assert np.all(np.abs(err.mean(axis=0)) < 0.1 * expected)
+
+
+def test_uniform_is_bounded():
+    for a in (0.1, 0.5):
+        err, _ = errors(FACING, config(noise_model="uniform", noise_level=a), runs=2000)
+        assert np.all(np.abs(err) <= a + 1e-12)
+        assert np.all(np.abs(err).max(axis=0) > 0.95 * a)
+        assert np.all(np.abs(err.std(axis=0) / (a / math.sqrt(3)) - 1) < 0.1)
+
+
+def test_stereo_depth_std_grows_with_square_of_depth():
+    cfg = config(noise_model="stereo", noise_level=0.5)
+    stds = {}
+    for depth in (1.0, 2.0):
+        poses = np.array([[0.0, 0.0, 0.0], [depth + 0.3, 0.0, math.pi]])  # marker `depth` ahead of the camera
+        err, _ = errors(poses, cfg, runs=4000)
+        stds[depth] = err.std(axis=0)
+        expected = depth ** 2 * 0.5 / (CAM.fx * CAM.stereo_baseline)
+        assert abs(stds[depth][0] / expected - 1) < 0.1
+        assert abs(stds[depth][1] / (depth * 0.5 / CAM.fx) - 1) < 0.1  # lateral: small pixel error
+    assert 3.6 < stds[2.0][0] / stds[1.0][0] < 4.4
+
+
+def test_heading_noise_std():
+    _, head_err = errors(FACING, config(heading_noise=0.05), runs=3000)
+    assert abs(head_err.std() / 0.05 - 1) < 0.1
+
+
+def test_dropout_rate_is_honoured():
+    rng = np.random.default_rng(3)
+    cfg = config(dropout_rate=0.3)
+    seen = np.array([detect_all(FACING, cfg, rng).seen[[0, 1], [1, 0]] for _ in range(5000)])
+    assert abs(seen.mean() - 0.7) < 0.02
+
+
+def test_outliers_rate_and_spread():
+    cfg = config(outlier_rate=0.2, outlier_scale=2.0)
+    err, head_err = errors(FACING, cfg, runs=5000)
+    gross = np.any(np.abs(err) > 1e-9, axis=-1) | (np.abs(head_err) > 1e-9)
+    assert abs(gross.mean() - 0.2) < 0.02
+    assert np.all(np.abs(err) <= 2.0)
+    assert np.abs(err[gross]).max() > 1.9
+
+
+def test_seeded_rng_is_deterministic():
+    poses = np.array([[0.0, 0.0, 0.0], [2.0, 0.3, 2.5], [1.0, 1.5, -1.0], [-1.0, 0.5, -0.5]])
+    cfg = SensorConfig(dropout_rate=0.2, outlier_rate=0.1)
+    a, b = detect_all(poses, cfg, np.random.default_rng(7)), detect_all(poses, cfg, np.random.default_rng(7))
+    c = detect_all(poses, cfg, np.random.default_rng(8))
+    for field in ("seen", "rel", "heading", "faces"):
+        assert np.array_equal(getattr(a, field), getattr(b, field))
+    assert not np.array_equal(a.rel, c.rel)
+
+
+def test_rng_none():
+    assert np.array_equal(detect_all(FACING, EXACT).rel, detect_all(FACING, EXACT).rel)  # noise-free: deterministic
+    noisy = SensorConfig()
+    assert not np.array_equal(detect_all(FACING, noisy).rel, detect_all(FACING, noisy).rel)
+
+
+def test_unknown_noise_model_is_rejected():
+    with pytest.raises(ValueError, match="noise_model"):
+        detect_all(FACING, config(noise_model="laplace"))

@@ -1,0 +1,104 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from minik_env import Task
+from minik_env import tasks as T
+
+
+@pytest.mark.parametrize(
+    "A, rho, match",
+    [
+        ([[0, 1, 0], [1, 0, 1]], 3.0, "square"),
+        ([[0]], 3.0, "at least 2 robots"),
+        ([[0, 1], [0, 0]], 3.0, "symmetric"),
+        ([[0, 2], [2, 0]], 3.0, "0 or 1"),
+        ([[1, 1], [1, 0]], 3.0, "zero diagonal"),
+        ([[0, np.nan], [np.nan, 0]], 3.0, "NaN or infinite"),
+        ([[0, np.inf], [np.inf, 0]], 3.0, "NaN or infinite"),
+        ([[0, 1], [1, 0]], 0.0, "rho must be > 0"),
+        ([[0, 1], [1, 0]], -1.0, "rho must be > 0"),
+        ([[0, 1], [1, 0]], float("nan"), "rho must be finite"),
+        ([[0, 1], [1, 0]], 0.4, "larger than collision_distance"),
+        ([["a", "b"], ["b", "a"]], 3.0, "cannot be read as 0/1"),
+        ([[0, 1, 0], [1, 0]], 3.0, "rectangular"),
+    ],
+)
+def test_bad_input_gets_a_clear_error(A, rho, match):
+    with pytest.raises(ValueError, match=match):
+        Task(A, rho)
+
+
+def test_accepts_lists_arrays_bools_and_float_zero_one():
+    A = [[0, 1], [1, 0]]
+    for form in (A, np.array(A), np.array(A, dtype=bool), np.array(A, dtype=float), [["0", "1"], ["1", "0"]]):
+        task = Task(form, 3.0)
+        assert task.A.dtype == np.int64 and task.A.tolist() == A
+    with pytest.raises(ValueError, match="read-only|not writeable|assignment destination"):
+        task.A[0, 1] = 0
+
+
+def test_is_realized_and_margins_by_hand():
+    task = Task(T.path(3), rho=2.0)
+    positions = np.array([[0.0, 0.0], [1.5, 0.0], [3.0, 0.0]])
+    assert task.is_realized(positions)
+    np.testing.assert_allclose(task.pair_margins(positions), [0.5, 1.0, 0.5])
+    positions[2] = [1.8, 0.0]  # robots 0 and 2 now too close (not adjacent)
+    assert not task.is_realized(positions)
+    assert task.pair_margins(positions)[1] < 0
+    with pytest.raises(ValueError, match="shape"):
+        task.is_realized(np.zeros((2, 2)))
+
+
+def test_boundary_convention():
+    task = Task([[0, 1], [1, 0]], 2.0)
+    assert not task.is_realized([[0, 0], [2.0, 0]])  # adjacent needs d < rho
+    task0 = Task([[0, 0], [0, 0]], 2.0)
+    assert task0.is_realized([[0, 0], [2.0, 0]])  # non-adjacent needs d >= rho
+
+
+def test_named_goals():
+    assert T.complete(4).sum() == 12
+    assert T.cycle(5).sum(axis=0).tolist() == [2] * 5
+    assert T.path(4).sum() == 6
+    assert T.star(4).sum(axis=0).tolist() == [3, 1, 1, 1]
+    for name in T.REFERENCE_GOALS:
+        task = T.reference_task(name)
+        assert task.n == 5 and task.rho == 3.0 and task.collision_distance == 0.5
+    assert T.reference_layout(1).shape == (5, 3)
+    np.testing.assert_array_equal(T.reference_layout("pos3")[:2, :2], [[-6, 0], [-8, 0]])
+    with pytest.raises(ValueError, match="pos1..pos10"):
+        T.reference_layout(11)
+    np.testing.assert_array_equal(T.goal_by_name("cycle6"), T.cycle(6))
+    with pytest.raises(ValueError, match="unknown goal"):
+        T.goal_by_name("hexagon")
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(2, 9), rho=st.floats(1.0, 5.0), seed=st.integers(0, 2**31 - 1), connected=st.booleans())
+def test_random_feasible_is_realized_by_its_configuration(n, rho, seed, connected):
+    A, positions = T.random_feasible(n, rho, seed, connected=connected)
+    task = Task(A, rho)
+    assert task.is_realized(positions)
+    assert np.all(task.pair_margins(positions) > 0)
+    if connected:
+        assert T._is_connected(A)
+
+
+@settings(max_examples=100, deadline=None)
+@given(n=st.integers(2, 7), seed=st.integers(0, 2**31 - 1), rho=st.floats(0.6, 4.0))
+def test_is_realized_matches_pairwise_definition(n, seed, rho):
+    rng = np.random.default_rng(seed)
+    A = np.triu(rng.integers(0, 2, (n, n)), 1)
+    A = A + A.T
+    positions = rng.uniform(-4, 4, (n, 2))
+    task = Task(A, rho)
+    expected = all(
+        (np.linalg.norm(positions[i] - positions[j]) < rho) == bool(A[i, j])
+        for i in range(n) for j in range(i + 1, n)
+    )
+    assert task.is_realized(positions) == expected
+    assert task.is_realized(positions) == bool(np.all(task.satisfied(positions)))
+    # margins are positive exactly where satisfied (up to the boundary of non-adjacent pairs)
+    assert np.all((task.pair_margins(positions) > 0) <= task.satisfied(positions))

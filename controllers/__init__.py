@@ -1,10 +1,13 @@
 """Policies for minik: the analytic realization law and baselines, behind one ``Controller`` protocol.
 
 ``make_controller("law:k=3")`` builds a registered controller from a spec; see :mod:`controllers.base`.
+Importing this package registers every controller module below.
 """
 
 from controllers.base import Controller, available, make_controller, register
+from controllers.discovery import Discovery
 from controllers.law import RealizationLaw
 from controllers.random_policy import RandomController
 
-__all__ = ["Controller", "RandomController", "RealizationLaw", "available", "make_controller", "register"]
+__all__ = ["Controller", "Discovery", "RandomController", "RealizationLaw", "available", "make_controller",
+           "register"]

@@ -55,11 +55,32 @@ def available() -> dict[str, list[str]]:
 
 
 def make_controller(spec: str) -> Controller:
-    """Build a controller from a spec such as ``law``, ``law:k=3``, ``law:k=3,mapping=near_identity``, ``random``."""
+    """Build a controller from a spec such as ``law``, ``law:k=3``, ``law:k=3,mapping=near_identity``, ``random``.
+
+    ``wrapper+inner`` composes: ``discovery+law:k=3`` is ``Discovery(controller=make_controller("law:k=3"))``
+    (the wrapper's own parameters go before the ``+``: ``discovery:omega=0.3+law``).
+    """
+    if not isinstance(spec, str) or not spec.strip():
+        raise ValueError(f"controller spec must be a non-empty string, got {spec!r}")
+    head, plus, inner = spec.partition("+")
+    if not plus:
+        return make_controller_with(spec)
+    name = head.partition(":")[0].strip()
+    if name in _REGISTRY and "controller" not in _parameters(_REGISTRY[name]):
+        raise ValueError(f"controller {name!r} in spec {spec!r} does not wrap another controller")
+    return make_controller_with(head, controller=make_controller(inner))
+
+
+def make_controller_with(spec: str, **extra: Any) -> Controller:
+    """Build one (non-composed) spec, passing ``extra`` keyword arguments to the class as well."""
     name, _, arg_text = spec.strip().partition(":")
     name = name.strip()
     if name not in _REGISTRY:
         raise ValueError(f"unknown controller {name!r} in spec {spec!r}; available: {_describe()}")
+    return _REGISTRY[name](**_parse_kwargs(spec, name, arg_text), **extra)
+
+
+def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:
     cls = _REGISTRY[name]
     kwargs: dict[str, Any] = {}
     for item in filter(None, (part.strip() for part in arg_text.split(","))):
@@ -74,7 +95,7 @@ def make_controller(spec: str) -> Controller:
     if unknown:
         raise ValueError(f"unknown parameter(s) {unknown} for controller {name!r}; "
                          f"it accepts: {_parameters(cls)}")
-    return cls(**kwargs)
+    return kwargs
 
 
 def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) -> np.ndarray:

@@ -27,8 +27,8 @@ class RealizationLaw:
             driven with velocity v_max * unit(-grad phi)); see controllers.mapping.
         eta_dt: Euler step of the slack dynamics eta' = -d phi / d eta; None takes ``env.config.dt`` (reference:
             0.1 s). The true, unscaled slack gradient is integrated, as in the reference: it is about 1e-13 away from
-            the goal, so the slacks stay essentially at their initial values (rho -+ rho_ij) unless eta_dt is made
-            very large.
+            the goal, so the slacks keep their initial values (rho -+ rho_ij) until the robots are near the goal,
+            where phi leaves 1 and they adapt (see controllers.navigation).
         stop_when_realized: reference behaviour after realization: once the robot's own estimate of the whole
             configuration has realized the goal for ``hold_s`` seconds (hold_s / dt consecutive calls), it
             outputs zero; it resumes the moment its estimate is no longer realized (the reference stops for good).

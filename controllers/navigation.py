@@ -24,6 +24,17 @@ so ``grad phi = scale * h`` with the positive scalar ``scale = w (gamma^k + beta
 ``log1p``/``expm1``-style primitives: ``log phi = -(1/k) log(1 + beta / gamma^k)`` and ``1 - phi`` keep full
 relative precision.
 
+Rounding: a robot whose h_i is below ``NOISE`` (1e-12) times the summed size of its terms gets a zero direction
+rather than the direction of rounding residue (the middle robot of the symmetric pos1 line for cycle5, whose true
+gradient is exactly zero, would otherwise be sent along +-x at full speed).
+
+Slack dynamics (``slack_step``): eta' = -d phi / d eta with an explicit Euler step, unscaled, as the reference
+does (its "Runge-Kutta" reuses one gradient, so it is Euler with step 0.1 s). The raw slack gradient is about
+1e-13 away from the goal, so there the slacks keep their initial values (``initial_slacks``: rho - rho_ij for
+edges, rho + rho_ij for non-edges, i.e. the law first aims at d^2 = rho^2 -+ (rho -+ rho_ij)^2); only near the goal,
+where phi leaves 1, do they move (by 0.1 to 1.3 in kinematic runs of the reference goals). A caller wanting them to
+adapt far from the goal must scale the step itself (for instance dt / exp(log_scale)); that is not the reference law.
+
 Collisions (some c_p <= 0): phi is not defined there (beta may be negative). The functions then return
 phi = 1 (the value on the obstacle boundary), a zero true gradient (``log_scale = -inf``) and, for every robot in a
 colliding pair, a direction that moves it straight away from its colliding partners (coincident robots: the
@@ -151,7 +162,7 @@ def navigation_gradient(positions: np.ndarray, eta: np.ndarray, A: np.ndarray, r
 
     omega = 4.0 * s - 2.0 * gamma[..., None] / (k * c_safe)  # (..., P) pair weights of h
     h = incidence @ (omega[..., None] * dp)  # (N, P) @ (..., P, 2) -> (..., N, 2)
-    # Size of the largest term summed into each h_i: below NOISE of it, h_i is rounding residue (for instance the
+    # Total size of the terms summed into each h_i: below NOISE times it, h_i is rounding residue (for instance the
     # exact zero of a symmetric configuration) and its direction means nothing.
     term_size = np.abs(omega * np.sqrt(d2)) @ abs_incidence_t  # (..., P) @ (P, N) -> (..., N)
     h_eta_p = 4.0 * sigma * eta_p * s  # (..., P)
@@ -177,6 +188,6 @@ def navigation_gradient(positions: np.ndarray, eta: np.ndarray, A: np.ndarray, r
     ok = (norm > NOISE * term_size)[..., None]  # (..., N, 1); False for norm 0
     direction = np.where(ok, h / -np.where(ok, norm[..., None], 1.0), 0.0)  # (..., N, 2)
 
-    return NavigationGradient(pair_d2=d2, gamma=gamma, log_beta=log_beta, log_phi=log_phi, one_minus_phi=-np.expm1(log_phi),
-                              log_scale=log_scale, h_positions=h, h_eta=h_eta, direction=direction,
-                              collision=collision)
+    return NavigationGradient(pair_d2=d2, gamma=gamma, log_beta=log_beta, log_phi=log_phi,
+                              one_minus_phi=-np.expm1(log_phi), log_scale=log_scale, h_positions=h, h_eta=h_eta,
+                              direction=direction, collision=collision)

@@ -64,8 +64,10 @@ def plot_time_to_realize(episodes: Sequence[dict], path: str | Path) -> Path:
         kept = [(p, d) for p, d in zip(positions, data) if d]
         color = f"C{s % 10}"
         if kept:
-            ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width,
+            ax.boxplot([d for _, d in kept], positions=[p for p, _ in kept], widths=0.9 * width, showfliers=False,
                        patch_artist=True, boxprops={"facecolor": color, "alpha": 0.5}, medianprops={"color": "k"})
+            for p, d in kept:
+                ax.plot(np.full(len(d), p), d, ".", color=color, alpha=0.8)
         label = f"{controller} ({sensor})" + ("" if model == "none" else f", {model} {noise:g}")
         ax.plot([], [], "s", color=color, alpha=0.5, label=label)
     ax.set_xticks(np.arange(len(tasks)), tasks, rotation=20)

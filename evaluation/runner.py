@@ -155,12 +155,14 @@ def plan(suite: Suite, controllers: Sequence[str], *, sensor: str | None = None,
                     jobs.append(make_job(suite, task, controller, layout=layout, seed=seed, sensor=sensor,
                                          noise_model=noise_model, noise=level, max_steps=max_steps,
                                          keep_trajectory=t < trajectories and s == 0 and n == 0))
-    unique = list({job.key: job for job in jobs}.values())
+    unique: dict[str, Job] = {}
+    for job in jobs:  # oracle jobs of several noise levels are one job; the first keeps its trajectory flag
+        unique.setdefault(job.key, job)
     ignored = [level for level in levels if level]
-    if ignored and any(job.sensor == "oracle" for job in unique):
+    if ignored and any(job.sensor == "oracle" for job in unique.values()):
         warnings.warn(f"oracle observations carry no position noise; noise levels {ignored} ignored there",
                       stacklevel=2)
-    return unique
+    return list(unique.values())
 
 
 def execute(job: Job, *, record_frames: bool = False,

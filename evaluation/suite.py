@@ -30,7 +30,6 @@ from __future__ import annotations
 import json
 import re
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -82,16 +81,15 @@ class Suite:
         raise ValueError(f"suite {self.name!r} has no task {name!r}; tasks: {[t.name for t in self.tasks]}")
 
 
-def _suite_dir():
-    return resources.files("evaluation").joinpath("suites")
+SUITE_DIR = Path(__file__).with_name("suites")
 
 
 def list_suites() -> list[tuple[str, str]]:
     """``[(name, description)]`` of the shipped suites and the generated ``random-N`` family."""
-    shipped = sorted(p.name[:-len(".json")] for p in _suite_dir().iterdir() if p.name.endswith(".json"))
+    shipped = sorted(p.name[:-len(".json")] for p in SUITE_DIR.iterdir() if p.name.endswith(".json"))
     rows = [(name, load_suite(name).description) for name in shipped]
-    rows.append((f"random-N (N = {RANDOM_SIZES.start}..{RANDOM_SIZES.stop - 1})", _random_suite_data(5)["description"]
-                 .replace("5 robots", "N robots")))
+    sizes = f"N = {RANDOM_SIZES.start}..{RANDOM_SIZES.stop - 1}"
+    rows.append(("random-N", _random_suite_data(5)["description"].replace("of 5 robots", f"of N robots ({sizes})")))
     return rows
 
 
@@ -99,9 +97,7 @@ def load_suite(name_or_path: str | Path) -> Suite:
     """A shipped suite by name (``reference``, ``seed-turtlesim``, ``random-5``, ...) or a suite JSON file."""
     path = Path(name_or_path)
     if path.suffix == ".json" or path.exists():
-        if not path.exists():
-            raise FileNotFoundError(f"suite file {str(path)!r} does not exist")
-        return parse_suite(_read_json(path, path.name), source=path.name)
+        return parse_suite(read_json(path), source=path.name)
     name = str(name_or_path)
     match = RANDOM_SUITE.fullmatch(name)
     if match:
@@ -109,23 +105,26 @@ def load_suite(name_or_path: str | Path) -> Suite:
         if n not in RANDOM_SIZES:
             raise ValueError(f"random-N suites exist for N = {RANDOM_SIZES.start}..{RANDOM_SIZES.stop - 1}, got {n}")
         return parse_suite(_random_suite_data(n), source=name)
-    shipped = _suite_dir().joinpath(f"{name}.json")
+    shipped = SUITE_DIR / f"{name}.json"
     if not shipped.is_file():
         names = [n for n, _ in list_suites()]
         raise ValueError(f"unknown suite {name!r}; shipped suites: {names}, or give a path to a suite JSON file")
     return parse_suite(json.loads(shipped.read_text()), source=f"{name}.json")
 
 
-def _read_json(path: Path, source: str) -> Any:
+def read_json(path: Path) -> Any:
+    """The JSON content of a suite (or task) file; a syntax error names the file."""
+    if not path.exists():
+        raise FileNotFoundError(f"suite file {str(path)!r} does not exist")
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
-        raise SuiteError(f"{source}: not valid JSON: {exc}") from None
+        raise SuiteError(f"{path.name}: not valid JSON: {exc}") from None
 
 
 def reference_env() -> dict[str, Any]:
     """The EnvConfig fields of the ``reference`` suite (the defaults of goals given by name and of ``random-N``)."""
-    return dict(json.loads(_suite_dir().joinpath("reference.json").read_text())["env"])
+    return dict(json.loads(SUITE_DIR.joinpath("reference.json").read_text())["env"])
 
 
 def _random_suite_data(n: int) -> dict:

@@ -13,17 +13,19 @@ import time
 from pathlib import Path
 
 
-def _progress_line(label: str):
+def _progress_line(label: str, dt: float):
     """A one-line progress display on stderr, redrawn in place."""
     start = time.perf_counter()
+    tty = sys.stderr.isatty()
+    every = 10 if tty else 500  # redraw in place on a terminal; a line every 50 s of simulated time in a log
 
     def show(step: int, max_steps: int, realized: bool) -> None:
-        if step % 10 and step != max_steps:
+        if step % every and step != max_steps:
             return
-        frac = step / max_steps
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(f"\r{label} [{bar:<30}] step {step}/{max_steps} t={step / 10:6.1f} s "
-                         f"{'realized' if realized else 'moving  '} ({time.perf_counter() - start:5.1f} s wall)")
+        bar = "#" * int(30 * step / max_steps)
+        sys.stderr.write(f"{chr(13) if tty else ''}{label} [{bar:<30}] step {step}/{max_steps} "
+                         f"t={step * dt:6.1f} s {'realized' if realized else 'moving  '} "
+                         f"({time.perf_counter() - start:5.1f} s wall){'' if tty else chr(10)}")
         sys.stderr.flush()
 
     return show
@@ -45,7 +47,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"minik demo: {spec} on {args.goal} from reference layout pos{args.layout}, {args.sensor} sensing, "
           f"seed {args.seed}")
     record, trace = run_episode(env, controller, seed=args.seed, initial_poses=layout, record_frames=True,
-                                progress=_progress_line("  running"))
+                                progress=_progress_line("  running", env.config.dt))
     sys.stderr.write("\n")
     out = Path(args.out)
     gif = write_video(trace.frames, out / "demo.gif", fps=20)
@@ -53,8 +55,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                             title=f"{spec} on {args.goal}, pos{args.layout} ({args.sensor})")
     status = "REALIZED" if record.realized else "NOT realized"
     when = f"at t = {record.time_to_realize:.1f} s" if record.realized else f"within {record.sim_time:.0f} s"
-    print(f"result: {status} {when} (first realized at "
-          f"{record.time_to_first_realize if record.time_to_first_realize is not None else '-'} s)")
+    first = "-" if record.time_to_first_realize is None else f"{record.time_to_first_realize:.1f}"
+    print(f"result: {status} {when} (first realized at {first} s)")
     print("path length per robot [m]: " + ", ".join(f"{p:.2f}" for p in record.path_length))
     print(f"collisions: {record.collisions} robot-robot, {record.wall_contacts} wall; "
           f"min separation {record.min_separation:.2f} m")

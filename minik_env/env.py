@@ -113,6 +113,7 @@ class MinikParallelEnv(ParallelEnv):
         self.provider = self._make_provider()
         self._rng = np.random.default_rng()
         self.odometry = Odometry(n, self.config.odometry_noise, self._rng)
+        self._camera = self.config.sensor_config().camera
         self._view: View | None = None
         self._human_figure = None
 
@@ -225,16 +226,13 @@ class MinikParallelEnv(ParallelEnv):
         """The current frame as ``uint8 (render_size, render_size, 3)`` RGB, whatever the render mode."""
         poses = self.world.poses
         if self._view is None:
-            if self.config.arena is not None:
-                xmin, xmax, ymin, ymax = self.config.arena
-                pts = np.array([[xmin, ymin], [xmax, ymax]])
-                self._view = View.around(pts, 0.5, self.config.render_size)
-            else:
-                self._view = View.around(poses[:, :2], self.task.rho, self.config.render_size)
+            # frame the start configuration with rho to spare: robots of a realization task stay near it
+            self._view = View.around(self.initial_poses[:, :2], self.task.rho + 1.0, self.config.render_size)
         status = "realized" if self.realized else "not realized"
         caption = f"t = {self.time:6.1f} s   {status}   hold {self.hold}/{self.config.hold_steps}"
         return render_frame(poses, self.task, self._view, radius=self.config.radius,
-                            fov=self.provider.field_of_view if hasattr(self.provider, "field_of_view") else None,
+                            fov=self._camera.horizontal_fov if self.config.observation == "onboard" else None,
+                            camera_offset=self._camera.forward_offset,
                             arena=self.config.arena, show_rho=self.config.show_rho, caption=caption)
 
     def _show(self, frame: np.ndarray) -> None:

@@ -130,7 +130,9 @@ class Weighting:
 
     A detected position at range r has per-axis std ``sigma0 + sigma1 r + sigma2 r^2`` (m); a detected heading has
     std ``heading_sigma`` (rad), or headings are ignored when it is None. ``lever_arm`` (m) turns the rotation
-    uncertainty into a position variance when ranking chains (variance of a point that far from the data).
+    uncertainty into a position variance (of a point that far from the data); ``drift_rate`` (m^2/s) is how fast an
+    estimate's variance grows with its age (odometry drift). A pair's new fit replaces its estimate only if its
+    variance is at most the old one's grown with age, and chains minimise the sum of the grown variances.
     """
 
     sigma0: float = 0.01
@@ -138,6 +140,7 @@ class Weighting:
     sigma2: float = 0.0
     heading_sigma: float | None = 0.05
     lever_arm: float = 3.0
+    drift_rate: float = 0.002
 
     @classmethod
     def from_sensor(cls, config: SensorConfig, use_headings: bool = True) -> Weighting:
@@ -178,12 +181,15 @@ class FrameEstimator:
     inbox serves every root exactly as N estimators would (``transforms(root=i)``).
     """
 
-    def __init__(self, index: int, n: int, config: EstimatorConfig, weighting: Weighting | None = None) -> None:
+    def __init__(self, index: int, n: int, config: EstimatorConfig, weighting: Weighting | None = None,
+                 resolve_interval: float = 0.5) -> None:
+        """weighting: noise model of the least-squares fit (default ``Weighting()``); resolve_interval (s): a known
+        pair with new data is re-fit at most this often (lsq; 0: every update)."""
         if config.method not in ESTIMATORS:
             raise ValueError(f"method must be one of {list(ESTIMATORS)}, got {config.method!r}")
         self.index, self.n, self.config = index, n, config
         self._solver = _SeedSolver(n, config) if config.method == "seed" else (
-            _LsqSolver(n, config, weighting or Weighting()))
+            _LsqSolver(n, config, weighting or Weighting(), resolve_interval))
         self._t = 0.0
         self._odometry: list[dict[int, np.ndarray]] = [{} for _ in range(n)]  # per sender: time key -> (3,) pose
         self._latest = np.zeros((n, 3))  # latest received odometry of every robot
@@ -204,8 +210,9 @@ class FrameEstimator:
                 self._latest[msg.sender], self._latest_time[msg.sender] = msg.odometry, msg.time
             ranges = np.hypot(*(msg.positions - msg.odometry[:2]).T).tolist()  # (K,)
             for k, observed in enumerate(msg.observed.tolist()):
-                self._pending.append((key, msg.time, msg.sender, observed, msg.positions[k],
-                                      float(msg.headings[k]), ranges[k]))
+                if observed != msg.sender:
+                    self._pending.append((key, msg.time, msg.sender, observed, msg.positions[k],
+                                          float(msg.headings[k]), ranges[k]))
         cutoff = self._t - self.config.window_s
         matched = self._match(cutoff)
         cutoff_key = _time_key(cutoff)
@@ -346,8 +353,8 @@ class _SeedSolver:
 class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
 
-    def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting) -> None:
-        self.n, self.config, self.weighting = n, config, weighting
+    def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting, resolve_interval: float) -> None:
+        self.n, self.config, self.weighting, self.resolve_interval = n, config, weighting, resolve_interval
         a, b = np.triu_indices(n, 1)
         self.pair_a, self.pair_b = a, b  # (P,) pair p = (a, b), a < b, estimates T_ab
         self.pair_id = np.full((n, n), -1)
@@ -368,7 +375,10 @@ class _LsqSolver:
         self.known = np.zeros(npairs, dtype=bool)
         self.updated = np.full(npairs, -np.inf)
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
-        self.dirty = np.zeros(npairs, dtype=bool)
+        self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
+        self.fitted = np.full(npairs, -np.inf)  # time of the pair's last fit
+        self.solved = -np.inf  # time of the last solve
+        self._graph: list | None = None  # directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
 
     def update(self, t: float, corr: _Correspondences | None) -> None:
@@ -378,8 +388,11 @@ class _LsqSolver:
         if not keep.all():
             for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
                 setattr(self, name, getattr(self, name)[keep])
-        if self.dirty.any():
-            self._solve()
+        # a pair with new data is re-fit at once while unknown, then at most every resolve_interval seconds
+        due = self.dirty & (~self.known | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
+        if due.any():
+            self._solve(t, due)
+            self._graph = None
             self._chains.clear()
 
     def _append(self, corr: _Correspondences) -> None:
@@ -402,10 +415,11 @@ class _LsqSolver:
         np.maximum.at(self.newest, pair, corr.time)
         self.dirty[pair] = True
 
-    def _solve(self) -> None:
-        """Fit, reject outliers, refit, for every dirty pair at once; keep the fits that pin the transform down."""
+    def _solve(self, t: float, due: np.ndarray) -> None:
+        """Fit, reject outliers, refit, for the due pairs ``(P,)`` at once; keep the fits that pin the transform down
+        and are at least as certain as the aged old estimate."""
         npairs = self.theta.size
-        sel = self.dirty[self.rows_pair]
+        sel = due[self.rows_pair]
         g, pa, pb = self.rows_pair[sel], self.rows_pa[sel], self.rows_pb[sel]
         w, rot, wr = self.rows_w[sel], self.rows_rot[sel], self.rows_wr[sel]
         theta, d = _align(g, pa, pb, w, rot, wr, npairs)
@@ -423,54 +437,76 @@ class _LsqSolver:
         weight = np.bincount(g, w, npairs)  # (P,)
         count = np.bincount(g, (w > 0).astype(float), npairs)
         inflation = np.maximum(1.0, np.bincount(g, r2, npairs) / np.maximum(2.0 * count - 3.0, 1.0))
-        cb = _weighted_mean(g, pb, w, weight)  # (P, 2)
-        spread2 = np.bincount(g, w * np.sum((pb - cb[g]) ** 2, axis=1), npairs)  # (P,) sum w |b - b_mean|^2
-        rot_info = spread2 / inflation + np.bincount(g, wr, npairs)  # (P,) 1 / var(theta)
+        # spread: sum w |x - mean|^2 in the frame where it is smaller (points of a robot turning in place spread
+        # only by noise in the frame that sees it, not at all in its own odometry)
+        spread2 = np.minimum(_spread2(g, pa, w, weight), _spread2(g, pb, w, weight))  # (P,)
+        heading_info = np.bincount(g, wr, npairs)
+        rot_info = spread2 / inflation + heading_info  # (P,) 1 / var(theta)
         with np.errstate(divide="ignore", invalid="ignore"):
             var = inflation / weight + self.weighting.lever_arm ** 2 / rot_info
-            pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (np.bincount(g, wr, npairs) > 0)
-        good = self.dirty & (weight > 0) & pinned
+            pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
+        aged_var = self.var + self.weighting.drift_rate * (t - self.updated)  # inf where never estimated
+        good = due & (weight > 0) & pinned & (var <= aged_var)
         self.theta[good], self.d[good], self.var[good] = theta[good], d[good], var[good]
         self.known |= good
         self.updated[good] = self.newest[good]
-        self.dirty[:] = False
+        self.dirty &= ~due
+        self.fitted[due] = t
+        self.solved = t
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if root not in self._chains:
-            self._chains[root] = self._chain(root)
+            if self._graph is None:
+                self._graph = self._directed_edges()
+            self._chains[root] = _dijkstra(self._graph, root)
         return tuple(x.copy() for x in self._chains[root])
 
-    def _chain(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Dijkstra from root on the pair variances; compose the transforms along the tree (eq. 22-23)."""
-        n = self.n
-        pid = self.pair_id
-        known = pid >= 0
-        known[known] = self.known[pid[known]]
-        var = np.full((n, n), np.inf)  # (N, N) pair variances, inf where unknown
-        var[known] = self.var[pid[known]]
-        theta, d = np.zeros(n), np.zeros((n, 2))
-        updated = np.full(n, -np.inf)
-        cost, parent = np.full(n, np.inf), np.full(n, -1)
-        done = np.zeros(n, dtype=bool)
-        cost[root], updated[root] = 0.0, np.inf
-        while True:
-            u = int(np.argmin(np.where(done, np.inf, cost)))
-            if done[u] or not np.isfinite(cost[u]):
-                break
-            done[u] = True
-            if u != root:
-                p = parent[u]
-                theta[u], d[u] = compose((theta[p], d[p]), self._edge(p, u))
-                updated[u] = min(updated[p], self.updated[pid[p, u]])
-            relax = ~done & (cost[u] + var[u] < cost)
-            cost[relax], parent[relax] = cost[u] + var[u, relax], u
-        return theta, d, done, updated
+    def _directed_edges(self) -> list[list[tuple[int, float, float, float, float, float]]]:
+        """Per robot u: ``(v, cost, theta_uv, d_uv x, d_uv y, updated)`` for every known pair, both directions.
 
-    def _edge(self, a: int, b: int) -> tuple[float, np.ndarray]:
-        """T_ab from the pair's estimate (stored for the smaller index first)."""
-        p = self.pair_id[a, b]
-        t = (self.theta[p], self.d[p])
-        return t if a < b else invert(t)
+        cost: the pair's variance grown with its age at the last solve (``drift_rate``).
+        """
+        p = np.flatnonzero(self.known)
+        inv_theta, inv_d = invert((self.theta[p], self.d[p]))
+        cost = self.var[p] + self.weighting.drift_rate * (self.solved - self.updated[p])
+        rows = zip(self.pair_a[p].tolist(), self.pair_b[p].tolist(), cost.tolist(), self.theta[p].tolist(),
+                   self.d[p].tolist(), inv_theta.tolist(), inv_d.tolist(), self.updated[p].tolist())
+        graph: list[list[tuple]] = [[] for _ in range(self.n)]
+        for a, b, c, th, (dx, dy), ith, (idx, idy), upd in rows:
+            graph[a].append((b, c, th, dx, dy, upd))
+            graph[b].append((a, c, ith, idx, idy, upd))
+        return graph
+
+
+def _dijkstra(graph: list[list[tuple[int, float, float, float, float, float]]],
+              root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Most certain path from root to every robot (least summed cost); compose along it (eq. 22-23).
+
+    Returns T_root,v for every v: theta ``(N,)``, d ``(N, 2)``, reached ``(N,)``, updated ``(N,)`` (stalest link).
+    Plain Python: N is small and this runs once per root and solve.
+    """
+    n = len(graph)
+    cost, done = [math.inf] * n, [False] * n
+    theta, dx, dy, updated = [0.0] * n, [0.0] * n, [0.0] * n, [-math.inf] * n
+    cost[root], updated[root] = 0.0, math.inf
+    via: list[tuple | None] = [None] * n  # (parent, edge) of the best path found so far
+    while True:
+        frontier = [(cost[v], v) for v in range(n) if not done[v]]
+        if not frontier or math.isinf(min(frontier)[0]):
+            break
+        u = min(frontier)[1]
+        done[u] = True
+        if via[u] is not None:
+            p, (_, _, th, ex, ey, upd) = via[u]
+            c, s = math.cos(theta[p]), math.sin(theta[p])
+            theta[u] = float(wrap_angle(theta[p] + th))
+            dx[u], dy[u] = dx[p] + c * ex - s * ey, dy[p] + s * ex + c * ey
+            updated[u] = min(updated[p], upd)
+        for edge in graph[u]:
+            v, c = edge[0], cost[u] + edge[1]
+            if not done[v] and c < cost[v]:
+                cost[v], via[v] = c, (u, edge)
+    return np.array(theta), np.column_stack([dx, dy]), np.array(done), np.array(updated)
 
 
 def _weighted_mean(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -479,6 +515,12 @@ def _weighted_mean(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarr
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.stack([np.bincount(g, w * x[:, 0], npairs), np.bincount(g, w * x[:, 1], npairs)], axis=1) / (
             weight[:, None])
+
+
+def _spread2(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per-group ``sum w |x - mean(x)|^2`` of points x ``(K, 2)``. Returns ``(P,)``."""
+    centre = _weighted_mean(g, x, w, weight)
+    return np.bincount(g, w * np.sum((x - centre[g]) ** 2, axis=1), weight.size)
 
 
 def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np.ndarray, wr: np.ndarray,

@@ -93,7 +93,9 @@ def render_frame(poses: np.ndarray, task: Task, view: View, *, radius: float, fo
         cv2.putText(img, str(k), (centre[0] + r_px, centre[1] - r_px), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (0, 0, 0), 1, cv2.LINE_AA)
     if caption:
-        cv2.putText(img, caption, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        (w, h), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        cv2.rectangle(img, (4, 4), (12 + w, 12 + h), (255, 255, 255), -1)
+        cv2.putText(img, caption, (8, 8 + h), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
 

@@ -17,7 +17,8 @@ derived   max_range, max_view_angle, min_pixel_size: the hard gates (grid search
           pipeline's detections over all samples (fewest disagreements; ties: smallest max_range);
           noise_level s of ``gaussian_relative``: RMS over both axes of (marker centre error / d), detected samples
           inside the gates; heading_noise: RMS normal-angle error there.
-outputs   docs/img/sensor_calibration.png, docs/data/sensor_calibration.json (all numbers, plus the Gazebo table).
+outputs   docs/img/sensor_calibration.png, docs/data/sensor_calibration.json (all numbers, plus the Gazebo table),
+          docs/img/sensor_camera_view.png (an example camera view with the decoded markers).
 
 Run: ``python scripts/calibrate_sensor.py --seed 0`` (about 1.5 min on 2 cores).
 """
@@ -33,6 +34,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+import cv2  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -131,7 +133,8 @@ def statistics(data: dict, mask: np.ndarray) -> dict:
         out |= {"marker_error_median": float(np.median(e)), "marker_error_p90": float(np.percentile(e, 90)),
                 "centre_error_median": float(np.median(data["error_centre"][hit])),
                 "centre_error_p90": float(np.percentile(data["error_centre"][hit], 90)),
-                "rel_std_x": float(np.std(data["error_x"][hit] / d)), "rel_std_y": float(np.std(data["error_y"][hit] / d)),
+                "rel_std_x": float(np.std(data["error_x"][hit] / d)),
+                "rel_std_y": float(np.std(data["error_y"][hit] / d)),
                 "rel_bias_x": float(np.mean(data["error_x"][hit] / d)),
                 "rel_bias_y": float(np.mean(data["error_y"][hit] / d)),
                 "normal_error_rms_deg": float(np.degrees(np.sqrt(np.mean(data["error_normal"][hit] ** 2))))}
@@ -152,6 +155,24 @@ def gazebo_table(config: SensorConfig) -> list[dict]:
                      "our_error": float(np.hypot(ours[0] - x, ours[1] - y)),
                      "our_heading_error_deg": float(np.degrees(wrap_angle(d.heading + turn - np.arctan2(-y, -x))))})
     return rows
+
+
+def example_view(config: SensorConfig, path: Path) -> None:
+    """A camera view of four robots with the decoded markers outlined (the figure of docs/sensing.md)."""
+    targets = np.array([[1.2, 0.6, np.pi], [2.0, -0.9, 2.8], [2.6, 1.5, -2.2], [3.0, 0.7, np.pi]])
+    detections, image = detect_image(np.zeros(3), targets, config, return_image=True)
+    corners, ids, _ = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)).detectMarkers(
+        image)
+    view = cv2.aruco.drawDetectedMarkers(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), corners, ids)
+    fig, ax = plt.subplots(figsize=(8, 6.4))
+    ax.imshow(view[..., ::-1])
+    ax.set_title("camera of a robot at the origin; robots at "
+                 + ", ".join(f"({x:g}, {y:g})" for x, y, _ in targets) + "\ndetected: "
+                 + "; ".join(f"#{d.index} at ({d.x:.2f}, {d.y:.2f}) faces {d.faces}" for d in detections), fontsize=8)
+    ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 
 def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
@@ -188,13 +209,14 @@ def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
     which = np.digitize(data["pixels"], edges)
     rate = [data["detected"][which == k].mean() if np.any(which == k) else np.nan for k in range(1, len(edges))]
     ax[1, 2].plot(edges[:-1] + 0.5, rate, "o-", label="all samples")
-    ax[1, 2].axvline(gates["min_pixel_size"], color="k", ls="--", label=f"min_pixel_size {gates['min_pixel_size']:g} px")
+    ax[1, 2].axvline(gates["min_pixel_size"], color="k", ls="--",
+                     label=f"min_pixel_size {gates['min_pixel_size']:g} px")
     ax[1, 2].set(xlabel="apparent width fx side cos(a) / depth (px)", ylabel="detection rate",
                  title="detection vs apparent marker width")
     for a in ax.ravel():
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    fig.suptitle("Image ArUco pipeline vs distance and view angle (blur + pixel noise); gates fitted for the fast model")
+    fig.suptitle("Image ArUco pipeline vs distance and view angle (blur + pixel noise); fitted fast-model gates")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -217,8 +239,8 @@ def main() -> None:
     inside = (data["detected"] & (data["distance"] <= gates["max_range"])
               & (np.degrees(data["view_angle"]) <= gates["max_view_angle_deg"])
               & (data["pixels"] >= gates["min_pixel_size"]))
-    rel = np.concatenate([data["error_x"][inside], data["error_y"][inside]]) / np.tile(data["distance"][inside], 2)
-    noise_level = float(np.sqrt(np.mean(rel ** 2)))
+    rel_x, rel_y = (data[key][inside] / data["distance"][inside] for key in ("error_x", "error_y"))
+    noise_level = float(np.sqrt(np.mean(np.concatenate([rel_x, rel_y]) ** 2)))
     heading_noise = float(np.sqrt(np.mean(data["error_normal"][inside] ** 2)))
     dist, angle = data["sweep"] == 0, data["sweep"] == 1
     result = {
@@ -227,8 +249,8 @@ def main() -> None:
         "renders": int(len(data["detected"])),
         "derived": {**gates, "noise_model": "gaussian_relative", "noise_level": noise_level,
                     "heading_noise_rad": heading_noise,
-                    "noise_level_depth_only": float(np.sqrt(np.mean((data["error_x"] / data["distance"])[inside] ** 2))),
-                    "noise_level_lateral_only": float(np.sqrt(np.mean((data["error_y"] / data["distance"])[inside] ** 2))),
+                    "noise_level_depth_only": float(np.sqrt(np.mean(rel_x ** 2))),
+                    "noise_level_lateral_only": float(np.sqrt(np.mean(rel_y ** 2))),
                     "inside_gates": statistics(data, inside)},
         "distance_sweep": {f"{d:.2f}": statistics(data, dist & (data["grid"] == d)) for d in DISTANCES},
         "view_angle_sweep": {f"{d:.0f}m": {f"{a:.0f}": statistics(data, angle & (data["distance"] == d)
@@ -239,6 +261,7 @@ def main() -> None:
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1, allow_nan=True) + "\n")
     plot(data, gates, noise_level, args.png)
+    example_view(config, args.png.with_name("sensor_camera_view.png"))
     g = result["derived"]
     print(f"max_range {g['max_range']:.2f} m, max_view_angle {g['max_view_angle_deg']:.0f} deg, "
           f"min_pixel_size {g['min_pixel_size']:g} px ({g['disagreements']}/{g['samples']} disagreements), "

@@ -127,7 +127,7 @@ def summarise(estimator: str, noise: float, seeds: range, **kwargs) -> dict:
 def timing(steps: int = 600) -> list[dict]:
     """ms per env step (provider update + estimates) for the 5 robots of reference layout pos2 turning in place then
     driving, default sensor noise (gaussian_relative 0.02), for several estimator / bus settings."""
-    poses0 = np.column_stack([reference_layout("pos2"), np.zeros(5)])
+    poses0 = reference_layout("pos2")
     trajectory = motion(poses0, steps, steps // 2, np.random.default_rng(0))
     settings = [("seed", {}, {}), ("lsq", {}, {}), ("lsq", {}, {"share_estimators": False}),
                 ("lsq", {"comm_delay_steps": 2, "comm_drop_rate": 0.1}, {})]

@@ -9,8 +9,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from controllers.navigation import (initial_slacks, is_realized, navigation_gradient, realized_from_pair_d2,
-                                    slack_step)
+from controllers.navigation import initial_slacks, is_realized, navigation_gradient, realized_from_pair_d2, slack_step
 
 REF = json.loads(resources.files("minik_env").joinpath("data/reference_scenarios.json").read_text())
 RHO, RHO_IJ, K = 3.0, 0.5, 6

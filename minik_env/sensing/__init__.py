@@ -8,3 +8,6 @@ from minik_env.sensing.fast import detect, detect_all, visible_faces
 from minik_env.sensing.types import Detection, DetectionBatch
 
 __all__ = ["Detection", "DetectionBatch", "detect", "detect_all", "visible_faces"]
+from minik_env.sensing.aruco_image import detect_image, render_camera_view  # noqa: E402
+
+__all__ += ["detect_image", "render_camera_view"]

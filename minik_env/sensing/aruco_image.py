@@ -24,7 +24,8 @@ Pixel (u, v) has its centre at integer coordinates (OpenCV); at supersampling s 
 ``f * s`` and ``c * s + (s - 1) / 2`` so that area-averaging s x s blocks lands exactly on the nominal camera.
 Target k of ``target_poses`` carries marker ids ``4 k + side``; the observer is not among the targets.
 Faces with a corner closer than ``NEAR_PLANE`` to the camera plane are not drawn (no polygon clipping).
-Speed: about 10 ms per call for one observer and 4 targets (docs/sensing.md).
+Speed: about 3.5 ms per :func:`detect_image` call for one observer and 4 targets, 7 ms with pixel noise (3 ms of
+which is drawing the noise); see docs/sensing.md.
 """
 
 from __future__ import annotations
@@ -53,19 +54,19 @@ NEAR_PLANE = 0.05  #: m; faces with a corner nearer than this to the camera plan
 _TEXTURE_PX_PER_CELL = 32  # texture resolution: marker cells (6 data + 2 border) of 32 x 32 texels
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _dictionary(name: str) -> cv2.aruco.Dictionary:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _detector(name: str) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     return cv2.aruco.ArucoDetector(_dictionary(name), params)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _face_texture(marker: int, dictionary: str, marker_side: float, face_side: float) -> np.ndarray:
     """A cube face as printed: the black marker (8 cells) centred on a white square of ``face_side`` metres."""
     marker_px = 8 * _TEXTURE_PX_PER_CELL
@@ -133,7 +134,8 @@ def render_camera_view(observer_pose: np.ndarray, target_poses: np.ndarray, came
         image = cv2.GaussianBlur(image, (0, 0), blur_sigma)
     if pixel_noise > 0.0:
         rng = np.random.default_rng() if rng is None else rng
-        image = np.clip(image + rng.normal(0.0, pixel_noise, image.shape), 0, 255).astype(np.uint8)
+        noise = rng.standard_normal(image.shape, dtype=np.float32) * np.float32(pixel_noise)
+        image = np.clip(image + noise, 0, 255).astype(np.uint8)
     return image
 
 

@@ -1,0 +1,178 @@
+"""``minik run`` (one episode) and ``minik bench`` (a suite), added to the ``minik`` command line.
+
+``minik run --task tree5 --layout 3 --controller law --sensor oracle --seed 0`` runs exactly the episode that
+``minik bench --suite reference --sensor oracle`` runs for tree5 from pos3 with seed 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+from evaluation.suite import Suite, SuiteTask, load_suite, parse_suite, read_json, reference_env
+from minik_env import tasks as goals
+
+
+def split_specs(text: str) -> list[str]:
+    """``"law:k=3,mapping=near_identity,random"`` -> ``["law:k=3,mapping=near_identity", "random"]``: a part
+    ``key=value`` without ``:`` continues the previous spec's parameters."""
+    specs: list[str] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        if specs and "=" in part and ":" not in part:
+            specs[-1] += f",{part}"
+        else:
+            specs.append(part)
+    if not specs:
+        raise ValueError(f"no controller spec in {text!r}")
+    return specs
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def resolve_task(text: str, rho: float) -> tuple[Suite, SuiteTask]:
+    """``--task``: ``SUITE:TASK`` (suite name or file), a suite or task JSON file, a reference goal (tree5, ...),
+    a named goal (cycle6: random starts, rho ``rho``) or a one-task suite name."""
+    if ":" in text:
+        suite_text, _, name = text.rpartition(":")
+        suite = load_suite(suite_text)
+        return suite, suite.task(name)
+    path = Path(text)
+    if path.suffix == ".json" or path.exists():
+        data = read_json(path)
+        if isinstance(data, dict) and "tasks" not in data:  # a single task entry
+            data = {"name": path.stem, "env": reference_env(), "tasks": [data], "seeds": [0]}
+        suite = parse_suite(data, source=path.name)
+    elif text in goals.REFERENCE_GOALS:
+        suite = load_suite("reference")
+        return suite, suite.task(text)
+    else:
+        try:
+            goals.goal_by_name(text)
+        except ValueError:
+            suite = load_suite(text)
+        else:
+            suite = parse_suite({"name": text, "env": reference_env(),
+                                 "tasks": [{"name": text, "goal": text, "rho": rho}], "seeds": [0]}, source=text)
+    if len(suite.tasks) != 1:
+        raise ValueError(f"suite {suite.name!r} has several tasks; pick one with {text}:TASK, one of "
+                         f"{[t.name for t in suite.tasks]}")
+    return suite, suite.tasks[0]
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from evaluation.runner import execute, make_job
+    from minik_env.cli import _progress_line
+
+    suite, task = resolve_task(args.task, args.rho)
+    layout = args.layout if args.layout is not None or task.layouts is None else 1
+    job = make_job(suite, task, args.controller, layout=layout, seed=args.seed, sensor=args.sensor,
+                   noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
+    progress = None if args.json else _progress_line(f"  {job.task}")
+    episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
+    if progress is not None:
+        sys.stderr.write("\n")
+    if args.video is not None:
+        from minik_env.rendering import write_video
+
+        write_video(trace.frames, args.video, fps=20)
+    if args.json:
+        print(json.dumps(episode, indent=2))
+        return 0
+    outcome = (f"REALIZED at t = {episode['time_to_realize']:.1f} s" if episode["realized"]
+               else f"NOT realized within {episode['sim_time']:.0f} s")
+    first = episode["time_to_first_realize"]
+    path = sum(episode["path_length"]) / len(episode["path_length"])
+    print(f"{job.describe()}: {outcome} (first realized {'-' if first is None else f'{first:.1f} s'}), "
+          f"mean path {path:.2f} m, {episode['collisions']} collisions, min separation "
+          f"{episode['min_separation']:.2f} m, {episode['wall_s']:.1f} s wall"
+          + (f"; wrote {args.video}" if args.video else ""))
+    return 0
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The ``minik bench`` command that reproduces ``args`` (for the header of summary.md)."""
+    options = {"suite": args.suite, "controllers": args.controllers, "sensor": args.sensor,
+               "noise-model": args.noise_model, "noise": ",".join(f"{x:g}" for x in args.noise or []) or None,
+               "max-steps": args.max_steps, "limit": args.limit, "jobs": args.jobs}
+    return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from evaluation import metrics, plots
+    from evaluation.runner import run_suite
+
+    suite = load_suite(args.suite)
+    controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
+    out = Path(args.out or f"out/bench/{suite.name}")
+    start = time.perf_counter()
+    results = run_suite(suite, controllers, sensor=args.sensor, noise_model=args.noise_model,
+                        noise_levels=args.noise, max_steps=args.max_steps, limit=args.limit,
+                        trajectories=args.trajectories, jobs=args.jobs, results_path=out / "results.json",
+                        progress=not args.quiet)
+    rows = results.summary()
+    metrics.write_csv(rows, out / "summary.csv")
+    table = metrics.markdown_table(rows)
+    machine = f"{platform.machine()} {os.cpu_count()} CPUs, Python {platform.python_version()}"
+    (out / "summary.md").write_text(
+        f"# {suite.name}\n\n{suite.description}\n\n`{_command_line(args)}`: "
+        f"{len(results.episodes)} episodes ({results.computed} run now, {args.jobs} jobs, "
+        f"{time.perf_counter() - start:.0f} s wall; {machine}), seeds {list(suite.seeds)}.\n\n{table}")
+    plots.plot_success_vs_noise(results.episodes, out / "success_vs_noise.png")
+    plots.plot_time_to_realize(results.episodes, out / "time_to_realize.png")
+    plots.plot_episode_trajectories(results.episodes, suite, out / "trajectories")
+    print(table, end="")
+    print(f"wrote {out}/results.json, summary.csv, summary.md, success_vs_noise.png, time_to_realize.png, "
+          f"trajectories/ ({results.computed} episodes run, {len(results.episodes) - results.computed} resumed)")
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    """Add ``run`` and ``bench`` to the ``minik`` subcommands."""
+    from evaluation.runner import SENSOR_SETTINGS
+    from minik_env.config import NOISE_MODELS
+
+    run = subparsers.add_parser("run", help="one episode of a controller on a task, with an optional video")
+    run.add_argument("--task", default="tree5",
+                     help="reference goal (tree5, ...), named goal with random starts (cycle6), suite or task JSON "
+                          "file, or SUITE:TASK (default tree5)")
+    run.add_argument("--layout", type=int, help="start layout, from 1 (pos1..pos10 of the reference); "
+                                                "default 1 where the task has layouts")
+    run.add_argument("--controller", default="law", help="controller spec: law, law:k=3, random, ... (default law)")
+    run.add_argument("--rho", type=float, default=3.0, help="rho of a named goal such as cycle6 (default 3)")
+    run.add_argument("--json", action="store_true", help="print the episode record as JSON")
+    run.add_argument("--video", help="write a .gif or .mp4 of the episode")
+    run.set_defaults(func=cmd_run)
+
+    bench = subparsers.add_parser("bench", help="every controller on every task, layout, seed and noise level of "
+                                                "a suite: results.json, summary.csv/.md and plots")
+    bench.add_argument("--suite", default="reference", help="suite name (minik tasks lists them) or JSON file")
+    bench.add_argument("--controllers", help="comma-separated controller specs (default: the suite's)")
+    bench.add_argument("--noise", type=_floats, help="comma-separated noise levels (default: the suite's)")
+    bench.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    bench.add_argument("--out", help="output folder (default out/bench/SUITE); rerunning resumes")
+    bench.add_argument("--limit", type=int, help="only the first K starts of every task (quick checks)")
+    bench.add_argument("--trajectories", type=int, default=4,
+                       help="trajectory plots: first start of the first K tasks per controller (default 4)")
+    bench.add_argument("--quiet", action="store_true", help="no progress bar")
+    bench.set_defaults(func=cmd_bench)
+
+    for parser in (run, bench):
+        parser.add_argument("--sensor", choices=list(SENSOR_SETTINGS),
+                            help="onboard (fast marker model), oracle (complete information) or aruco_image "
+                                 "(default: onboard; a suite's env may say otherwise)")
+        parser.add_argument("--noise-model", choices=list(NOISE_MODELS), help="detection noise model")
+        parser.add_argument("--max-steps", type=int, help="episode limit in steps (default: the suite's)")
+    run.add_argument("--noise", type=float, help="noise level (default: the calibrated one)")
+    run.add_argument("--seed", type=int, default=0, help="suite seed: random starts and sensor noise (default 0)")

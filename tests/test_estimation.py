@@ -1,0 +1,302 @@
+"""Frame estimators and the message bus (minik_env.estimation), on messages built from true poses."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from minik_env.config import EstimatorConfig
+from minik_env.estimation import FrameEstimator, Message, MessageBus, Weighting
+from minik_env.geometry import apply, relative_positions, world_to_body, wrap_angle
+
+DT = 0.1
+METHODS = ("seed", "lsq")
+POSITIONS_ONLY = Weighting(heading_sigma=None)
+
+
+def odometry(poses0: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Exact odometry ``(N, 3)``: each robot's pose in its own initial frame."""
+    return np.column_stack([world_to_body(poses0, poses[:, :2]), wrap_angle(poses[:, 2] - poses0[:, 2])])
+
+
+def messages(t: float, poses0: np.ndarray, poses: np.ndarray, seen: np.ndarray, noise: float = 0.0,
+             rng: np.random.Generator | None = None, headings: bool = True) -> list[Message]:
+    """Every robot's message at t: true body-frame detections where ``seen`` (plus uniform noise +-noise)."""
+    rel = relative_positions(poses)  # (N, N, 2)
+    if noise:
+        rel = rel + rng.uniform(-noise, noise, rel.shape)
+    heading = wrap_angle(poses[None, :, 2] - poses[:, None, 2])  # (N, N)
+    odo = odometry(poses0, poses)
+    return [Message.from_detections(s, t, odo[s], seen[s], rel[s], heading[s] if headings else None)
+            for s in range(len(poses))]
+
+
+def truth_in_initial_frames(poses0: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """``(N, N, 2)`` true position of j in F^i(0)."""
+    return world_to_body(poses0[:, None, :], poses[None, :, :2])
+
+
+def run(trajectory: np.ndarray, seen: np.ndarray, config: EstimatorConfig, weighting: Weighting | None = None,
+        bus: MessageBus | None = None, noise: float = 0.0, seed: int = 0, headings: bool = True):
+    """Feed N estimators through a bus. trajectory ``(T, N, 3)`` world poses; seen ``(T, N, N)`` or ``(N, N)``."""
+    n = trajectory.shape[1]
+    bus = bus or MessageBus(n)
+    rng = np.random.default_rng(seed)
+    estimators = [FrameEstimator(i, n, config, weighting) for i in range(n)]
+    seen = np.broadcast_to(seen, (len(trajectory), n, n))
+    for k, poses in enumerate(trajectory):
+        for msg in messages(k * DT, trajectory[0], poses, seen[k], noise, rng, headings):
+            bus.post(msg)
+        for est, inbox in zip(estimators, bus.deliver()):
+            est.update(k * DT, inbox)
+    return estimators
+
+
+def max_error(estimators: list[FrameEstimator], trajectory: np.ndarray, odometry_now: bool = True) -> float:
+    truth = truth_in_initial_frames(trajectory[0], trajectory[-1])
+    odo = odometry(trajectory[0], trajectory[-1]) if odometry_now else None
+    errors = [np.linalg.norm(est.positions(odo)[0] - truth[est.index], axis=-1) for est in estimators]
+    return float(np.max(errors))
+
+
+def turning(poses0: np.ndarray, steps: int, rate: float = math.pi / 6) -> np.ndarray:
+    """``(steps, N, 3)``: every robot turns in place."""
+    traj = np.repeat(poses0[None], steps, axis=0)
+    traj[:, :, 2] = wrap_angle(poses0[:, 2] + rate * DT * np.arange(steps)[:, None])
+    return traj
+
+
+def driving(poses0: np.ndarray, steps: int, speed: float = 0.3, seed: int = 0) -> np.ndarray:
+    """``(steps, N, 3)``: every robot drives a smooth random curve."""
+    rng = np.random.default_rng(seed)
+    rates = rng.uniform(-0.6, 0.6, len(poses0))
+    traj = [poses0.copy()]
+    for _ in range(steps - 1):
+        p = traj[-1].copy()
+        p[:, 2] = wrap_angle(p[:, 2] + rates * DT)
+        p[:, :2] += speed * DT * np.column_stack([np.cos(p[:, 2]), np.sin(p[:, 2])])
+        traj.append(p)
+    return np.stack(traj)
+
+
+ALL_SEEN = ~np.eye(3, dtype=bool)
+THREE = np.array([[0.0, 0.0, 0.3], [2.0, 0.5, -1.0], [1.0, 2.5, 2.0]])
+
+
+# --- messages and bus ------------------------------------------------------------------------------------------
+
+def test_message_places_detections_in_the_senders_initial_frame():
+    msg = Message.from_detections(0, 1.5, np.array([1.0, 2.0, np.pi / 2]), np.array([False, True, True]),
+                                  np.array([[0, 0], [1.0, 0.0], [0.0, 2.0]]), np.array([0.0, 0.5, np.pi]))
+    assert msg.observed.tolist() == [1, 2]
+    np.testing.assert_allclose(msg.positions, [[1.0, 3.0], [-1.0, 2.0]], atol=1e-12)
+    np.testing.assert_allclose(msg.headings, wrap_angle(np.array([np.pi / 2 + 0.5, 3 * np.pi / 2])))
+    bare = Message.from_detections(0, 0.0, np.zeros(3), np.array([False, True]), np.zeros((2, 2)))
+    assert np.isnan(bare.headings).all()
+
+
+def _numbered(n: int, k: int) -> list[Message]:
+    return [Message(s, k * DT, np.zeros(3), np.zeros(0, int), np.zeros((0, 2)), np.zeros(0)) for s in range(n)]
+
+
+def test_bus_delays_others_but_not_own_messages():
+    bus = MessageBus(3, delay_steps=2)
+    got = []
+    for k in range(6):
+        for msg in _numbered(3, k):
+            bus.post(msg)
+        got.append([[(m.sender, round(m.time / DT)) for m in inbox] for inbox in bus.deliver()])
+    for k, inboxes in enumerate(got):
+        for r, inbox in enumerate(inboxes):
+            expected = [(r, k)] + ([(s, k - 2) for s in range(3) if s != r] if k >= 2 else [])
+            assert inbox == expected
+
+
+def test_bus_drops_independently_per_receiver_and_deterministically():
+    def deliveries(seed):
+        bus = MessageBus(3, drop_rate=0.3, rng=np.random.default_rng(seed))
+        out = []
+        for k in range(1000):
+            for msg in _numbered(3, k):
+                bus.post(msg)
+            out.append([sorted(m.sender for m in inbox) for inbox in bus.deliver()])
+        return out
+
+    a, b, c = deliveries(1), deliveries(1), deliveries(2)
+    assert a == b and a != c
+    own = all(r in inboxes[r] for inboxes in a for r in range(3))
+    received = np.mean([len(inbox) - 1 for inboxes in a for inbox in inboxes]) / 2
+    assert own and abs(received - 0.7) < 0.03
+    assert any(inboxes[0] != inboxes[1] or inboxes[1] != inboxes[2] for inboxes in a)  # receivers differ
+    assert MessageBus(3).perfect and not MessageBus(3, 1).perfect
+
+
+def test_bus_rejects_bad_settings():
+    with pytest.raises(ValueError):
+        MessageBus(3, drop_rate=0.1)  # lossy without rng
+    with pytest.raises(ValueError):
+        MessageBus(3, delay_steps=-1)
+    with pytest.raises(ValueError):
+        FrameEstimator(0, 3, EstimatorConfig(method="kalman"))
+
+
+# --- exactness without noise -----------------------------------------------------------------------------------
+
+@settings(max_examples=25, deadline=None)
+@given(x=st.floats(-5, 5), y=st.floats(-5, 5), theta=st.floats(-math.pi, math.pi), seed=st.integers(0, 1000),
+       method=st.sampled_from(METHODS), heads=st.booleans())
+def test_moving_pair_is_recovered_exactly(x, y, theta, seed, method, heads):
+    poses0 = np.array([[0.0, 0.0, 0.0], [x, y, theta]])
+    traj = driving(poses0, 30, seed=seed)
+    est = run(traj, ~np.eye(2, dtype=bool), EstimatorConfig(method=method), None if heads else POSITIONS_ONLY)
+    th, d, known, _ = est[0].transforms()
+    assert known.all()
+    np.testing.assert_allclose(d[1], [x, y], atol=1e-9)
+    assert abs(wrap_angle(th[1] - theta)) < 1e-9
+    assert max_error(est, traj) < 1e-9
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_method1_one_observer_of_a_moving_robot(method):
+    # robot 0 drives past robot 1, which sees it; robot 0 never sees robot 1
+    poses0 = np.array([[0.0, 0.0, 0.0], [1.0, -2.0, 1.2]])
+    traj = np.repeat(poses0[None], 20, axis=0)
+    traj[:, 0, 0] = 0.1 * np.arange(20)
+    seen = np.zeros((2, 2), dtype=bool)
+    seen[1, 0] = True
+    weighting = POSITIONS_ONLY if method == "lsq" else None
+    est = run(traj[:3], seen, EstimatorConfig(method=method), weighting)
+    assert not est[1].transforms()[2][0]  # 0.2 m travelled < min_displacement: not yet
+    est = run(traj, seen, EstimatorConfig(method=method), weighting)
+    assert est[1].transforms()[2][0] and max_error(est, traj) < 1e-9
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_standing_robot_seen_with_noise_stays_unknown_without_headings(method):
+    # sightings jump by the noise, the robot seen stands still: no rotation information (seed: atan2 of a zero
+    # displacement; lsq: no spread in the seen robot's own frame)
+    traj = np.repeat(THREE[None, :2], 50, axis=0)
+    seen = np.zeros((2, 2), dtype=bool)
+    seen[1, 0] = True
+    est = run(traj, seen, EstimatorConfig(method=method), POSITIONS_ONLY, noise=0.5, headings=False)
+    assert not est[1].transforms()[2][0]
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_method2_turning_in_place_and_chain_through_the_middle(method):
+    # 0 - 1 - 2 see each other pairwise; 0 and 2 never: completed through 1 (eq. 22-24)
+    poses0 = np.array([[0.0, 0.0, 0.4], [2.0, 0.3, -2.0], [4.0, -0.2, 1.0]])
+    seen = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)
+    traj = turning(poses0, 20)
+    est = run(traj, seen, EstimatorConfig(method=method), None if method == "seed" else POSITIONS_ONLY,
+              headings=False)
+    for e in est:
+        assert e.transforms()[2].all()
+    assert max_error(est, traj) < 1e-9
+
+
+def test_seed_completion_keeps_its_first_chain_and_ages_follow_the_stalest_link():
+    poses0 = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 1.0], [4.0, 0.0, -1.0]])
+    seen = np.zeros((40, 3, 3), dtype=bool)
+    seen[:10, 0, 1] = seen[:10, 1, 0] = True  # pair (0, 1) until t = 0.9
+    seen[:30, 1, 2] = seen[:30, 2, 1] = True  # pair (1, 2) until t = 2.9
+    est = run(turning(poses0, 40), seen, EstimatorConfig(method="seed"), headings=False)[0]
+    _, _, known, age = est.transforms()
+    assert known.all()
+    # stored sightings of a robot turning in place never move, so the first ones (t = 0) are all there is
+    np.testing.assert_allclose(age, [0.0, 3.9, 3.9])
+
+
+# --- noise, outliers, chains -----------------------------------------------------------------------------------
+
+def test_lsq_prefers_the_more_certain_chain():
+    # pairs (0,1) and (1,2) exact, pair (0,2) noisy: the chain through 1 wins over the direct fit
+    traj = driving(THREE, 60, seed=3)
+    config = EstimatorConfig(method="lsq")
+    bus = MessageBus(3)
+    estimators = [FrameEstimator(i, 3, config, POSITIONS_ONLY) for i in range(3)]
+    rng = np.random.default_rng(0)
+    exact = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)
+    for k, poses in enumerate(traj):
+        clean = messages(k * DT, traj[0], poses, exact, headings=False)
+        noisy = messages(k * DT, traj[0], poses, ALL_SEEN & ~exact, 0.3, rng, headings=False)
+        for c, m in zip(clean, noisy):  # one message per robot: exact sightings and noisy ones
+            bus.post(Message(c.sender, c.time, c.odometry, np.concatenate([c.observed, m.observed]),
+                             np.concatenate([c.positions, m.positions]), np.concatenate([c.headings, m.headings])))
+        for est, inbox in zip(estimators, bus.deliver()):
+            est.update(k * DT, inbox)
+    assert max_error(estimators, traj) < 1e-6
+
+
+def test_lsq_rejects_gross_outliers():
+    traj = driving(THREE, 80, seed=1)
+    n = 3
+    rng = np.random.default_rng(5)
+    bus = MessageBus(n)
+    estimators = [FrameEstimator(i, n, EstimatorConfig(method="lsq"), Weighting(0.02, 0.0)) for i in range(n)]
+    for k, poses in enumerate(traj):
+        for msg in messages(k * DT, traj[0], poses, ALL_SEEN, 0.02, rng):
+            bad = rng.random(msg.observed.size) < 0.15
+            shifted = msg.positions + bad[:, None] * rng.uniform(-2, 2, msg.positions.shape)
+            bus.post(Message(msg.sender, msg.time, msg.odometry, msg.observed, shifted,
+                             np.where(bad, rng.uniform(-np.pi, np.pi, bad.size), msg.headings)))
+        for est, inbox in zip(estimators, bus.deliver()):
+            est.update(k * DT, inbox)
+    assert max_error(estimators, traj) < 0.05
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_delays_and_drops_match_sightings_with_odometry_by_time(method):
+    traj = driving(THREE, 80, speed=0.4, seed=2)
+    bus = MessageBus(3, delay_steps=3, drop_rate=0.3, rng=np.random.default_rng(0))
+    est = run(traj, ALL_SEEN, EstimatorConfig(method=method), bus=bus)
+    assert max_error(est, traj) < 1e-9  # with the true odometry now
+    # with the latest received odometry: the others as they were 3 (or, after drops, more) steps ago
+    pos, known, age = est[0].positions()
+    steps = np.round(est[0].latest_odometry()[1] / DT).astype(int)
+    assert known.all() and steps[0] == len(traj) - 1 and (steps[1:] <= len(traj) - 4).all()
+    assert age[0] == 0 and (age[1:] >= (len(traj) - 1 - steps[1:]) * DT - 1e-9).all()  # at least the odometry's
+    truth_then = [truth_in_initial_frames(traj[0], traj[s])[0, j] for j, s in enumerate(steps)]
+    np.testing.assert_allclose(pos, truth_then, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_knowledge_outlives_the_window_and_ages_grow(method):
+    poses0 = THREE
+    seen = np.zeros((200, 3, 3), dtype=bool)
+    seen[:30] = ALL_SEEN
+    traj = driving(poses0, 200, seed=4)
+    est = run(traj, seen, EstimatorConfig(method=method, window_s=5.0))
+    _, _, known, age = est[0].transforms()
+    assert known.all()
+    assert age[1] > 19.9 - 2.9 - 1e-9 and age[1] < 19.9 - 0.5  # last data at most t = 2.9 s, now 19.9 s
+    assert max_error(est, traj) < 1e-9
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_one_estimator_serves_all_roots_on_a_perfect_bus(method):
+    traj = driving(THREE, 60, seed=6)
+    config = EstimatorConfig(method=method)
+    separate = run(traj, ALL_SEEN, config, noise=0.3, seed=9)
+    bus, shared = MessageBus(3), FrameEstimator(0, 3, config)
+    rng = np.random.default_rng(9)
+    for k, poses in enumerate(traj):
+        for msg in messages(k * DT, traj[0], poses, ALL_SEEN, 0.3, rng):
+            bus.post(msg)
+        shared.update(k * DT, bus.deliver()[0])
+    for est in separate:
+        for a, b in zip(est.transforms(), shared.transforms(root=est.index)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_positions_apply_eq25():
+    traj = driving(THREE, 40, seed=8)
+    est = run(traj, ALL_SEEN, EstimatorConfig(method="lsq"))[2]
+    theta, d, _, _ = est.transforms()
+    odo = odometry(traj[0], traj[-1])
+    np.testing.assert_allclose(est.positions(odo)[0], apply((theta, d), odo[:, :2]))
+    np.testing.assert_allclose(est.positions(odo)[0][2], odo[2, :2])

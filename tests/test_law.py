@@ -1,0 +1,240 @@
+"""controllers: mappings, registry, the realization law (per-agent, kinematic closed loop) and the random policy."""
+
+from __future__ import annotations
+
+import json
+import math
+from importlib import resources
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from controllers import Controller, RandomController, RealizationLaw, available, make_controller
+from controllers.mapping import heading_error_mapping, near_identity_mapping
+from minik_env.config import EnvConfig
+from minik_env.geometry import relative_positions, wrap_angle
+from minik_env.observation import Estimates, build_observations, obs_size
+from minik_env.task import Task
+
+REF = json.loads(resources.files("minik_env").joinpath("data/reference_scenarios.json").read_text())
+V_MAX, OMEGA_MAX, DT = 0.2, math.pi / 3, 0.1
+
+
+def fake_env(A: np.ndarray, rho: float = 3.0) -> SimpleNamespace:
+    """What Controller.reset may read: task, agents, config."""
+    names = [f"robot_{i}" for i in range(len(A))]
+    return SimpleNamespace(task=Task(A, rho, 0.5), agents=names[:], possible_agents=names, config=EnvConfig())
+
+
+def oracle_observations(poses: np.ndarray, A: np.ndarray, rho: float = 3.0,
+                        known: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    n = len(poses)
+    known = np.ones((n, n), dtype=bool) if known is None else known
+    odometry = np.zeros((n, 3))  # the law does not read it
+    obs = build_observations(odometry, Estimates(relative_positions(poses), known, np.zeros((n, n))), A, rho)
+    return {f"robot_{i}": obs[i] for i in range(n)}
+
+
+def run_kinematic(controller: Controller, A: np.ndarray, start: np.ndarray, steps: int = 6000,
+                  hold: int = 100) -> tuple[bool, float]:
+    """Unicycles at 10 Hz from ``start`` (headings 0), oracle observations, no physics. Success: the true positions
+    realize the goal for ``hold`` consecutive steps. Returns (success, time at which that last hold began)."""
+    n = len(A)
+    task = Task(A, 3.0, 0.5)
+    poses = np.zeros((n, 3))
+    poses[:, :2] = start
+    controller.reset(fake_env(A))
+    held = 0
+    for t in range(steps):
+        actions = controller(oracle_observations(poses, A))
+        a = np.stack([actions[f"robot_{i}"] for i in range(n)]).astype(float)  # (N, 2)
+        v, omega = a[:, 0] * V_MAX, a[:, 1] * OMEGA_MAX
+        poses[:, 0] += v * np.cos(poses[:, 2]) * DT
+        poses[:, 1] += v * np.sin(poses[:, 2]) * DT
+        poses[:, 2] += omega * DT  # not wrapped: wrapping would round a 1e-17 heading (symmetry breaker) to 0
+        held = held + 1 if task.is_realized(poses[:, :2]) else 0
+        if held >= hold:
+            return True, (t + 1 - hold) * DT
+    return False, math.nan
+
+
+# --- mappings -------------------------------------------------------------------------------------------------
+
+def test_heading_mapping_reference_values() -> None:
+    d = np.array([[1.0, 0.0], [0.0, 2.0], [-3.0, 0.0], [1.0, -1.0], [0.0, 0.0]])
+    v, omega = heading_error_mapping(d, V_MAX, OMEGA_MAX)
+    np.testing.assert_allclose(v, [V_MAX, 0.0, -V_MAX, V_MAX / math.sqrt(2), 0.0], atol=1e-15)
+    np.testing.assert_allclose(omega, [0.0, OMEGA_MAX, 0.0, -OMEGA_MAX / math.sqrt(2), 0.0], atol=1e-15)
+
+
+def test_heading_mapping_ignores_magnitude_and_matches_cos_sin() -> None:
+    rng = np.random.default_rng(0)
+    angles = rng.uniform(-math.pi, math.pi, 50)
+    d = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    v, omega = heading_error_mapping(d * rng.uniform(1e-12, 1e3, (50, 1)), V_MAX, OMEGA_MAX)
+    np.testing.assert_allclose(v, V_MAX * np.cos(angles), atol=1e-14)
+    np.testing.assert_allclose(omega, OMEGA_MAX * np.sin(angles), atol=1e-14)
+    assert np.any(v < 0)  # kept as the reference: backs up when the direction is behind
+
+
+def test_near_identity_mapping() -> None:
+    u = np.array([[0.1, 0.0], [0.0, 0.01], [0.05, -0.02], [0.0, 0.0]])
+    v, omega = near_identity_mapping(u, 0.1, V_MAX, OMEGA_MAX)
+    np.testing.assert_allclose(v, [0.1, 0.0, 0.05, 0.0])
+    np.testing.assert_allclose(omega, [0.0, 0.1, -0.2, 0.0])
+    # saturation keeps the curvature omega / v and respects both limits
+    big = np.array([[1.0, 0.5], [-0.3, 2.0], [0.0, -5.0]])
+    v, omega = near_identity_mapping(big, 0.1, V_MAX, OMEGA_MAX)
+    assert np.all(np.abs(v) <= V_MAX + 1e-15) and np.all(np.abs(omega) <= OMEGA_MAX + 1e-15)
+    np.testing.assert_allclose(omega[:2] / v[:2], big[:2, 1] / big[:2, 0] / 0.1)
+    assert np.any(np.isclose(np.abs(v), V_MAX) | np.isclose(np.abs(omega), OMEGA_MAX))
+    with pytest.raises(ValueError, match="look_ahead"):
+        near_identity_mapping(big, 0.0, V_MAX, OMEGA_MAX)
+
+
+# --- registry -------------------------------------------------------------------------------------------------
+
+def test_make_controller_parses_specs() -> None:
+    assert isinstance(make_controller("law"), RealizationLaw)
+    law = make_controller("law:k=3")
+    assert law.k == 3.0
+    law = make_controller(" law: k=3 , mapping=near_identity,stop_when_realized=false,eta_dt=0.5,v_max=none ")
+    assert (law.k, law.mapping, law.stop_when_realized, law.eta_dt, law.v_max) == (3.0, "near_identity", False,
+                                                                                    0.5, None)
+    rnd = make_controller("random:seed=7")
+    assert isinstance(rnd, RandomController) and rnd.seed == 7
+    assert isinstance(law, Controller) and isinstance(rnd, Controller)
+    assert {"law", "random"} <= set(available()) and "mapping" in available()["law"]
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("nope", r"unknown controller 'nope'.*law\(.*k.*\).*random\(seed\)"),
+    ("law:kk=3", r"unknown parameter\(s\) \['kk'\].*accepts: \[.*'k'.*'mapping'"),
+    ("law:k", "malformed parameter 'k'"),
+    ("law:k=3,k=4", "given twice"),
+    ("law:mapping=spiral", "mapping must be one of"),
+])
+def test_make_controller_errors(spec: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        make_controller(spec)
+
+
+# --- the law, per agent -----------------------------------------------------------------------------------------
+
+def reference_poses(layout: str, headings: np.ndarray | None = None) -> np.ndarray:
+    poses = np.zeros((5, 3))
+    poses[:, :2] = REF["layouts"][layout]
+    if headings is not None:
+        poses[:, 2] = headings
+    return poses
+
+
+def test_law_actions_are_float32_in_box_and_follow_the_gradient() -> None:
+    A = np.array(REF["goals"]["cycle5"])
+    law = RealizationLaw()
+    law.reset(fake_env(A))
+    poses = reference_poses("pos2")
+    actions = law(oracle_observations(poses, A))
+    assert set(actions) == {f"robot_{i}" for i in range(5)}
+    for a in actions.values():
+        assert a.dtype == np.float32 and a.shape == (2,) and np.all(np.abs(a) <= 1)
+    # the same robot rotated in place: its (v, omega) must follow the same world direction
+    rotated = poses.copy()
+    rotated[0, 2] = 1.0
+    a0, a1 = actions["robot_0"], law(oracle_observations(rotated, A))["robot_0"]
+    delta0 = math.atan2(a0[1], a0[0])  # v/v_max = cos(delta), omega/omega_max = sin(delta)
+    delta1 = math.atan2(a1[1], a1[0])
+    assert wrap_angle(delta0 - delta1 - 1.0) == pytest.approx(0.0, abs=1e-5)
+
+
+def test_each_agent_uses_only_its_own_observation() -> None:
+    A = np.array(REF["goals"]["tree5"])
+    law_a, law_b = RealizationLaw(), RealizationLaw()
+    law_a.reset(fake_env(A))
+    law_b.reset(fake_env(A))
+    obs = oracle_observations(reference_poses("pos5"), A)
+    other = oracle_observations(reference_poses("pos8"), A)
+    mixed = dict(obs, robot_3=other["robot_3"])
+    out_a, out_b = law_a(obs), law_b(mixed)
+    for name in obs:
+        if name != "robot_3":
+            np.testing.assert_array_equal(out_a[name], out_b[name])
+    assert not np.array_equal(out_a["robot_3"], out_b["robot_3"])
+    # agents may be absent (dead / done): only those present get an action
+    assert set(law_a({"robot_1": obs["robot_1"]})) == {"robot_1"}
+
+
+def test_unknown_robot_means_no_motion_and_frozen_slacks() -> None:
+    A = np.array(REF["goals"]["path5"])
+    law = RealizationLaw(eta_dt=1e12)  # a large step makes slack updates visible
+    law.reset(fake_env(A))
+    known = np.ones((5, 5), dtype=bool)
+    known[2, 4] = False
+    eta_before = law.eta.copy()
+    actions = law(oracle_observations(reference_poses("pos2"), A, known=known))
+    np.testing.assert_array_equal(actions["robot_2"], [0.0, 0.0])
+    assert np.any(actions["robot_0"] != 0)
+    np.testing.assert_array_equal(law.eta[2], eta_before[2])
+    assert not np.array_equal(law.eta[0], eta_before[0])
+    np.testing.assert_array_equal(law.eta[0], law.eta[0].T)
+
+
+def test_stops_after_hold_and_resumes_when_unrealized() -> None:
+    A = np.array(REF["goals"]["edge_plus_path3"])
+    poses = np.zeros((5, 3))
+    poses[:, :2] = [[-8, 0], [-6, 0], [-2, 0], [0, 0], [2, 0]]  # 0-1 and 2-3-4 adjacent, 2-4 at 4 m: realized
+    assert Task(A, 3.0).is_realized(poses[:, :2])
+    law = RealizationLaw(hold_s=1.0)
+    law.reset(fake_env(A))
+    obs = oracle_observations(poses, A)
+    for _ in range(10):  # hold_s / dt = 10 realized calls: still moving
+        actions = law(obs)
+        assert any(np.any(a != 0) for a in actions.values())
+    assert all(np.all(a == 0) for a in law(obs).values())  # 11th: stops
+    poses[4, 0] = 9.0  # 3-4 no longer adjacent
+    assert any(np.any(a != 0) for a in law(oracle_observations(poses, A)).values())
+    keep_going = RealizationLaw(hold_s=1.0, stop_when_realized=False)
+    keep_going.reset(fake_env(A))
+    for _ in range(20):
+        actions = keep_going(obs)
+    assert any(np.any(a != 0) for a in actions.values())
+
+
+def test_random_controller() -> None:
+    A = np.array(REF["goals"]["cycle5"])
+    obs = {f"robot_{i}": np.zeros(obs_size(5), dtype=np.float32) for i in range(5)}
+    first, second = RandomController(seed=3), RandomController(seed=3)
+    first.reset(fake_env(A))
+    second.reset(fake_env(A))
+    a, b = first(obs), second(obs)
+    assert set(a) == set(obs)
+    for name in obs:
+        assert a[name].dtype == np.float32 and a[name].shape == (2,) and np.all(np.abs(a[name]) <= 1)
+        np.testing.assert_array_equal(a[name], b[name])
+    assert not np.array_equal(first(obs)["robot_0"], a["robot_0"])
+
+
+# --- closed loop ----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("goal", ["tree5", "edge_plus_path3"])
+@pytest.mark.parametrize("layout", ["pos1", "pos2", "pos3"])
+def test_law_realizes_in_a_kinematic_loop(goal: str, layout: str) -> None:
+    """The reference re-simulation realizes these 10/10 (tree5 median 129 s, edge_plus_path3 median 26 s)."""
+    success, t = run_kinematic(RealizationLaw(), np.array(REF["goals"][goal]), np.array(REF["layouts"][layout]))
+    assert success
+    assert t < (300.0 if goal == "tree5" else 100.0)
+
+
+def test_law_in_the_environment_with_oracle_observations() -> None:
+    minik_env = pytest.importorskip("minik_env")
+    A = np.array(REF["goals"]["edge_plus_path3"])
+    env = minik_env.parallel_env(A, 3.0, observation="oracle", max_steps=1500)
+    law = make_controller("law")
+    obs, _ = env.reset(seed=0, options={"initial_poses": REF["layouts"]["pos2"]})
+    law.reset(env)
+    terminated = False
+    while env.agents:
+        obs, _, terms, _, _ = env.step(law(obs))
+        terminated = any(terms.values())
+    assert terminated and env.realized

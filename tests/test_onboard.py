@@ -1,0 +1,206 @@
+"""OnboardProvider (camera + messages + estimators), the discovery controller, and the noise claim."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import minik_env
+from controllers.discovery import Discovery
+from minik_env import tasks
+from minik_env.config import EstimatorConfig, SensorConfig
+from minik_env.estimation import Weighting
+from minik_env.geometry import world_to_body, wrap_angle
+from minik_env.observation import MAX_AGE, build_observations, obs_size
+from minik_env.onboard import OnboardProvider
+from minik_env.sensing import detect_all
+
+DT = 0.1
+NOISELESS = SensorConfig(noise_model="none", heading_noise=0.0)
+LAYOUT = np.array([[-8.0, 0, 0], [-6, 2, 0], [-4, 0, 0], [-2, 2, 0], [0, 4, 0]])
+LINE = np.array([[0.0, 0, 0], [2, 0, 0], [4, 0, 0]])
+VARIANTS = [("seed", None), ("lsq", None), ("lsq", Weighting(heading_sigma=None))]
+VARIANT_IDS = ["seed", "lsq", "lsq_positions"]
+
+
+def odometry(poses0: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    return np.column_stack([world_to_body(poses0, poses[:, :2]), wrap_angle(poses[:, 2] - poses0[:, 2])])
+
+
+def discover(provider: OnboardProvider, poses0: np.ndarray, max_s: float = 60.0, rate: float = math.pi / 6,
+             seed: int = 0, extra_steps: int = 5) -> tuple[np.ndarray, list]:
+    """Turn every robot in place until the provider says all known (plus a few steps). Returns the last poses."""
+    provider.reset(poses0, np.random.default_rng(seed))
+    poses, batches, done_at = poses0.copy(), [], None
+    for k in range(round(max_s / DT) + 1):
+        poses = poses0.copy()
+        poses[:, 2] = wrap_angle(poses0[:, 2] + rate * k * DT)
+        batches.append(detect_all(poses, provider.sensor_config))
+        provider.update(poses, odometry(poses0, poses), k * DT)
+        if done_at is None and provider.all_known():
+            done_at = k
+        if done_at is not None and k >= done_at + extra_steps:
+            break
+    return poses, batches
+
+
+def completed_error(provider: OnboardProvider, poses0: np.ndarray, poses: np.ndarray) -> float:
+    truth = world_to_body(poses0[:, None, :], poses[None, :, :2])
+    return float(np.max(np.linalg.norm(provider.initial_frame_positions() - truth, axis=-1)))
+
+
+@pytest.mark.parametrize(("method", "weighting"), VARIANTS, ids=VARIANT_IDS)
+def test_noiseless_discovery_completes_exactly(method, weighting):
+    provider = OnboardProvider(5, NOISELESS, EstimatorConfig(method=method), weighting=weighting)
+    poses, _ = discover(provider, LAYOUT)
+    assert provider.all_known()
+    assert completed_error(provider, LAYOUT, poses) < 1e-6
+    est = provider.estimates()
+    truth_body = world_to_body(poses[:, None, :], poses[None, :, :2])  # j in i's current body frame
+    assert est.known.all() and np.abs(est.rel - truth_body).max() < 1e-6
+    assert (est.age >= 0).all() and (est.age < MAX_AGE).all()
+
+
+@pytest.mark.parametrize(("method", "weighting"), VARIANTS, ids=VARIANT_IDS)
+def test_line_ends_are_completed_through_the_middle(method, weighting):
+    provider = OnboardProvider(3, NOISELESS, EstimatorConfig(method=method), weighting=weighting)
+    poses, batches = discover(provider, LINE, extra_steps=130)
+    seen = np.stack([b.seen for b in batches])
+    assert not seen[:, 0, 2].any() and not seen[:, 2, 0].any()  # the middle body occludes
+    assert seen[:, 0, 1].any() and seen[:, 2, 1].any()
+    assert provider.all_known() and completed_error(provider, LINE, poses) < 1e-6
+
+
+def test_nothing_is_known_before_a_sighting():
+    away = np.array([[0.0, 0.0, np.pi], [3.0, 0.0, 0.0]])  # backs turned
+    provider = OnboardProvider(2, NOISELESS, EstimatorConfig())
+    provider.reset(away, np.random.default_rng(0))
+    provider.update(away, np.zeros((2, 3)), 0.0)
+    est = provider.estimates()
+    assert not est.known[0, 1] and not est.known[1, 0] and est.known[0, 0]
+    assert est.age[0, 1] == MAX_AGE and (est.rel[0, 1] == 0).all()
+    frame = provider.initial_frame_positions()
+    assert np.isnan(frame[0, 1]).all() and (frame[0, 0] == 0).all() and not provider.all_known()
+    obs = build_observations(np.zeros((2, 3)), est, np.ones((2, 2)), 3.0)
+    assert obs.shape == (2, obs_size(2)) and np.isfinite(obs).all()
+
+
+@pytest.mark.parametrize("method", ["seed", "lsq"])
+def test_delayed_lossy_bus_still_completes_exactly(method):
+    config = EstimatorConfig(method=method, comm_delay_steps=2, comm_drop_rate=0.2)
+    provider = OnboardProvider(5, NOISELESS, config)
+    poses, _ = discover(provider, LAYOUT)
+    # positions use the latest *received* odometry: turning in place, the positions do not move
+    assert provider.all_known() and completed_error(provider, LAYOUT, poses) < 1e-6
+
+
+def _trace(share: bool, seed: int, config: EstimatorConfig = EstimatorConfig()) -> list[np.ndarray]:
+    provider = OnboardProvider(5, SensorConfig(noise_level=0.05), config, share_estimators=share)
+    provider.reset(LAYOUT, np.random.default_rng(seed))
+    out = []
+    for k in range(120):
+        poses = LAYOUT.copy()
+        poses[:, 2] = math.pi / 6 * k * DT
+        provider.update(poses, odometry(LAYOUT, poses), k * DT)
+        est = provider.estimates()
+        out += [est.rel, est.known, est.age, provider.initial_frame_positions()]
+    return out
+
+
+def test_shared_estimator_equals_one_per_robot_and_runs_are_deterministic():
+    shared, separate = _trace(True, 3), _trace(False, 3)
+    for a, b in zip(shared, separate):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(shared, _trace(True, 3)):
+        np.testing.assert_array_equal(a, b)
+    assert any(not np.array_equal(a, b, equal_nan=True) for a, b in zip(shared, _trace(True, 4)))
+    lossy = EstimatorConfig(comm_delay_steps=1, comm_drop_rate=0.3)
+    for a, b in zip(_trace(True, 3, lossy), _trace(True, 3, lossy)):
+        np.testing.assert_array_equal(a, b)
+
+
+def _experiment():
+    path = Path(__file__).resolve().parents[1] / "scripts" / "estimator_noise_experiment.py"
+    spec = importlib.util.spec_from_file_location("estimator_noise_experiment", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_lsq_halves_the_seed_median_error_at_half_a_metre_of_noise():
+    # a small version of scripts/estimator_noise_experiment.py: same layouts and noise for both estimators
+    exp = _experiment()
+    medians = {}
+    for estimator in ("seed", "lsq_positions", "lsq"):
+        errors = [exp.run_trial(estimator, 0.5, seed, drive_s=8.0)["errors"] for seed in range(4)]
+        medians[estimator] = float(np.median(np.concatenate(errors)))
+    assert medians["lsq_positions"] <= 0.5 * medians["seed"], medians
+    assert medians["lsq"] <= 0.5 * medians["seed"], medians
+
+
+# --- discovery controller --------------------------------------------------------------------------------------
+
+class _Forward:
+    """Inner controller: full speed ahead; counts calls."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def reset(self, env) -> None:
+        self.calls = 0
+
+    def __call__(self, observations):
+        self.calls += 1
+        return {a: np.array([1.0, 0.0], dtype=np.float32) for a in observations}
+
+
+def _obs(n: int, i: int, known_others: bool) -> np.ndarray:
+    est_known = np.ones((n, n), dtype=bool) if known_others else np.eye(n, dtype=bool)
+    from minik_env.observation import Estimates
+
+    est = Estimates(np.zeros((n, n, 2)), est_known, np.zeros((n, n)))
+    return build_observations(np.zeros((n, 3)), est, np.ones((n, n)), 3.0)[i]
+
+
+def test_discovery_turns_until_known_then_hands_over_per_robot():
+    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=SimpleNamespace(omega_max=math.pi / 3,
+                                                                                         dt=DT))
+    inner = _Forward()
+    ctrl = Discovery(inner, omega=math.pi / 6)
+    ctrl.reset(env)
+    act = ctrl({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, True)})
+    np.testing.assert_allclose(act["robot_0"], [0.0, 0.5])
+    np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
+    assert ctrl.phases == {"robot_0": "discovery", "robot_1": "task"}
+    act = ctrl({"robot_0": _obs(2, 0, True), "robot_1": _obs(2, 1, False)})  # robot_1 is latched in "task"
+    np.testing.assert_allclose(act["robot_0"], [1.0, 0.0])
+    np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
+    assert inner.calls == 2
+    timed = Discovery(_Forward(), max_time=0.15)
+    timed.reset(env)
+    phases = []
+    for _ in range(3):
+        timed({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, False)})
+        phases.append(timed.phases["robot_0"])
+    assert phases == ["discovery", "discovery", "task"]
+
+
+@pytest.mark.parametrize("estimator", ["seed", "lsq"])
+def test_discovery_in_the_env_completes_every_transform(estimator):
+    env = minik_env.parallel_env(tasks.reference_goal("tree5"), 3.0, observation="onboard", noise_model="none",
+                                 heading_noise=0.0, estimator=estimator, max_steps=700)
+    ctrl = Discovery(_Forward())
+    obs, _ = env.reset(seed=0, options={"initial_poses": LAYOUT})
+    ctrl.reset(env)
+    for _ in range(600):
+        if all(p == "task" for p in ctrl.phases.values()):
+            break
+        obs, *_ = env.step(ctrl(obs))
+    assert all(p == "task" for p in ctrl.phases.values())
+    errors = env.estimate_errors()
+    assert np.nanmax(errors) < 1e-4  # float32 observations aside, the world may nudge robots turning in place

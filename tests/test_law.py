@@ -224,17 +224,3 @@ def test_law_realizes_in_a_kinematic_loop(goal: str, layout: str) -> None:
     success, t = run_kinematic(RealizationLaw(), np.array(REF["goals"][goal]), np.array(REF["layouts"][layout]))
     assert success
     assert t < (300.0 if goal == "tree5" else 100.0)
-
-
-def test_law_in_the_environment_with_oracle_observations() -> None:
-    minik_env = pytest.importorskip("minik_env")
-    A = np.array(REF["goals"]["edge_plus_path3"])
-    env = minik_env.parallel_env(A, 3.0, observation="oracle", max_steps=1500)
-    law = make_controller("law")
-    obs, _ = env.reset(seed=0, options={"initial_poses": REF["layouts"]["pos2"]})
-    law.reset(env)
-    terminated = False
-    while env.agents:
-        obs, _, terms, _, _ = env.step(law(obs))
-        terminated = any(terms.values())
-    assert terminated and env.realized

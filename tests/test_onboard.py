@@ -204,3 +204,13 @@ def test_discovery_in_the_env_completes_every_transform(estimator):
     assert all(p == "task" for p in ctrl.phases.values())
     errors = env.estimate_errors()
     assert np.nanmax(errors) < 1e-4  # float32 observations aside, the world may nudge robots turning in place
+
+
+def test_image_pipeline_sensor_feeds_the_estimators():
+    poses = np.array([[0.0, 0.0, 0.0], [1.5, 0.3, np.pi], [1.0, -1.2, 2.0]])
+    provider = OnboardProvider(3, SensorConfig(), EstimatorConfig(), sensor="aruco_image")
+    provider.reset(poses, np.random.default_rng(0))
+    provider.update(poses, np.zeros((3, 3)), 0.0)
+    est = provider.estimates()
+    truth = world_to_body(poses[:, None, :], poses[None, :, :2])
+    assert est.known.all() and np.abs(est.rel - truth).max() < 0.2

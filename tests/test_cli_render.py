@@ -1,0 +1,48 @@
+import numpy as np
+import pytest
+from PIL import Image
+
+from minik_env import cli, tasks
+from minik_env.rendering import View, plot_trajectories, render_frame, write_video
+
+
+def test_render_frame_colours_goal_edges():
+    task = tasks.reference_task("edge_plus_path3")
+    poses = np.array([[0, 0, 0], [1, 0, 0], [10, 0, 0], [12, 0, 0], [14, 0, 0]], dtype=float)
+    view = View.around(poses[:, :2], 1.0, 400)
+    frame = render_frame(poses, task, view, radius=0.21, fov=1.7, show_rho=True, caption="test")
+    assert frame.shape == (400, 400, 3) and frame.dtype == np.uint8
+    green = np.all(frame == (40, 170, 60), axis=-1).sum()
+    assert green > 50  # edge 0-1 (1 m < rho) is satisfied and drawn green
+    poses[1] = [5, 0, 0]  # now violated: red
+    frame = render_frame(poses, task, view, radius=0.21)
+    assert np.all(frame == (220, 40, 40), axis=-1).sum() > 50
+
+
+def test_video_and_trajectory_files(tmp_path):
+    frames = [np.full((32, 32, 3), c, np.uint8) for c in (0, 128, 255)]
+    gif = write_video(frames, tmp_path / "a.gif", fps=5)
+    assert Image.open(gif).n_frames == 3
+    with pytest.raises(ValueError, match=".gif or .mp4"):
+        write_video(frames, tmp_path / "a.avi")
+    with pytest.raises(ValueError, match="no frames"):
+        write_video([], tmp_path / "b.gif")
+    trajectory = np.cumsum(np.random.default_rng(0).normal(size=(20, 5, 3)) * 0.1, axis=0)
+    png = plot_trajectories(trajectory, tasks.reference_task("tree5"), tmp_path / "t.png")
+    assert Image.open(png).size[0] > 100
+
+
+def test_demo_command_realizes_and_writes_outputs(tmp_path, capsys):
+    code = cli.main(["demo", "--goal", "edge_plus_path3", "--sensor", "oracle", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "REALIZED" in out and "path length per robot" in out and "collisions: 0" in out
+    assert (tmp_path / "demo.gif").stat().st_size > 1000
+    assert (tmp_path / "trajectories.png").stat().st_size > 1000
+
+
+def test_cli_reports_bad_input(capsys):
+    assert cli.main(["demo", "--goal", "hexagon", "--out", "/tmp/unused"]) == 2
+    assert "unknown reference goal" in capsys.readouterr().err
+    assert cli.main(["tasks"]) == 0
+    assert "tree5" in capsys.readouterr().out

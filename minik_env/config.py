@@ -46,12 +46,12 @@ class SensorConfig:
     """Detection gates and noise of the on-board camera sensor (fast model and image pipeline)."""
 
     camera: CameraConfig = field(default_factory=CameraConfig)
-    max_range: float = 4.0  # m, set by calibration against the image pipeline (docs/sensing.md)
+    max_range: float = 4.0  # m, calibrated against the image pipeline (docs/sensing.md)
     max_view_angle: float = math.radians(70.0)  # between a face normal and the line of sight
-    min_pixel_size: float = 12.0  # apparent marker width in pixels
+    min_pixel_size: float = 10.0  # apparent marker width in pixels (calibrated, docs/sensing.md)
     occlusion_radius: float = 0.21  # bodies of other robots block lines of sight
     noise_model: str = "gaussian_relative"
-    noise_level: float = 0.02  # calibrated default for the fast model (docs/sensing.md)
+    noise_level: float = 0.016  # sigma / distance, calibrated against the image pipeline (docs/sensing.md)
     heading_noise: float = 0.05  # rad, std of the heading of a detection
     dropout_rate: float = 0.0  # probability a true detection is lost
     outlier_rate: float = 0.0  # probability a detection is replaced by a gross outlier

@@ -188,10 +188,12 @@ def test_range_gate():
 
 
 def test_pixel_size_gate():
-    # 278 px * 0.15 m / 12 px = 3.475 m head-on: the default pixel gate binds before max_range = 4.
-    assert single([0.0, 0.0, 0.0], [3.45 + 0.3, 0.0, math.pi])
-    assert not single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi])
+    # 278 px * 0.15 m / 12 px = 3.475 m head-on: a 12 px gate binds before max_range = 4.
+    assert single([0.0, 0.0, 0.0], [3.45 + 0.3, 0.0, math.pi], config(min_pixel_size=12.0))
+    assert not single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi], config(min_pixel_size=12.0))
     assert single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi], config(min_pixel_size=11.0))
+    # the calibrated default (10 px) allows 4.17 m head-on, so max_range = 4 m binds instead
+    assert single([0.0, 0.0, 0.0], [3.50 + 0.3, 0.0, math.pi])
 
 
 def test_view_angle_gate():

@@ -21,14 +21,14 @@ camera.stereo_baseline    0.10 m            baseline of the ``stereo`` noise mod
 max_range                 4.0 m             camera-to-face-centre distance ``<= max_range``
 max_view_angle            70 deg            angle between the face's outward normal and the direction from the
                                             face centre to the camera ``<= max_view_angle``
-min_pixel_size            12.0 px           apparent width ``fx * marker_side * cos(view angle) / depth >= 12``
+min_pixel_size            10.0 px           apparent width ``fx * marker_side * cos(view angle) / depth >= 10``
                                             (depth = face centre along the optical axis); head-on this alone
-                                            limits the range to ``fx * side / 12 = 3.475 m``
+                                            limits the range to ``fx * side / 10 = 4.17 m``
 occlusion_radius          0.21 m            the segment camera -> face centre must not enter the body disc of any
                                             third robot (neither observer nor target; the target's own faces are
                                             handled by the view-angle gate)
 noise_model               gaussian_relative position noise on the measured marker centre, see :mod:`.noise`
-noise_level               0.02              level of the noise model (meaning per model in :mod:`.noise`)
+noise_level               0.016             level of the noise model (meaning per model in :mod:`.noise`)
 heading_noise             0.05 rad          std of the measured marker normal
 dropout_rate              0.0               probability a true detection is lost
 outlier_rate              0.0               probability a detection is replaced by a gross outlier

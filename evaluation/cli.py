@@ -16,6 +16,7 @@ from pathlib import Path
 
 from evaluation.suite import Suite, SuiteTask, load_suite, parse_suite, read_json, reference_env
 from minik_env import tasks as goals
+from minik_env.config import EnvConfig
 
 
 def split_specs(text: str) -> list[str]:
@@ -79,7 +80,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     layout = args.layout if args.layout is not None or task.layouts is None else 1
     job = make_job(suite, task, args.controller, layout=layout, seed=args.seed, sensor=args.sensor,
                    noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
-    progress = None if args.json else _progress_line(f"  {job.task}")
+    progress = None if args.json else _progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
     episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
     if progress is not None:
         sys.stderr.write("\n")

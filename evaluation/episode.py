@@ -30,6 +30,7 @@ class EpisodeRecord:
     estimate_error: float | None  # m, median completed-position error at the end (on-board sensing)
     estimate_error_max: float | None
     realized_on_estimates_not_truth: bool  # every robot's estimates satisfy the goal, the true positions do not
+    known_fraction: float  # fraction of ordered pairs (i, j), i != j, in which i knows j at the end (oracle: 1)
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -93,6 +94,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
         estimate_error=float(np.median(finite)) if finite.size else None,
         estimate_error_max=float(finite.max()) if finite.size else None,
         realized_on_estimates_not_truth=bool(_realized_on_estimates(env) and not env.realized),
+        known_fraction=_known_fraction(env),
         extra={"truncated": bool(truncated)},
     )
     times = np.arange(len(trajectory)) * env.config.dt
@@ -105,6 +107,12 @@ def _median_error(env: MinikParallelEnv) -> float:
         return math.nan
     finite = errors[np.isfinite(errors)]
     return float(np.median(finite)) if finite.size else math.nan
+
+
+def _known_fraction(env: MinikParallelEnv) -> float:
+    known = env.provider.estimates().known
+    n = env.task.n
+    return float((known.sum() - np.trace(known)) / (n * (n - 1)))
 
 
 def _realized_on_estimates(env: MinikParallelEnv) -> bool:

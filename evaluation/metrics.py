@@ -91,15 +91,15 @@ def summarize(episodes: Sequence[dict], pool_tasks: bool = False) -> list[Summar
 
 
 def table_rows(episodes: Sequence[dict]) -> list[SummaryRow]:
-    """The rows of ``summary.md``: per task, then each controller x sensor x noise pooled over its tasks (when it
-    has several)."""
+    """The rows of ``summary.md``: per controller x sensor x noise (first-seen order) its tasks, then a pooled row
+    ``task = "all"`` when it has several."""
     rows = summarize(episodes)
+    ordered: list[SummaryRow] = []
     for pooled in summarize(episodes, pool_tasks=True):
         setting = [r for r in rows if (r.controller, r.sensor, r.noise_model, r.noise)
                    == (pooled.controller, pooled.sensor, pooled.noise_model, pooled.noise)]
-        if len(setting) > 1:
-            rows.insert(rows.index(setting[-1]) + 1, pooled)
-    return rows
+        ordered += setting + ([pooled] if len(setting) > 1 else [])
+    return ordered
 
 
 def write_csv(rows: Sequence[SummaryRow], path: str | Path) -> Path:

@@ -26,8 +26,10 @@ Methods (``EstimatorConfig.method``)
   outliers are rejected and the fit repeated; each pair keeps an uncertainty, and chains follow the most certain path
   (Dijkstra on the summed variances).
 
-Cost: each update resolves the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
-with new correspondences, all such pairs in one vectorised pass (``np.bincount`` over pair ids).
+Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
+with new correspondences (unknown pairs at once, known ones at most every ``resolve_interval``), all such pairs in
+one vectorised pass (``np.bincount`` over pair ids); chains are recomputed only after a fit. Measured figures are in
+docs/estimation.md.
 """
 
 from __future__ import annotations
@@ -140,17 +142,21 @@ class Weighting:
     sigma2: float = 0.0
     heading_sigma: float | None = 0.05
     lever_arm: float = 3.0
-    drift_rate: float = 0.002
+    drift_rate: float = 1e-5
 
     @classmethod
     def from_sensor(cls, config: SensorConfig, use_headings: bool = True) -> Weighting:
-        """The weighting matching a sensor config's noise model (floors keep every weight finite)."""
+        """The weighting matching a sensor config's noise model (floors keep every weight finite).
+
+        The heading noise of a marker's normal also moves the centre derived from it by about
+        ``marker_offset * heading_noise``, which sets the floor of sigma0.
+        """
         level = config.noise_level
-        sigma0, sigma1, sigma2 = 0.005, 0.0, 0.0
+        sigma0, sigma1, sigma2 = max(0.005, config.camera.marker_offset * config.heading_noise), 0.0, 0.0
         if config.noise_model == "gaussian_relative":
             sigma1 = level
         elif config.noise_model == "uniform":
-            sigma0 = max(sigma0, level / math.sqrt(3.0))  # std of U(-a, a)
+            sigma0 = math.hypot(sigma0, level / math.sqrt(3.0))  # std of U(-a, a)
         elif config.noise_model == "stereo":
             sigma2 = level / (config.camera.fx * config.camera.stereo_baseline)  # depth error ~ r^2 / (f b)
         heading = max(config.heading_noise, 0.005) if use_headings else None
@@ -252,12 +258,12 @@ class FrameEstimator:
         return theta, d, known, age
 
     def latest_odometry(self) -> tuple[np.ndarray, np.ndarray]:
-        """The latest received odometry pose of every robot ``(N, 3)`` (each in its own F^j(0)) and its time ``(N,)``."""
+        """Latest received odometry of every robot ``(N, 3)`` (each in its own F^j(0)) and its time ``(N,)``."""
         return self._latest.copy(), self._latest_time.copy()
 
     def positions(self, odometry: np.ndarray | None = None,
                   root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every robot in F^root(0) now (seed eq. 25): positions ``(N, 2)`` (NaN if unknown), known ``(N,)``, age ``(N,)``.
+        """Every robot in F^root(0) now (seed eq. 25): positions ``(N, 2)`` (NaN if unknown), known, age ``(N,)``.
 
         odometry ``(N, 3)``, each robot in its own initial frame; by default the latest received, and then the age is
         also at least the age of that odometry.
@@ -528,7 +534,8 @@ def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np
     """Weighted 2-D rigid alignment per group: minimise sum w |pa - R pb - d|^2 + sum wr 2 (1 - cos(theta - rot)).
 
     Closed form: with centred points, theta = atan2(sum w (b x a) + sum wr sin rot, sum w (b . a) + sum wr cos rot),
-    then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``; pa, pb ``(K, 2)``; returns ``(P,)``, ``(P, 2)``.
+    then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``; pa, pb ``(K, 2)``; returns theta ``(P,)``
+    and d ``(P, 2)``.
     """
     weight = np.bincount(g, w, npairs)
     ca, cb = _weighted_mean(g, pa, w, weight), _weighted_mean(g, pb, w, weight)  # (P, 2)

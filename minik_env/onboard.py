@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from minik_env.config import EstimatorConfig, SENSORS, SensorConfig
+from minik_env.config import SENSORS, EstimatorConfig, SensorConfig
 from minik_env.estimation import FrameEstimator, Message, MessageBus, Weighting
 from minik_env.geometry import world_to_body
 from minik_env.observation import MAX_AGE, Estimates, ObservationProvider

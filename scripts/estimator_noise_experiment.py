@@ -17,7 +17,7 @@ information), ``lsq`` (least squares with the measured headings too).
 Run (writes docs/data/estimator_noise.json, docs/img/estimator_noise.png)::
 
     /work/venv/bin/python scripts/estimator_noise_experiment.py --seeds 20
-    /work/venv/bin/python scripts/estimator_noise_experiment.py --timing   # ms per env step for N = 5
+    /work/venv/bin/python scripts/estimator_noise_experiment.py --timing   # ms per env step for N = 5 (prints)
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ from minik_env.config import EstimatorConfig, SensorConfig  # noqa: E402
 from minik_env.estimation import Weighting  # noqa: E402
 from minik_env.geometry import world_to_body, wrap_angle  # noqa: E402
 from minik_env.onboard import Detector, OnboardProvider  # noqa: E402
+from minik_env.sensing import detect_all  # noqa: E402
 from minik_env.tasks import reference_layout  # noqa: E402
 
 NOISE_LEVELS = (0.0, 0.1, 0.5)
@@ -124,27 +125,33 @@ def summarise(estimator: str, noise: float, seeds: range, **kwargs) -> dict:
             "ms_per_step": float(np.mean([t["ms_per_step"] for t in trials]))}
 
 
-def timing(steps: int = 600) -> list[dict]:
-    """ms per env step (provider update + estimates) for the 5 robots of reference layout pos2 turning in place then
-    driving, default sensor noise (gaussian_relative 0.02), for several estimator / bus settings."""
+def timing(steps: int = 600, repeats: int = 3) -> None:
+    """ms per env step (provider update + estimates, camera model included) for the 5 robots of reference layout
+    pos2 turning in place, then driving; default sensor noise (gaussian_relative 0.02). Best of ``repeats`` runs."""
     poses0 = reference_layout("pos2")
     trajectory = motion(poses0, steps, steps // 2, np.random.default_rng(0))
+    odometry = [np.column_stack([world_to_body(poses0, p[:, :2]), wrap_angle(p[:, 2] - poses0[:, 2])])
+                for p in trajectory]
     settings = [("seed", {}, {}), ("lsq", {}, {}), ("lsq", {}, {"share_estimators": False}),
                 ("lsq", {"comm_delay_steps": 2, "comm_drop_rate": 0.1}, {})]
-    rows = []
     for method, bus, extra in settings:
-        provider = OnboardProvider(5, SensorConfig(), EstimatorConfig(method=method, **bus), **extra)
-        provider.reset(poses0, np.random.default_rng(0))
-        start = time.perf_counter()
-        for k, poses in enumerate(trajectory):
-            odometry = np.column_stack([world_to_body(poses0, poses[:, :2]),
-                                        wrap_angle(poses[:, 2] - poses0[:, 2])])
-            provider.update(poses, odometry, k * DT)
-            provider.estimates()
-        rows.append({"method": method, **bus, **extra,
-                     "ms_per_step": 1e3 * (time.perf_counter() - start) / len(trajectory)})
-        print(rows[-1], flush=True)
-    return rows
+        best = math.inf
+        for _ in range(repeats):
+            provider = OnboardProvider(5, SensorConfig(), EstimatorConfig(method=method, **bus), **extra)
+            provider.reset(poses0, np.random.default_rng(0))
+            start = time.perf_counter()
+            for k, poses in enumerate(trajectory):
+                provider.update(poses, odometry[k], k * DT)
+                provider.estimates()
+            best = min(best, time.perf_counter() - start)
+        print({"method": method, **bus, **extra, "ms_per_step": 1e3 * best / len(trajectory)}, flush=True)
+    best = math.inf
+    for _ in range(repeats):
+        rng, start = np.random.default_rng(0), time.perf_counter()
+        for poses in trajectory:
+            detect_all(poses, SensorConfig(), rng)
+        best = min(best, time.perf_counter() - start)
+    print({"method": "detect_all alone", "ms_per_step": 1e3 * best / len(trajectory)}, flush=True)
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -160,10 +167,10 @@ def plot(rows: list[dict], path: Path) -> None:
             vals = [next(r[stat] for r in rows if r["estimator"] == est and r["noise"] == a) for a in NOISE_LEVELS]
             x = np.arange(len(NOISE_LEVELS)) + (e - (len(ESTIMATORS) - 1) / 2) * width
             ax.bar(x, np.maximum(vals, 1e-6), width, label=est)
-        ax.set_xticks(np.arange(len(NOISE_LEVELS)), [f"+-{a:g} m" for a in NOISE_LEVELS])
+        ax.set_xticks(np.arange(len(NOISE_LEVELS)), [f"+-{a:g} m" if a else "none" for a in NOISE_LEVELS])
         ax.set_yscale("log")
         ax.set_ylabel(f"{stat} completed-position error (m)")
-        ax.set_xlabel("uniform detection noise")
+        ax.set_xlabel("uniform position noise (heading noise 0.05 rad throughout)")
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend()
     fig.suptitle("3 robots: discovery (12 s) then driving (30 s); errors after discovery")

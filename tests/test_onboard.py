@@ -99,8 +99,8 @@ def test_delayed_lossy_bus_still_completes_exactly(method):
     assert provider.all_known() and completed_error(provider, LAYOUT, poses) < 1e-6
 
 
-def _trace(share: bool, seed: int, config: EstimatorConfig = EstimatorConfig()) -> list[np.ndarray]:
-    provider = OnboardProvider(5, SensorConfig(noise_level=0.05), config, share_estimators=share)
+def _trace(share: bool, seed: int, config: EstimatorConfig | None = None) -> list[np.ndarray]:
+    provider = OnboardProvider(5, SensorConfig(noise_level=0.05), config or EstimatorConfig(), share_estimators=share)
     provider.reset(LAYOUT, np.random.default_rng(seed))
     out = []
     for k in range(120):
@@ -188,6 +188,15 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
         timed({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, False)})
         phases.append(timed.phases["robot_0"])
     assert phases == ["discovery", "discovery", "task"]
+    patient = Discovery(_Forward(), min_time=0.2)
+    patient.reset(env)
+    phases = []
+    for _ in range(4):
+        patient({"robot_0": _obs(2, 0, True), "robot_1": _obs(2, 1, True)})
+        phases.append(patient.phases["robot_0"])
+    assert phases == ["discovery", "discovery", "task", "task"]
+    with pytest.raises(ValueError):
+        Discovery(_Forward(), min_time=2.0, max_time=1.0)
 
 
 @pytest.mark.parametrize("estimator", ["seed", "lsq"])

@@ -52,6 +52,7 @@ class SummaryRow:
     median_min_separation: float  # m
     realized_on_estimates_not_truth: int  # episodes that ended realized on the estimates only
     median_estimate_error: float | None  # m, on-board sensing
+    median_known_fraction: float | None  # ordered pairs known at the end (on-board discovery)
 
 
 def _median(values: Iterable[float | None]) -> float | None:
@@ -77,6 +78,7 @@ def summarize_group(key: dict, episodes: Sequence[dict]) -> SummaryRow:
         median_min_separation=_median(e["min_separation"] for e in episodes),
         realized_on_estimates_not_truth=sum(bool(e["realized_on_estimates_not_truth"]) for e in episodes),
         median_estimate_error=_median(e["estimate_error"] for e in episodes),
+        median_known_fraction=_median(e.get("known_fraction") for e in episodes),  # absent before it was added
     )
 
 

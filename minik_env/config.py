@@ -52,7 +52,7 @@ class SensorConfig:
     occlusion_radius: float = 0.21  # bodies of other robots block lines of sight
     noise_model: str = "gaussian_relative"
     noise_level: float = 0.016  # sigma / distance, calibrated against the image pipeline (docs/sensing.md)
-    heading_noise: float = 0.05  # rad, std of the heading of a detection
+    heading_noise: float = 0.19  # rad, std of the measured marker normal (calibrated: 10.7 deg RMS, docs/sensing.md)
     dropout_rate: float = 0.0  # probability a true detection is lost
     outlier_rate: float = 0.0  # probability a detection is replaced by a gross outlier
     outlier_scale: float = 2.0  # m, spread of outliers
@@ -89,7 +89,7 @@ class EnvConfig:
     noise_model: str = "gaussian_relative"
     noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
     # DEFAULT_NOISE_LEVEL for the other models
-    heading_noise: float = 0.05
+    heading_noise: float = 0.19
     dropout_rate: float = 0.0
     outlier_rate: float = 0.0
     odometry_noise: float = 0.0  # per-step multiplicative std on v and omega (reference: off)

@@ -48,7 +48,7 @@ positions of the robots it knows, m) and ``known`` (how many robots it knows).
 - ``max_steps=3000``, ``hold_steps=100``.
 - ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``.
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
-  default), ``heading_noise=0.05`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
+  default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
 - ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0``;
   ``comm_drop_rate=0``.

@@ -135,3 +135,15 @@ def test_collisions_are_counted_and_penalised():
     assert infos["robot_0"]["collisions"] >= 1 and infos["robot_1"]["collisions"] >= 1
     assert min(penalties) < -0.5  # the contact step is penalised
     assert env.min_separation >= 2 * env.config.radius - 0.02
+
+
+def test_image_pipeline_sensor_in_the_environment():
+    env = make(observation="onboard", sensor="aruco_image", max_steps=20)
+    obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
+    for _ in range(20):
+        obs, _, _, _, infos = env.step({a: np.array([0.0, 0.5], np.float32) for a in env.agents})
+    assert all(env.observation_space(a).contains(o) for a, o in obs.items())
+    known = sum(info["known"] for info in infos.values())
+    assert known > 0  # rendered markers were detected and turned into frame estimates
+    errors = env.estimate_errors()
+    assert np.nanmedian(errors) < 0.3

@@ -29,7 +29,7 @@ occlusion_radius          0.21 m            the segment camera -> face centre mu
                                             handled by the view-angle gate)
 noise_model               gaussian_relative position noise on the measured marker centre, see :mod:`.noise`
 noise_level               0.016             level of the noise model (meaning per model in :mod:`.noise`)
-heading_noise             0.05 rad          std of the measured marker normal
+heading_noise             0.19 rad          std of the measured marker normal (calibrated)
 dropout_rate              0.0               probability a true detection is lost
 outlier_rate              0.0               probability a detection is replaced by a gross outlier
 outlier_scale             2.0 m             half-width of the outlier box around the true centre

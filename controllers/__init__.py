@@ -7,7 +7,8 @@ Importing this package registers every controller module below.
 from controllers.base import Controller, available, make_controller, register
 from controllers.discovery import Discovery
 from controllers.law import RealizationLaw
+from controllers.planner import RelabelPlanner
 from controllers.random_policy import RandomController
 
-__all__ = ["Controller", "Discovery", "RandomController", "RealizationLaw", "available", "make_controller",
-           "register"]
+__all__ = ["Controller", "Discovery", "RandomController", "RealizationLaw", "RelabelPlanner", "available",
+           "make_controller", "register"]

@@ -61,8 +61,12 @@ def resolve_task(text: str, rho: float) -> tuple[Suite, SuiteTask]:
     else:
         try:
             goals.goal_by_name(text)
-        except ValueError:
-            suite = load_suite(text)
+        except ValueError as goal_error:
+            try:
+                suite = load_suite(text)
+            except ValueError as suite_error:
+                raise ValueError(f"--task {text!r} is neither a goal nor a suite: {goal_error}; "
+                                 f"{suite_error}") from None
         else:
             suite = parse_suite({"name": text, "env": reference_env(),
                                  "tasks": [{"name": text, "goal": text, "rho": rho}], "seeds": [0]}, source=text)
@@ -78,8 +82,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     suite, task = resolve_task(args.task, args.rho)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
-    job = make_job(suite, task, args.controller, layout=layout, seed=args.seed, sensor=args.sensor,
-                   noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
+    job = make_job(suite, task, args.controller or suite.controllers[0], layout=layout, seed=args.seed,
+                   sensor=args.sensor, noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
     progress = None if args.json else _progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
     episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
     if progress is not None:
@@ -150,7 +154,8 @@ def add_commands(subparsers) -> None:
                           "file, or SUITE:TASK (default tree5)")
     run.add_argument("--layout", type=int, help="start layout, from 1 (pos1..pos10 of the reference); "
                                                 "default 1 where the task has layouts")
-    run.add_argument("--controller", default="law", help="controller spec: law, law:k=3, random, ... (default law)")
+    run.add_argument("--controller", help="controller spec: law, law:k=3, random:seed=0, ... (default: the suite's "
+                                          "first, else law)")
     run.add_argument("--rho", type=float, default=3.0, help="rho of a named goal such as cycle6 (default 3)")
     run.add_argument("--json", action="store_true", help="print the episode record as JSON")
     run.add_argument("--video", help="write a .gif or .mp4 of the episode")

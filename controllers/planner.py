@@ -1,0 +1,396 @@
+"""A planning controller beside the law: pick a target configuration that realizes the goal near the current one
+(searching over relabellings of the start), then drive every robot to its target with collision avoidance.
+
+Card
+----
+``RelabelPlanner(...)``, registered as ``"planner"`` (spec: ``planner:margin=0.4,replan_s=30``; with on-board
+sensing wrap it in the discovery motion: ``discovery+planner``). Every argument is listed in the class docstring.
+
+1. **Plan** (:func:`plan_targets`, a pure function). From the current configuration ``b`` (N, 2), seen by the
+   planning robot in its ego frame, find a target configuration ``y`` (N, 2) that realizes the goal A *on robot
+   indices* (the environment checks ``task.A`` on the true positions of robots 0..N-1) with a margin: adjacent pairs
+   at ``<= rho - margin``, non-adjacent pairs at ``>= rho + margin``, every pair at ``>= collision_distance +
+   margin``; among those, the one with the least travel ``sum_r |y_r - b_r|^2``.
+   The descent that finds ``y`` (a squared-hinge penalty on those constraints plus a weak pull of each robot towards
+   its own start) is local: started at ``b`` it stalls where the law does (cycle5 from a line, robots that would
+   have to swap places). So it is started from every *relabelling* of the start: candidate pi starts robot r at the
+   current place of robot pi(r), ``y0 = b[pi]`` -- equivalently the descent of the relabelled goal P A P^T from the
+   current configuration, whose slots are then handed back to the robots A names, so that the final configuration
+   satisfies A itself. Every permutation is tried for ``N <= exhaustive_max`` (120 for 5 robots, one batched
+   descent), a swap-neighbourhood local search beyond. A small chiral bend of the start, ``perturbation *
+   R(90 deg)(b_r - c) |b_r - c| / s`` (c the centroid, s the RMS radius), breaks the symmetry of collinear starts
+   (gradients cannot leave a line, and no cycle of 5 is realizable on one) while keeping the plan
+   rotation/translation-equivariant. Deterministic: fixed iterations, ties on travel broken by the lowest
+   permutation index.
+2. **Share** (one broadcast message, communication being part of the reference design). Planning waits until every
+   robot's own observation knows every other robot (each robot broadcasts that "ready" bit). Then robot 0 plans from
+   its own view and broadcasts its view ``b^0`` and the targets ``y^0``, both in its ego frame: 4 N numbers. Robot i
+   fits the rotation R_i that best maps ``b^0`` onto its own view ``b^i`` (2-D Kabsch on the centred points, no
+   reflection: every ego frame is right-handed) and takes as its target its own position plus ``R_i (y^0_i -
+   b^0_i)``: it travels the displacement robot 0 planned for it. Broadcasting the targets rather than only the
+   permutation keeps the robots in agreement up to their estimate errors even where the descent's outcome is
+   sensitive to the start (near ties between permutations). The target is stored in the robot's initial frame
+   F^i(0) (through its odometry pose), so that it stays put while the robot moves.
+3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
+   ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter caps the velocity component
+   towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
+   stop_distance)`` (negative inside ``stop_distance``: it backs away) and adds a sideways push of ``bias v_max`` to
+   the right of that robot, the same rule for everyone, so that head-on pairs pass instead of blocking each other;
+   the result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
+   within ``tolerance`` of its target, and holds still while its own view realizes the goal with ``hold_margin``.
+4. **Replan** (``replan_s``): every robot broadcasts whether it got ``progress`` metres nearer its target than ever
+   before within the last ``replan_s`` seconds; if none did and some robot's view does not realize the goal, robot
+   0 plans again from its current view (e.g. after on-board estimates improved, or a deadlock).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controllers.base import register, to_action
+from controllers.mapping import heading_error_mapping, near_identity_mapping
+from minik_env.geometry import rotate
+from minik_env.observation import unpack
+
+MAPPINGS = ("heading", "near_identity")
+TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
+    start, ``exhaustive_max`` (largest N for which every permutation is tried), ``perturbation`` of the chiral bend,
+    and ``slack`` (m) added to the margin during the descent, so that the weak pull cannot leave a pair short of it."""
+
+    margin: float = 0.4
+    iterations: int = 600
+    step: float = 0.05
+    travel_weight: float = 0.02
+    exhaustive_max: int = 6
+    perturbation: float = 0.05
+    slack: float = 0.1
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned target configuration, in the frame of the positions it was planned from.
+
+    permutation: ``(N,)`` the relabelling whose start won (robot r started at the place of robot permutation[r]);
+    start, targets: ``(N, 2)``; travel: ``sum_r |targets_r - start_r|^2`` (m^2); violation: largest constraint
+    violation at the margin (m, <= 0 when feasible); candidates: how many starts were descended.
+    """
+
+    permutation: np.ndarray
+    start: np.ndarray
+    targets: np.ndarray
+    travel: float
+    violation: float
+    candidates: int
+
+    @property
+    def feasible(self) -> bool:
+        return self.violation <= 0.0
+
+
+@dataclass(frozen=True)
+class DriveConfig:
+    """Motion to the targets (see the class card of :class:`RelabelPlanner` for each field)."""
+
+    v_max: float
+    omega_max: float
+    mapping: str
+    look_ahead: float
+    tolerance: float
+    slow_radius: float
+    safety_distance: float
+    stop_distance: float
+    bias: float
+
+
+def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: float, margin: float) -> np.ndarray:
+    """Largest violation of each configuration (m, <= 0 when all constraints hold with ``margin``).
+
+    y: ``(B, N, 2)`` -> ``(B,)``. Constraints: ``d <= rho - margin`` (a_ij = 1), ``d >= rho + margin`` (a_ij = 0),
+    ``d >= collision_distance + margin`` (all pairs).
+    """
+    i, j = np.triu_indices(A.shape[0], 1)
+    d = np.linalg.norm(y[:, i] - y[:, j], axis=-1)  # (B, P)
+    adjacent = A[i, j] == 1  # (P,)
+    topology = np.where(adjacent, d - (rho - margin), (rho + margin) - d)
+    return np.maximum(topology, collision_distance + margin - d).max(axis=1)
+
+
+def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
+            config: PlanConfig) -> np.ndarray:
+    """Gradient descent of ``sum_pairs hinge^2 + travel_weight sum_r |y_r - anchor_r|^2`` from each start.
+
+    starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)``. The hinges use ``margin + slack``.
+    """
+    margin = config.margin + config.slack
+    off = ~np.eye(A.shape[0], dtype=bool)  # (N, N)
+    near_cap = np.where(A == 1, rho - margin, np.inf)  # (N, N) upper bound on d
+    far_floor = np.where(A == 1, collision_distance + margin, rho + margin)  # (N, N) lower bound on d
+    y = starts.copy()
+    for _ in range(config.iterations):
+        diff = y[:, :, None] - y[:, None]  # (B, N, N, 2) y_i - y_j
+        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + 1e-12)  # (B, N, N)
+        dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off  # (B, N, N)
+        grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)  # (B, N, 2); each pair pulls on both ends
+        y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
+    return y
+
+
+def chiral_bend(b: np.ndarray) -> np.ndarray:
+    """``R(90 deg)(b_r - c) |b_r - c| / s`` (c: centroid, s: RMS radius), ``(N, 2)`` -> ``(N, 2)``.
+
+    Quadratic in the offset, so it bends a line into a curve; built from rotations only, so it turns with the frame.
+    """
+    offset = b - b.mean(axis=0)  # (N, 2)
+    radius = np.linalg.norm(offset, axis=1, keepdims=True)  # (N, 1)
+    scale = np.sqrt(np.mean(radius ** 2)) + 1e-9
+    return np.stack([-offset[:, 1], offset[:, 0]], axis=1) * radius / scale
+
+
+def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_distance: float,
+                 config: PlanConfig = PlanConfig()) -> Plan:
+    """The least-travel target configuration realizing A (robot indices) with the margin, from ``positions`` (N, 2).
+
+    Every permutation is a start for ``N <= config.exhaustive_max``; beyond, a local search moves from the identity
+    to the best of its transposition neighbours until none improves (at most N rounds). Without a feasible
+    candidate, the least-violating one is returned (``Plan.feasible`` is False).
+    """
+    A = np.asarray(A, dtype=int)
+    b = np.asarray(positions, dtype=float)
+    n = len(b)
+    bent = b + config.perturbation * chiral_bend(b)  # (N, 2)
+
+    def evaluate(perms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        y = descend(bent[perms], b, A, rho, collision_distance, config)  # (B, N, 2)
+        return y, violations(y, A, rho, collision_distance, config.margin), ((y - b) ** 2).sum(axis=(1, 2))
+
+    def best(violation: np.ndarray, travel: np.ndarray) -> int:
+        feasible = violation <= 0.0
+        if not feasible.any():
+            return int(np.argmin(violation))
+        score = np.where(feasible, travel, np.inf)
+        return int(np.flatnonzero(score <= score.min() + TIE)[0])
+
+    if n <= config.exhaustive_max:
+        perms = np.array(list(itertools.permutations(range(n))))  # (N!, N), identity first
+        y, violation, travel = evaluate(perms)
+        k = best(violation, travel)
+        return Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms))
+
+    current = np.arange(n)
+    swaps = list(itertools.combinations(range(n), 2))
+    count = 0
+    for _ in range(n):
+        perms = np.tile(current, (len(swaps) + 1, 1))  # (S + 1, N), the current permutation first
+        for row, (p, q) in enumerate(swaps, start=1):
+            perms[row, [p, q]] = perms[row, [q, p]]
+        y, violation, travel = evaluate(perms)
+        count += len(perms)
+        k = best(violation, travel)
+        if k == 0:
+            break
+        current = perms[k]
+    return Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), count)
+
+
+def kabsch_angle(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Rotation angle that best maps centred ``source`` onto centred ``target`` (2-D Kabsch, no reflection).
+
+    source, target: ``(..., N, 2)`` -> ``(...,)``.
+    """
+    s = source - source.mean(axis=-2, keepdims=True)
+    t = target - target.mean(axis=-2, keepdims=True)
+    cross = (s[..., 0] * t[..., 1] - s[..., 1] * t[..., 0]).sum(axis=-1)
+    dot = (s * t).sum(axis=(-2, -1))
+    return np.arctan2(cross, dot)
+
+
+def realized_with(rel: np.ndarray, A: np.ndarray, rho: float, margin: float) -> np.ndarray:
+    """Whether each view realizes the goal with ``margin`` (strict thresholds minus margin).
+
+    rel: ``(M, N, 2)`` -> ``(M,)``.
+    """
+    i, j = np.triu_indices(A.shape[0], 1)
+    d = np.linalg.norm(rel[:, i] - rel[:, j], axis=-1)  # (M, P)
+    return np.where(A[i, j] == 1, d < rho - margin, d >= rho + margin).all(axis=1)
+
+
+def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:
+    """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame.
+
+    target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index.
+    """
+    m = np.arange(len(own))
+    point = np.array([config.look_ahead, 0.0]) if config.mapping == "near_identity" else np.zeros(2)
+    error = target - point  # (M, 2) what the driven point still has to travel
+    distance = np.linalg.norm(error, axis=1)  # (M,)
+    u = error * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
+
+    others = rel.copy()
+    others[m, own] = np.inf  # no barrier against itself
+    d = np.linalg.norm(others, axis=2)  # (M, N)
+    normal = np.where(np.isfinite(d)[..., None], others / np.where(np.isfinite(d), d, 1.0)[..., None], 0.0)
+    allowed = config.v_max * (d - config.stop_distance) / (config.safety_distance - config.stop_distance)
+    for j in np.argsort(d, axis=1).T:  # nearest robot first, (M,) per round
+        n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
+        excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
+        blocking = (d_j < config.safety_distance) & (excess > 0.0)
+        right = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # n_j turned by -90 deg
+        # keep right of a blocking robot at >= bias v_max: a wish to pass on its left cannot cancel the push
+        push = np.maximum(config.bias * config.v_max - (u * right).sum(axis=1), 0.0)  # (M,)
+        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * right
+    speed = np.linalg.norm(u, axis=1)
+    u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
+
+    if config.mapping == "near_identity":
+        v, omega = near_identity_mapping(u, config.look_ahead, config.v_max, config.omega_max)
+    else:
+        v, omega = heading_error_mapping(u, config.v_max, config.omega_max)
+    arrived = distance < config.tolerance
+    return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
+
+
+@register("planner")
+class RelabelPlanner:
+    """Plan a least-travel target configuration over relabellings of the start, share it, drive to it.
+
+    Arguments (lengths in m, times in s)
+        margin: every target pair clears its threshold by this much: adjacent ``<= rho - margin``, non-adjacent
+            ``>= rho + margin``, all ``>= collision_distance + margin``. Must leave room: ``2 margin < rho -
+            collision_distance`` (checked at reset).
+        iterations, step, travel_weight: the target descent (fixed iteration count, so planning is deterministic):
+            steps, step size, weight of the pull of each robot's target towards its start.
+        exhaustive_max: every permutation is a start up to this many robots (720 for 6), a local search beyond.
+        perturbation: size of the chiral bend that breaks collinear starts (dimensionless, 0 turns it off).
+        mapping: ``"near_identity"`` (drive the point ``look_ahead`` ahead of the robot to the target) or
+            ``"heading"`` (v = v_max cos(delta), omega = omega_max sin(delta), the centre to the target).
+        look_ahead: look-ahead distance of the near-identity mapping.
+        tolerance: a robot stops when its driven point is this close to its target.
+        slow_radius: full speed beyond this distance to the target, proportional inside.
+        safety_distance, stop_distance: the collision filter acts on robots nearer than ``safety_distance``
+            (centre to centre) and allows no approach at ``stop_distance``; ``0 < stop_distance < safety_distance``.
+        bias: sideways push (fraction of v_max, to the right of a blocking robot) that breaks head-on deadlocks.
+        hold_margin: a robot holds still while its own view realizes the goal with this margin.
+        replan_s: replan when no robot got ``progress`` nearer its target for this long while some view does not
+            realize the goal; None: never replan.
+        progress: the progress that counts (m).
+        v_max, omega_max: speed limits (m/s, rad/s); None takes ``env.config``'s. Actions are normalised by
+            ``env.config``'s limits.
+
+    Reads at ``reset(env)``: ``env.task`` (A, rho, collision_distance), ``env.possible_agents`` (robot index =
+    position in that list) and ``env.config`` (v_max, omega_max). At each call: every agent's own observation only
+    (``minik_env.observation.unpack``: odometry pose in F^i(0), everyone's position in its ego frame, known flags),
+    plus the modelled broadcasts (ready bits, robot 0's plan, progress bits; see the module card).
+
+    State: ``plan`` (robot 0's latest :class:`Plan`, in its ego frame at planning time), ``plans`` (how many so far),
+    ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance`` and
+    ``stalled_s`` (progress bookkeeping). Until the first plan every robot outputs zero (with ``discovery+`` the
+    wrapper turns the ones that still miss someone).
+    """
+
+    def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
+                 exhaustive_max: int = 6, perturbation: float = 0.05, mapping: str = "near_identity",
+                 look_ahead: float = 0.1, tolerance: float = 0.1, slow_radius: float = 0.3,
+                 safety_distance: float = 1.0, stop_distance: float = 0.6, bias: float = 0.5,
+                 hold_margin: float = 0.1, replan_s: float | None = 30.0, progress: float = 0.05,
+                 v_max: float | None = None, omega_max: float | None = None) -> None:
+        if mapping not in MAPPINGS:
+            raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
+        for name, value in (("margin", margin), ("perturbation", perturbation), ("bias", bias),
+                            ("hold_margin", hold_margin), ("travel_weight", travel_weight)):
+            if not (isinstance(value, (int, float)) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
+                            ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress)):
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise ValueError(f"{name} must be a number > 0, got {value!r}")
+        for name, value in (("iterations", iterations), ("exhaustive_max", exhaustive_max)):
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (isinstance(safety_distance, (int, float)) and safety_distance > stop_distance):
+            raise ValueError(f"safety_distance must exceed stop_distance ({stop_distance}), got {safety_distance!r}")
+        if replan_s is not None and not (isinstance(replan_s, (int, float)) and replan_s > 0):
+            raise ValueError(f"replan_s must be a number > 0 or None, got {replan_s!r}")
+        for name, value in (("v_max", v_max), ("omega_max", omega_max)):
+            if value is not None and not (isinstance(value, (int, float)) and value > 0):
+                raise ValueError(f"{name} must be a number > 0 or None, got {value!r}")
+        self.plan_config = PlanConfig(float(margin), iterations, float(step), float(travel_weight), exhaustive_max,
+                                      float(perturbation))
+        self.mapping, self.look_ahead, self.tolerance = mapping, float(look_ahead), float(tolerance)
+        self.slow_radius, self.bias = float(slow_radius), float(bias)
+        self.safety_distance, self.stop_distance = float(safety_distance), float(stop_distance)
+        self.hold_margin, self.progress = float(hold_margin), float(progress)
+        self.replan_s = None if replan_s is None else float(replan_s)
+        self.v_max, self.omega_max = v_max, omega_max
+
+    def reset(self, env: Any) -> None:
+        task, config = env.task, env.config
+        self._A = np.asarray(task.A, dtype=int)
+        self._n = int(task.n)
+        self._rho, self._collision = float(task.rho), float(task.collision_distance)
+        if not 2.0 * self.plan_config.margin < self._rho - self._collision:
+            raise ValueError(f"margin {self.plan_config.margin} leaves no room between collision_distance "
+                             f"{self._collision} and rho {self._rho}: need 2 margin < rho - collision_distance")
+        self._index = {name: i for i, name in enumerate(env.possible_agents)}
+        self._dt = float(config.dt)
+        self._env_v_max, self._env_omega_max = float(config.v_max), float(config.omega_max)
+        self._drive = DriveConfig(self._env_v_max if self.v_max is None else float(self.v_max),
+                                  self._env_omega_max if self.omega_max is None else float(self.omega_max),
+                                  self.mapping, self.look_ahead, self.tolerance, self.slow_radius,
+                                  self.safety_distance, self.stop_distance, self.bias)
+        self.plan: Plan | None = None
+        self.plans = 0
+        self.targets = np.full((self._n, 2), np.nan)  # (N, 2) each in its own F^i(0)
+        self.best_distance = np.full(self._n, np.inf)  # (N,)
+        self.stalled_s = 0.0
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        names = list(observations)
+        if not names:
+            return {}
+        idx = np.array([self._index[name] for name in names])  # (M,) robot index of each agent present
+        views = [unpack(observations[name], self._n, i) for name, i in zip(names, idx)]
+        rel = np.stack([view.rel for view in views])  # (M, N, 2) everyone in each agent's ego frame
+        odometry = np.stack([view.odometry for view in views])  # (M, 3) own pose in F^i(0)
+        ready = np.stack([view.known for view in views]).all(axis=1)  # (M,) the broadcast "ready" bits
+        satisfied = realized_with(rel, self._A, self._rho, self.hold_margin) & ready  # (M,)
+        everyone = len(idx) == self._n and ready.all()
+
+        if self.plan is None or (everyone and self._stalled(satisfied)):
+            if not everyone or 0 not in idx:
+                return {name: np.zeros(2, dtype=np.float32) for name in names}
+            self._replan(idx, rel, odometry)
+
+        # own target in the ego frame: F^i(0) -> body frame through the odometry pose
+        target = rotate(-odometry[:, 2], self.targets[idx] - odometry[:, :2])  # (M, 2)
+        v, omega, distance = drive(target, rel, idx, self._drive)
+        improved = distance < self.best_distance[idx] - self.progress  # (M,) the broadcast "progress" bits
+        self.best_distance[idx] = np.where(improved, distance, self.best_distance[idx])
+        self.stalled_s = 0.0 if improved.any() or satisfied.all() else self.stalled_s + self._dt
+        moving = ~satisfied
+        actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
+                            self._env_v_max, self._env_omega_max)  # (M, 2)
+        return {name: actions[m] for m, name in enumerate(names)}
+
+    def _stalled(self, satisfied: np.ndarray) -> bool:
+        return self.replan_s is not None and self.stalled_s >= self.replan_s and not satisfied.all()
+
+    def _replan(self, idx: np.ndarray, rel: np.ndarray, odometry: np.ndarray) -> None:
+        """Robot 0 plans from its view and broadcasts (view, targets); each robot aligns them to its own view."""
+        planner = int(np.flatnonzero(idx == 0)[0])
+        self.plan = plan_targets(self._A, rel[planner], self._rho, self._collision, self.plan_config)
+        self.plans += 1
+        angle = kabsch_angle(self.plan.start[None], rel)  # (M,) robot 0's ego frame -> each robot's ego frame
+        displacement = (self.plan.targets - self.plan.start)[idx]  # (M, 2) own planned move, robot 0's frame
+        own = rel[np.arange(len(idx)), idx] + rotate(angle, displacement)  # (M, 2) own target, ego frame
+        self.targets[idx] = rotate(odometry[:, 2], own) + odometry[:, :2]  # ego -> F^i(0)
+        self.best_distance[idx] = np.inf
+        self.stalled_s = 0.0

@@ -2,24 +2,30 @@
 
 Card
 ----
-``Discovery(controller, omega=pi/6, min_time=0, max_time=None)``, registered as ``"discovery"``
-(spec: ``discovery:controller=law,omega=0.5``; an inner spec may carry one parameter, ``controller=law:k=3``).
+``Discovery(controller="law", omega=pi/6, min_time=None, max_time=None, explore=True, leg_length=1.0)``,
+registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
 
 Phases, per robot and from its own observation only:
 
-- ``"discovery"``: zero linear velocity, constant angular velocity ``omega`` (rad/s; the action is
-  ``omega / omega_max``, clipped to [-1, 1]). Turning in place lets every robot see its neighbours and be seen by
-  them, so Method 2 (or the least-squares fit) finds the transforms and chains complete the rest.
+- ``"turn"``: zero linear velocity, constant angular velocity ``omega`` (rad/s; the action is ``omega / omega_max``,
+  clipped to [-1, 1]). Turning in place lets every robot see its neighbours and be seen by them, so Method 2 (or
+  the least-squares fit) finds the transforms and chains complete the rest (the seed's discovery).
+- ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
+  and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
+  and pos10, whose robots form two groups more than 4 m apart. So a robot that has turned a full circle and still
+  does not know everyone drives a straight leg of ``leg_length`` metres, then turns a full circle again, and so on.
+  Leg k of robot i points at ``heading + (i + 1 + k) * 137.5 deg`` (the golden angle): robot-specific directions,
+  because identical motions of all robots would not change any distance between them. A leg ends early when a
+  known robot is within 1 m ahead (no driving into others) or when it has taken three times its nominal time.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
-  of the episode have passed, or once ``max_time`` seconds have passed (None: never by time, as in the seed). The
-  switch is latched for the episode: a robot does not go back to turning (the estimators never un-know a robot).
-  ``min_time`` (0 in the seed) matters for the least-squares estimator with headings, which knows a pair after a
-  single sighting: e.g. ``min_time = 2 pi / omega`` (one full turn) refines those first estimates before moving.
+  have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
+  direction before anyone moves), or once ``max_time`` seconds have passed (None: never by time, as in the seed).
+  The switch is latched for the episode (the estimators never un-know a robot).
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
 on as usual; its actions are replaced for robots still in discovery. ``reset(env)`` resets both and reads
-``env.possible_agents`` and ``env.config`` (``omega_max``, ``dt``).
+``env.possible_agents`` and ``env.config`` (``omega_max``, ``v_max``, ``dt``).
 """
 
 from __future__ import annotations
@@ -30,26 +36,37 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Controller, make_controller, register
+from minik_env.geometry import rotate, wrap_angle
 from minik_env.observation import unpack
 
-PHASES = ("discovery", "task")
+PHASES = ("turn", "explore", "task")
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))  # 137.5 deg: successive legs never repeat a direction
+CLEARANCE = 1.0  # m: a leg stops when a known robot is this close ahead
 
 
 @register("discovery")
 class Discovery:
-    """Turn in place until every other robot is known, then hand over to ``controller`` (per robot)."""
+    """Turn in place (and explore) until every other robot is known, then hand over to ``controller``."""
 
-    def __init__(self, controller: Controller | str = "law", omega: float = math.pi / 6, min_time: float = 0.0,
-                 max_time: float | None = None) -> None:
+    def __init__(self, controller: Controller | str = "law", omega: float = math.pi / 6, min_time: float | None = None,
+                 max_time: float | None = None, explore: bool = True, leg_length: float = 1.0) -> None:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`;
-        omega: turning rate in rad/s (sign = direction); min_time: turn at least this many seconds;
-        max_time: hand over after this many seconds regardless."""
+        omega: turning rate in rad/s (sign = direction, not 0); min_time: stay in discovery at least this long
+        (None: one full turn); max_time: hand over after this many seconds regardless; explore: drive legs when a
+        full turn did not find everyone; leg_length: metres per leg."""
+        if not (math.isfinite(omega) and omega != 0):
+            raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
+        full_turn = 2 * math.pi / abs(omega)
+        min_time = full_turn if min_time is None else min_time
         if not min_time >= 0:
-            raise ValueError(f"min_time must be >= 0, got {min_time!r}")
+            raise ValueError(f"min_time must be None or >= 0, got {min_time!r}")
         if max_time is not None and not max_time >= min_time:
-            raise ValueError(f"max_time must be None or >= min_time, got {max_time!r}")
+            raise ValueError(f"max_time must be None or >= min_time ({min_time}), got {max_time!r}")
+        if not leg_length > 0:
+            raise ValueError(f"leg_length must be > 0, got {leg_length!r}")
         self.controller = make_controller(controller) if isinstance(controller, str) else controller
         self.omega, self.min_time, self.max_time = float(omega), float(min_time), max_time
+        self.explore, self.leg_length, self.full_turn = bool(explore), float(leg_length), full_turn
         self.phases: dict[str, str] = {}
 
     def reset(self, env: Any) -> None:
@@ -57,8 +74,12 @@ class Discovery:
         self._index = {agent: i for i, agent in enumerate(env.possible_agents)}
         self._n = len(env.possible_agents)
         self._dt = env.config.dt
+        self._leg_time = self.leg_length / env.config.v_max
         self._turn = np.array([0.0, np.clip(self.omega / env.config.omega_max, -1.0, 1.0)], dtype=np.float32)
         self.phases = {agent: PHASES[0] for agent in env.possible_agents}
+        self._since = {agent: 0.0 for agent in env.possible_agents}  # s, start of the current phase
+        self._legs = {agent: 0 for agent in env.possible_agents}
+        self._leg_goal: dict[str, np.ndarray] = {}  # end of the current leg in the robot's F^i(0)
         self._calls = 0
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -67,9 +88,40 @@ class Discovery:
         timed_out = self.max_time is not None and elapsed >= self.max_time
         self._calls += 1
         for agent, obs in observations.items():
-            if self.phases[agent] == "discovery":
-                if timed_out or (elapsed >= self.min_time and unpack(obs, self._n, self._index[agent]).known.all()):
-                    self.phases[agent] = "task"
-                else:
-                    actions[agent] = self._turn.copy()
+            if self.phases[agent] == "task":
+                continue
+            i = self._index[agent]
+            view = unpack(obs, self._n, i)
+            if timed_out or (elapsed >= self.min_time and view.known.all()):
+                self.phases[agent] = "task"
+                continue
+            if self.phases[agent] == "turn" and self.explore and elapsed - self._since[agent] >= self.full_turn:
+                self._start_leg(agent, i, view.odometry, elapsed)
+            if self.phases[agent] == "explore":
+                action = self._drive_leg(agent, view, elapsed)
+                if action is not None:
+                    actions[agent] = action
+                    continue
+                self.phases[agent], self._since[agent] = "turn", elapsed
+            actions[agent] = self._turn.copy()
         return actions
+
+    def _start_leg(self, agent: str, i: int, odometry: np.ndarray, now: float) -> None:
+        self._legs[agent] += 1
+        direction = odometry[2] + (i + self._legs[agent]) * GOLDEN_ANGLE
+        self._leg_goal[agent] = odometry[:2] + self.leg_length * np.array([math.cos(direction), math.sin(direction)])
+        self.phases[agent], self._since[agent] = "explore", now
+
+    def _drive_leg(self, agent: str, view, now: float) -> np.ndarray | None:
+        """The action towards the end of the leg, or None when the leg is over."""
+        x, y, theta = view.odometry
+        to_goal = rotate(-theta, self._leg_goal[agent] - np.array([x, y]))  # ego frame
+        if np.hypot(*to_goal) < 0.05 or now - self._since[agent] > 3 * self._leg_time + self.full_turn / 2:
+            return None
+        others = np.delete(np.arange(self._n), self._index[agent])
+        ahead = view.rel[others][view.known[others]]
+        if np.any((np.hypot(ahead[:, 0], ahead[:, 1]) < CLEARANCE) & (ahead[:, 0] > 0)):
+            return None
+        delta = float(wrap_angle(math.atan2(to_goal[1], to_goal[0])))
+        forward = max(math.cos(delta), 0.0) if abs(delta) < math.pi / 4 else 0.0  # turn first, then drive
+        return np.array([forward, float(np.clip(2.0 * math.sin(delta), -1.0, 1.0))], dtype=np.float32)

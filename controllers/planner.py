@@ -300,7 +300,7 @@ class RelabelPlanner:
                  exhaustive_max: int = 6, perturbation: float = 0.05, mapping: str = "near_identity",
                  look_ahead: float = 0.1, tolerance: float = 0.1, slow_radius: float = 0.3,
                  safety_distance: float = 1.0, stop_distance: float = 0.6, bias: float = 0.5,
-                 hold_margin: float = 0.1, replan_s: float | None = 30.0, progress: float = 0.05,
+                 hold_margin: float = 0.1, replan_s: float | None = 10.0, progress: float = 0.05,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")

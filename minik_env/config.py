@@ -83,6 +83,7 @@ class EnvConfig:
     # episode
     max_steps: int = 3000
     hold_steps: int = 100
+    start_extent: float | None = None  # m, side of the square of random starts; None: rho * sqrt(N) + 2
     # observation
     observation: str = "onboard"
     sensor: str = "marker"
@@ -129,6 +130,8 @@ class EnvConfig:
         for name in ("heading_noise", "odometry_noise", "min_displacement"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.start_extent is not None and not (math.isfinite(self.start_extent) and self.start_extent > 0):
+            raise ValueError(f"start_extent must be None or a finite number > 0, got {self.start_extent!r}")
         if self.noise_level is not None and not (math.isfinite(self.noise_level) and self.noise_level >= 0):
             raise ValueError(f"noise_level must be a finite number >= 0, got {self.noise_level!r}")
         if not (isinstance(self.comm_delay_steps, int) and self.comm_delay_steps >= 0):

@@ -45,7 +45,7 @@ positions of the robots it knows, m) and ``known`` (how many robots it knows).
 - ``dt=0.1``: control step (s); ``substeps=10``: physics substeps per step.
 - ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
   ``None`` for an open plane.
-- ``max_steps=3000``, ``hold_steps=100``.
+- ``max_steps=3000``, ``hold_steps=100``; ``start_extent=None``: side of the square of random starts (m).
 - ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``.
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
   default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
@@ -331,12 +331,17 @@ class MinikParallelEnv(ParallelEnv):
 
     def _random_poses(self) -> np.ndarray:
         n, r = self.task.n, self.config.radius
+        # a square of side start_extent (default rho * sqrt(N) + 2 m, the spread of the reference layouts for
+        # N = 5), centred in the arena and clipped to it: a team spread over a whole large arena never meets
+        side = self.config.start_extent or self.task.rho * math.sqrt(n) + 2.0
+        centre = np.zeros(2)
         if self.config.arena is not None:
             xmin, xmax, ymin, ymax = self.config.arena
-            lo, hi = np.array([xmin + 2 * r, ymin + 2 * r]), np.array([xmax - 2 * r, ymax - 2 * r])
-        else:
-            half = self.task.rho * math.sqrt(n)
-            lo, hi = np.array([-half, -half]), np.array([half, half])
+            centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+        lo, hi = centre - side / 2, centre + side / 2
+        if self.config.arena is not None:
+            lo = np.maximum(lo, [xmin + 2 * r, ymin + 2 * r])
+            hi = np.minimum(hi, [xmax - 2 * r, ymax - 2 * r])
         min_gap = 2 * r + max(self.task.collision_distance - 2 * r, 0.0) + 0.1
         for _ in range(10_000):
             xy = self._rng.uniform(lo, hi, size=(n, 2))

@@ -168,33 +168,33 @@ def _obs(n: int, i: int, known_others: bool) -> np.ndarray:
 
 
 def test_discovery_turns_until_known_then_hands_over_per_robot():
-    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=SimpleNamespace(omega_max=math.pi / 3,
+    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=SimpleNamespace(omega_max=math.pi / 3, v_max=0.2,
                                                                                          dt=DT))
     inner = _Forward()
-    ctrl = Discovery(inner, omega=math.pi / 6)
+    ctrl = Discovery(inner, omega=math.pi / 6, min_time=0.0)
     ctrl.reset(env)
     act = ctrl({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, True)})
     np.testing.assert_allclose(act["robot_0"], [0.0, 0.5])
     np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
-    assert ctrl.phases == {"robot_0": "discovery", "robot_1": "task"}
+    assert ctrl.phases == {"robot_0": "turn", "robot_1": "task"}
     act = ctrl({"robot_0": _obs(2, 0, True), "robot_1": _obs(2, 1, False)})  # robot_1 is latched in "task"
     np.testing.assert_allclose(act["robot_0"], [1.0, 0.0])
     np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
     assert inner.calls == 2
-    timed = Discovery(_Forward(), max_time=0.15)
+    timed = Discovery(_Forward(), min_time=0.0, max_time=0.15)
     timed.reset(env)
     phases = []
     for _ in range(3):
         timed({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, False)})
         phases.append(timed.phases["robot_0"])
-    assert phases == ["discovery", "discovery", "task"]
+    assert phases == ["turn", "turn", "task"]
     patient = Discovery(_Forward(), min_time=0.2)
     patient.reset(env)
     phases = []
     for _ in range(4):
         patient({"robot_0": _obs(2, 0, True), "robot_1": _obs(2, 1, True)})
         phases.append(patient.phases["robot_0"])
-    assert phases == ["discovery", "discovery", "task", "task"]
+    assert phases == ["turn", "turn", "task", "task"]
     with pytest.raises(ValueError):
         Discovery(_Forward(), min_time=2.0, max_time=1.0)
 

@@ -32,3 +32,16 @@ def test_discovery_then_law_realizes_with_onboard_sensing(goal, layout):
     assert record.collisions == 0
     assert record.estimate_error < 0.1  # completed positions stay accurate while the robots move
     assert not record.realized_on_estimates_not_truth
+
+
+def test_exploring_discovery_connects_teams_the_camera_cannot_see_across():
+    # pos9 starts as two groups more than 4 m (the camera's range) apart: turning in place alone never completes
+    # the transforms; the exploration legs of Discovery bring the groups into view.
+    task = tasks.reference_task("tree5")
+    env = minik_env.parallel_env(task.A, task.rho, max_steps=6000)
+    record, _ = run_episode(env, make_controller("discovery+law"), seed=0, initial_poses=tasks.reference_layout(9))
+    assert record.realized and record.collisions == 0
+    short = minik_env.parallel_env(task.A, task.rho, max_steps=600)
+    stuck, _ = run_episode(short, make_controller("discovery:explore=false+law"), seed=0,
+                           initial_poses=tasks.reference_layout(9))
+    assert not stuck.realized and stuck.known_fraction < 1.0

@@ -14,7 +14,6 @@ import json
 import multiprocessing
 import os
 import time
-import warnings
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -104,12 +103,20 @@ def controller_for(spec: str, config: EnvConfig) -> str:
     return spec
 
 
+def noise_label(config: EnvConfig) -> str:
+    """The noise model an episode ran with: the camera's on board, ``gaussian_absolute`` for noisy oracles."""
+    if config.observation == "onboard":
+        return config.noise_model
+    return "gaussian_absolute" if config.oracle_noise > 0 else "none"
+
+
 def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | None, seed: int,
              sensor: str | None = None, noise_model: str | None = None, noise: float | None = None,
              max_steps: int | None = None, keep_trajectory: bool = False) -> Job:
     """The job of one episode; the overrides (sensor, noise model and level, step limit) beat the suite's env.
 
-    Oracle observations carry no position noise (yet): their noise model is recorded as ``none`` and level 0.
+    Under oracle sensing the noise level is ``oracle_noise`` (gaussian, absolute, metres, the reference's complete
+    mode): it is recorded as noise model ``gaussian_absolute`` (``none`` at 0).
     """
     if sensor is not None and sensor not in SENSOR_SETTINGS:
         raise ValueError(f"sensor must be one of {list(SENSOR_SETTINGS)}, got {sensor!r}")
@@ -118,7 +125,10 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
     env.update({k: v for k, v in (("noise_model", noise_model), ("noise_level", noise), ("max_steps", max_steps))
                 if v is not None})
     if env.get("observation", EnvConfig.observation) == "oracle":
-        env.update(noise_model="none", noise_level=None)
+        level = env.pop("noise_level", None)
+        env.pop("noise_model", None)
+        if level:
+            env["oracle_noise"] = float(level)
     config = EnvConfig.from_kwargs(**env)
     if task.layouts is None:
         if layout is not None:
@@ -129,8 +139,8 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
             raise ValueError(f"task {task.name!r} has layouts 1..{len(task.layouts)}, got {layout!r}")
         poses = tuple(map(tuple, task.layouts[layout - 1].tolist()))
     return Job(task=task.name, layout=layout, seed=seed, controller=controller_for(controller, config),
-               sensor=sensor_label(config), noise_model=config.noise_model,
-               noise=config.sensor_config().noise_level if config.observation == "onboard" else 0.0,
+               sensor=sensor_label(config), noise_model=noise_label(config),
+               noise=config.sensor_config().noise_level if config.observation == "onboard" else config.oracle_noise,
                A=tuple(map(tuple, task.task.A.tolist())), rho=task.task.rho,
                collision_distance=task.task.collision_distance, env=env, initial_poses=poses,
                keep_trajectory=keep_trajectory)
@@ -156,12 +166,8 @@ def plan(suite: Suite, controllers: Sequence[str], *, sensor: str | None = None,
                                          noise_model=noise_model, noise=level, max_steps=max_steps,
                                          keep_trajectory=t < trajectories and s == 0 and n == 0))
     unique: dict[str, Job] = {}
-    for job in jobs:  # oracle jobs of several noise levels are one job; the first keeps its trajectory flag
+    for job in jobs:  # duplicates (e.g. a suite listing a level twice) run once; the first keeps its trajectory flag
         unique.setdefault(job.key, job)
-    ignored = [level for level in levels if level]
-    if ignored and any(job.sensor == "oracle" for job in unique.values()):
-        warnings.warn(f"oracle observations carry no position noise; noise levels {ignored} ignored there",
-                      stacklevel=2)
     return list(unique.values())
 
 

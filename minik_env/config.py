@@ -86,6 +86,7 @@ class EnvConfig:
     start_extent: float | None = None  # m, side of the square of random starts; None: rho * sqrt(N) + 2
     # observation
     observation: str = "onboard"
+    oracle_noise: float = 0.0  # m, std of gaussian noise on every position in oracle mode (reference complete mode)
     sensor: str = "marker"
     noise_model: str = "gaussian_relative"
     noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
@@ -127,7 +128,7 @@ class EnvConfig:
             value = getattr(self, name)
             if not (0.0 <= value < 1.0):
                 raise ValueError(f"{name} must be in [0, 1), got {value!r}")
-        for name in ("heading_noise", "odometry_noise", "min_displacement"):
+        for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
         if self.start_extent is not None and not (math.isfinite(self.start_extent) and self.start_extent > 0):

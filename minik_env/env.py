@@ -46,7 +46,9 @@ positions of the robots it knows, m) and ``known`` (how many robots it knows).
 - ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
   ``None`` for an open plane.
 - ``max_steps=3000``, ``hold_steps=100``; ``start_extent=None``: side of the square of random starts (m).
-- ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``.
+- ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``; ``oracle_noise=0``: std (m) of
+  gaussian noise on every position in oracle mode (measured once per step for all robots, as the reference's
+  complete mode with an overhead camera).
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
   default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
 - ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
@@ -72,8 +74,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from minik_env.config import EnvConfig
 from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
-from minik_env.observation import (BOUND, ObservationProvider, OracleProvider, build_observations,
-                                   observation_space)
+from minik_env.observation import BOUND, ObservationProvider, OracleProvider, build_observations, observation_space
 from minik_env.odometry import Odometry
 from minik_env.rendering import View, render_frame
 from minik_env.reward import team_reward
@@ -260,7 +261,7 @@ class MinikParallelEnv(ParallelEnv):
     # --- internals --------------------------------------------------------------------------------------------
     def _make_provider(self) -> ObservationProvider:
         if self.config.observation == "oracle":
-            return OracleProvider()
+            return OracleProvider(self.config.oracle_noise)
         from minik_env.onboard import OnboardProvider
 
         return OnboardProvider(self.task.n, self.config.sensor_config(), self.config.estimator_config(),

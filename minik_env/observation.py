@@ -137,15 +137,28 @@ class ObservationProvider(ABC):
 
 
 class OracleProvider(ObservationProvider):
-    """Complete information from the true poses (the reference's overhead-camera mode)."""
+    """Complete information from the true poses (the reference's overhead-camera "complete" mode).
+
+    ``noise`` (m): every step, each robot's position is measured once with gaussian noise of this std (shared by all
+    robots, as one overhead camera would), as the reference's complete mode with NOISE_RATIO did. Headings are exact.
+    """
 
     name = "oracle"
 
+    def __init__(self, noise: float = 0.0) -> None:
+        if not noise >= 0:
+            raise ValueError(f"oracle noise must be >= 0, got {noise!r}")
+        self.noise = float(noise)
+
     def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
-        self._poses = np.array(poses, dtype=float)
+        self._rng = rng
+        self.update(poses, np.zeros_like(poses), 0.0)
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
-        self._poses = np.array(poses, dtype=float)
+        measured = np.array(poses, dtype=float)
+        if self.noise > 0:
+            measured[:, :2] += self.noise * self._rng.standard_normal((len(measured), 2))
+        self._poses = measured
 
     def estimates(self) -> Estimates:
         n = self._poses.shape[0]

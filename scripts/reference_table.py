@@ -2,9 +2,8 @@
 
 Runs (or resumes) two ``minik bench`` runs of the ``reference`` suite and writes ``OUT/reference_table.md``:
 
-- ``OUT/reference-oracle``: complete information (the reference's "complete" mode) at noise 0. The reference also
-  logged complete mode with absolute gaussian position noise 0.01 and 0.05 m; oracle observations here carry no
-  position noise (yet), so those columns stay empty.
+- ``OUT/reference-oracle``: complete information (the reference's "complete" mode) with absolute gaussian noise of
+  sigma = 0, 0.01, 0.05 m on every position (``oracle_noise``; the reference's noise00/01/05).
 - ``OUT/reference-onboard``: on-board ArUco sensing (fast marker model, ``discovery+law``) with gaussian noise
   sigma = s x distance on every detection, s = 0, 0.01, 0.05 (the reference's "partial" mode noise00/01/05).
 
@@ -20,7 +19,7 @@ from evaluation.runner import load_results
 from minik_env import tasks
 from minik_env.cli import main as minik
 
-ONBOARD_LEVELS = (0.0, 0.01, 0.05)
+LEVELS = (0.0, 0.01, 0.05)  # the reference's noise00, noise01, noise05
 
 
 def logged_runs(goal: str, noise_index: int) -> int:
@@ -40,9 +39,10 @@ def success_counts(episodes: list[dict], controller: str, noise: float) -> dict[
 
 def table(oracle: list[dict], onboard: list[dict], controller: str) -> str:
     logged = tasks.reference_data()["logged_results"]
-    columns = [("oracle, noise 0", success_counts(oracle, controller, 0.0), logged["complete"], 0)]
+    columns = [(f"oracle, sigma = {s:g} m", success_counts(oracle, controller, s), logged["complete"], k)
+               for k, s in enumerate(LEVELS)]
     columns += [(f"on-board, s = {s:g}", success_counts(onboard, f"discovery+{controller}", s), logged["partial"], k)
-                for k, s in enumerate(ONBOARD_LEVELS)]
+                for k, s in enumerate(LEVELS)]
     header = "| goal | " + " | ".join(f"{name} (ours) | logged" for name, *_ in columns) + " |"
     lines = [header, "|---|" + "---|---|" * len(columns)]
     totals = [[0, 0, 0, 0] for _ in columns]
@@ -57,14 +57,14 @@ def table(oracle: list[dict], onboard: list[dict], controller: str) -> str:
             cells.append(f"{won}/{runs} | {reference[goal][k]}/{logged_runs(goal, k)}")
         lines.append(f"| {goal} | " + " | ".join(cells) + " |")
     lines.append("| **total** | " + " | ".join(f"**{w}/{n}** | **{r}/{m}**" for w, n, r, m in totals) + " |")
-    failures = ["", "Failed layouts (ours):", ""]
+    failures = ["", f"Failed layouts ({controller}):", ""]
     for name, ours, *_ in columns:
         failed = ", ".join(f"{goal} pos{{{','.join(map(str, ours[goal][2]))}}}" for goal in tasks.REFERENCE_GOALS
                            if ours[goal][2])
         failures.append(f"- {name}: {failed or 'none'}")
-    note = ("\nLogged: the reference's complete mode at its noise00 (the noise01/05 complete-mode runs used absolute "
-            "position noise, which oracle observations here do not model) and partial mode at noise00/01/05; "
-            "path5 noise00 has only 6 logged layouts.\n")
+    note = ("\nLogged: the reference's complete mode (absolute gaussian noise of sigma metres on every position) and "
+            "partial mode (sigma = s x distance on every ArUco detection) at its noise00/01/05; path5 noise00 has "
+            "only 6 logged layouts.\n")
     return "\n".join(lines + failures) + "\n" + note
 
 
@@ -78,9 +78,9 @@ def main() -> int:
     out = Path(args.out)
     common = ["bench", "--suite", "reference", "--controllers", args.controller, "--jobs", str(args.jobs)]
     common += ["--limit", str(args.limit)] if args.limit else []
-    runs = {"oracle": ["--sensor", "oracle"],
-            "onboard": ["--sensor", "onboard", "--noise-model", "gaussian_relative",
-                        "--noise", ",".join(map(str, ONBOARD_LEVELS))]}
+    levels = ",".join(map(str, LEVELS))
+    runs = {"oracle": ["--sensor", "oracle", "--noise", levels],
+            "onboard": ["--sensor", "onboard", "--noise-model", "gaussian_relative", "--noise", levels]}
     for name, options in runs.items():
         code = minik(common + options + ["--out", str(out / f"reference-{name}")])
         if code:

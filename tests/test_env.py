@@ -26,7 +26,10 @@ def test_aec_api_checks_observations_against_spaces(observation):
 
 
 def test_render_modes():
-    render_test(lambda render_mode=None: parallel_to_aec(make(observation="oracle", render_mode=render_mode, max_steps=50)))
+    def aec_env(render_mode=None):
+        return parallel_to_aec(make(observation="oracle", render_mode=render_mode, max_steps=50))
+
+    render_test(aec_env)
     env = make(observation="oracle", render_mode="rgb_array", render_size=320)
     env.reset(seed=0)
     frame = env.render()
@@ -110,7 +113,7 @@ def test_termination_after_hold_and_truncation():
     A, positions = tasks.random_feasible(4, 3.0, 0, connected=True)
     env = minik_env.parallel_env(A, 3.0, observation="oracle", hold_steps=5, max_steps=50, arena=None)
     env.reset(options={"initial_poses": positions})
-    for step in range(1, 6):
+    for _ in range(5):
         _, rewards, terms, truncs, infos = env.step({a: np.zeros(2) for a in env.agents})
         assert infos["robot_0"]["realized"]
     assert all(terms.values()) and not any(truncs.values()) and env.agents == []
@@ -147,3 +150,19 @@ def test_image_pipeline_sensor_in_the_environment():
     assert known > 0  # rendered markers were detected and turned into frame estimates
     errors = env.estimate_errors()
     assert np.nanmedian(errors) < 0.3
+
+
+def test_oracle_noise_perturbs_positions_reproducibly():
+    layout = tasks.reference_layout(1)
+    views = []
+    for seed in (0, 0, 1):
+        env = make(observation="oracle", oracle_noise=0.05)
+        obs, _ = env.reset(seed=seed, options={"initial_poses": layout})
+        views.append(unpack(obs["robot_0"], 5, 0).rel)
+    truth = layout[:, :2] - layout[0, :2]
+    error = np.linalg.norm(views[0] - truth, axis=1)[1:]
+    assert 0 < error.max() < 0.5
+    np.testing.assert_array_equal(views[0], views[1])
+    assert not np.array_equal(views[0], views[2])
+    with pytest.raises(ValueError, match="oracle_noise"):
+        make(observation="oracle", oracle_noise=-1.0)

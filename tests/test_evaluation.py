@@ -134,9 +134,10 @@ def test_jobs_wrap_discovery_and_share_seeds():
     assert make_job(suite, task, "discovery+law", layout=1, seed=0, sensor="onboard").controller == "discovery+law"
     assert onboard.episode_seed == oracle.episode_seed != make_job(suite, task, "law", layout=2, seed=0).episode_seed
     assert len(plan(suite, ["law", "random:seed=0"], noise_levels=[0.01, 0.05], sensor="onboard")) == 2 * 4 * 2
-    with pytest.warns(UserWarning, match="no position noise"):
-        oracle_jobs = plan(suite, ["law"], noise_levels=[0.01, 0.05], sensor="oracle", trajectories=1)
-    assert len(oracle_jobs) == 4 and oracle_jobs[0].keep_trajectory
+    oracle_jobs = plan(suite, ["law"], noise_levels=[0.01, 0.05], sensor="oracle", trajectories=1)
+    assert len(oracle_jobs) == 8 and oracle_jobs[0].keep_trajectory
+    assert {(j.noise_model, j.noise) for j in oracle_jobs} == {("gaussian_absolute", 0.01), ("gaussian_absolute", 0.05)}
+    assert oracle_jobs[0].env["oracle_noise"] == 0.01
 
 
 def test_tiny_suite_same_results_with_one_or_two_jobs(tiny_path):

@@ -168,8 +168,8 @@ def _obs(n: int, i: int, known_others: bool) -> np.ndarray:
 
 
 def test_discovery_turns_until_known_then_hands_over_per_robot():
-    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=SimpleNamespace(omega_max=math.pi / 3, v_max=0.2,
-                                                                                         dt=DT))
+    config = SimpleNamespace(omega_max=math.pi / 3, v_max=0.2, dt=DT)
+    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=config)
     inner = _Forward()
     ctrl = Discovery(inner, omega=math.pi / 6, min_time=0.0)
     ctrl.reset(env)

@@ -34,13 +34,16 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
 3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
    ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter caps the velocity component
    towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
-   stop_distance)`` (negative inside ``stop_distance``: it backs away) and adds a sideways push of ``bias v_max`` to
-   the right of that robot, the same rule for everyone, so that head-on pairs pass instead of blocking each other;
-   the result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
-   within ``tolerance`` of its target, and holds still while its own view realizes the goal with ``hold_margin``.
-4. **Replan** (``replan_s``): every robot broadcasts whether it got ``progress`` metres nearer its target than ever
-   before within the last ``replan_s`` seconds; if none did and some robot's view does not realize the goal, robot
-   0 plans again from its current view (e.g. after on-board estimates improved, or a deadlock).
+   stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the velocity
+   component to the right of that robot at ``>= bias v_max`` -- the same rule for everyone, so that head-on pairs
+   pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. The
+   result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
+   when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the goal with
+   ``hold_margin``.
+4. **Replan**: every robot broadcasts whether it got ``progress`` metres nearer its target than ever before, and
+   whether it has arrived. While some robot's view does not realize the goal, robot 0 plans again from its current
+   view when no robot progressed for ``replan_s`` seconds (a deadlock), or ``settle_s`` seconds after every robot
+   arrived (the first plan of an on-board episode rests on the first, rough estimates of the discovery).
 """
 
 from __future__ import annotations
@@ -229,10 +232,8 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index.
     """
     m = np.arange(len(own))
-    point = np.array([config.look_ahead, 0.0]) if config.mapping == "near_identity" else np.zeros(2)
-    error = target - point  # (M, 2) what the driven point still has to travel
-    distance = np.linalg.norm(error, axis=1)  # (M,)
-    u = error * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
+    distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
+    u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
 
     others = rel.copy()
     others[m, own] = np.inf  # no barrier against itself
@@ -270,17 +271,20 @@ class RelabelPlanner:
             steps, step size, weight of the pull of each robot's target towards its start.
         exhaustive_max: every permutation is a start up to this many robots (720 for 6), a local search beyond.
         perturbation: size of the chiral bend that breaks collinear starts (dimensionless, 0 turns it off).
-        mapping: ``"near_identity"`` (drive the point ``look_ahead`` ahead of the robot to the target) or
-            ``"heading"`` (v = v_max cos(delta), omega = omega_max sin(delta), the centre to the target).
+        mapping: ``"near_identity"`` (the velocity towards the target drives the point ``look_ahead`` ahead of
+            the robot; the centre still converges to the target) or ``"heading"`` (v = v_max cos(delta),
+            omega = omega_max sin(delta), delta the direction of that velocity).
         look_ahead: look-ahead distance of the near-identity mapping.
-        tolerance: a robot stops when its driven point is this close to its target.
+        tolerance: a robot stops when its centre is this close to its target.
         slow_radius: full speed beyond this distance to the target, proportional inside.
         safety_distance, stop_distance: the collision filter acts on robots nearer than ``safety_distance``
             (centre to centre) and allows no approach at ``stop_distance``; ``0 < stop_distance < safety_distance``.
         bias: sideways push (fraction of v_max, to the right of a blocking robot) that breaks head-on deadlocks.
         hold_margin: a robot holds still while its own view realizes the goal with this margin.
         replan_s: replan when no robot got ``progress`` nearer its target for this long while some view does not
-            realize the goal; None: never replan.
+            realize the goal; None: never replan (neither for this nor for ``settle_s``).
+        settle_s: replan when every robot has been at its target for this long while some view does not realize
+            the goal.
         progress: the progress that counts (m).
         v_max, omega_max: speed limits (m/s, rad/s); None takes ``env.config``'s. Actions are normalised by
             ``env.config``'s limits.
@@ -291,16 +295,17 @@ class RelabelPlanner:
     plus the modelled broadcasts (ready bits, robot 0's plan, progress bits; see the module card).
 
     State: ``plan`` (robot 0's latest :class:`Plan`, in its ego frame at planning time), ``plans`` (how many so far),
-    ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance`` and
-    ``stalled_s`` (progress bookkeeping). Until the first plan every robot outputs zero (with ``discovery+`` the
-    wrapper turns the ones that still miss someone).
+    ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance``,
+    ``arrived`` and ``stalled_s`` (progress bookkeeping). Until the first plan every robot outputs zero (with
+    ``discovery+`` the wrapper turns the ones that still miss someone).
     """
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
                  exhaustive_max: int = 6, perturbation: float = 0.05, mapping: str = "near_identity",
                  look_ahead: float = 0.1, tolerance: float = 0.1, slow_radius: float = 0.3,
-                 safety_distance: float = 1.0, stop_distance: float = 0.6, bias: float = 0.5,
-                 hold_margin: float = 0.1, replan_s: float | None = 10.0, progress: float = 0.05,
+                 safety_distance: float = 1.0, stop_distance: float = 0.7, bias: float = 0.5,
+                 hold_margin: float = 0.1, replan_s: float | None = 10.0, settle_s: float = 1.0,
+                 progress: float = 0.05,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
@@ -309,7 +314,8 @@ class RelabelPlanner:
             if not (isinstance(value, (int, float)) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
         for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
-                            ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress)):
+                            ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress),
+                            ("settle_s", settle_s)):
             if not (isinstance(value, (int, float)) and value > 0):
                 raise ValueError(f"{name} must be a number > 0, got {value!r}")
         for name, value in (("iterations", iterations), ("exhaustive_max", exhaustive_max)):
@@ -329,6 +335,7 @@ class RelabelPlanner:
         self.safety_distance, self.stop_distance = float(safety_distance), float(stop_distance)
         self.hold_margin, self.progress = float(hold_margin), float(progress)
         self.replan_s = None if replan_s is None else float(replan_s)
+        self.settle_s = float(settle_s)
         self.v_max, self.omega_max = v_max, omega_max
 
     def reset(self, env: Any) -> None:
@@ -350,6 +357,7 @@ class RelabelPlanner:
         self.plans = 0
         self.targets = np.full((self._n, 2), np.nan)  # (N, 2) each in its own F^i(0)
         self.best_distance = np.full(self._n, np.inf)  # (N,)
+        self.arrived = np.zeros(self._n, dtype=bool)  # (N,) the broadcast "arrived" bits
         self.stalled_s = 0.0
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -374,6 +382,7 @@ class RelabelPlanner:
         v, omega, distance = drive(target, rel, idx, self._drive)
         improved = distance < self.best_distance[idx] - self.progress  # (M,) the broadcast "progress" bits
         self.best_distance[idx] = np.where(improved, distance, self.best_distance[idx])
+        self.arrived[idx] = distance < self.tolerance
         self.stalled_s = 0.0 if improved.any() or satisfied.all() else self.stalled_s + self._dt
         moving = ~satisfied
         actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
@@ -381,7 +390,9 @@ class RelabelPlanner:
         return {name: actions[m] for m, name in enumerate(names)}
 
     def _stalled(self, satisfied: np.ndarray) -> bool:
-        return self.replan_s is not None and self.stalled_s >= self.replan_s and not satisfied.all()
+        if self.replan_s is None or satisfied.all():
+            return False
+        return self.stalled_s >= (min(self.settle_s, self.replan_s) if self.arrived.all() else self.replan_s)
 
     def _replan(self, idx: np.ndarray, rel: np.ndarray, odometry: np.ndarray) -> None:
         """Robot 0 plans from its view and broadcasts (view, targets); each robot aligns them to its own view."""
@@ -390,7 +401,8 @@ class RelabelPlanner:
         self.plans += 1
         angle = kabsch_angle(self.plan.start[None], rel)  # (M,) robot 0's ego frame -> each robot's ego frame
         displacement = (self.plan.targets - self.plan.start)[idx]  # (M, 2) own planned move, robot 0's frame
-        own = rel[np.arange(len(idx)), idx] + rotate(angle, displacement)  # (M, 2) own target, ego frame
+        own = rotate(angle, displacement)  # (M, 2) own target in the ego frame, whose origin is the robot
         self.targets[idx] = rotate(odometry[:, 2], own) + odometry[:, :2]  # ego -> F^i(0)
         self.best_distance[idx] = np.inf
+        self.arrived[idx] = False
         self.stalled_s = 0.0

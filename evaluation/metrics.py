@@ -120,15 +120,16 @@ def _fmt(value: float | None, digits: int = 1) -> str:
 
 
 def markdown_table(rows: Sequence[SummaryRow]) -> str:
-    """The table a paper prints: success with its Wilson interval, median time and path, collisions."""
+    """The table a paper prints: success with its Wilson interval, median time and path, collisions, estimate error."""
     lines = ["| controller | sensor | noise | task | success | 95% CI | median time [s] | median first [s] "
-             "| median path [m] | collisions / ep. | est. only |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| median path [m] | collisions / ep. | est. only | median est. error [m] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         noise = "-" if r.noise_model == "none" else f"{r.noise_model} {r.noise:g}"
         task = f"**{r.task}**" if r.task == ALL_TASKS else r.task
         lines.append(f"| {r.controller} | {r.sensor} | {noise} | {task} | {r.successes}/{r.episodes} "
                      f"| {r.ci_low:.2f}-{r.ci_high:.2f} | {_fmt(r.median_time_to_realize)} "
                      f"| {_fmt(r.median_time_to_first_realize)} | {_fmt(r.median_path_length)} "
-                     f"| {r.collisions_per_episode:.2f} | {r.realized_on_estimates_not_truth} |")
+                     f"| {r.collisions_per_episode:.2f} | {r.realized_on_estimates_not_truth} "
+                     f"| {_fmt(r.median_estimate_error, 3)} |")
     return "\n".join(lines) + "\n"

@@ -2,15 +2,17 @@
 
 Every episode: ``minik_env.parallel_env(A, 3.0, observation=..., max_steps=6000)`` (600 s), seed 0, the reference
 layout as the start, ``evaluation.episode.run_episode``. Sensing settings (``--settings``, comma-separated):
-``oracle``; ``onboard`` (default noise: gaussian_relative at the calibrated level); ``onboard-0.05``
-(gaussian_relative, sigma = 0.05 x distance). On-board episodes run ``discovery+SPEC``.
+``oracle``; ``oracle-0.05`` (gaussian noise of 0.05 m on every position, the reference's complete mode with
+noise); ``onboard`` (default noise: gaussian_relative at the calibrated level); ``onboard-0.05`` (gaussian_relative,
+sigma = 0.05 x distance). On-board episodes run ``discovery+SPEC``.
 
 Per setting and controller the table gives successes per goal (failed layouts listed below it), the median time to
 realize (s, the env's success time: it includes the 10 s hold) and to first realize, the median path length per
-robot (m), the collisions (contact begins, all episodes), and the controller's cost per call (µs, median over all
-calls of all episodes; the planning calls are reported separately as the median and largest planning call, ms).
+robot (m), the collisions (contact begins with robots / walls, all episodes), the smallest centre distance of any pair
+in any episode (m; bodies touch at 0.42 m), and the controller's cost per call for all five robots together (µs,
+median over all calls of all episodes; the planning calls are reported separately: median and largest, ms).
 
-Usage: ``python scripts/planner_table.py [--jobs 2] [--settings oracle,onboard,onboard-0.05]
+Usage: ``python scripts/planner_table.py [--jobs 2] [--settings oracle,oracle-0.05,onboard,onboard-0.05]
 [--controllers planner,law] [--json out/planner_table.json]``
 """
 
@@ -29,7 +31,8 @@ from controllers import make_controller
 from evaluation.episode import run_episode
 from minik_env import tasks
 
-SETTINGS = {"oracle": {"observation": "oracle"}, "onboard": {"observation": "onboard"},
+SETTINGS = {"oracle": {"observation": "oracle"}, "oracle-0.05": {"observation": "oracle", "oracle_noise": 0.05},
+            "onboard": {"observation": "onboard"},
             "onboard-0.05": {"observation": "onboard", "noise_model": "gaussian_relative", "noise_level": 0.05}}
 
 
@@ -63,7 +66,7 @@ def episode(job: tuple[str, str, str, int]) -> dict:
     return {"setting": setting, "controller": spec, "goal": goal, "layout": layout, "realized": record.realized,
             "time_to_realize": record.time_to_realize, "time_to_first_realize": record.time_to_first_realize,
             "path_length": float(np.mean(record.path_length)), "collisions": record.collisions,
-            "min_separation": record.min_separation, "plans": plans,
+            "wall_contacts": record.wall_contacts, "min_separation": record.min_separation, "plans": plans,
             "call_us": np.delete(calls, heavy).tolist(), "plan_ms": (calls[heavy] / 1e3).tolist()}
 
 
@@ -74,8 +77,9 @@ def median(values: list) -> str:
 
 def table(episodes: list[dict]) -> str:
     head = ("| setting | controller | " + " | ".join(tasks.REFERENCE_GOALS) + " | total | median time to realize (s) "
-            "| median first realized (s) | median path / robot (m) | collisions | µs / call | planning call (ms) |")
-    lines = [head, "|---|---|" + "---|" * (len(tasks.REFERENCE_GOALS) + 7)]
+            "| median first realized (s) | median path / robot (m) | collisions (robots / walls) "
+            "| min separation (m) | µs / call | planning call (ms) |")
+    lines = [head, "|---|---|" + "---|" * (len(tasks.REFERENCE_GOALS) + 8)]
     failures = []
     for setting in dict.fromkeys(e["setting"] for e in episodes):
         for spec in dict.fromkeys(e["controller"] for e in episodes):
@@ -97,7 +101,8 @@ def table(episodes: list[dict]) -> str:
             lines.append(f"| {setting} | {spec} | " + " | ".join(cells)
                          + f" | **{len(won)}/{len(runs)}** | {median([e['time_to_realize'] for e in won])} "
                          f"| {median([e['time_to_first_realize'] for e in won])} "
-                         f"| {median([e['path_length'] for e in won])} | {sum(e['collisions'] for e in runs)} "
+                         f"| {median([e['path_length'] for e in won])} | {sum(e['collisions'] for e in runs)} / "
+                         f"{sum(e['wall_contacts'] for e in runs)} | {min(e['min_separation'] for e in runs):.2f} "
                          f"| {np.median(calls):.0f} | {planning} |")
     return "\n".join(lines + ["", "Failed layouts:", ""] + (failures or ["- none"])) + "\n"
 
@@ -105,7 +110,7 @@ def table(episodes: list[dict]) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--settings", default="oracle,onboard,onboard-0.05")
+    parser.add_argument("--settings", default="oracle,oracle-0.05,onboard,onboard-0.05")
     parser.add_argument("--controllers", default="planner")
     parser.add_argument("--json", type=Path, help="also write every episode's record here")
     args = parser.parse_args()

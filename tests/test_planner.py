@@ -1,0 +1,145 @@
+"""controllers.planner: target search over relabellings, shared plan, drive with collision filter, closed loop."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import minik_env
+from controllers import RelabelPlanner, make_controller
+from controllers.planner import DriveConfig, PlanConfig, drive, kabsch_angle, plan_targets, violations
+from evaluation.episode import run_episode
+from minik_env import tasks
+from minik_env.config import EnvConfig
+from minik_env.geometry import body_to_world, relative_positions, rotate
+from minik_env.observation import Estimates, build_observations
+from minik_env.task import Task
+
+RHO, COLLISION, MARGIN = 3.0, 0.5, 0.4
+LAW_FAILS = [("cycle5", k) for k in (1, 4, 5, 6, 9, 10)] + [("path5", 7)]
+
+
+def fake_env(A: np.ndarray) -> SimpleNamespace:
+    names = [f"robot_{i}" for i in range(len(A))]
+    return SimpleNamespace(task=Task(A, RHO, COLLISION), agents=names[:], possible_agents=names, config=EnvConfig())
+
+
+def observations(poses: np.ndarray, A: np.ndarray, known: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Oracle-like observations at the start of an episode (odometry at the origin of every F^i(0))."""
+    n = len(poses)
+    known = np.ones((n, n), dtype=bool) if known is None else known
+    obs = build_observations(np.zeros((n, 3)), Estimates(relative_positions(poses), known, np.zeros((n, n))), A, RHO)
+    return {f"robot_{i}": obs[i] for i in range(n)}
+
+
+@pytest.mark.parametrize("goal", tasks.REFERENCE_GOALS)
+@pytest.mark.parametrize("layout", [1, 5, 7])
+def test_targets_realize_the_goal_on_robot_indices_with_the_margin(goal, layout):
+    A = tasks.reference_goal(goal)
+    start = tasks.reference_layout(layout)[:, :2]
+    plan = plan_targets(A, start, RHO, COLLISION)
+    margins = Task(A, RHO, COLLISION).pair_margins(plan.targets)  # A itself, robot r at targets[r]
+    d = np.linalg.norm(plan.targets[:, None] - plan.targets[None], axis=-1)[np.triu_indices(5, 1)]
+    assert plan.feasible and plan.candidates == 120
+    assert margins.min() >= MARGIN - 1e-9 and d.min() >= COLLISION + MARGIN - 1e-9
+    assert math.isclose(plan.travel, ((plan.targets - start) ** 2).sum())
+    assert sorted(plan.permutation) == list(range(5))
+
+
+def test_plan_is_deterministic_and_turns_with_the_frame():
+    A = tasks.reference_goal("cycle5")
+    start = tasks.reference_layout(1)[:, :2]  # collinear: only the chiral bend lets it leave the line
+    first, again = plan_targets(A, start, RHO, COLLISION), plan_targets(A, start, RHO, COLLISION)
+    assert np.array_equal(first.permutation, again.permutation) and np.array_equal(first.targets, again.targets)
+    moved = plan_targets(A, rotate(0.7, start) + [3.0, -1.0], RHO, COLLISION)
+    assert np.allclose(moved.targets, rotate(0.7, first.targets) + [3.0, -1.0], atol=1e-6)
+    assert math.isclose(moved.travel, first.travel, rel_tol=1e-9)
+
+
+def test_local_search_beyond_exhaustive_max():
+    A = tasks.reference_goal("cycle5")
+    plan = plan_targets(A, tasks.reference_layout(4)[:, :2], RHO, COLLISION, PlanConfig(exhaustive_max=4))
+    assert plan.feasible and plan.candidates < 120 and plan.candidates % 11 == 0  # rounds of 10 swaps + current
+
+
+def test_violations_and_kabsch():
+    y = np.array([[[0.0, 0.0], [2.0, 0.0]], [[0.0, 0.0], [2.9, 0.0]]])  # (2, 2, 2)
+    adjacent = np.array([[0, 1], [1, 0]])
+    assert np.allclose(violations(y, adjacent, RHO, COLLISION, MARGIN), [2.0 - 2.6, 2.9 - 2.6])
+    points = np.random.default_rng(0).normal(size=(6, 2))
+    assert math.isclose(kabsch_angle(points, rotate(-2.0, points) + 5.0), -2.0)
+
+
+def test_drive_filter_yields_to_the_right_and_stops_at_the_target():
+    config = DriveConfig(0.2, math.pi / 3, "near_identity", 0.1, 0.1, 0.3, 1.0, 0.6, 0.5)
+    rel = np.array([[[0.0, 0.0], [0.7, 0.0]]])  # robot 1 straight ahead, inside the safety distance
+    v, omega, _ = drive(np.array([[5.0, 0.0]]), rel, np.array([0]), config)  # target straight through it
+    assert v[0] <= 0.2 * (0.7 - 0.6) / 0.4 + 1e-12 and omega[0] < 0  # slows down and turns right
+    v, omega, distance = drive(np.array([[0.05, 0.05]]), np.zeros((1, 2, 2)) + [[[0, 0], [5, 5]]], np.array([0]),
+                               config)
+    assert v[0] == omega[0] == 0.0 and distance[0] < 0.1
+
+
+def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
+    A = tasks.reference_goal("cycle5")
+    poses = tasks.reference_layout(5)
+    poses[:, 2] = [0.3, -1.0, 2.0, 0.0, 3.0]  # every robot's ego frame differs
+    ctrl = make_controller("planner")
+    ctrl.reset(fake_env(A))
+    unknown = np.ones((5, 5), dtype=bool)
+    unknown[2, 4] = False
+    waiting = ctrl(observations(poses, A, unknown))  # robot 2 does not know robot 4 yet: nobody plans or moves
+    assert ctrl.plan is None and all(np.array_equal(a, np.zeros(2)) for a in waiting.values())
+    actions = ctrl(observations(poses, A))
+    planned = body_to_world(poses[0], ctrl.plan.targets)  # robot 0's plan, (N, 2) world
+    own = np.stack([body_to_world(poses[i], ctrl.targets[i]) for i in range(5)])  # each robot's own target, world
+    assert np.allclose(own, planned, atol=1e-4)
+    assert all(a.dtype == np.float32 and a.shape == (2,) and np.all(np.abs(a) <= 1.0) for a in actions.values())
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("planner:margin=-1", "margin must be a number >= 0"),
+    ("planner:mapping=spiral", "mapping must be one of"),
+    ("planner:iterations=0", "iterations must be an integer >= 1"),
+    ("planner:safety_distance=0.5", "safety_distance must exceed stop_distance"),
+    ("planner:replan_s=0", "replan_s must be a number > 0 or None"),
+    ("planner:speed=1", "unknown parameter"),
+])
+def test_bad_spec_parameters(spec, message):
+    with pytest.raises(ValueError, match=message):
+        make_controller(spec)
+
+
+def test_margin_without_room_is_rejected_at_reset():
+    ctrl = RelabelPlanner(margin=1.3)  # 2 x 1.3 > rho - collision_distance = 2.5
+    with pytest.raises(ValueError, match="leaves no room"):
+        ctrl.reset(fake_env(tasks.reference_goal("cycle5")))
+
+
+def run(goal: str, layout: int, spec: str, **config):
+    env = minik_env.parallel_env(tasks.reference_goal(goal), RHO, max_steps=6000, **config)
+    record, _ = run_episode(env, make_controller(spec), seed=0, initial_poses=tasks.reference_layout(layout))
+    return record
+
+
+@pytest.mark.parametrize("goal, layout", LAW_FAILS)
+def test_realizes_every_combination_the_law_fails_on(goal, layout):
+    record = run(goal, layout, "planner", observation="oracle")
+    assert record.realized and record.collisions == 0
+
+
+@pytest.mark.parametrize("goal", tasks.REFERENCE_GOALS)
+def test_realizes_the_other_reference_combinations(goal):
+    for layout in range(1, 11):
+        if (goal, layout) not in LAW_FAILS:
+            record = run(goal, layout, "planner", observation="oracle")
+            assert record.realized and record.collisions == 0, f"{goal} pos{layout}"
+
+
+@pytest.mark.parametrize("layout", [1, 5])
+def test_onboard_sensing_with_discovery(layout):
+    record = run("cycle5", layout, "discovery+planner", observation="onboard")
+    assert record.realized and record.collisions == 0

@@ -1,6 +1,6 @@
 """The law on the reference scenarios next to the reference implementation's logged success counts.
 
-Runs (or resumes) two ``minik bench`` runs of the ``reference`` suite and writes ``OUT/reference_table.md``:
+Runs (or resumes) two ``minik bench`` runs of the ``reference`` suite and writes ``OUT/reference_table_CONTROLLER.md``:
 
 - ``OUT/reference-oracle``: complete information (the reference's "complete" mode) with absolute gaussian noise of
   sigma = 0, 0.01, 0.05 m on every position (``oracle_noise``; the reference's noise00/01/05).
@@ -87,7 +87,7 @@ def main() -> int:
             return code
     text = table(load_results(out / "reference-oracle" / "results.json")["episodes"],
                  load_results(out / "reference-onboard" / "results.json")["episodes"], args.controller)
-    (out / "reference_table.md").write_text(text)
+    (out / f"reference_table_{args.controller}.md").write_text(text)
     print(text)
     return 0
 

@@ -13,10 +13,11 @@ Phases, per robot and from its own observation only:
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. So a robot that has turned a full circle and still
-  does not know everyone drives a straight leg of ``leg_length`` metres, then turns a full circle again, and so on.
-  Leg k of robot i points at ``heading + (i + 1 + k) * 137.5 deg`` (the golden angle): robot-specific directions,
-  because identical motions of all robots would not change any distance between them. A leg ends early when a
-  known robot is within 1 m ahead (no driving into others) or when it has taken three times its nominal time.
+  does not know everyone drives a leg, then turns a full circle again, and so on. Leg k of robot i ends at the k-th
+  point of a sunflower (Fermat) spiral around its start: radius ``leg_length * sqrt(k)``, angle ``(i + k) * 137.5
+  deg`` (the golden angle) in its initial frame. The points cover a growing disc evenly, and the directions differ
+  between robots, because identical motions of all robots would change no distance between them. A leg ends early
+  when a known robot is within 1 m ahead (no driving into others) or after three times its nominal duration.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
@@ -74,7 +75,8 @@ class Discovery:
         self._index = {agent: i for i, agent in enumerate(env.possible_agents)}
         self._n = len(env.possible_agents)
         self._dt = env.config.dt
-        self._leg_time = self.leg_length / env.config.v_max
+        self._v_max = env.config.v_max
+        self._leg_budget: dict[str, float] = {}  # s allowed for the current leg (then it is abandoned)
         self._turn = np.array([0.0, np.clip(self.omega / env.config.omega_max, -1.0, 1.0)], dtype=np.float32)
         self.phases = {agent: PHASES[0] for agent in env.possible_agents}
         self._since = {agent: 0.0 for agent in env.possible_agents}  # s, start of the current phase
@@ -107,16 +109,20 @@ class Discovery:
         return actions
 
     def _start_leg(self, agent: str, i: int, odometry: np.ndarray, now: float) -> None:
-        self._legs[agent] += 1
-        direction = odometry[2] + (i + self._legs[agent]) * GOLDEN_ANGLE
-        self._leg_goal[agent] = odometry[:2] + self.leg_length * np.array([math.cos(direction), math.sin(direction)])
+        # Leg k ends at the k-th point of a sunflower (Fermat) spiral around the robot's start, the origin of its
+        # F^i(0): radius leg_length sqrt(k), angle (i + k) golden angles. The points cover a growing disc evenly, so
+        # a team split in groups searches ever wider until the groups see each other.
+        k = self._legs[agent] = self._legs[agent] + 1
+        angle = (i + k) * GOLDEN_ANGLE
+        self._leg_goal[agent] = self.leg_length * math.sqrt(k) * np.array([math.cos(angle), math.sin(angle)])
+        self._leg_budget[agent] = 3 * np.hypot(*(self._leg_goal[agent] - odometry[:2])) / self._v_max + self.full_turn
         self.phases[agent], self._since[agent] = "explore", now
 
     def _drive_leg(self, agent: str, view, now: float) -> np.ndarray | None:
         """The action towards the end of the leg, or None when the leg is over."""
         x, y, theta = view.odometry
         to_goal = rotate(-theta, self._leg_goal[agent] - np.array([x, y]))  # ego frame
-        if np.hypot(*to_goal) < 0.05 or now - self._since[agent] > 3 * self._leg_time + self.full_turn / 2:
+        if np.hypot(*to_goal) < 0.05 or now - self._since[agent] > self._leg_budget[agent]:
             return None
         others = np.delete(np.arange(self._n), self._index[agent])
         ahead = view.rel[others][view.known[others]]

@@ -40,17 +40,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     task = tasks.reference_task(args.goal)
     env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation=args.sensor,
-                                 max_steps=args.max_steps)
+                                 max_steps=args.max_steps, render_size=480)
     spec = args.controller if args.sensor == "oracle" else f"discovery+{args.controller}"
     controller = make_controller(spec)
     layout = tasks.reference_layout(args.layout)
     print(f"minik demo: {spec} on {args.goal} from reference layout pos{args.layout}, {args.sensor} sensing, "
           f"seed {args.seed}")
     record, trace = run_episode(env, controller, seed=args.seed, initial_poses=layout, record_frames=True,
-                                progress=_progress_line("  running", env.config.dt))
+                                frame_every=10, progress=_progress_line("  running", env.config.dt))
     sys.stderr.write("\n")
     out = Path(args.out)
-    gif = write_video(trace.frames, out / "demo.gif", fps=20)
+    gif = write_video(trace.frames, out / "demo.gif", fps=10)  # one frame per simulated second: 10x speed
     png = plot_trajectories(trace.trajectory, task, out / "trajectories.png",
                             title=f"{spec} on {args.goal}, pos{args.layout} ({args.sensor})")
     status = "REALIZED" if record.realized else "NOT realized"

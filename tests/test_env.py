@@ -15,11 +15,17 @@ def make(**kwargs):
     return minik_env.parallel_env(TREE5, 3.0, **kwargs)
 
 
+# PettingZoo's API tests pass options={"options": 1} to check that reset takes options; the env warns about it.
+API_WARNING = "ignore:ignoring unknown reset options"
+
+
+@pytest.mark.filterwarnings(API_WARNING)
 @pytest.mark.parametrize("observation", ["oracle", "onboard"])
 def test_parallel_api(observation):
     parallel_api_test(make(observation=observation), num_cycles=200)
 
 
+@pytest.mark.filterwarnings(API_WARNING)
 @pytest.mark.parametrize("observation", ["oracle", "onboard"])
 def test_aec_api_checks_observations_against_spaces(observation):
     api_test(parallel_to_aec(make(observation=observation)), num_cycles=100)

@@ -9,7 +9,7 @@ import numpy as np
 from controllers.base import register, to_action
 from controllers.mapping import heading_error_mapping, near_identity_mapping
 from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
-from minik_env.observation import unpack
+from minik_env.observation import unpack_all
 
 MAPPINGS = ("heading", "near_identity")
 
@@ -81,13 +81,11 @@ class RealizationLaw:
         self.realized_steps = np.zeros(self._n, dtype=int)  # (N,)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        names = list(observations)
-        if not names:
+        if not observations:
             return {}
-        idx = np.array([self._index[name] for name in names])  # (M,) robot index of each agent present
-        views = [unpack(observations[name], self._n, i) for name, i in zip(names, idx)]
-        rel = np.stack([view.rel for view in views])  # (M, N, 2) everyone in each agent's ego frame
-        sees_all = np.stack([view.known for view in views]).all(axis=1)  # (M,)
+        batch = unpack_all(observations, self._index, self._n)
+        names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
+        sees_all = batch.known.all(axis=1)  # (M,)
 
         nav = navigation_gradient(rel, self.eta[idx], self._A, self._rho, self._rho_ij, self.k)
         own = nav.direction[np.arange(idx.size), idx]  # (M, 2) own row of unit(-grad phi), ego frame

@@ -57,7 +57,7 @@ import numpy as np
 from controllers.base import register, to_action
 from controllers.mapping import heading_error_mapping, near_identity_mapping
 from minik_env.geometry import rotate
-from minik_env.observation import unpack
+from minik_env.observation import unpack_all
 
 MAPPINGS = ("heading", "near_identity")
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
@@ -361,14 +361,12 @@ class RelabelPlanner:
         self.stalled_s = 0.0
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        names = list(observations)
-        if not names:
+        if not observations:
             return {}
-        idx = np.array([self._index[name] for name in names])  # (M,) robot index of each agent present
-        views = [unpack(observations[name], self._n, i) for name, i in zip(names, idx)]
-        rel = np.stack([view.rel for view in views])  # (M, N, 2) everyone in each agent's ego frame
-        odometry = np.stack([view.odometry for view in views])  # (M, 3) own pose in F^i(0)
-        ready = np.stack([view.known for view in views]).all(axis=1)  # (M,) the broadcast "ready" bits
+        batch = unpack_all(observations, self._index, self._n)
+        names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
+        odometry = batch.odometry  # (M, 3) own pose in F^i(0)
+        ready = batch.known.all(axis=1)  # (M,) the broadcast "ready" bits
         satisfied = realized_with(rel, self._A, self._rho, self.hold_margin) & ready  # (M,)
         everyone = len(idx) == self._n and ready.all()
 

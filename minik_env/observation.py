@@ -114,6 +114,28 @@ def unpack(obs: np.ndarray, n: int, i: int) -> ObservationView:
     return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row, float(obs[-1]))
 
 
+@dataclass(frozen=True)
+class ObservationBatch:
+    """The observations of the agents present, unpacked and stacked (M agents of N robots)."""
+
+    names: list[str]  # (M,) agent names, in the order of the observation dict
+    index: np.ndarray  # (M,) robot index of each agent
+    rel: np.ndarray  # (M, N, 2) everyone in each agent's ego body frame
+    known: np.ndarray  # (M, N) bool
+    odometry: np.ndarray  # (M, 3) own pose in F^i(0)
+
+
+def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int], n: int) -> ObservationBatch:
+    """Unpack every agent's observation (``index`` maps agent names to robot indices) into stacked arrays."""
+    names = list(observations)
+    idx = np.array([index[name] for name in names], dtype=int)
+    views = [unpack(observations[name], n, i) for name, i in zip(names, idx)]
+    if not views:
+        return ObservationBatch(names, idx, np.zeros((0, n, 2)), np.zeros((0, n), dtype=bool), np.zeros((0, 3)))
+    return ObservationBatch(names, idx, np.stack([v.rel for v in views]), np.stack([v.known for v in views]),
+                            np.stack([v.odometry for v in views]))
+
+
 class ObservationProvider(ABC):
     """Turns the world into per-robot :class:`Estimates` (world -> sensors -> estimator)."""
 

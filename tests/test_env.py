@@ -172,3 +172,29 @@ def test_oracle_noise_perturbs_positions_reproducibly():
     assert not np.array_equal(views[0], views[2])
     with pytest.raises(ValueError, match="oracle_noise"):
         make(observation="oracle", oracle_noise=-1.0)
+
+
+def test_physics_head_on_overlap_and_straight_line_distance():
+    # two robots driven head-on at full speed for 20 s never overlap by more than 1 cm
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="oracle", arena=None, max_steps=1000,
+                                 hold_steps=1000)
+    env.reset(options={"initial_poses": [[0.0, 0.0, 0.0], [2.0, 0.0, np.pi]]})
+    deepest = 0.0
+    for _ in range(200):
+        env.step({"robot_0": np.array([1.0, 0.0]), "robot_1": np.array([1.0, 0.0])})
+        gap = np.linalg.norm(np.diff(env.world.poses[:, :2], axis=0)) - 2 * env.config.radius
+        deepest = max(deepest, -gap)
+    assert deepest < 0.01
+    # a robot at v_max for 10 s travels 2 m +- 1 %
+    env.reset(options={"initial_poses": [[0.0, 0.0, 0.3], [0.0, 5.0, 0.3]]})
+    for _ in range(100):
+        env.step({"robot_0": np.array([1.0, 0.0]), "robot_1": np.zeros(2)})
+    travelled = np.linalg.norm(env.world.poses[0, :2])
+    assert travelled == pytest.approx(2.0, rel=0.01)
+
+
+@pytest.mark.parametrize("k", range(1, 11))
+def test_reference_layouts_load_within_1e9(k):
+    env = make(observation="oracle")
+    env.reset(options={"initial_poses": tasks.reference_layout(k)})
+    np.testing.assert_allclose(env.world.poses, tasks.reference_layout(k), atol=1e-9, rtol=0)

@@ -74,7 +74,14 @@ from pettingzoo.utils import parallel_to_aec
 
 from minik_env.config import EnvConfig
 from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
-from minik_env.observation import BOUND, ObservationProvider, OracleProvider, build_observations, observation_space
+from minik_env.observation import (
+    BOUND,
+    Estimates,
+    ObservationProvider,
+    OracleProvider,
+    build_observations,
+    observation_space,
+)
 from minik_env.odometry import Odometry
 from minik_env.rendering import View, render_frame
 from minik_env.reward import team_reward
@@ -152,7 +159,8 @@ class MinikParallelEnv(ParallelEnv):
         self.min_separation = self._min_separation(poses)
         self._margins = self.task.pair_margins(poses[:, :2])
         self._view = None
-        return self._observations(), self._infos(poses)
+        estimates = self.provider.estimates()
+        return self._observations(estimates), self._infos(poses, estimates)
 
     def step(self, actions: dict):
         if not self.agents:
@@ -181,8 +189,9 @@ class MinikParallelEnv(ParallelEnv):
                              success, self.config.progress_weight, self.config.collision_penalty,
                              self.config.success_bonus)
         agents = self.agents
-        observations = self._observations()
-        infos = self._infos(poses)
+        estimates = self.provider.estimates()  # once per step: observations and infos share it
+        observations = self._observations(estimates)
+        infos = self._infos(poses, estimates)
         rewards = {a: reward for a in agents}
         terminations = {a: success for a in agents}
         truncations = {a: truncate for a in agents}
@@ -267,16 +276,16 @@ class MinikParallelEnv(ParallelEnv):
         return OnboardProvider(self.task.n, self.config.sensor_config(), self.config.estimator_config(),
                                sensor=self.config.sensor)
 
-    def _observations(self) -> dict[str, np.ndarray]:
-        obs = build_observations(self.odometry.poses, self.provider.estimates(), self.task.A, self.task.rho)
+    def _observations(self, estimates: Estimates) -> dict[str, np.ndarray]:
+        obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho)
         return {a: obs[self._index[a]] for a in self.agents}
 
-    def _infos(self, poses: np.ndarray) -> dict[str, dict]:
+    def _infos(self, poses: np.ndarray, estimates: Estimates) -> dict[str, dict]:
         contacts = self.world.total_contacts.sum(axis=1)
         walls = self.world.wall_contacts
         realized = self.task.is_realized(poses[:, :2])
         errors = self.estimate_errors()
-        known = self.provider.estimates().known
+        known = estimates.known
         infos = {}
         for a in self.agents:
             i = self._index[a]

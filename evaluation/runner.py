@@ -104,10 +104,18 @@ def controller_for(spec: str, config: EnvConfig) -> str:
 
 
 def noise_label(config: EnvConfig) -> str:
-    """The noise model an episode ran with: the camera's on board, ``gaussian_absolute`` for noisy oracles."""
+    """The noise model an episode ran with: the fast camera model's, ``image`` for the rendered-image pipeline (its
+    errors come from the images, not from a noise model), ``gaussian_absolute`` for noisy oracles."""
     if config.observation == "onboard":
-        return config.noise_model
+        return "image" if config.sensor == "aruco_image" else config.noise_model
     return "gaussian_absolute" if config.oracle_noise > 0 else "none"
+
+
+def noise_level(config: EnvConfig) -> float:
+    """The level that goes with :func:`noise_label` (0 for the image pipeline)."""
+    if config.observation == "oracle":
+        return config.oracle_noise
+    return 0.0 if config.sensor == "aruco_image" else config.sensor_config().noise_level
 
 
 def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | None, seed: int,
@@ -140,7 +148,7 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
         poses = tuple(map(tuple, task.layouts[layout - 1].tolist()))
     return Job(task=task.name, layout=layout, seed=seed, controller=controller_for(controller, config),
                sensor=sensor_label(config), noise_model=noise_label(config),
-               noise=config.sensor_config().noise_level if config.observation == "onboard" else config.oracle_noise,
+               noise=noise_level(config),
                A=tuple(map(tuple, task.task.A.tolist())), rho=task.task.rho,
                collision_distance=task.task.collision_distance, env=env, initial_poses=poses,
                keep_trajectory=keep_trajectory)

@@ -17,7 +17,8 @@ Phases, per robot and from its own observation only:
   point of a sunflower (Fermat) spiral around its start: radius ``leg_length * sqrt(k)``, angle ``(i + k) * 137.5
   deg`` (the golden angle) in its initial frame. The points cover a growing disc evenly, and the directions differ
   between robots, because identical motions of all robots would change no distance between them. A leg ends early
-  when a known robot is within 1 m ahead (no driving into others) or after three times its nominal duration.
+  when a known robot is within 1 m ahead (no driving into others) or after three times its nominal duration
+  plus one full turn.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every

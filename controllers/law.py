@@ -7,11 +7,9 @@ from typing import Any
 import numpy as np
 
 from controllers.base import register, to_action
-from controllers.mapping import heading_error_mapping, near_identity_mapping
+from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
 from minik_env.observation import unpack_all
-
-MAPPINGS = ("heading", "near_identity")
 
 
 @register("law")
@@ -43,11 +41,12 @@ class RealizationLaw:
     Keeps, per robot: its own slack matrix (``eta``, (N, N), integrated from its own view only) and the number of
     consecutive calls at which its estimate was realized (``realized_steps``).
 
-    Per call, for every agent present: if some other robot is unknown in its observation the robot outputs zero
-    and its state is frozen (discovery is another component's job); otherwise it evaluates the whole gradient of
-    phi from its own view (one vectorised evaluation for all agents), uses its own row as the motion direction,
-    updates its slacks, and maps the direction to (v, omega). Observations are float32, so near symmetric
-    configurations the outcome depends on their rounding (the reference is just as sensitive).
+    Per call, for every agent present: if some other robot is unknown in its observation the robot outputs zero,
+    its slacks are frozen and its hold counter restarts (discovery is another component's job); otherwise it
+    evaluates the whole gradient of phi from its own view (one vectorised evaluation for all agents), uses its own
+    row as the motion direction, updates its slacks, and maps the direction to (v, omega). Observations are
+    float32, so near symmetric configurations the outcome depends on their rounding (the reference is just as
+    sensitive).
     """
 
     def __init__(self, k: float = 6, v_max: float | None = None, omega_max: float | None = None,

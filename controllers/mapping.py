@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: The mappings from a direction or velocity in the body frame to (v, omega) that controllers accept.
+MAPPINGS = ("heading", "near_identity")
+
 
 def heading_error_mapping(direction_xy: np.ndarray, v_max: float, omega_max: float) -> tuple[np.ndarray, np.ndarray]:
     """The reference mapping: psi = atan2(direction), delta = wrap(psi - 0) (own heading is 0 in the body frame),

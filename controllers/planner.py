@@ -55,11 +55,10 @@ from typing import Any
 import numpy as np
 
 from controllers.base import register, to_action
-from controllers.mapping import heading_error_mapping, near_identity_mapping
+from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from minik_env.geometry import rotate
 from minik_env.observation import unpack_all
 
-MAPPINGS = ("heading", "near_identity")
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 
 

@@ -135,7 +135,7 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
     if env.get("observation", EnvConfig.observation) == "oracle":
         level = env.pop("noise_level", None)
         env.pop("noise_model", None)
-        if level:
+        if level is not None:
             env["oracle_noise"] = float(level)
     config = EnvConfig.from_kwargs(**env)
     if task.layouts is None:

@@ -77,10 +77,8 @@ def cmd_tasks(args: argparse.Namespace) -> int:
         print(f"  {name:<16} edges {' '.join(edges)}")
     print(f"reference layouts: pos1..pos{len(tasks.reference_data()['layouts'])}")
     print("goal builders: " + ", ".join(f"{k}N" for k in tasks.GOAL_BUILDERS) + " (e.g. cycle6)")
-    try:
-        from evaluation.suite import list_suites
-    except ImportError:
-        return 0
+    from evaluation.suite import list_suites
+
     print("benchmark suites:")
     for name, description in list_suites():
         print(f"  {name:<16} {description}")
@@ -101,12 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
     tasks_p = sub.add_parser("tasks", help="list goals, layouts and benchmark suites")
     tasks_p.set_defaults(func=cmd_tasks)
-    try:
-        from evaluation.cli import add_commands
-    except ImportError:
-        pass
-    else:
-        add_commands(sub)
+    from evaluation.cli import add_commands
+
+    add_commands(sub)
     return parser
 
 

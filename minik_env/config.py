@@ -91,13 +91,13 @@ class EnvConfig:
     noise_model: str = "gaussian_relative"
     noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
     # DEFAULT_NOISE_LEVEL for the other models
-    heading_noise: float = 0.19
+    heading_noise: float = SensorConfig.heading_noise
     dropout_rate: float = 0.0
     outlier_rate: float = 0.0
     odometry_noise: float = 0.0  # per-step multiplicative std on v and omega (reference: off)
-    estimator: str = "lsq"
-    window_s: float = 10.0
-    min_displacement: float = 0.3
+    estimator: str = EstimatorConfig.method
+    window_s: float = EstimatorConfig.window_s
+    min_displacement: float = EstimatorConfig.min_displacement
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
     # reward
@@ -117,26 +117,28 @@ class EnvConfig:
         if self.render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
         for name in ("radius", "v_max", "omega_max", "dt", "window_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+            _check_number(name, getattr(self, name), low=0.0, strict=True)
+        for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise", "progress_weight",
+                     "collision_penalty", "success_bonus"):
+            _check_number(name, getattr(self, name), low=None if name in REWARD_WEIGHTS else 0.0)
+        for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
+            _check_number(name, getattr(self, name), low=0.0)
+            if not getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         for name in ("substeps", "max_steps", "hold_steps", "render_size"):
             value = getattr(self, name)
-            if not (isinstance(value, int) and value >= 1):
+            if not (type(value) is int and value >= 1):  # bool is an int subclass: reject it
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
-            value = getattr(self, name)
-            if not (0.0 <= value < 1.0):
-                raise ValueError(f"{name} must be in [0, 1), got {value!r}")
-        for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
-        if self.start_extent is not None and not (math.isfinite(self.start_extent) and self.start_extent > 0):
-            raise ValueError(f"start_extent must be None or a finite number > 0, got {self.start_extent!r}")
-        if self.noise_level is not None and not (math.isfinite(self.noise_level) and self.noise_level >= 0):
-            raise ValueError(f"noise_level must be a finite number >= 0, got {self.noise_level!r}")
-        if not (isinstance(self.comm_delay_steps, int) and self.comm_delay_steps >= 0):
+        if not (type(self.comm_delay_steps) is int and self.comm_delay_steps >= 0):
             raise ValueError(f"comm_delay_steps must be an integer >= 0, got {self.comm_delay_steps!r}")
+        if self.start_extent is not None:
+            _check_number("start_extent", self.start_extent, low=0.0, strict=True)
+        if self.noise_level is not None:
+            _check_number("noise_level", self.noise_level, low=0.0)
+        if self.sensor == "aruco_image" and (self.noise_level is not None or self.dropout_rate or self.outlier_rate):
+            # the image pipeline's errors come from the rendered images; a noise model would be silently unused
+            raise ValueError("noise_level, dropout_rate and outlier_rate apply to the fast marker sensor only, "
+                             "not to sensor='aruco_image' (its errors come from the rendered images)")
         if self.arena is not None:
             if len(self.arena) != 4 or not all(math.isfinite(v) for v in self.arena):
                 raise ValueError(f"arena must be (xmin, xmax, ymin, ymax) or None, got {self.arena!r}")
@@ -177,6 +179,19 @@ class EnvConfig:
             comm_delay_steps=self.comm_delay_steps,
             comm_drop_rate=self.comm_drop_rate,
         )
+
+
+REWARD_WEIGHTS = ("progress_weight", "collision_penalty", "success_bonus")  # any finite sign
+
+
+def _check_number(name: str, value, low: float | None, strict: bool = False) -> None:
+    """A finite real number (not a bool, not a string) above ``low`` (``> low`` when strict, else ``>=``)."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if strict else value >= low
+    if not ok:
+        bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
+        raise ValueError(f"{name} must be a finite number{bound}, got {value!r}")
 
 
 def _check_choice(name: str, value: str, choices: tuple[str, ...]) -> None:

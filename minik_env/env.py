@@ -136,13 +136,13 @@ class MinikParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         options = dict(options or {})
         unknown = sorted(set(options) - set(RESET_OPTIONS))
-        if unknown:
+        if unknown:  # a warning, not an error: PettingZoo's API tests pass options={"options": 1}
             warnings.warn(f"ignoring unknown reset options {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
+        given = options.get("initial_poses")
+        poses = None if given is None else self._check_initial_poses(given)  # validate before changing anything
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        if options.get("initial_poses") is not None:
-            poses = self._check_initial_poses(options["initial_poses"])
-        else:
+        if poses is None:
             poses = self._random_poses()
         self.world.reset(poses)
         self.odometry = Odometry(self.task.n, self.config.odometry_noise, self._rng)
@@ -306,16 +306,16 @@ class MinikParallelEnv(ParallelEnv):
             raise ValueError(f"actions for unknown or finished agents {unknown}; live agents: {self.agents}")
         command = np.zeros((self.task.n, 2))
         for agent, action in actions.items():
-            a = np.asarray(action, dtype=np.float64).reshape(-1)
-            if a.shape != (2,):
+            if np.shape(action) != (2,):
                 raise ValueError(f"action of {agent} must have shape (2,), got {np.shape(action)}")
+            a = np.asarray(action, dtype=np.float64)
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"action of {agent} is not finite: {a.tolist()}")
             command[self._index[agent]] = np.clip(a, -1.0, 1.0)
         return command
 
     def _check_initial_poses(self, poses) -> np.ndarray:
-        poses = np.asarray(poses, dtype=float)
+        poses = np.array(poses, dtype=float)  # a copy: the caller's array is never written
         n = self.task.n
         if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (2, 3):
             raise ValueError(f"initial_poses must have shape ({n}, 2) or ({n}, 3), got {poses.shape}")

@@ -18,12 +18,6 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def rotation(theta: np.ndarray | float) -> np.ndarray:
-    """Rotation matrices, shape ``(..., 2, 2)`` for ``theta`` of shape ``(...)``."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=-2)
-
-
 def rotate(theta: np.ndarray | float, points: np.ndarray) -> np.ndarray:
     """Rotate points ``(..., 2)`` by ``theta`` (broadcast against ``points[..., 0]``)."""
     c, s = np.cos(theta), np.sin(theta)

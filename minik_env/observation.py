@@ -174,7 +174,7 @@ class OracleProvider(ObservationProvider):
 
     def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
         self._rng = rng
-        self.update(poses, np.zeros_like(poses), 0.0)
+        self._poses = np.array(poses, dtype=float)  # the env calls update() at t = 0, which measures
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
         measured = np.array(poses, dtype=float)

@@ -5,7 +5,7 @@ Card
 :class:`OnboardProvider` (an :class:`~minik_env.observation.ObservationProvider`), one ``update`` per env step:
 
 1. sense: ``detect_all(poses, sensor_config, rng)`` (``sensor="marker"``) or the image pipeline
-   ``minik_env.sensing.aruco_image.detect_image`` per observer (``sensor="aruco_image"``, imported on first use);
+   ``minik_env.sensing.detect_image`` per observer (``sensor="aruco_image"``);
 2. every robot posts a :class:`~minik_env.estimation.Message` (its odometry and sightings in its own F^i(0)) on a
    :class:`~minik_env.estimation.MessageBus` (``comm_delay_steps``, ``comm_drop_rate``);
 3. every robot's :class:`~minik_env.estimation.FrameEstimator` takes its inbox.
@@ -29,7 +29,7 @@ from minik_env.config import SENSORS, EstimatorConfig, SensorConfig
 from minik_env.estimation import FrameEstimator, Message, MessageBus, Weighting
 from minik_env.geometry import world_to_body
 from minik_env.observation import MAX_AGE, Estimates, ObservationProvider
-from minik_env.sensing import DetectionBatch, detect_all
+from minik_env.sensing import DetectionBatch, detect_all, detect_image
 
 #: A camera model: true world poses ``(N, 3)``, config, rng -> the detections of every observer.
 Detector = Callable[[np.ndarray, SensorConfig, np.random.Generator], DetectionBatch]
@@ -100,15 +100,15 @@ class OnboardProvider(ObservationProvider):
 
 def _detect_image_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Generator) -> DetectionBatch:
     """The image pipeline, one rendered camera image per observer, assembled into a batch."""
-    from minik_env.sensing.aruco_image import detect_image  # OpenCV, loaded only for this sensor
-
     n = poses.shape[0]
     seen, rel = np.zeros((n, n), dtype=bool), np.zeros((n, n, 2))
     heading, faces = np.zeros((n, n)), np.zeros((n, n, 4), dtype=bool)
     for i in range(n):
-        for det in detect_image(poses[i], poses, config, rng):
-            seen[i, det.index] = det.index != i
-            rel[i, det.index] = det.x, det.y
-            heading[i, det.index] = det.heading
-            faces[i, det.index, [s - 1 for s in det.faces]] = True
+        others = np.delete(np.arange(n), i)  # the observer is not among its own targets
+        for det in detect_image(poses[i], poses[others], config, rng):
+            j = others[det.index]
+            seen[i, j] = True
+            rel[i, j] = det.x, det.y
+            heading[i, j] = det.heading
+            faces[i, j, [s - 1 for s in det.faces]] = True
     return DetectionBatch(seen, rel, heading, faces)

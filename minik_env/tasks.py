@@ -132,9 +132,8 @@ GOAL_BUILDERS = {"complete": complete, "cycle": cycle, "path": path, "star": sta
 
 
 def goal_by_name(name: str, n: int | None = None) -> np.ndarray:
-    """``"cycle5"``-style names: a builder name with the robot count, or a reference goal."""
-    if name in REFERENCE_GOALS:
-        return reference_goal(name)
+    """A builder name with the robot count (``"cycle6"``, ``"path5"``: 0-1-2-3-4), else a reference goal
+    (``"tree5"``, ``"edge_plus_path3"``). The reference's own path5 (1-0-4-3-2) is ``reference_goal("path5")``."""
     for prefix, builder in GOAL_BUILDERS.items():
         if name.startswith(prefix):
             suffix = name[len(prefix):]
@@ -142,5 +141,7 @@ def goal_by_name(name: str, n: int | None = None) -> np.ndarray:
                 return builder(int(suffix))
             if suffix == "" and n is not None:
                 return builder(n)
+    if name in REFERENCE_GOALS:
+        return reference_goal(name)
     raise ValueError(f"unknown goal {name!r}; use one of {list(REFERENCE_GOALS)} or "
                      f"{'/'.join(GOAL_BUILDERS)} followed by a robot count, e.g. 'cycle6'")

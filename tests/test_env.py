@@ -198,3 +198,29 @@ def test_reference_layouts_load_within_1e9(k):
     env = make(observation="oracle")
     env.reset(options={"initial_poses": tasks.reference_layout(k)})
     np.testing.assert_allclose(env.world.poses, tasks.reference_layout(k), atol=1e-9, rtol=0)
+
+
+def test_reset_and_step_inputs_are_not_half_applied():
+    env = make(observation="oracle")
+    env.reset(seed=3)
+    start = env.state().copy()
+    poses = tasks.reference_layout(1)
+    poses[:, 2] = 4.0  # outside [-pi, pi): wrapped inside the env, never in the caller's array
+    env.reset(options={"initial_poses": poses})
+    assert np.all(poses[:, 2] == 4.0)
+    # a failed reset changes nothing, not even the random stream
+    env.reset(seed=3)
+    with pytest.raises(ValueError, match="overlap"):
+        env.reset(seed=99, options={"initial_poses": np.zeros((5, 2))})
+    env.reset()
+    other = make(observation="oracle")
+    other.reset(seed=3)
+    other.reset()
+    np.testing.assert_array_equal(env.state(), other.state())
+    assert not np.array_equal(env.state(), start)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        env.step({a: np.zeros((1, 2)) for a in env.agents})
+    with pytest.raises(ValueError, match="integer"):
+        make(max_steps=True)
+    with pytest.raises(ValueError, match="fast marker sensor only"):
+        make(sensor="aruco_image", noise_level=0.05)

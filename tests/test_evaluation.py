@@ -138,8 +138,12 @@ def test_jobs_wrap_discovery_and_share_seeds():
     assert len(oracle_jobs) == 8 and oracle_jobs[0].keep_trajectory
     assert {(j.noise_model, j.noise) for j in oracle_jobs} == {("gaussian_absolute", 0.01), ("gaussian_absolute", 0.05)}
     assert oracle_jobs[0].env["oracle_noise"] == 0.01
-    image = make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image", noise=0.05)
+    image = make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image")
     assert (image.controller, image.noise_model, image.noise) == ("discovery+law", "image", 0.0)
+    with pytest.raises(ValueError, match="fast marker sensor only"):
+        make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image", noise=0.05)
+    zero = make_job(suite, task, "law", layout=1, seed=0, sensor="oracle", noise=0.0)
+    assert (zero.noise_model, zero.noise) == ("none", 0.0)
 
 
 def test_tiny_suite_same_results_with_one_or_two_jobs(tiny_path):

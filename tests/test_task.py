@@ -102,3 +102,9 @@ def test_is_realized_matches_pairwise_definition(n, seed, rho):
     assert task.is_realized(positions) == bool(np.all(task.satisfied(positions)))
     # margins are positive exactly where satisfied (up to the boundary of non-adjacent pairs)
     assert np.all((task.pair_margins(positions) > 0) <= task.satisfied(positions))
+
+
+def test_goal_names_prefer_builders_over_reference_names():
+    np.testing.assert_array_equal(T.goal_by_name("path5"), T.path(5))  # 0-1-2-3-4
+    assert not np.array_equal(T.reference_goal("path5"), T.path(5))  # the reference's path is 1-0-4-3-2
+    np.testing.assert_array_equal(T.goal_by_name("tree5"), T.reference_goal("tree5"))

@@ -43,6 +43,7 @@ from minik_env.sensing.markers import (
     face_centres,
     face_edges,
     face_normals,
+    marker_id,
     robot_and_side,
 )
 from minik_env.sensing.types import Detection
@@ -126,7 +127,7 @@ def render_camera_view(observer_pose: np.ndarray, target_poses: np.ndarray, came
         depth = np.hypot(*(targets[:, :2] - cam[:2]).T)
         for r in np.argsort(-depth, kind="stable"):  # painter's order: far to near
             for f in np.flatnonzero(drawable[r]):
-                _draw_face(image, _face_texture(4 * int(r) + int(f) + 1, camera.aruco_dictionary,
+                _draw_face(image, _face_texture(int(marker_id(int(r), int(f) + 1)), camera.aruco_dictionary,
                                                 camera.marker_side, face_side), uv[r, f])
     if s > 1:
         image = cv2.resize(image, (camera.image_width, camera.image_height), interpolation=cv2.INTER_AREA)

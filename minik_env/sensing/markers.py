@@ -11,7 +11,6 @@ import numpy as np
 from minik_env.geometry import rotate
 
 SIDES = (1, 2, 3, 4)
-SIDE_NAMES = ("front", "right", "back", "left")
 #: Outward normal of each side relative to the robot heading, shape (4,).
 SIDE_NORMAL_ANGLES = np.array([0.0, -np.pi / 2, np.pi, np.pi / 2])
 

@@ -158,9 +158,11 @@ class MinikParallelEnv(ParallelEnv):
         self.path_length = np.zeros(self.task.n)
         self.min_separation = self._min_separation(poses)
         self._margins = self.task.pair_margins(poses[:, :2])
+        self._realized = bool(self.task.satisfied_margins(self._margins).all())
+        self._errors = self._compute_estimate_errors()
         self._view = None
         estimates = self.provider.estimates()
-        return self._observations(estimates), self._infos(poses, estimates)
+        return self._observations(estimates), self._infos(estimates)
 
     def step(self, actions: dict):
         if not self.agents:
@@ -179,7 +181,8 @@ class MinikParallelEnv(ParallelEnv):
         self.min_separation = min(self.min_separation, self._min_separation(poses))
 
         prev_margins, self._margins = self._margins, self.task.pair_margins(poses[:, :2])
-        realized = self.task.is_realized(poses[:, :2])
+        realized = self._realized = bool(self.task.satisfied_margins(self._margins).all())
+        self._errors = self._compute_estimate_errors()
         self.hold = self.hold + 1 if realized else 0
         if realized and self.time_first_realized is None:
             self.time_first_realized = self.time
@@ -191,7 +194,7 @@ class MinikParallelEnv(ParallelEnv):
         agents = self.agents
         estimates = self.provider.estimates()  # once per step: observations and infos share it
         observations = self._observations(estimates)
-        infos = self._infos(poses, estimates)
+        infos = self._infos(estimates)
         rewards = {a: reward for a in agents}
         terminations = {a: success for a in agents}
         truncations = {a: truncate for a in agents}
@@ -205,14 +208,17 @@ class MinikParallelEnv(ParallelEnv):
 
     @property
     def realized(self) -> bool:
-        """Whether the goal holds at the true positions now."""
-        return self.task.is_realized(self.world.poses[:, :2])
+        """Whether the goal holds at the true positions now (evaluated once per reset/step)."""
+        return self._realized
 
     def estimate_errors(self) -> np.ndarray | None:
         """``(N, N)`` error (m) of each robot's completed position of each other robot, NaN where unknown.
 
-        None for providers without initial-frame estimates (oracle).
+        None for providers without initial-frame estimates (oracle). Evaluated once per reset/step.
         """
+        return None if self._errors is None else self._errors.copy()
+
+    def _compute_estimate_errors(self) -> np.ndarray | None:
         estimated = self.provider.initial_frame_positions()
         if estimated is None:
             return None
@@ -280,21 +286,24 @@ class MinikParallelEnv(ParallelEnv):
         obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho)
         return {a: obs[self._index[a]] for a in self.agents}
 
-    def _infos(self, poses: np.ndarray, estimates: Estimates) -> dict[str, dict]:
+    def _infos(self, estimates: Estimates) -> dict[str, dict]:
         contacts = self.world.total_contacts.sum(axis=1)
         walls = self.world.wall_contacts
-        realized = self.task.is_realized(poses[:, :2])
-        errors = self.estimate_errors()
         known = estimates.known
+        row_error = None
+        if self._errors is not None:  # mean over the known robots of each row (the diagonal is NaN)
+            finite = np.isfinite(self._errors)
+            count = finite.sum(axis=1)
+            total = np.where(finite, self._errors, 0.0).sum(axis=1)
+            row_error = np.where(count > 0, total / np.maximum(count, 1), math.nan)  # (N,)
         infos = {}
         for a in self.agents:
             i = self._index[a]
-            info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": realized,
+            info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": self._realized,
                     "hold": self.hold, "margins": self._margins.copy(), "time": self.time,
                     "known": int(known[i].sum() - known[i, i])}
-            if errors is not None:
-                row = np.delete(errors[i], i)
-                info["estimate_error"] = float(np.nanmean(row)) if np.any(np.isfinite(row)) else math.nan
+            if row_error is not None:
+                info["estimate_error"] = float(row_error[i])
             infos[a] = info
         return infos
 

@@ -52,10 +52,13 @@ class Task:
 
     def satisfied(self, positions) -> np.ndarray:
         """Per pair i < j whether its constraint holds, ``(N (N - 1) / 2,)`` bool."""
-        positions = self._check_positions(positions)
+        return self.satisfied_margins(self.pair_margins(positions))
+
+    def satisfied_margins(self, margins: np.ndarray) -> np.ndarray:
+        """Per pair whether its constraint holds, from :meth:`pair_margins`: adjacent pairs need a margin > 0
+        (``rho - d > 0`` is exactly ``d < rho`` in floating point), non-adjacent ones >= 0 (``d >= rho``)."""
         i, j = self._upper
-        d = np.hypot(*(positions[i] - positions[j]).T)
-        return np.where(self.A[i, j] == 1, d < self.rho, d >= self.rho)
+        return np.where(self.A[i, j] == 1, margins > 0, margins >= 0)
 
     def is_realized(self, positions) -> bool:
         """True when every pair satisfies its constraint."""

@@ -4,11 +4,11 @@
 Importing this package registers every controller module below.
 """
 
-from controllers.base import Controller, available, make_controller, register
+from controllers.base import Controller, available, make_controller, register, with_discovery
 from controllers.discovery import Discovery
 from controllers.law import RealizationLaw
 from controllers.planner import RelabelPlanner
 from controllers.random_policy import RandomController
 
 __all__ = ["Controller", "Discovery", "RandomController", "RealizationLaw", "RelabelPlanner", "available",
-           "make_controller", "register"]
+           "make_controller", "register", "with_discovery"]

@@ -3,11 +3,12 @@
 A controller is used as::
 
     ctrl = make_controller("law:k=3,mapping=near_identity")
-    ctrl.reset(env)                      # once per episode, after env.reset(...)
+    ctrl.reset(env.team_spec())          # once per episode, after env.reset(...)
     actions = ctrl(observations)         # every step
 
-``reset`` may read only ``env.task`` (``.A`` (N, N) int, ``.rho``, ``.collision_distance``, ``.n``),
-``env.agents`` / ``env.possible_agents`` and ``env.config`` (``v_max``, ``omega_max``, ``dt``). ``__call__`` maps
+``reset`` gets a :class:`minik_env.spec.TeamSpec`, what the robots are told before the start (goal A, rho,
+collision distance, agent names = robot indices, v_max, omega_max, dt, the observation layout), never the env
+object: a learned policy that sees only its observation vector starts on equal terms. ``__call__`` maps
 the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a[0] = v / v_max``,
 ``a[1] = omega / omega_max``), one for every agent present in ``observations``.
 
@@ -23,6 +24,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from minik_env.spec import TeamSpec
+
 _REGISTRY: dict[str, type] = {}
 
 
@@ -30,8 +33,8 @@ _REGISTRY: dict[str, type] = {}
 class Controller(Protocol):
     """A policy for all agents of a ``minik_env`` episode."""
 
-    def reset(self, env: Any) -> None:
-        """Start an episode: read the task, agents and config of ``env`` (nothing else)."""
+    def reset(self, spec: TeamSpec) -> None:
+        """Start an episode from what the robots are told before it (nothing else)."""
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Actions (float32, shape (2,), in [-1, 1]) for every agent in ``observations``."""
@@ -69,6 +72,13 @@ def make_controller(spec: str) -> Controller:
     if name in _REGISTRY and "controller" not in _parameters(_REGISTRY[name]):
         raise ValueError(f"controller {name!r} in spec {spec!r} does not wrap another controller")
     return make_controller_with(head, controller=make_controller(inner))
+
+
+def with_discovery(spec: str) -> str:
+    """``discovery+spec`` unless ``spec`` already starts with the discovery motion: the one place that adds it (the
+    CLI uses it for on-board sensing and says so; the API and the benchmark runner run a spec exactly as given)."""
+    spec = spec.strip()
+    return spec if spec.partition("+")[0].partition(":")[0].strip() == "discovery" else f"discovery+{spec}"
 
 
 def make_controller_with(spec: str, **extra: Any) -> Controller:

@@ -26,20 +26,20 @@ Phases, per robot and from its own observation only:
   The switch is latched for the episode (the estimators never un-know a robot).
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
-on as usual; its actions are replaced for robots still in discovery. ``reset(env)`` resets both and reads
-``env.possible_agents`` and ``env.config`` (``omega_max``, ``v_max``, ``dt``).
+on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
+spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from controllers.base import Controller, make_controller, register
 from minik_env.geometry import rotate, wrap_angle
 from minik_env.observation import unpack
+from minik_env.spec import TeamSpec
 
 PHASES = ("turn", "explore", "task")
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))  # 137.5 deg: successive legs never repeat a direction
@@ -71,17 +71,18 @@ class Discovery:
         self.explore, self.leg_length, self.full_turn = bool(explore), float(leg_length), full_turn
         self.phases: dict[str, str] = {}
 
-    def reset(self, env: Any) -> None:
-        self.controller.reset(env)
-        self._index = {agent: i for i, agent in enumerate(env.possible_agents)}
-        self._n = len(env.possible_agents)
-        self._dt = env.config.dt
-        self._v_max = env.config.v_max
+    def reset(self, spec: TeamSpec) -> None:
+        self.controller.reset(spec)
+        self._index = spec.index
+        self._n = spec.n
+        self._layout = spec.layout
+        self._dt = spec.dt
+        self._v_max = spec.v_max
         self._leg_budget: dict[str, float] = {}  # s allowed for the current leg (then it is abandoned)
-        self._turn = np.array([0.0, np.clip(self.omega / env.config.omega_max, -1.0, 1.0)], dtype=np.float32)
-        self.phases = {agent: PHASES[0] for agent in env.possible_agents}
-        self._since = {agent: 0.0 for agent in env.possible_agents}  # s, start of the current phase
-        self._legs = {agent: 0 for agent in env.possible_agents}
+        self._turn = np.array([0.0, np.clip(self.omega / spec.omega_max, -1.0, 1.0)], dtype=np.float32)
+        self.phases = {agent: PHASES[0] for agent in spec.agents}
+        self._since = {agent: 0.0 for agent in spec.agents}  # s, start of the current phase
+        self._legs = {agent: 0 for agent in spec.agents}
         self._leg_goal: dict[str, np.ndarray] = {}  # end of the current leg in the robot's F^i(0)
         self._calls = 0
 
@@ -94,7 +95,7 @@ class Discovery:
             if self.phases[agent] == "task":
                 continue
             i = self._index[agent]
-            view = unpack(obs, self._n, i)
+            view = unpack(obs, self._layout, i)
             if timed_out or (elapsed >= self.min_time and view.known.all()):
                 self.phases[agent] = "task"
                 continue

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from controllers.base import register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
 from minik_env.observation import unpack_all
+from minik_env.spec import TeamSpec
 
 
 @register("law")
@@ -18,12 +17,12 @@ class RealizationLaw:
 
     Arguments
         k: navigation exponent (reference: 6).
-        v_max, omega_max: speed limits of the law in m/s and rad/s; None takes ``env.config``'s. Actions are
-            normalised by ``env.config``'s limits, so a smaller value here makes the law slower.
+        v_max, omega_max: speed limits of the law in m/s and rad/s; None takes the spec's. Actions are
+            normalised by the spec's limits, so a smaller value here makes the law slower.
         mapping: ``"heading"`` (reference: v = v_max cos(delta), omega = omega_max sin(delta), delta the angle of
             -grad phi in the ego frame; backs up when delta is beyond pi/2) or ``"near_identity"`` (look-ahead point
             driven with velocity v_max * unit(-grad phi)); see controllers.mapping.
-        eta_dt: Euler step of the slack dynamics eta' = -d phi / d eta; None takes ``env.config.dt`` (reference:
+        eta_dt: Euler step of the slack dynamics eta' = -d phi / d eta; None takes the spec's dt (reference:
             0.1 s). The true, unscaled slack gradient is integrated, as in the reference: it is about 1e-13 away from
             the goal, so the slacks keep their initial values (rho -+ rho_ij) until the robots are near the goal,
             where phi leaves 1 and they adapt (see controllers.navigation).
@@ -33,8 +32,8 @@ class RealizationLaw:
         hold_s: that hold time (reference: 10 s).
         look_ahead: look-ahead distance of the near-identity mapping, m.
 
-    Reads at ``reset(env)``: ``env.task`` (A, rho, collision_distance, n), ``env.possible_agents`` (robot index =
-    position in that list) and ``env.config`` (v_max, omega_max, dt). Reads at each call: every agent's own
+    Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
+    index = position), v_max, omega_max, dt and the observation layout. Reads at each call: every agent's own
     observation only, through ``minik_env.observation.unpack`` (positions of all robots in its ego body frame, own
     heading 0 there, and the known flags).
 
@@ -64,25 +63,25 @@ class RealizationLaw:
         self.hold_s = float(hold_s)
         self.look_ahead = float(look_ahead)
 
-    def reset(self, env: Any) -> None:
-        task, config = env.task, env.config
-        self._A = np.asarray(task.A, dtype=int)
-        self._n = int(task.n)
-        self._rho = float(task.rho)
-        self._rho_ij = float(task.collision_distance)
-        self._index = {name: i for i, name in enumerate(env.possible_agents)}
-        self._env_v_max, self._env_omega_max = float(config.v_max), float(config.omega_max)
+    def reset(self, spec: TeamSpec) -> None:
+        self._A = spec.adjacency
+        self._n = spec.n
+        self._rho = spec.rho
+        self._rho_ij = spec.collision_distance
+        self._index = spec.index
+        self._layout = spec.layout
+        self._env_v_max, self._env_omega_max = spec.v_max, spec.omega_max
         self._v = self._env_v_max if self.v_max is None else float(self.v_max)
         self._omega = self._env_omega_max if self.omega_max is None else float(self.omega_max)
-        self._eta_dt = float(config.dt) if self.eta_dt is None else float(self.eta_dt)
-        self._hold_steps = int(round(self.hold_s / float(config.dt)))
+        self._eta_dt = spec.dt if self.eta_dt is None else float(self.eta_dt)
+        self._hold_steps = int(round(self.hold_s / spec.dt))
         self.eta = np.tile(initial_slacks(self._A, self._rho, self._rho_ij), (self._n, 1, 1))  # (N, N, N)
         self.realized_steps = np.zeros(self._n, dtype=int)  # (N,)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
-        batch = unpack_all(observations, self._index, self._n)
+        batch = unpack_all(observations, self._index, self._layout)
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         sees_all = batch.known.all(axis=1)  # (M,)
 

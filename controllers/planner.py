@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -58,6 +57,7 @@ from controllers.base import register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from minik_env.geometry import rotate
 from minik_env.observation import unpack_all
+from minik_env.spec import TeamSpec
 
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 
@@ -285,11 +285,11 @@ class RelabelPlanner:
         settle_s: replan when every robot has been at its target for this long while some view does not realize
             the goal.
         progress: the progress that counts (m).
-        v_max, omega_max: speed limits (m/s, rad/s); None takes ``env.config``'s. Actions are normalised by
-            ``env.config``'s limits.
+        v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
+            the spec's limits.
 
-    Reads at ``reset(env)``: ``env.task`` (A, rho, collision_distance), ``env.possible_agents`` (robot index =
-    position in that list) and ``env.config`` (v_max, omega_max). At each call: every agent's own observation only
+    Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
+    index = position), v_max, omega_max, dt and the observation layout. At each call: every agent's own observation only
     (``minik_env.observation.unpack``: odometry pose in F^i(0), everyone's position in its ego frame, known flags),
     plus the modelled broadcasts (ready bits, robot 0's plan, progress bits; see the module card).
 
@@ -337,17 +337,17 @@ class RelabelPlanner:
         self.settle_s = float(settle_s)
         self.v_max, self.omega_max = v_max, omega_max
 
-    def reset(self, env: Any) -> None:
-        task, config = env.task, env.config
-        self._A = np.asarray(task.A, dtype=int)
-        self._n = int(task.n)
-        self._rho, self._collision = float(task.rho), float(task.collision_distance)
+    def reset(self, spec: TeamSpec) -> None:
+        self._A = spec.adjacency
+        self._n = spec.n
+        self._rho, self._collision = spec.rho, spec.collision_distance
         if not 2.0 * self.plan_config.margin < self._rho - self._collision:
             raise ValueError(f"margin {self.plan_config.margin} leaves no room between collision_distance "
                              f"{self._collision} and rho {self._rho}: need 2 margin < rho - collision_distance")
-        self._index = {name: i for i, name in enumerate(env.possible_agents)}
-        self._dt = float(config.dt)
-        self._env_v_max, self._env_omega_max = float(config.v_max), float(config.omega_max)
+        self._index = spec.index
+        self._layout = spec.layout
+        self._dt = spec.dt
+        self._env_v_max, self._env_omega_max = spec.v_max, spec.omega_max
         self._drive = DriveConfig(self._env_v_max if self.v_max is None else float(self.v_max),
                                   self._env_omega_max if self.omega_max is None else float(self.omega_max),
                                   self.mapping, self.look_ahead, self.tolerance, self.slow_radius,
@@ -362,7 +362,7 @@ class RelabelPlanner:
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
-        batch = unpack_all(observations, self._index, self._n)
+        batch = unpack_all(observations, self._index, self._layout)
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         odometry = batch.odometry  # (M, 3) own pose in F^i(0)
         ready = batch.known.all(axis=1)  # (M,) the broadcast "ready" bits

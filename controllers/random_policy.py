@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from controllers.base import register
+from minik_env.spec import TeamSpec
 
 
 @register("random")
@@ -14,14 +13,14 @@ class RandomController:
     """Actions drawn uniformly from [-1, 1]^2 for every agent present, independently at every call.
 
     seed: seeds the generator once, at construction (episodes continue the same stream, so a run of episodes is
-    reproducible without repeating itself). ``reset`` reads nothing from the environment.
+    reproducible without repeating itself). ``reset`` reads nothing from the spec.
     """
 
     def __init__(self, seed: int | None = None) -> None:
         self.seed = seed
         self._rng = np.random.default_rng(seed)
 
-    def reset(self, env: Any) -> None:
+    def reset(self, spec: TeamSpec) -> None:
         """Nothing to read: the actions do not depend on the task."""
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from controllers.base import with_discovery
+from evaluation.runner import SENSOR_SETTINGS
 from evaluation.suite import Suite, SuiteTask, load_suite, parse_suite, read_json, reference_env
 from minik_env import tasks as goals
 from minik_env.config import EnvConfig
@@ -33,6 +35,20 @@ def split_specs(text: str) -> list[str]:
     if not specs:
         raise ValueError(f"no controller spec in {text!r}")
     return specs
+
+
+def resolve_specs(specs: list[str], suite, sensor: str | None, discovery: bool) -> list[str]:
+    """The specs the CLI runs: on on-board sensing (the suite's or ``--sensor``), ``discovery+`` is added to a spec
+    that lacks it, unless ``--no-discovery``; the change is printed, and each record names the spec that ran."""
+    observation = SENSOR_SETTINGS[sensor]["observation"] if sensor else suite.env.get("observation", "onboard")
+    if observation != "onboard" or not discovery:
+        return specs
+    resolved = [with_discovery(spec) for spec in specs]
+    changed = [f"{a} -> {b}" for a, b in zip(specs, resolved) if a != b]
+    if changed:
+        print(f"on-board sensing: running {', '.join(changed)} (the discovery turn first; --no-discovery runs the "
+              f"specs as given)", file=sys.stderr)
+    return resolved
 
 
 def _floats(text: str) -> list[float]:
@@ -82,7 +98,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     suite, task = resolve_task(args.task, args.rho)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
-    job = make_job(suite, task, args.controller or suite.controllers[0], layout=layout, seed=args.seed,
+    [spec] = resolve_specs([args.controller or suite.controllers[0]], suite, args.sensor, args.discovery)
+    job = make_job(suite, task, spec, layout=layout, seed=args.seed,
                    sensor=args.sensor, noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
     progress = None if args.json else _progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
     episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
@@ -120,6 +137,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     suite = load_suite(args.suite)
     controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
+    controllers = resolve_specs(controllers, suite, args.sensor, args.discovery)
     out = Path(args.out or f"out/bench/{suite.name}")
     start = time.perf_counter()
     results = run_suite(suite, controllers, sensor=args.sensor, noise_model=args.noise_model,
@@ -145,7 +163,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def add_commands(subparsers) -> None:
     """Add ``run`` and ``bench`` to the ``minik`` subcommands."""
-    from evaluation.runner import SENSOR_SETTINGS
     from minik_env.config import NOISE_MODELS
 
     run = subparsers.add_parser("run", help="one episode of a controller on a task, with an optional video")
@@ -180,5 +197,7 @@ def add_commands(subparsers) -> None:
                                  "(default: onboard; a suite's env may say otherwise)")
         parser.add_argument("--noise-model", choices=list(NOISE_MODELS), help="detection noise model")
         parser.add_argument("--max-steps", type=int, help="episode limit in steps (default: the suite's)")
+        parser.add_argument("--no-discovery", dest="discovery", action="store_false",
+                            help="on on-board sensing, run the specs as given (default: add discovery+ where missing)")
     run.add_argument("--noise", type=float, help="noise level (default: the calibrated one)")
     run.add_argument("--seed", type=int, default=0, help="suite seed: random starts and sensor noise (default 0)")

@@ -53,7 +53,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
 
     Args:
         env: a minik ``MinikParallelEnv``.
-        controller: object with ``reset(env)`` and ``__call__(observations) -> actions``.
+        controller: object with ``reset(spec)`` (it gets ``env.team_spec()``) and ``__call__(observations)``.
         seed: reset seed (random starts, sensor noise).
         initial_poses: ``(N, 2)`` or ``(N, 3)`` start poses, or None for random starts.
         record_frames: keep an RGB frame every ``frame_every`` steps (for a GIF).
@@ -61,7 +61,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     """
     options = {"initial_poses": initial_poses} if initial_poses is not None else None
     observations, _ = env.reset(seed=seed, options=options)
-    controller.reset(env)
+    controller.reset(env.team_spec())
     poses = [env.world.poses.copy()]
     errors = [_median_error(env)]
     frames = [env.render_frame()] if record_frames else []

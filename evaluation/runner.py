@@ -46,7 +46,8 @@ class Job:
     task: str
     layout: int | None  # 1-based index into the task's layouts; None: random start from the seed
     seed: int  # the suite seed
-    controller: str  # the spec that is run (``discovery+`` added under on-board sensing)
+    controller: str  # the spec that is run, exactly (the CLI adds ``discovery+`` for on-board sensing, see
+    # controllers.with_discovery; the runner never does)
     sensor: str  # onboard | oracle | aruco_image
     noise_model: str
     noise: float
@@ -95,14 +96,6 @@ def sensor_label(config: EnvConfig) -> str:
     return "onboard" if config.sensor == "marker" else "aruco_image"
 
 
-def controller_for(spec: str, config: EnvConfig) -> str:
-    """The spec to run: on-board sensing first turns in place to discover the others (``discovery+spec``)."""
-    spec = spec.strip()
-    if config.observation == "onboard" and not spec.startswith("discovery"):
-        return f"discovery+{spec}"
-    return spec
-
-
 def noise_label(config: EnvConfig) -> str:
     """The noise model an episode ran with: the fast camera model's, ``image`` for the rendered-image pipeline (its
     errors come from the images, not from a noise model), ``gaussian_absolute`` for noisy oracles."""
@@ -146,7 +139,7 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
         if layout is None or not 1 <= layout <= len(task.layouts):
             raise ValueError(f"task {task.name!r} has layouts 1..{len(task.layouts)}, got {layout!r}")
         poses = tuple(map(tuple, task.layouts[layout - 1].tolist()))
-    return Job(task=task.name, layout=layout, seed=seed, controller=controller_for(controller, config),
+    return Job(task=task.name, layout=layout, seed=seed, controller=controller.strip(),
                sensor=sensor_label(config), noise_model=noise_label(config),
                noise=noise_level(config),
                A=tuple(map(tuple, task.task.A.tolist())), rho=task.task.rho,

@@ -33,7 +33,7 @@ def _progress_line(label: str, dt: float):
 
 def cmd_demo(args: argparse.Namespace) -> int:
     import minik_env
-    from controllers import make_controller
+    from controllers import make_controller, with_discovery
     from evaluation.episode import run_episode
     from minik_env import tasks
     from minik_env.rendering import plot_trajectories, write_video
@@ -41,7 +41,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     task = tasks.reference_task(args.goal)
     env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation=args.sensor,
                                  max_steps=args.max_steps, render_size=480)
-    spec = args.controller if args.sensor == "oracle" else f"discovery+{args.controller}"
+    spec = args.controller if args.sensor == "oracle" else with_discovery(args.controller)
     controller = make_controller(spec)
     layout = tasks.reference_layout(args.layout)
     print(f"minik demo: {spec} on {args.goal} from reference layout pos{args.layout}, {args.sensor} sensing, "

@@ -88,6 +88,8 @@ class EnvConfig:
     observation: str = "onboard"
     oracle_noise: float = 0.0  # m, std of gaussian noise on every position in oracle mode (reference complete mode)
     sensor: str = "marker"
+    goal_in_observation: bool = False  # append the goal block (minik_env.observation): for learned policies
+    max_robots: int | None = None  # robot slots of the observation (None: N); > N pads, needs goal_in_observation
     noise_model: str = "gaussian_relative"
     noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
     # DEFAULT_NOISE_LEVEL for the other models
@@ -131,6 +133,10 @@ class EnvConfig:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         if not (type(self.comm_delay_steps) is int and self.comm_delay_steps >= 0):
             raise ValueError(f"comm_delay_steps must be an integer >= 0, got {self.comm_delay_steps!r}")
+        if not isinstance(self.goal_in_observation, bool):
+            raise ValueError(f"goal_in_observation must be True or False, got {self.goal_in_observation!r}")
+        if self.max_robots is not None and not (type(self.max_robots) is int and 2 <= self.max_robots <= 1000):
+            raise ValueError(f"max_robots must be None or an integer in [2, 1000], got {self.max_robots!r}")
         if self.start_extent is not None:
             _check_number("start_extent", self.start_extent, low=0.0, strict=True)
         if self.noise_level is not None:

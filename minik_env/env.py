@@ -9,7 +9,7 @@ Agents                ``agents = ["robot_0", ..., "robot_{N-1}"]``
 Agents count          N (from A, >= 2)
 Action shape          (2,)
 Action values         Box(-1, 1, (2,), float32): ``v = a[0] * v_max``, ``omega = a[1] * omega_max``
-Observation shape     (4 + 6 (N - 1) + 1,)
+Observation shape     (4 + 6 (N - 1) + 1,); with the goal block (4 + 6 (M - 1) + 1 + M (M - 1) / 2 + M + 1,)
 Observation values    Box (see ``minik_env.observation``); positions in metres, ages in seconds
 State shape           (3 N,): true world poses x, y, theta of every robot
 ====================  =====================================================================================
@@ -26,6 +26,9 @@ camera and their ArUco marker cubes (fast marker model, or the rendered-image Ar
 ``sensor="aruco_image"``), knows its own motion by odometry, and estimates the transforms between the robots'
 initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``).
 ``observation="oracle"``: complete information from the true poses (the reference's overhead-camera mode).
+``goal_in_observation=True`` appends what the robot is told before the start (the goal A relabelled to its own
+order, its one-hot index, N / M), padded to ``max_robots = M`` robot slots, so one network can serve several N;
+controllers get the same facts at ``reset`` as ``env.team_spec()`` (:class:`minik_env.spec.TeamSpec`).
 
 **Rewards** (cooperative, every agent gets the same): progress on the pairwise margins, a penalty per new
 robot-robot contact, and a success bonus; see ``minik_env.reward``.
@@ -46,6 +49,7 @@ positions of the robots it knows, m) and ``known`` (how many robots it knows).
 - ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
   ``None`` for an open plane.
 - ``max_steps=3000``, ``hold_steps=100``; ``start_extent=None``: side of the square of random starts (m).
+- ``goal_in_observation=False``, ``max_robots=None`` (N): the goal block and padding (see above).
 - ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``; ``oracle_noise=0``: std (m) of
   gaussian noise on every position in oracle mode (measured once per step for all robots, as the reference's
   complete mode with an overhead camera).
@@ -60,6 +64,12 @@ positions of the robots it knows, m) and ``known`` (how many robots it knows).
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` (N x 2 or N x 3, headings 0 when omitted) gives
 exact start poses (the reference layouts are ``minik_env.tasks.reference_layout(k)``); otherwise robots start at
 random non-overlapping poses inside the arena.
+
+**Version history**
+
+- ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
+  observation layout is unchanged.
+- ``minik_v0``: first release.
 """
 
 from __future__ import annotations
@@ -77,14 +87,15 @@ from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
 from minik_env.observation import (
     BOUND,
     Estimates,
+    ObservationLayout,
     ObservationProvider,
     OracleProvider,
     build_observations,
-    observation_space,
 )
 from minik_env.odometry import Odometry
 from minik_env.rendering import View, render_frame
 from minik_env.reward import team_reward
+from minik_env.spec import TeamSpec
 from minik_env.task import Task
 from minik_env.world import World
 
@@ -95,7 +106,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v0",
+        "name": "minik_v1",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,
@@ -112,7 +123,8 @@ class MinikParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        obs_space = observation_space(n)
+        self.layout = ObservationLayout(n, self.config.goal_in_observation, self.config.max_robots)
+        obs_space = self.layout.space()
         act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self._observation_spaces = {a: obs_space for a in self.possible_agents}
         self._action_spaces = {a: act_space for a in self.possible_agents}
@@ -131,6 +143,10 @@ class MinikParallelEnv(ParallelEnv):
 
     def action_space(self, agent: str) -> spaces.Box:
         return self._action_spaces[agent]
+
+    def team_spec(self) -> TeamSpec:
+        """What every robot is told before the start (controllers reset from it; see minik_env.spec)."""
+        return TeamSpec.from_task(self.task, self.config, self.layout)
 
     # --- episode ----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
@@ -283,7 +299,7 @@ class MinikParallelEnv(ParallelEnv):
                                sensor=self.config.sensor)
 
     def _observations(self, estimates: Estimates) -> dict[str, np.ndarray]:
-        obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho)
+        obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho, self.layout)
         return {a: obs[self._index[a]] for a in self.agents}
 
     def _infos(self, estimates: Estimates) -> dict[str, dict]:

@@ -14,6 +14,20 @@ slice                 content
 Unknown slots hold zeros for position and distance, known = 0, and the age since the last estimate
 (``MAX_AGE`` if there never was one). A provider turns world truth into :class:`Estimates`; only the
 oracle provider reads true poses for the estimates themselves.
+
+**Goal layout** (``ObservationLayout(n, goal=True, max_robots=M)``, the env's ``goal_in_observation=True``): what a
+robot is told before the start, in its own frame of reference, so that one network can read the whole task and
+serve every N <= M. The base part above is laid out for M robots (the slots of the M - N absent robots hold zeros),
+then follow
+
+====================  ==========================================================================
+``[b : b+M(M-1)/2]``  upper triangle (row-major, ``np.triu_indices(M, 1)``) of the goal A relabelled to the
+                      robot's own order (itself first, then the others in index order, as the slots), padded
+``[.. : ..+M]``       one-hot own index
+``[-1]``              N / M (how many of the slots are robots)
+====================  ==========================================================================
+
+with ``b = obs_size(M)``.
 """
 
 from __future__ import annotations
@@ -33,23 +47,69 @@ BOUND = 1.0e4  # m, finite bound of positions and distances (a robot at 0.2 m/s 
 
 
 def obs_size(n: int) -> int:
-    """Length of one agent's observation vector."""
+    """Length of one agent's observation vector in the default layout."""
     return OWN + PER_OTHER * (n - 1) + 1
 
 
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Which observation vector a robot of an ``n``-robot task gets (see the module docstring).
+
+    goal: append the goal block (relabelled upper triangle of A, one-hot index, N / M); max_robots: M, the number
+    of robot slots (None: n). Padding (M > n) needs the goal block, which says how many slots are robots.
+    """
+
+    n: int
+    goal: bool = False
+    max_robots: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (type(self.n) is int and self.n >= 2):
+            raise ValueError(f"an observation layout needs n >= 2 robots, got {self.n!r}")
+        if self.max_robots is not None:
+            if not (type(self.max_robots) is int and self.max_robots >= self.n):
+                raise ValueError(f"max_robots must be an integer >= the number of robots ({self.n}), "
+                                 f"got {self.max_robots!r}")
+            if self.max_robots > self.n and not self.goal:
+                raise ValueError("max_robots > n pads the observation, which needs goal_in_observation=True "
+                                 "(the goal block says how many slots are robots)")
+
+    @property
+    def slots(self) -> int:
+        """M: robot slots (own one included)."""
+        return self.n if self.max_robots is None else self.max_robots
+
+    @property
+    def size(self) -> int:
+        """Length of one agent's observation vector."""
+        m = self.slots
+        return obs_size(m) + (m * (m - 1) // 2 + m + 1 if self.goal else 0)
+
+    def describe(self) -> dict:
+        """The fields that identify the layout (what a trained policy records and checks)."""
+        return {"n": self.n, "goal": self.goal, "max_robots": self.slots, "size": self.size}
+
+    def space(self) -> spaces.Box:
+        """The ``Box`` every agent's observation lies in."""
+        m = self.slots
+        low = np.full(self.size, -BOUND, dtype=np.float32)
+        high = np.full(self.size, BOUND, dtype=np.float32)
+        low[2:4], high[2:4] = -1.0, 1.0
+        others = slice(OWN, OWN + PER_OTHER * (m - 1))
+        low_o, high_o = low[others].reshape(m - 1, PER_OTHER), high[others].reshape(m - 1, PER_OTHER)
+        low_o[:, 2] = 0.0  # distance / rho
+        low_o[:, 3:6], high_o[:, 3:6] = 0.0, 1.0  # known, age (rescaled below), a_ij
+        high_o[:, 4] = MAX_AGE
+        low[others], high[others] = low_o.ravel(), high_o.ravel()
+        low[obs_size(m) - 1] = 0.0  # rho
+        if self.goal:
+            low[obs_size(m):], high[obs_size(m):] = 0.0, 1.0  # adjacency bits, one-hot, N / M
+        return spaces.Box(low, high, dtype=np.float32)
+
+
 def observation_space(n: int) -> spaces.Box:
-    """The ``Box`` every agent's observation lies in."""
-    low = np.full(obs_size(n), -BOUND, dtype=np.float32)
-    high = np.full(obs_size(n), BOUND, dtype=np.float32)
-    low[2:4], high[2:4] = -1.0, 1.0
-    others = slice(OWN, OWN + PER_OTHER * (n - 1))
-    low_o, high_o = low[others].reshape(n - 1, PER_OTHER), high[others].reshape(n - 1, PER_OTHER)
-    low_o[:, 2] = 0.0  # distance / rho
-    low_o[:, 3:6], high_o[:, 3:6] = 0.0, 1.0  # known, age (rescaled below), a_ij
-    high_o[:, 4] = MAX_AGE
-    low[others], high[others] = low_o.ravel(), high_o.ravel()
-    low[-1] = 0.0
-    return spaces.Box(low, high, dtype=np.float32)
+    """The ``Box`` of the default layout for ``n`` robots."""
+    return ObservationLayout(n).space()
 
 
 @dataclass(frozen=True)
@@ -77,9 +137,9 @@ class ObservationView:
     rho: float
 
 
-def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np.ndarray,
-                       rho: float) -> np.ndarray:
-    """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, obs_size(N))`` float32."""
+def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np.ndarray, rho: float,
+                       layout: ObservationLayout | None = None) -> np.ndarray:
+    """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, layout.size)`` float32 (default layout: None)."""
     n = odometry.shape[0]
     others = ~np.eye(n, dtype=bool)
     known = estimates.known & others
@@ -91,16 +151,40 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
     per_other = per_other[others].reshape(n, n - 1, PER_OTHER)
     own = np.stack([odometry[:, 0], odometry[:, 1], np.cos(odometry[:, 2]), np.sin(odometry[:, 2])], axis=-1)
     rho_col = np.full((n, 1), rho)
-    obs = np.concatenate([own, per_other.reshape(n, -1), rho_col], axis=-1)
+    parts = [own, per_other.reshape(n, -1)]
+    if layout is not None and layout.goal:
+        m = layout.slots
+        parts.append(np.zeros((n, PER_OTHER * (m - n))))  # absent robots' slots
+        parts += [rho_col, goal_block(adjacency, m)]
+    else:
+        parts.append(rho_col)
+    obs = np.concatenate(parts, axis=-1)
     return np.clip(obs, -BOUND, BOUND).astype(np.float32)
 
 
-def unpack(obs: np.ndarray, n: int, i: int) -> ObservationView:
-    """Read agent i's observation vector back into arrays indexed by robot."""
+def goal_block(adjacency: np.ndarray, max_robots: int) -> np.ndarray:
+    """``(N, M(M-1)/2 + M + 1)``: per robot i, the upper triangle of A relabelled to i's own order (i first, then
+    the others in index order), padded to M robots; the one-hot of i; N / M."""
+    n = adjacency.shape[0]
+    order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N) own order of robot i
+    relabelled = np.zeros((n, max_robots, max_robots))
+    relabelled[:, :n, :n] = adjacency[order[:, :, None], order[:, None, :]]  # (N, N, N)
+    rows, cols = np.triu_indices(max_robots, 1)
+    one_hot = np.eye(n, max_robots)
+    return np.concatenate([relabelled[:, rows, cols], one_hot, np.full((n, 1), n / max_robots)], axis=-1)
+
+
+def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> ObservationView:
+    """Read agent i's observation vector back into arrays indexed by robot (``layout``: an int n is the default
+    layout for n robots)."""
+    layout = ObservationLayout(layout) if isinstance(layout, int) else layout
+    n = layout.n
     obs = np.asarray(obs, dtype=np.float64)
-    if obs.shape != (obs_size(n),):
-        raise ValueError(f"observation of shape {obs.shape} does not match {n} robots ({obs_size(n)},)")
-    per_other = obs[OWN:-1].reshape(n - 1, PER_OTHER)
+    if obs.shape != (layout.size,):
+        raise ValueError(f"observation of shape {obs.shape} does not match the layout {layout.describe()} "
+                         f"({layout.size},)")
+    rho_at = obs_size(layout.slots) - 1
+    per_other = obs[OWN:OWN + PER_OTHER * (n - 1)].reshape(n - 1, PER_OTHER)
     idx = [j for j in range(n) if j != i]
     rel = np.zeros((n, 2))
     known = np.ones(n, dtype=bool)
@@ -111,7 +195,7 @@ def unpack(obs: np.ndarray, n: int, i: int) -> ObservationView:
     age[idx] = per_other[:, 4]
     a_row[idx] = per_other[:, 5]
     theta = float(np.arctan2(obs[3], obs[2]))
-    return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row, float(obs[-1]))
+    return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row, float(obs[rho_at]))
 
 
 @dataclass(frozen=True)
@@ -125,11 +209,14 @@ class ObservationBatch:
     odometry: np.ndarray  # (M, 3) own pose in F^i(0)
 
 
-def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int], n: int) -> ObservationBatch:
+def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int],
+               layout: ObservationLayout | int) -> ObservationBatch:
     """Unpack every agent's observation (``index`` maps agent names to robot indices) into stacked arrays."""
+    layout = ObservationLayout(layout) if isinstance(layout, int) else layout
+    n = layout.n
     names = list(observations)
     idx = np.array([index[name] for name in names], dtype=int)
-    views = [unpack(observations[name], n, i) for name, i in zip(names, idx)]
+    views = [unpack(observations[name], layout, i) for name, i in zip(names, idx)]
     if not views:
         return ObservationBatch(names, idx, np.zeros((0, n, 2)), np.zeros((0, n), dtype=bool), np.zeros((0, 3)))
     return ObservationBatch(names, idx, np.stack([v.rel for v in views]), np.stack([v.known for v in views]),

@@ -28,12 +28,12 @@ def time_episode(config: dict, spec: str, steps: int) -> tuple[float, float]:
     env = minik_env.parallel_env(task.A, task.rho, max_steps=steps + 1, **config)
     controller = make_controller(spec)
     obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
-    controller.reset(env)
+    controller.reset(env.team_spec())
     env_s = ctrl_s = 0.0
     for _ in range(steps):
         if not env.agents:  # realized: start again, so that every run times `steps` steps
             obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
-            controller.reset(env)
+            controller.reset(env.team_spec())
         start = time.perf_counter()
         actions = controller(obs)
         middle = time.perf_counter()

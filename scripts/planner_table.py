@@ -43,7 +43,7 @@ class Timed:
         self.controller, self.calls = controller, []
 
     def reset(self, env) -> None:
-        self.controller.reset(env)
+        self.controller.reset(env.team_spec())
 
     def __call__(self, observations):
         start = time.perf_counter()

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from evaluation.cli import split_specs
+from evaluation.cli import resolve_specs, split_specs
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
 from evaluation.runner import load_results, make_job, plan, run_suite
 from evaluation.suite import SuiteError, list_suites, load_suite, parse_suite
@@ -123,13 +123,18 @@ def test_malformed_suite_names_file_task_and_field(tmp_path, change, message):
 
 
 # --- runner ------------------------------------------------------------------------------------------------------
-def test_jobs_wrap_discovery_and_share_seeds():
+def test_jobs_run_the_spec_as_given_and_share_seeds(capsys):
     suite = parse_suite(TINY)
     task = suite.tasks[0]
     onboard = make_job(suite, task, "law", layout=1, seed=0, sensor="onboard", noise_model="gaussian_relative",
                        noise=0.05)
     oracle = make_job(suite, task, "law", layout=1, seed=0, sensor="oracle")
-    assert (onboard.controller, onboard.noise) == ("discovery+law", 0.05)
+    assert (onboard.controller, onboard.noise) == ("law", 0.05)  # the runner never wraps a spec
+    # the CLI adds discovery+ on on-board sensing, says so, and leaves specs that have it (or oracle) alone
+    assert resolve_specs(["law", "discovery+planner"], suite, "onboard", True) == ["discovery+law", "discovery+planner"]
+    assert "law -> discovery+law" in capsys.readouterr().err
+    assert resolve_specs(["law"], suite, "oracle", True) == ["law"]
+    assert resolve_specs(["law"], suite, "onboard", False) == ["law"]
     assert (oracle.controller, oracle.noise_model, oracle.noise) == ("law", "none", 0.0)
     assert make_job(suite, task, "discovery+law", layout=1, seed=0, sensor="onboard").controller == "discovery+law"
     assert onboard.episode_seed == oracle.episode_seed != make_job(suite, task, "law", layout=2, seed=0).episode_seed
@@ -139,7 +144,7 @@ def test_jobs_wrap_discovery_and_share_seeds():
     assert {(j.noise_model, j.noise) for j in oracle_jobs} == {("gaussian_absolute", 0.01), ("gaussian_absolute", 0.05)}
     assert oracle_jobs[0].env["oracle_noise"] == 0.01
     image = make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image")
-    assert (image.controller, image.noise_model, image.noise) == ("discovery+law", "image", 0.0)
+    assert (image.controller, image.noise_model, image.noise) == ("law", "image", 0.0)
     with pytest.raises(ValueError, match="fast marker sensor only"):
         make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image", noise=0.05)
     zero = make_job(suite, task, "law", layout=1, seed=0, sensor="oracle", noise=0.0)

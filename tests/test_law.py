@@ -5,26 +5,24 @@ from __future__ import annotations
 import json
 import math
 from importlib import resources
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from controllers import Controller, RandomController, RealizationLaw, available, make_controller
 from controllers.mapping import heading_error_mapping, near_identity_mapping
-from minik_env.config import EnvConfig
 from minik_env.geometry import relative_positions, wrap_angle
 from minik_env.observation import Estimates, build_observations, obs_size
+from minik_env.spec import TeamSpec
 from minik_env.task import Task
 
 REF = json.loads(resources.files("minik_env").joinpath("data/reference_scenarios.json").read_text())
 V_MAX, OMEGA_MAX, DT = 0.2, math.pi / 3, 0.1
 
 
-def fake_env(A: np.ndarray, rho: float = 3.0) -> SimpleNamespace:
-    """What Controller.reset may read: task, agents, config."""
-    names = [f"robot_{i}" for i in range(len(A))]
-    return SimpleNamespace(task=Task(A, rho, 0.5), agents=names[:], possible_agents=names, config=EnvConfig())
+def fake_env(A: np.ndarray, rho: float = 3.0) -> TeamSpec:
+    """What Controller.reset gets: the team spec of the task."""
+    return TeamSpec.from_task(Task(A, rho, 0.5))
 
 
 def oracle_observations(poses: np.ndarray, A: np.ndarray, rho: float = 3.0,

@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib.util
 import math
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,12 +12,14 @@ import pytest
 import minik_env
 from controllers.discovery import Discovery
 from minik_env import tasks
-from minik_env.config import EstimatorConfig, SensorConfig
+from minik_env.config import EnvConfig, EstimatorConfig, SensorConfig
 from minik_env.estimation import Weighting
 from minik_env.geometry import world_to_body, wrap_angle
 from minik_env.observation import MAX_AGE, build_observations, obs_size
 from minik_env.onboard import OnboardProvider
 from minik_env.sensing import detect_all
+from minik_env.spec import TeamSpec
+from minik_env.task import Task
 
 DT = 0.1
 NOISELESS = SensorConfig(noise_model="none", heading_noise=0.0)
@@ -151,7 +152,7 @@ class _Forward:
     def __init__(self) -> None:
         self.calls = 0
 
-    def reset(self, env) -> None:
+    def reset(self, spec) -> None:
         self.calls = 0
 
     def __call__(self, observations):
@@ -168,11 +169,11 @@ def _obs(n: int, i: int, known_others: bool) -> np.ndarray:
 
 
 def test_discovery_turns_until_known_then_hands_over_per_robot():
-    config = SimpleNamespace(omega_max=math.pi / 3, v_max=0.2, dt=DT)
-    env = SimpleNamespace(possible_agents=["robot_0", "robot_1"], config=config)
+    spec = TeamSpec.from_task(Task(np.ones((2, 2), dtype=int) - np.eye(2, dtype=int), 3.0),
+                              EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
     inner = _Forward()
     ctrl = Discovery(inner, omega=math.pi / 6, min_time=0.0)
-    ctrl.reset(env)
+    ctrl.reset(spec)
     act = ctrl({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, True)})
     np.testing.assert_allclose(act["robot_0"], [0.0, 0.5])
     np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
@@ -182,14 +183,14 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
     np.testing.assert_allclose(act["robot_1"], [1.0, 0.0])
     assert inner.calls == 2
     timed = Discovery(_Forward(), min_time=0.0, max_time=0.15)
-    timed.reset(env)
+    timed.reset(spec)
     phases = []
     for _ in range(3):
         timed({"robot_0": _obs(2, 0, False), "robot_1": _obs(2, 1, False)})
         phases.append(timed.phases["robot_0"])
     assert phases == ["turn", "turn", "task"]
     patient = Discovery(_Forward(), min_time=0.2)
-    patient.reset(env)
+    patient.reset(spec)
     phases = []
     for _ in range(4):
         patient({"robot_0": _obs(2, 0, True), "robot_1": _obs(2, 1, True)})
@@ -205,7 +206,7 @@ def test_discovery_in_the_env_completes_every_transform(estimator):
                                  heading_noise=0.0, estimator=estimator, max_steps=700)
     ctrl = Discovery(_Forward())
     obs, _ = env.reset(seed=0, options={"initial_poses": LAYOUT})
-    ctrl.reset(env)
+    ctrl.reset(env.team_spec())
     for _ in range(600):
         if all(p == "task" for p in ctrl.phases.values()):
             break

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -13,18 +12,18 @@ from controllers import RelabelPlanner, make_controller
 from controllers.planner import DriveConfig, PlanConfig, drive, kabsch_angle, plan_targets, violations
 from evaluation.episode import run_episode
 from minik_env import tasks
-from minik_env.config import EnvConfig
 from minik_env.geometry import body_to_world, relative_positions, rotate
 from minik_env.observation import Estimates, build_observations
+from minik_env.spec import TeamSpec
 from minik_env.task import Task
 
 RHO, COLLISION, MARGIN = 3.0, 0.5, 0.4
 LAW_FAILS = [("cycle5", k) for k in (1, 4, 5, 6, 9, 10)] + [("path5", 7)]
 
 
-def fake_env(A: np.ndarray) -> SimpleNamespace:
-    names = [f"robot_{i}" for i in range(len(A))]
-    return SimpleNamespace(task=Task(A, RHO, COLLISION), agents=names[:], possible_agents=names, config=EnvConfig())
+def fake_env(A: np.ndarray) -> TeamSpec:
+    """What Controller.reset gets: the team spec of the task."""
+    return TeamSpec.from_task(Task(A, RHO, COLLISION))
 
 
 def observations(poses: np.ndarray, A: np.ndarray, known: np.ndarray | None = None) -> dict[str, np.ndarray]:

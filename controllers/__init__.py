@@ -8,7 +8,8 @@ from controllers.base import Controller, available, make_controller, register, w
 from controllers.discovery import Discovery
 from controllers.law import RealizationLaw
 from controllers.planner import RelabelPlanner
-from controllers.random_policy import RandomController
+from controllers.ppo import PPOController
+from controllers.random_policy import RandomController, StopController
 
-__all__ = ["Controller", "Discovery", "RandomController", "RealizationLaw", "RelabelPlanner", "available",
-           "make_controller", "register", "with_discovery"]
+__all__ = ["Controller", "Discovery", "PPOController", "RandomController", "RealizationLaw", "RelabelPlanner",
+           "StopController", "available", "make_controller", "register", "with_discovery"]

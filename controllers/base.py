@@ -12,7 +12,8 @@ object: a learned policy that sees only its observation vector starts on equal t
 the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a[0] = v / v_max``,
 ``a[1] = omega / omega_max``), one for every agent present in ``observations``.
 
-Specs: ``name`` or ``name:key=value,key=value``; values are read as int, float, bool (``true``/``false``),
+Specs: ``name`` or ``name:key=value,key=value``; a first value without a key is the first parameter
+(``ppo:models/NAME`` is ``ppo:path=models/NAME``); values are read as int, float, bool (``true``/``false``),
 ``none``, else kept as strings. The keys are the keyword arguments of the registered class.
 """
 
@@ -93,9 +94,11 @@ def make_controller_with(spec: str, **extra: Any) -> Controller:
 def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:
     cls = _REGISTRY[name]
     kwargs: dict[str, Any] = {}
-    for item in filter(None, (part.strip() for part in arg_text.split(","))):
+    for position, item in enumerate(filter(None, (part.strip() for part in arg_text.split(",")))):
         key, eq, value = item.partition("=")
         key = key.strip()
+        if not eq and position == 0 and _parameters(cls):  # a bare first value: the first parameter (ppo:PATH)
+            key, eq, value = _parameters(cls)[0], "=", item
         if not eq or not key:
             raise ValueError(f"malformed parameter {item!r} in spec {spec!r}; expected key=value")
         if key in kwargs:

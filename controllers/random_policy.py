@@ -26,3 +26,15 @@ class RandomController:
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         actions = self._rng.uniform(-1.0, 1.0, size=(len(observations), 2)).astype(np.float32)  # (M, 2)
         return {name: actions[m] for m, name in enumerate(observations)}
+
+
+@register("stop")
+class StopController:
+    """All-zero actions: every robot stands still. A baseline, and the inner controller of a bare discovery motion
+    (``discovery+stop``: turn and explore until everyone is known, then wait)."""
+
+    def reset(self, spec: TeamSpec) -> None:
+        """Nothing to read."""
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        return {name: np.zeros(2, dtype=np.float32) for name in observations}

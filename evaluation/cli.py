@@ -37,6 +37,24 @@ def split_specs(text: str) -> list[str]:
     return specs
 
 
+def progress_line(label: str, dt: float):
+    """A one-line progress display on stderr, redrawn in place."""
+    start = time.perf_counter()
+    tty = sys.stderr.isatty()
+    every = 10 if tty else 500  # redraw in place on a terminal; a line every 50 s of simulated time in a log
+
+    def show(step: int, max_steps: int, realized: bool) -> None:
+        if step % every and step != max_steps:
+            return
+        bar = "#" * int(30 * step / max_steps)
+        sys.stderr.write(f"{chr(13) if tty else ''}{label} [{bar:<30}] step {step}/{max_steps} "
+                         f"t={step * dt:6.1f} s {'realized' if realized else 'moving  '} "
+                         f"({time.perf_counter() - start:5.1f} s wall){'' if tty else chr(10)}")
+        sys.stderr.flush()
+
+    return show
+
+
 def resolve_specs(specs: list[str], suite, sensor: str | None, discovery: bool) -> list[str]:
     """The specs the CLI runs: on on-board sensing (the suite's or ``--sensor``), ``discovery+`` is added to a spec
     that lacks it, unless ``--no-discovery``; the change is printed, and each record names the spec that ran."""
@@ -94,14 +112,13 @@ def resolve_task(text: str, rho: float) -> tuple[Suite, SuiteTask]:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from evaluation.runner import execute, make_job
-    from minik_env.cli import _progress_line
 
     suite, task = resolve_task(args.task, args.rho)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
     [spec] = resolve_specs([args.controller or suite.controllers[0]], suite, args.sensor, args.discovery)
     job = make_job(suite, task, spec, layout=layout, seed=args.seed,
                    sensor=args.sensor, noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
-    progress = None if args.json else _progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
+    progress = None if args.json else progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
     episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
     if progress is not None:
         sys.stderr.write("\n")

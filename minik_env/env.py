@@ -9,7 +9,7 @@ Agents                ``agents = ["robot_0", ..., "robot_{N-1}"]``
 Agents count          N (from A, >= 2)
 Action shape          (2,)
 Action values         Box(-1, 1, (2,), float32): ``v = a[0] * v_max``, ``omega = a[1] * omega_max``
-Observation shape     (4 + 6 (N - 1) + 1,); with the goal block (4 + 6 (M - 1) + 1 + M (M - 1) / 2 + M + 1,)
+Observation shape     (4 + 6 (N - 1) + 1,); with the goal block (4 + 6 (M - 1) + 1 + M (M - 1) / 2 + M + 2,)
 Observation values    Box (see ``minik_env.observation``); positions in metres, ages in seconds
 State shape           (3 N,): true world poses x, y, theta of every robot
 ====================  =====================================================================================
@@ -27,8 +27,9 @@ camera and their ArUco marker cubes (fast marker model, or the rendered-image Ar
 initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``).
 ``observation="oracle"``: complete information from the true poses (the reference's overhead-camera mode).
 ``goal_in_observation=True`` appends what the robot is told before the start (the goal A relabelled to its own
-order, its one-hot index, N / M), padded to ``max_robots = M`` robot slots, so one network can serve several N;
-controllers get the same facts at ``reset`` as ``env.team_spec()`` (:class:`minik_env.spec.TeamSpec`).
+order, its one-hot index, N / M, the collision distance), padded to ``max_robots = M`` robot slots, so one network
+can serve several N; controllers get the same facts at ``reset`` as ``env.team_spec()``
+(:class:`minik_env.spec.TeamSpec`).
 
 **Rewards** (cooperative, every agent gets the same): progress on the pairwise margins, a penalty per new
 robot-robot contact, and a success bonus; see ``minik_env.reward``.
@@ -299,7 +300,8 @@ class MinikParallelEnv(ParallelEnv):
                                sensor=self.config.sensor)
 
     def _observations(self, estimates: Estimates) -> dict[str, np.ndarray]:
-        obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho, self.layout)
+        obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho, self.layout,
+                                 self.task.collision_distance)
         return {a: obs[self._index[a]] for a in self.agents}
 
     def _infos(self, estimates: Estimates) -> dict[str, dict]:

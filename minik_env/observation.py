@@ -24,7 +24,8 @@ then follow
 ``[b : b+M(M-1)/2]``  upper triangle (row-major, ``np.triu_indices(M, 1)``) of the goal A relabelled to the
                       robot's own order (itself first, then the others in index order, as the slots), padded
 ``[.. : ..+M]``       one-hot own index
-``[-1]``              N / M (how many of the slots are robots)
+``[-2]``              N / M (how many of the slots are robots)
+``[-1]``              collision distance (m)
 ====================  ==========================================================================
 
 with ``b = obs_size(M)``.
@@ -55,8 +56,9 @@ def obs_size(n: int) -> int:
 class ObservationLayout:
     """Which observation vector a robot of an ``n``-robot task gets (see the module docstring).
 
-    goal: append the goal block (relabelled upper triangle of A, one-hot index, N / M); max_robots: M, the number
-    of robot slots (None: n). Padding (M > n) needs the goal block, which says how many slots are robots.
+    goal: append the goal block (relabelled upper triangle of A, one-hot index, N / M, collision distance);
+    max_robots: M, the number of robot slots (None: n). Padding (M > n) needs the goal block, which says how many
+    slots are robots.
     """
 
     n: int
@@ -83,7 +85,7 @@ class ObservationLayout:
     def size(self) -> int:
         """Length of one agent's observation vector."""
         m = self.slots
-        return obs_size(m) + (m * (m - 1) // 2 + m + 1 if self.goal else 0)
+        return obs_size(m) + (goal_block_size(m) if self.goal else 0)
 
     def describe(self) -> dict:
         """The fields that identify the layout (what a trained policy records and checks)."""
@@ -103,7 +105,7 @@ class ObservationLayout:
         low[others], high[others] = low_o.ravel(), high_o.ravel()
         low[obs_size(m) - 1] = 0.0  # rho
         if self.goal:
-            low[obs_size(m):], high[obs_size(m):] = 0.0, 1.0  # adjacency bits, one-hot, N / M
+            low[obs_size(m):], high[obs_size(m):-1] = 0.0, 1.0  # adjacency bits, one-hot, N / M, collision distance
         return spaces.Box(low, high, dtype=np.float32)
 
 
@@ -137,9 +139,15 @@ class ObservationView:
     rho: float
 
 
+def goal_block_size(max_robots: int) -> int:
+    """Length of the goal block for M robot slots."""
+    return max_robots * (max_robots - 1) // 2 + max_robots + 2
+
+
 def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np.ndarray, rho: float,
-                       layout: ObservationLayout | None = None) -> np.ndarray:
-    """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, layout.size)`` float32 (default layout: None)."""
+                       layout: ObservationLayout | None = None, collision_distance: float = 0.0) -> np.ndarray:
+    """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, layout.size)`` float32 (default layout: None;
+    ``collision_distance`` is read by the goal layout only)."""
     n = odometry.shape[0]
     others = ~np.eye(n, dtype=bool)
     known = estimates.known & others
@@ -155,23 +163,24 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
     if layout is not None and layout.goal:
         m = layout.slots
         parts.append(np.zeros((n, PER_OTHER * (m - n))))  # absent robots' slots
-        parts += [rho_col, goal_block(adjacency, m)]
+        parts += [rho_col, goal_block(adjacency, m, collision_distance)]
     else:
         parts.append(rho_col)
     obs = np.concatenate(parts, axis=-1)
     return np.clip(obs, -BOUND, BOUND).astype(np.float32)
 
 
-def goal_block(adjacency: np.ndarray, max_robots: int) -> np.ndarray:
-    """``(N, M(M-1)/2 + M + 1)``: per robot i, the upper triangle of A relabelled to i's own order (i first, then
-    the others in index order), padded to M robots; the one-hot of i; N / M."""
+def goal_block(adjacency: np.ndarray, max_robots: int, collision_distance: float) -> np.ndarray:
+    """``(N, goal_block_size(M))``: per robot i, the upper triangle of A relabelled to i's own order (i first, then
+    the others in index order), padded to M robots; the one-hot of i; N / M; the collision distance (m)."""
     n = adjacency.shape[0]
     order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N) own order of robot i
     relabelled = np.zeros((n, max_robots, max_robots))
     relabelled[:, :n, :n] = adjacency[order[:, :, None], order[:, None, :]]  # (N, N, N)
     rows, cols = np.triu_indices(max_robots, 1)
     one_hot = np.eye(n, max_robots)
-    return np.concatenate([relabelled[:, rows, cols], one_hot, np.full((n, 1), n / max_robots)], axis=-1)
+    return np.concatenate([relabelled[:, rows, cols], one_hot, np.full((n, 1), n / max_robots),
+                           np.full((n, 1), collision_distance)], axis=-1)
 
 
 def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> ObservationView:

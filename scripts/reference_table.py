@@ -16,8 +16,8 @@ import argparse
 from pathlib import Path
 
 from evaluation.runner import load_results
+from minik_cli import main as minik
 from minik_env import tasks
-from minik_env.cli import main as minik
 
 LEVELS = (0.0, 0.01, 0.05)  # the reference's noise00, noise01, noise05
 

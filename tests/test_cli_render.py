@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from minik_env import cli, tasks
+from minik_cli import main as cli_main
+from minik_env import tasks
 from minik_env.rendering import View, plot_trajectories, render_frame, write_video
 
 
@@ -33,7 +34,7 @@ def test_video_and_trajectory_files(tmp_path):
 
 
 def test_demo_command_realizes_and_writes_outputs(tmp_path, capsys):
-    code = cli.main(["demo", "--goal", "edge_plus_path3", "--sensor", "oracle", "--out", str(tmp_path)])
+    code = cli_main(["demo", "--goal", "edge_plus_path3", "--sensor", "oracle", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert code == 0, out
     assert "REALIZED" in out and "path length per robot" in out and "collisions: 0" in out
@@ -42,7 +43,7 @@ def test_demo_command_realizes_and_writes_outputs(tmp_path, capsys):
 
 
 def test_cli_reports_bad_input(capsys):
-    assert cli.main(["demo", "--goal", "hexagon", "--out", "/tmp/unused"]) == 2
+    assert cli_main(["demo", "--goal", "hexagon", "--out", "/tmp/unused"]) == 2
     assert "unknown reference goal" in capsys.readouterr().err
-    assert cli.main(["tasks"]) == 0
+    assert cli_main(["tasks"]) == 0
     assert "tree5" in capsys.readouterr().out

@@ -11,8 +11,8 @@ from evaluation.cli import resolve_specs, split_specs
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
 from evaluation.runner import load_results, make_job, plan, run_suite
 from evaluation.suite import SuiteError, list_suites, load_suite, parse_suite
+from minik_cli import main
 from minik_env import tasks
-from minik_env.cli import main
 
 TINY = {
     "name": "tiny",

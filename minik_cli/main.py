@@ -1,4 +1,4 @@
-"""The ``minik`` command line: ``minik demo``, ``minik tasks``, ``minik run``, ``minik bench``.
+"""The ``minik`` command line: ``minik demo``, ``minik tasks``, ``minik run``, ``minik bench``, ``minik train``.
 
 ``minik demo`` runs the realization law (after the discovery turn, on on-board sensing) on the tree5 goal from
 the reference layout pos1 until it is realized, with a progress line, then prints the result and writes a GIF of
@@ -9,31 +9,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
-
-
-def _progress_line(label: str, dt: float):
-    """A one-line progress display on stderr, redrawn in place."""
-    start = time.perf_counter()
-    tty = sys.stderr.isatty()
-    every = 10 if tty else 500  # redraw in place on a terminal; a line every 50 s of simulated time in a log
-
-    def show(step: int, max_steps: int, realized: bool) -> None:
-        if step % every and step != max_steps:
-            return
-        bar = "#" * int(30 * step / max_steps)
-        sys.stderr.write(f"{chr(13) if tty else ''}{label} [{bar:<30}] step {step}/{max_steps} "
-                         f"t={step * dt:6.1f} s {'realized' if realized else 'moving  '} "
-                         f"({time.perf_counter() - start:5.1f} s wall){'' if tty else chr(10)}")
-        sys.stderr.flush()
-
-    return show
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     import minik_env
     from controllers import make_controller, with_discovery
+    from evaluation.cli import progress_line
     from evaluation.episode import run_episode
     from minik_env import tasks
     from minik_env.rendering import plot_trajectories, write_video
@@ -47,7 +29,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"minik demo: {spec} on {args.goal} from reference layout pos{args.layout}, {args.sensor} sensing, "
           f"seed {args.seed}")
     record, trace = run_episode(env, controller, seed=args.seed, initial_poses=layout, record_frames=True,
-                                frame_every=10, progress=_progress_line("  running", env.config.dt))
+                                frame_every=10, progress=progress_line("  running", env.config.dt))
     sys.stderr.write("\n")
     out = Path(args.out)
     gif = write_video(trace.frames, out / "demo.gif", fps=10)  # one frame per simulated second: 10x speed
@@ -100,8 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     tasks_p = sub.add_parser("tasks", help="list goals, layouts and benchmark suites")
     tasks_p.set_defaults(func=cmd_tasks)
     from evaluation.cli import add_commands
+    from training.cli import add_commands as add_training_commands
 
     add_commands(sub)
+    add_training_commands(sub)
     return parser
 
 

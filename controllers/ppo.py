@@ -1,0 +1,217 @@
+"""A learned policy (trained by :mod:`training`, PPO from stable-baselines3) as a controller: ``ppo:models/NAME``.
+
+Card
+----
+``PPOController(path)``, registered as ``"ppo"`` (spec ``ppo:models/NAME``; with on-board sensing
+``discovery+ppo:models/NAME``, as for the law). ``path`` is a model folder with
+
+- ``config.json``: the architecture (input size, hidden layers, activation), the observation layout it reads
+  (robot slots M, the N it was trained for), the feature version, and how it was trained (command, every
+  hyperparameter, package version, git commit, wall-clock time);
+- ``policy.safetensors``: the weights and the observation normaliser, tensors only. safetensors holds no code, so
+  loading a model never executes anything from the file (an SB3 ``.zip`` holds pickles: the trainer keeps one under
+  ``checkpoints/`` for ``--resume`` only, and this controller never opens it).
+
+Inference is numpy (no torch needed): the same network as SB3's ``MlpPolicy`` actor, evaluated at the mean action
+(deterministic). Every robot runs the same network on its own observation (parameter sharing); the network's input
+is :func:`policy_features` of the goal layout of :mod:`minik_env.observation`. When the env gives the default layout,
+the controller appends the goal block itself from the :class:`~minik_env.spec.TeamSpec` it was reset with: the same
+facts the law reads at reset, placed where the network expects them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.base import register
+from minik_env.observation import OWN, PER_OTHER, ObservationLayout, goal_block, obs_size
+from minik_env.spec import TeamSpec
+
+MODEL_FORMAT = "minik-ppo"
+MODEL_FORMAT_VERSION = 1
+#: Version of :func:`policy_features`: a model records the one it was trained with, and a different one is refused.
+FEATURES_VERSION = 1
+ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
+
+
+def policy_features(obs: np.ndarray) -> np.ndarray:
+    """Network input from goal-layout observations ``(..., size)`` -> ``(..., size - 4)``: everything but the own
+    odometry pose in F^i(0), which locates the robot in a frame that says nothing about the task (the others are
+    already given in its current body frame)."""
+    return obs[..., OWN:]
+
+
+def to_goal_layout(obs: np.ndarray, layout: ObservationLayout, index: np.ndarray, goal_rows: np.ndarray,
+                   slots: int) -> np.ndarray:
+    """Observations ``(K, layout.size)`` of robots ``index`` ``(K,)`` in the goal layout with ``slots`` robot slots.
+
+    A goal layout with that many slots is returned as it is; the default layout gets the absent robots' zero slots,
+    rho and the goal block (``goal_rows`` ``(N, goal_block_size(slots))``, from the team spec) appended.
+    """
+    if layout.goal:
+        if layout.slots != slots:
+            raise ValueError(f"the env's observation has {layout.slots} robot slots (max_robots), the model reads "
+                             f"{slots}")
+        return obs
+    k, n = len(obs), layout.n
+    padding = np.zeros((k, PER_OTHER * (slots - n)), dtype=obs.dtype)
+    rho = obs[:, obs_size(n) - 1:obs_size(n)]
+    return np.concatenate([obs[:, :obs_size(n) - 1], padding, rho, goal_rows[index].astype(obs.dtype)], axis=1)
+
+
+@dataclass(frozen=True)
+class PolicyNetwork:
+    """The actor: ``clip((x - mean) / sqrt(var + eps), -clip, clip)`` -> hidden layers -> mean action."""
+
+    obs_mean: np.ndarray  # (D,)
+    obs_var: np.ndarray  # (D,)
+    layers: tuple[tuple[np.ndarray, np.ndarray], ...]  # (weight (out, in), bias (out,)), the last one linear
+    activation: str
+    obs_clip: float
+    obs_eps: float
+
+    def __call__(self, features: np.ndarray) -> np.ndarray:
+        """Mean actions ``(K, 2)`` in [-1, 1] of features ``(K, D)``."""
+        x = np.clip((features - self.obs_mean) / np.sqrt(self.obs_var + self.obs_eps), -self.obs_clip, self.obs_clip)
+        act = ACTIVATIONS[self.activation]
+        for weight, bias in self.layers[:-1]:
+            x = act(x @ weight.T + bias)
+        weight, bias = self.layers[-1]
+        return np.clip(x @ weight.T + bias, -1.0, 1.0)
+
+    def tensors(self) -> dict[str, np.ndarray]:
+        """The weights as named float32 arrays (what ``policy.safetensors`` holds)."""
+        out = {"obs_mean": self.obs_mean, "obs_var": self.obs_var}
+        for k, (weight, bias) in enumerate(self.layers):
+            out[f"layer{k}.weight"], out[f"layer{k}.bias"] = weight, bias
+        return {name: np.ascontiguousarray(a, dtype=np.float32) for name, a in out.items()}
+
+    @classmethod
+    def from_tensors(cls, tensors: dict[str, np.ndarray], activation: str, obs_clip: float,
+                     obs_eps: float) -> PolicyNetwork:
+        count = sum(1 for name in tensors if name.endswith(".weight"))
+        layers = tuple((tensors[f"layer{k}.weight"].astype(np.float64), tensors[f"layer{k}.bias"].astype(np.float64))
+                       for k in range(count))
+        return cls(tensors["obs_mean"].astype(np.float64), tensors["obs_var"].astype(np.float64), layers,
+                   activation, float(obs_clip), float(obs_eps))
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A model folder: its ``config.json`` and its network."""
+
+    path: Path
+    config: dict
+    network: PolicyNetwork
+
+    @property
+    def slots(self) -> int:
+        return int(self.config["observation"]["max_robots"])
+
+    @property
+    def robots(self) -> list[int]:
+        return [int(n) for n in self.config["observation"]["robots"]]
+
+
+def save_model(path: Path | str, network: PolicyNetwork, config: dict) -> Path:
+    """Write ``config.json`` and ``policy.safetensors`` into the folder ``path`` (each atomically)."""
+    from safetensors.numpy import save_file
+
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    config = {"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "features_version": FEATURES_VERSION,
+              **config, "network": {**config.get("network", {}), "activation": network.activation,
+                                    "obs_clip": network.obs_clip, "obs_eps": network.obs_eps,
+                                    "input_size": int(network.obs_mean.size),
+                                    "hidden": [int(w.shape[0]) for w, _ in network.layers[:-1]]}}
+    weights_tmp = path / "policy.safetensors.tmp"
+    save_file(network.tensors(), str(weights_tmp))
+    weights_tmp.replace(path / "policy.safetensors")
+    config_tmp = path / "config.json.tmp"
+    config_tmp.write_text(json.dumps(config, indent=2) + "\n")
+    config_tmp.replace(path / "config.json")
+    return path
+
+
+def load_model(path: Path | str) -> LoadedModel:
+    """Read a model folder, checking its format; errors name the file and the problem."""
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    path = Path(path)
+    config_path, weights_path = path / "config.json", path / "policy.safetensors"
+    if not path.is_dir():
+        raise ValueError(f"ppo model {str(path)!r} is not a folder (expected config.json and policy.safetensors in it)")
+    for required in (config_path, weights_path):
+        if not required.is_file():
+            raise ValueError(f"ppo model {str(path)!r}: {required.name} is missing")
+    try:
+        config = json.loads(config_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{config_path}: not valid JSON: {exc}") from None
+    if not isinstance(config, dict) or config.get("format") != MODEL_FORMAT:
+        raise ValueError(f"{config_path}: not a minik PPO model (format {MODEL_FORMAT!r} expected)")
+    if config.get("format_version") != MODEL_FORMAT_VERSION or config.get("features_version") != FEATURES_VERSION:
+        raise ValueError(f"{config_path}: model format {config.get('format_version')} / features "
+                         f"{config.get('features_version')}, this version reads {MODEL_FORMAT_VERSION} / "
+                         f"{FEATURES_VERSION}")
+    try:
+        tensors = load_file(str(weights_path))
+    except (SafetensorError, OSError) as exc:
+        raise ValueError(f"{weights_path}: not a readable safetensors file: {exc}") from None
+    net = config["network"]
+    network = PolicyNetwork.from_tensors(tensors, net["activation"], net["obs_clip"], net["obs_eps"])
+    expected = ObservationLayout(2, goal=True, max_robots=int(config["observation"]["max_robots"])).size - OWN
+    if network.obs_mean.size != expected or net["input_size"] != expected:
+        raise ValueError(f"{weights_path}: the network reads {network.obs_mean.size} features, its observation layout "
+                         f"({config['observation']['max_robots']} robot slots) gives {expected}")
+    return LoadedModel(path, config, network)
+
+
+@register("ppo")
+class PPOController:
+    """A trained PPO policy, one shared network evaluated per robot from its own observation (mean action).
+
+    path: the model folder (``config.json`` + ``policy.safetensors``, see the module card).
+
+    Reads at ``reset(spec)``: the number of robots (refused with a message naming both when the model was not
+    trained for it), A, rho's place in the observation, the collision distance and the observation layout (the goal
+    block is built from the spec when the env does not provide it). Keeps no state between calls.
+    """
+
+    def __init__(self, path: str) -> None:
+        self.path = str(path)
+        self.model = load_model(path)
+
+    @classmethod
+    def from_model(cls, model: LoadedModel) -> PPOController:
+        """A controller around a model in memory (the trainer's validation runs use it)."""
+        controller = cls.__new__(cls)
+        controller.path, controller.model = str(model.path), model
+        return controller
+
+    def reset(self, spec: TeamSpec) -> None:
+        model = self.model
+        if spec.n not in model.robots or spec.n > model.slots:
+            raise ValueError(f"ppo model {self.path!r} was trained for {model.robots} robots "
+                             f"({model.slots} observation slots); this task has {spec.n}")
+        self._layout = spec.layout
+        self._index = spec.index
+        self._goal_rows = goal_block(spec.adjacency, model.slots, spec.collision_distance)  # (N, G)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if not observations:
+            return {}
+        names = list(observations)
+        obs = np.stack([np.asarray(observations[name], dtype=np.float32) for name in names])  # (K, size)
+        if obs.shape[1] != self._layout.size:
+            raise ValueError(f"observations of size {obs.shape[1]} do not match the layout the controller was reset "
+                             f"with ({self._layout.describe()})")
+        index = np.array([self._index[name] for name in names])
+        features = policy_features(to_goal_layout(obs, self._layout, index, self._goal_rows, self.model.slots))
+        actions = self.model.network(features.astype(np.float64)).astype(np.float32)  # (K, 2)
+        return {name: actions[k] for k, name in enumerate(names)}

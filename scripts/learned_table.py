@@ -1,0 +1,103 @@
+"""Law vs planner vs PPO (from scratch and warm-started) vs random on the same suites, seeds and noise.
+
+Runs (or resumes) one ``minik bench`` per suite, on-board sensing (fast marker model) at noise 0.05 of the suite's
+noise model (``gaussian_relative`` sigma = 0.05 x distance; ``uniform`` +-0.05 m for seed-turtlesim), every
+controller behind the discovery motion, and writes ``OUT/learned_table.md`` (pooled rows per suite and controller:
+success with its 95% Wilson interval, median time to realize, median path length, collisions per episode) and the
+learning curves of the models (``OUT/learning_curves.png``, from each model's ``progress.csv``).
+
+Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
+seed-turtlesim] [--limit K]``. The policies: ``models/ppo3-*`` on the 3-robot suites, ``models/ppo5-*`` on the
+5-robot ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+from evaluation.metrics import summarize
+from evaluation.runner import load_results
+from minik_cli import main as minik
+
+MODELS = {3: ("models/ppo3-scratch", "models/ppo3-dagger"), 5: ("models/ppo5-scratch", "models/ppo5-dagger")}
+SUITES = {"random-3": 3, "seed-turtlesim": 3, "random-5": 5, "reference": 5}
+NOISE = 0.05
+
+
+def controllers(n: int) -> list[str]:
+    scratch, dagger = MODELS[n]
+    return [f"discovery+{spec}" for spec in ("law", "planner", f"ppo:{scratch}", f"ppo:{dagger}", "random:seed=0")]
+
+
+def fmt(value, pattern: str) -> str:
+    return "-" if value is None else format(value, pattern)
+
+
+def table(rows_by_suite: dict[str, list]) -> str:
+    lines = ["| suite | controller | success | 95% CI | median time to realize (s) | median path (m) | "
+             "collisions / episode |", "|---|---|---|---|---|---|---|"]
+    for suite, rows in rows_by_suite.items():
+        for row in rows:
+            name = row.controller.removeprefix("discovery+")
+            lines.append(f"| {suite} | `{name}` | {row.successes}/{row.episodes} | "
+                         f"{row.ci_low:.2f}-{row.ci_high:.2f} | {fmt(row.median_time_to_realize, '.1f')} | "
+                         f"{row.median_path_length:.2f} | {row.collisions_per_episode:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for folder in model_dirs:
+        progress = folder / "progress.csv"
+        if not progress.is_file():
+            continue
+        with progress.open() as handle:
+            rows = list(csv.DictReader(handle))
+        ax.plot([int(r["env_steps"]) for r in rows], [float(r["success"]) for r in rows], marker="o", ms=3,
+                label=folder.name)
+    ax.set_xlabel("environment steps (one step moves every robot of one env copy)")
+    ax.set_ylabel("validation success (12 episodes)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title("PPO learning curves: validation success vs environment steps")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", default="out/learned")
+    parser.add_argument("--suites", default=",".join(SUITES))
+    parser.add_argument("--limit", type=int, help="first K starts of every task only (quick check)")
+    args = parser.parse_args()
+    out = Path(args.out)
+    rows_by_suite = {}
+    for suite in args.suites.split(","):
+        specs = controllers(SUITES[suite])
+        command = ["bench", "--suite", suite, "--sensor", "onboard", "--noise", str(NOISE), "--controllers",
+                   ",".join(specs), "--jobs", str(args.jobs), "--out", str(out / suite), "--quiet"]
+        command += ["--limit", str(args.limit)] if args.limit else []
+        code = minik(command)
+        if code:
+            return code
+        episodes = load_results(out / suite / "results.json")["episodes"]
+        rows = summarize(episodes, pool_tasks=True)
+        rows_by_suite[suite] = sorted(rows, key=lambda r: specs.index(r.controller))
+    text = table(rows_by_suite)
+    (out / "learned_table.md").write_text(text)
+    plot_learning_curves([Path(m) for pair in MODELS.values() for m in pair], out / "learning_curves.png")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

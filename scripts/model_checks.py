@@ -1,0 +1,46 @@
+"""Record two benchmark episodes of a shipped model as its reproducibility check (``MODEL/checks.json``).
+
+Reads a ``minik bench`` results file, takes the model's first realized episode and its first failed one (or the
+second realized one when it never failed), and writes what reruns them (suite, task, layout, seed, sensing, noise,
+controller spec) with their outcome. ``tests/test_shipped_models.py`` reruns every model's checks and asserts the
+same outcome, so a change that alters what a shipped policy does is caught.
+
+Usage: ``python scripts/model_checks.py MODEL RESULTS_JSON`` (e.g. ``models/ppo3-dagger
+out/learned/random-3/results.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from evaluation.runner import load_results
+
+KEYS = ("task", "layout", "seed", "sensor", "noise_model", "noise", "controller")
+OUTCOME = ("realized", "time_to_realize", "collisions", "steps")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("model")
+    parser.add_argument("results")
+    args = parser.parse_args()
+    data = load_results(args.results)
+    episodes = [e for e in data["episodes"] if e["controller"].endswith(f"ppo:{args.model}")]
+    if not episodes:
+        raise SystemExit(f"no episode of ppo:{args.model} in {args.results}")
+    realized = [e for e in episodes if e["realized"]]
+    failed = [e for e in episodes if not e["realized"]]
+    chosen = (realized[:1] + failed[:1]) if failed and realized else (realized or failed)[:2]
+    checks = [{"suite": data["suite"], **{k: e[k] for k in KEYS}, "max_steps": e["max_steps"],
+               "expected": {k: e[k] for k in OUTCOME}} for e in chosen]
+    path = Path(args.model) / "checks.json"
+    path.write_text(json.dumps(checks, indent=2) + "\n")
+    print(f"wrote {path}: " + "; ".join(f"{c['task']} seed {c['seed']} -> realized {c['expected']['realized']}"
+                                        for c in checks))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

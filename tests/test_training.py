@@ -1,0 +1,195 @@
+"""The SB3 adapter (MinikVecEnv), a smoke training run, and loading models through ``ppo:PATH``."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("torch")
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from controllers.ppo import load_model  # noqa: E402
+from evaluation.episode import run_episode  # noqa: E402
+from minik_env import tasks  # noqa: E402
+from training.train import TrainConfig, train  # noqa: E402
+from training.vec_env import MinikVecEnv, TaskDistribution  # noqa: E402
+
+ORACLE = TaskDistribution(robots=(3, 2), observation="oracle", noise=(0.0, 0.05), episode_s=2.0)
+ONBOARD = TaskDistribution(robots=(3,), episode_s=20.0, warmup_max_s=18.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RealizedAtStart(TaskDistribution):
+    """Goals that every start realizes (complete graph, rho 50 m) and a one-step hold: every episode succeeds."""
+
+    def make_env(self, n, rng):
+        return minik_env.parallel_env(np.ones((n, n)) - np.eye(n), 50.0, 0.5, observation="oracle", hold_steps=1,
+                                      max_steps=5, goal_in_observation=True, max_robots=self.slots)
+
+
+def rollout(venv, steps, seed=0):
+    venv.seed(seed)
+    obs = [venv.reset()]
+    rng = np.random.default_rng(seed)
+    rewards, dones, infos = [], [], []
+    for _ in range(steps):
+        o, r, d, i = venv.step(rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32))
+        obs.append(o)
+        rewards.append(r)
+        dones.append(d)
+        infos.append(i)
+    return np.stack(obs), np.stack(rewards), np.stack(dones), infos
+
+
+def test_slots_shapes_and_time_outs_marked_truncated():
+    venv = MinikVecEnv(ORACLE, copies=3)
+    assert venv.num_envs == 3 + 2 + 3 and venv.observation_space.shape == (ORACLE.feature_size,)
+    obs, rewards, dones, infos = rollout(venv, 45)
+    assert obs.shape == (46, 8, ORACLE.feature_size) and rewards.shape == dones.shape == (45, 8)
+    assert np.isfinite(obs).all()
+    # 2 s episodes: every copy ends at steps 20 and 40, all its robots at once, by the time limit
+    ended = np.flatnonzero(dones.any(axis=1))
+    assert list(ended) == [19, 39] and dones[ended].all()
+    for step in ended:
+        for info, first in zip(infos[step], obs[step + 1]):
+            assert info["TimeLimit.truncated"] is True and info["is_success"] is False
+            assert info["terminal_observation"].shape == (ORACLE.feature_size,)
+            assert info["time"] == pytest.approx(2.0)  # the final step's info, not the next episode's reset info
+            assert not np.array_equal(info["terminal_observation"], first)
+    assert all(not info.get("TimeLimit.truncated") for step in range(45) if step not in ended for info in infos[step])
+    assert venv.reset_infos[0]["time"] == 0.0
+    venv.close()
+
+
+def test_success_is_terminal_not_truncated():
+    venv = MinikVecEnv(RealizedAtStart(robots=(3,), observation="oracle"), copies=1)
+    venv.seed(0)
+    venv.reset()
+    _, rewards, dones, infos = venv.step(np.zeros((3, 2), dtype=np.float32))
+    assert dones.all() and all(i["is_success"] and not i["TimeLimit.truncated"] for i in infos)
+    assert rewards[0] == pytest.approx(10.0)  # the success bonus
+
+
+def test_seeding_reproduces_a_rollout_and_subprocesses_match_in_process():
+    first, second = rollout(MinikVecEnv(ORACLE, copies=3), 30, seed=4), rollout(MinikVecEnv(ORACLE, copies=3), 30, 4)
+    other = rollout(MinikVecEnv(ORACLE, copies=3), 30, seed=5)
+    for a, b in zip(first[:3], second[:3]):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(first[0], other[0])
+    sub = MinikVecEnv(ORACLE, copies=3, subprocess=True, workers=2)
+    try:
+        remote = rollout(sub, 30, seed=4)
+    finally:
+        sub.close()
+    for a, b in zip(first[:3], remote[:3]):
+        np.testing.assert_array_equal(a, b)
+    for local_infos, remote_infos in zip(first[3], remote[3]):
+        flags = [[i.get("TimeLimit.truncated") for i in infos] for infos in (local_infos, remote_infos)]
+        assert flags[0] == flags[1]
+
+
+def test_a_distribution_that_never_gets_past_the_warm_up_fails_clearly():
+    venv = MinikVecEnv(RealizedAtStart(robots=(3,)), copies=1)  # on board: 5-step episodes end during discovery
+    with pytest.raises(RuntimeError, match="draws in a row were not ready"):
+        venv.reset()
+
+
+def test_onboard_episodes_start_after_discovery():
+    venv = MinikVecEnv(ONBOARD, copies=1)
+    venv.seed(1)
+    venv.reset()
+    copy = venv.copies[0]
+    assert copy.env.time > 0  # the discovery motion ran first
+    known = [copy.env.team_spec().index]  # every robot knows every other when learning starts
+    assert all(info["known"] == 2 for info in venv.reset_infos) and known
+    venv.close()
+
+
+def test_ppo_runs_on_the_adapter_with_a_seed():
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", MinikVecEnv(ORACLE, copies=2), n_steps=32, batch_size=80, n_epochs=1, seed=0,
+                device="cpu")
+    model.learn(total_timesteps=64 * 5)
+    assert model.num_timesteps >= 64 * 5
+
+
+@pytest.fixture(scope="module")
+def smoke_model(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("models") / "smoke"
+    config = TrainConfig(out=str(out), distribution=TaskDistribution(robots=(3,), observation="oracle",
+                                                                      episode_s=15.0),
+                         timesteps=1500, copies=2, n_steps=128, batch_size=256, n_epochs=2, eval_every=1000,
+                         eval_episodes=2, init_from="planner", bc_episodes=2, bc_rounds=2, bc_epochs=3,
+                         critic_warmup=1)
+    train(config, command="test", log=lambda message: None)
+    return out
+
+
+def test_smoke_training_writes_a_model_that_loads_and_acts(smoke_model):
+    saved = json.loads((smoke_model / "config.json").read_text())
+    assert saved["observation"] == {"max_robots": 3, "robots": [3], "goal": True, "sensing": "oracle"}
+    assert saved["training"]["config"]["timesteps"] == 1500 and saved["training"]["git_commit"]
+    assert saved["training"]["warm_start"]["teacher"] == "planner"
+    assert saved["training"]["total_timesteps"] >= 1500 and saved["training"]["total_wall_s"] > 0
+    rows = (smoke_model / "progress.csv").read_text().splitlines()
+    assert rows[0].startswith("timesteps,env_steps") and len(rows) >= 3
+    assert (smoke_model / "checkpoints" / "last.zip").is_file()
+    env = minik_env.parallel_env(tasks.path(3), 3.0, observation="oracle", max_steps=50)
+    controller = make_controller(f"ppo:{smoke_model}")
+    record, trace = run_episode(env, controller, seed=0)
+    assert record.steps == 50 and np.ptp(trace.trajectory[:, :, :2], axis=0).max() > 0.01  # it moved
+
+
+def test_numpy_policy_equals_the_sb3_actor(smoke_model):
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    venv = MinikVecEnv(TaskDistribution(robots=(3,), observation="oracle", episode_s=15.0), copies=1)
+    normalizer = VecNormalize.load(str(smoke_model / "checkpoints" / "vecnormalize.pkl"), venv)
+    normalizer.training = False
+    sb3 = PPO.load(str(smoke_model / "checkpoints" / "last.zip"), device="cpu")
+    features = venv.reset()
+    expected, _ = sb3.predict(normalizer.normalize_obs(features), deterministic=True)
+    last = load_model(smoke_model)  # the best model may be an earlier one: compare with the last weights
+    from training.train import export_network
+
+    network = export_network(sb3, normalizer, last.network.activation)
+    np.testing.assert_allclose(network(features.astype(np.float64)), expected, atol=1e-5)
+
+
+def test_models_for_another_n_or_layout_are_refused(smoke_model, tmp_path):
+    controller = make_controller(f"ppo:{smoke_model}")
+    env5 = minik_env.parallel_env(tasks.reference_goal("tree5"), 3.0, observation="oracle")
+    with pytest.raises(ValueError, match=r"trained for \[3\] robots \(3 observation slots\); this task has 5"):
+        controller.reset(env5.team_spec())
+    padded = minik_env.parallel_env(tasks.path(3), 3.0, observation="oracle", goal_in_observation=True, max_robots=4)
+    controller.reset(padded.team_spec())
+    obs, _ = padded.reset(seed=0)
+    with pytest.raises(ValueError, match="4 robot slots"):
+        controller(obs)
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "config.json").write_text((smoke_model / "config.json").read_text().replace('"max_robots": 3',
+                                                                                          '"max_robots": 4'))
+    (broken / "policy.safetensors").write_bytes((smoke_model / "policy.safetensors").read_bytes())
+    with pytest.raises(ValueError, match=r"reads 21 features, its observation layout \(4 robot slots\) gives 31"):
+        make_controller(f"ppo:{broken}")
+    (broken / "policy.safetensors").write_bytes(b"import os; os.system('echo pwned')")
+    with pytest.raises(ValueError, match="not a readable safetensors file"):
+        make_controller(f"ppo:{broken}")
+    with pytest.raises(ValueError, match="config.json is missing"):
+        make_controller(f"ppo:{tmp_path}")
+
+
+def test_resume_refuses_changed_settings_and_fresh_runs_refuse_a_used_folder(smoke_model):
+    config = TrainConfig(out=str(smoke_model), distribution=TaskDistribution(robots=(3,), observation="oracle",
+                                                                              episode_s=15.0))
+    with pytest.raises(ValueError, match="exists and is not empty"):
+        train(config, log=lambda message: None)
+    with pytest.raises(ValueError, match="the settings differ"):
+        train(config, resume=True, log=lambda message: None)

@@ -1,0 +1,89 @@
+"""``minik train``: one PPO run from the command line (see :mod:`training.train`)."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"expected at least one integer, got {text!r}")
+    return values
+
+
+def _range(text: str) -> tuple[float, float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected LOW[,HIGH], got {text!r}") from None
+    if len(values) not in (1, 2):
+        raise argparse.ArgumentTypeError(f"expected LOW[,HIGH], got {text!r}")
+    return (values[0], values[-1])
+
+
+def _bodies(text: str) -> tuple[tuple[float, float], ...]:
+    try:
+        pairs = tuple(tuple(float(x) for x in part.split(":")) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected RADIUS:COLLISION[,RADIUS:COLLISION], got {text!r}") from None
+    if not pairs or any(len(p) != 2 for p in pairs):
+        raise argparse.ArgumentTypeError(f"expected RADIUS:COLLISION[,RADIUS:COLLISION], got {text!r}")
+    return pairs
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    try:
+        from training.train import TrainConfig, train
+        from training.vec_env import TaskDistribution
+    except ImportError as exc:
+        raise ValueError(f"minik train needs the rl extra (pip install -e '.[rl]'): {exc}") from None
+    distribution = TaskDistribution(robots=args.robots, max_robots=args.max_robots, rho=args.rho, bodies=args.bodies,
+                                    observation=args.sensor, noise=args.noise, episode_s=args.episode_s)
+    config = TrainConfig(out=args.out, distribution=distribution, timesteps=args.timesteps, seed=args.seed,
+                         copies=args.copies, subprocess=args.subprocess, workers=args.workers,
+                         init_from=args.init_from, n_steps=args.n_steps, batch_size=args.batch_size,
+                         learning_rate=args.learning_rate, hidden=args.hidden, bc_episodes=args.bc_episodes,
+                         bc_rounds=args.bc_rounds, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
+                         ent_coef=args.ent_coef, log_std_init=args.log_std_init)
+    command = "minik train " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["train"] else None
+    train(config, resume=args.resume, command=command, log=lambda message: print(message, flush=True))
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    """Add ``train`` to the ``minik`` subcommands."""
+    p = subparsers.add_parser("train", help="train a PPO policy (parameter sharing) on random feasible goals")
+    p.add_argument("--robots", type=_ints, default=(3,), help="N of the env copies, e.g. 3 or 3,4,5 (default 3)")
+    p.add_argument("--max-robots", type=int, help="observation slots (default: the largest N)")
+    p.add_argument("--timesteps", type=int, default=1_000_000, help="robot-steps to train (default 1e6)")
+    p.add_argument("--sensor", choices=["onboard", "oracle"], default="onboard", help="what the policy observes")
+    p.add_argument("--noise", type=_range, default=(0.05, 0.05),
+                   help="LOW[,HIGH] of the gaussian_relative level (oracle: oracle_noise, m); default 0.05")
+    p.add_argument("--rho", type=_range, default=(3.0, 3.0), help="LOW[,HIGH] of rho in m (default 3)")
+    p.add_argument("--bodies", type=_bodies, default=((0.21, 0.5),),
+                   help="RADIUS:COLLISION pairs drawn per episode (default 0.21:0.5, the reference robots)")
+    p.add_argument("--episode-s", type=float, default=120.0, help="episode limit in s, discovery included (120)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="model folder (models/NAME); ppo:models/NAME loads it")
+    p.add_argument("--init-from", help="warm start by DAgger from this teacher controller spec (e.g. planner)")
+    p.add_argument("--bc-episodes", type=int, default=40, help="teacher episodes per DAgger round (default 40)")
+    p.add_argument("--bc-rounds", type=int, default=3, help="DAgger rounds (default 3)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--copies", type=int, default=8, help="env copies (default 8)")
+    p.add_argument("--subprocess", action="store_true", help="step the copies in worker processes")
+    p.add_argument("--workers", type=int, default=2, help="worker processes with --subprocess (default 2)")
+    p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per slot (default 256)")
+    p.add_argument("--batch-size", type=int, default=1024)
+    p.add_argument("--learning-rate", type=float, default=3e-4)
+    p.add_argument("--ent-coef", type=float, default=0.0)
+    p.add_argument("--log-std-init", type=float, default=-0.5)
+    p.add_argument("--hidden", type=_ints, default=(128, 128), help="hidden layer widths (default 128,128)")
+    p.add_argument("--eval-every", type=int, default=100_000, help="validation every K timesteps (default 1e5)")
+    p.add_argument("--eval-episodes", type=int, default=12, help="validation episodes (default 12)")
+    p.set_defaults(func=cmd_train)

@@ -1,0 +1,331 @@
+"""Parameter sharing for stable-baselines3: every robot of every env copy is one slot of one ``VecEnv``.
+
+Card
+----
+``MinikVecEnv(distribution, copies=8, subprocess=False, workers=2)`` is a
+``stable_baselines3.common.vec_env.VecEnv`` with ``num_envs = sum of N over the copies``: copy c holds
+``distribution.robots[c % len(robots)]`` robots for its whole life, and each of its episodes is a fresh
+:class:`TaskDistribution` draw (goal, rho, body, noise, start). Slot order: copy 0's robots 0..N-1, then copy 1's, ...
+
+- **Observations** ``(num_envs, D)`` float32: :func:`controllers.ppo.policy_features` of the env's goal layout
+  (``goal_in_observation=True``, ``max_robots`` = the distribution's slots), exactly what ``ppo:PATH`` feeds the
+  network at evaluation. Training never reads ``state()`` or true positions; the reward (the env's) does.
+- **Actions** ``(num_envs, 2)`` in [-1, 1] (the env clips).
+- **Rewards**: the env's cooperative team reward, the same for every robot of a copy.
+- **Episode ends** (every robot of a copy at once): ``dones`` is True for the copy's slots, each slot's info holds
+  ``terminal_observation`` (the final observation; the returned one is the next episode's first), and
+  ``TimeLimit.truncated`` is True exactly when the episode ended by the step limit and not by success, so that
+  PPO bootstraps the value there. The infos are the final step's (the env's per-agent infos plus ``is_success`` and
+  ``episode = {r, l, t}``); the next episode's reset infos are in ``reset_infos``.
+- **Discovery warm-up** (on-board sensing, ``warmup=True``): after ``reset`` the robots first run the discovery motion
+  (``discovery+stop``: turn, explore, wait) until every robot knows every other, and the learning episode starts
+  from there; the policy is evaluated the same way, as ``discovery+ppo:PATH``. A draw whose team does not connect
+  within ``warmup_max_s``, or that ends during the warm-up, is replaced by the next draw (``warmup_redraws`` counts
+  them).
+- **Seeding**: ``seed(s)`` gives copy c the generator ``SeedSequence([s, c])`` from its next reset on, so a rollout is
+  reproducible and the same in-process and in subprocesses. ``subprocess=True`` runs the copies in ``workers``
+  spawned processes (copies split in contiguous blocks), step for step equal to in-process.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from stable_baselines3.common.vec_env import VecEnv
+
+import minik_env
+from controllers.discovery import Discovery
+from controllers.ppo import policy_features
+from controllers.random_policy import StopController
+from minik_env import tasks
+from minik_env.observation import OWN, ObservationLayout
+
+MAX_REDRAWS = 100  # consecutive draws replaced during the warm-up before a distribution is declared unusable
+
+
+@dataclass(frozen=True)
+class TaskDistribution:
+    """What a training episode is drawn from.
+
+    robots: N of each env copy (cycled over the copies); max_robots: observation slots M (None: max of robots).
+    rho: (low, high) of the uniform threshold (m). bodies: ((radius, collision distance), ...) drawn uniformly (the
+    reference robots: (0.21, 0.5); the seed's turtlesim: (0.5, 1.0)). connected_fraction: share of goals drawn
+    connected (``random_feasible(connected=True)``); the rest are any rho-disk graph. Goals: ``random_feasible`` in
+    its default square of side ``rho sqrt(N)``. Starts: the env's random starts (uniform headings, positions uniform
+    in a square of side ``rho sqrt(N) + 2`` m at the arena centre, no overlap). observation: ``onboard`` or
+    ``oracle``; noise: (low, high) of the uniform ``gaussian_relative`` level (on-board) or of ``oracle_noise`` (m).
+    episode_s: step limit of an episode (s, discovery included); warmup: run the discovery motion first
+    (on-board); warmup_max_s: give up a draw whose team is not connected by then.
+    """
+
+    robots: tuple[int, ...] = (3,)
+    max_robots: int | None = None
+    rho: tuple[float, float] = (3.0, 3.0)
+    bodies: tuple[tuple[float, float], ...] = ((0.21, 0.5),)
+    connected_fraction: float = 0.5
+    observation: str = "onboard"
+    noise: tuple[float, float] = (0.05, 0.05)
+    episode_s: float = 120.0
+    warmup: bool = True
+    warmup_max_s: float = 120.0
+
+    def __post_init__(self) -> None:
+        if not self.robots or not all(type(n) is int and 2 <= n <= 100 for n in self.robots):
+            raise ValueError(f"robots must be integers in [2, 100], got {self.robots!r}")
+        if self.max_robots is not None and not (type(self.max_robots) is int and self.max_robots >= max(self.robots)):
+            raise ValueError(f"max_robots must be >= every N of robots {self.robots}, got {self.max_robots!r}")
+        for name in ("rho", "noise"):
+            low, high = getattr(self, name)
+            if not (math.isfinite(low) and math.isfinite(high) and 0 <= low <= high):
+                raise ValueError(f"{name} must be a range (low, high) with 0 <= low <= high, got {getattr(self, name)}")
+        if not self.bodies or any(not (0 < r and 2 * r <= c + 1e-9 and c < self.rho[0]) for r, c in self.bodies):
+            raise ValueError(f"bodies must be (radius, collision distance) pairs with 2 radius <= collision distance "
+                             f"< rho low ({self.rho[0]}), got {self.bodies!r}")
+        if not 0 <= self.connected_fraction <= 1:
+            raise ValueError(f"connected_fraction must be in [0, 1], got {self.connected_fraction!r}")
+        if self.observation not in ("onboard", "oracle"):
+            raise ValueError(f"observation must be 'onboard' or 'oracle', got {self.observation!r}")
+        if not (self.episode_s > 0 and self.warmup_max_s > 0):
+            raise ValueError("episode_s and warmup_max_s must be > 0")
+
+    @property
+    def slots(self) -> int:
+        return self.max_robots or max(self.robots)
+
+    @property
+    def feature_size(self) -> int:
+        return ObservationLayout(2, goal=True, max_robots=self.slots).size - OWN
+
+    def make_env(self, n: int, rng: np.random.Generator) -> minik_env.MinikParallelEnv:
+        """One episode's env: a goal, rho, body and noise level drawn from ``rng``."""
+        rho = float(rng.uniform(*self.rho))
+        radius, collision = self.bodies[int(rng.integers(len(self.bodies)))]
+        connected = bool(rng.random() < self.connected_fraction)
+        A, _ = tasks.random_feasible(n, rho, rng, min_separation=collision + 0.1, connected=connected)
+        level = float(rng.uniform(*self.noise))
+        noise = {"noise_level": level} if self.observation == "onboard" else {"oracle_noise": level}
+        dt = minik_env.EnvConfig.dt
+        return minik_env.parallel_env(A, rho, collision, radius=radius, observation=self.observation,
+                                      max_steps=max(1, round(self.episode_s / dt)), goal_in_observation=True,
+                                      max_robots=self.slots, **noise)
+
+
+class EpisodeCopy:
+    """One env copy: draws episodes, runs the warm-up, and steps its N robots as N slots."""
+
+    def __init__(self, distribution: TaskDistribution, n: int, copy_index: int) -> None:
+        self.distribution, self.n, self.copy_index = distribution, n, copy_index
+        self.agents = [f"robot_{i}" for i in range(n)]
+        self.rng = np.random.default_rng()
+        self.env: minik_env.MinikParallelEnv | None = None
+        self.raw: dict[str, np.ndarray] = {}
+        self.warmup_redraws = 0
+        self.episode_return = 0.0
+        self.episode_steps = 0
+
+    def seed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(np.random.SeedSequence([seed, self.copy_index]))
+
+    def reset(self) -> tuple[np.ndarray, list[dict]]:
+        """Draw episodes until one is ready to learn from; its features ``(N, D)`` and reset infos."""
+        for _ in range(MAX_REDRAWS):
+            if self.env is not None:
+                self.env.close()
+            self.env = self.distribution.make_env(self.n, self.rng)
+            observations, infos = self.env.reset(seed=int(self.rng.integers(2**31)))
+            if self.distribution.warmup and self.distribution.observation == "onboard":
+                observations, infos = self._warm_up(observations, infos)
+            if observations is not None:
+                break
+            self.warmup_redraws += 1
+        else:
+            raise RuntimeError(f"{MAX_REDRAWS} draws in a row were not ready to learn from (the team did not connect "
+                               f"within warmup_max_s, or the episode ended during the discovery warm-up: is episode_s "
+                               f"({self.distribution.episode_s} s) long enough?)")
+        self.raw = observations
+        self.episode_return, self.episode_steps = 0.0, 0
+        return self.features(), [infos[a] for a in self.agents]
+
+    def _warm_up(self, observations: dict, infos: dict) -> tuple[dict | None, dict]:
+        """Discovery motion until everyone knows everyone; (None, {}) when the draw must be replaced."""
+        discovery = Discovery(StopController())
+        discovery.reset(self.env.team_spec())
+        limit = round(self.distribution.warmup_max_s / self.env.config.dt)
+        for _ in range(limit):
+            if all(phase == "task" for phase in discovery.phases.values()):
+                return observations, infos
+            observations, _, _, _, infos = self.env.step(discovery(observations))
+            if not self.env.agents:
+                return None, {}
+        return None, {}
+
+    def features(self) -> np.ndarray:
+        return policy_features(np.stack([self.raw[a] for a in self.agents]))
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
+        """Actions ``(N, 2)`` -> features ``(N, D)``, rewards ``(N,)``, dones ``(N,)``, infos (final step's)."""
+        observations, rewards, terms, truncs, infos = self.env.step(
+            {a: actions[i] for i, a in enumerate(self.agents)})
+        reward = float(rewards[self.agents[0]])
+        self.episode_return += reward
+        self.episode_steps += 1
+        self.raw = observations
+        infos = [dict(infos[a]) for a in self.agents]
+        if self.env.agents:
+            return self.features(), np.full(self.n, reward, dtype=np.float32), np.zeros(self.n, dtype=bool), infos
+        terminated = bool(terms[self.agents[0]])
+        truncated = bool(truncs[self.agents[0]]) and not terminated
+        final = self.features()
+        episode = {"r": self.episode_return, "l": self.episode_steps, "t": self.env.time}
+        for i, info in enumerate(infos):
+            info.update({"terminal_observation": final[i], "TimeLimit.truncated": truncated,
+                         "is_success": terminated, "episode": episode})
+        features, reset_infos = self.reset()
+        for info, reset_info in zip(infos, reset_infos):
+            info["reset_info"] = reset_info
+        return features, np.full(self.n, reward, dtype=np.float32), np.ones(self.n, dtype=bool), infos
+
+
+def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int) -> None:
+    copies = [EpisodeCopy(distribution, n, first_copy + k) for k, n in enumerate(sizes)]
+    try:
+        while True:
+            command, data = remote.recv()
+            if command == "step":
+                out = [copy.step(a) for copy, a in zip(copies, np.split(data, np.cumsum(sizes)[:-1]))]
+                remote.send(out)
+            elif command == "reset":
+                remote.send([copy.reset() for copy in copies])
+            elif command == "seed":
+                for copy in copies:
+                    copy.seed(data)
+                remote.send(None)
+            elif command == "redraws":
+                remote.send(sum(copy.warmup_redraws for copy in copies))
+            elif command == "close":
+                remote.send(None)
+                break
+    except (EOFError, KeyboardInterrupt):
+        pass
+
+
+class MinikVecEnv(VecEnv):
+    """Every robot of ``copies`` env copies as one slot of an SB3 ``VecEnv`` (see the module card)."""
+
+    def __init__(self, distribution: TaskDistribution, copies: int = 8, subprocess: bool = False,
+                 workers: int = 2) -> None:
+        if not (type(copies) is int and 1 <= copies <= 1024):
+            raise ValueError(f"copies must be an integer in [1, 1024], got {copies!r}")
+        if not (type(workers) is int and 1 <= workers <= 64):
+            raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
+        self.distribution = distribution
+        self.sizes = [distribution.robots[c % len(distribution.robots)] for c in range(copies)]
+        obs_space = spaces.Box(-np.inf, np.inf, (distribution.feature_size,), dtype=np.float32)
+        super().__init__(sum(self.sizes), obs_space, spaces.Box(-1.0, 1.0, (2,), dtype=np.float32))
+        self.subprocess = subprocess
+        self._actions: np.ndarray | None = None
+        if subprocess:
+            context = multiprocessing.get_context("spawn")
+            blocks = np.array_split(np.arange(copies), min(workers, copies))
+            self._blocks = [[int(c) for c in block] for block in blocks]
+            self._remotes, self._processes = [], []
+            for block in self._blocks:
+                parent, child = context.Pipe()
+                process = context.Process(target=_worker, args=(child, distribution, [self.sizes[c] for c in block],
+                                                                block[0]), daemon=True)
+                process.start()
+                child.close()
+                self._remotes.append(parent)
+                self._processes.append(process)
+        else:
+            self.copies = [EpisodeCopy(distribution, n, c) for c, n in enumerate(self.sizes)]
+        self._closed = False
+
+    # --- VecEnv ---------------------------------------------------------------------------------------------------
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1)[0])
+        if self.subprocess:
+            for remote in self._remotes:
+                remote.send(("seed", seed))
+            for remote in self._remotes:
+                remote.recv()
+        else:
+            for copy in self.copies:
+                copy.seed(seed)
+        return [seed] * self.num_envs
+
+    def reset(self) -> np.ndarray:
+        results = self._gather("reset", None) if self.subprocess else [copy.reset() for copy in self.copies]
+        self.reset_infos = [info for _, infos in results for info in infos]
+        return np.concatenate([features for features, _ in results]).astype(np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, 2)
+        self._actions = actions
+
+    def step_wait(self):
+        actions, self._actions = self._actions, None
+        if actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        if self.subprocess:
+            splits = np.split(actions, np.cumsum(self.sizes)[:-1])
+            for remote, block in zip(self._remotes, self._blocks):
+                remote.send(("step", np.concatenate([splits[c] for c in block])))
+            results = [r for remote in self._remotes for r in remote.recv()]
+        else:
+            results = [copy.step(a) for copy, a in zip(self.copies, np.split(actions, np.cumsum(self.sizes)[:-1]))]
+        features = np.concatenate([r[0] for r in results]).astype(np.float32)
+        rewards = np.concatenate([r[1] for r in results])
+        dones = np.concatenate([r[2] for r in results])
+        infos = [info for r in results for info in r[3]]
+        for slot in np.flatnonzero(dones):
+            self.reset_infos[slot] = infos[slot].pop("reset_info", {})
+        return features, rewards, dones, infos
+
+    def warmup_redraws(self) -> int:
+        """Draws replaced because the team did not connect in time or the episode ended during the warm-up."""
+        if self.subprocess:
+            return sum(self._gather("redraws", None))
+        return sum(copy.warmup_redraws for copy in self.copies)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self.subprocess:
+            for remote in self._remotes:
+                try:
+                    remote.send(("close", None))
+                    remote.recv()
+                except (BrokenPipeError, EOFError):
+                    pass
+            for process in self._processes:
+                process.join(timeout=5)
+                if process.is_alive():
+                    process.terminate()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._get_indices(indices)]
+        raise AttributeError(f"MinikVecEnv slots expose no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"MinikVecEnv slots have no settable attribute {attr_name!r}")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"MinikVecEnv slots have no method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+    def _gather(self, command: str, data: Any) -> list:
+        for remote in self._remotes:
+            remote.send((command, data))
+        gathered = [remote.recv() for remote in self._remotes]
+        return [item for part in gathered for item in part] if isinstance(gathered[0], list) else gathered

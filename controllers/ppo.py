@@ -12,6 +12,10 @@ Card
   loading a model never executes anything from the file (an SB3 ``.zip`` holds pickles: the trainer keeps one under
   ``checkpoints/`` for ``--resume`` only, and this controller never opens it).
 
+A **residual** model (trained with ``--base law``) carries a base controller: its network also reads the base's
+action and outputs a correction, and the robot sends ``clip(base + residual_scale * correction, -1, 1)``; the
+controller runs its own instance of the base (reset from the same spec), so the base is part of the policy.
+
 Inference is numpy (no torch needed): the same network as SB3's ``MlpPolicy`` actor, evaluated at the mean action
 (deterministic). Every robot runs the same network on its own observation (parameter sharing); the network's input
 is :func:`policy_features` of the goal layout of :mod:`minik_env.observation`. When the env gives the default layout,
@@ -38,11 +42,18 @@ FEATURES_VERSION = 1
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
-def policy_features(obs: np.ndarray) -> np.ndarray:
-    """Network input from goal-layout observations ``(..., size)`` -> ``(..., size - 4)``: everything but the own
-    odometry pose in F^i(0), which locates the robot in a frame that says nothing about the task (the others are
-    already given in its current body frame)."""
-    return obs[..., OWN:]
+def policy_features(obs: np.ndarray, base_actions: np.ndarray | None = None) -> np.ndarray:
+    """Network input from goal-layout observations ``(K, size)`` -> ``(K, size - 4)`` (``+ 2`` with a base
+    controller): everything but the own odometry pose in F^i(0), which locates the robot in a frame that says nothing
+    about the task (the others are already given in its current body frame), then the base controller's action
+    ``(K, 2)`` of a residual policy."""
+    features = obs[..., OWN:]
+    return features if base_actions is None else np.concatenate([features, base_actions.astype(obs.dtype)], axis=-1)
+
+
+def residual_action(base_actions: np.ndarray, policy_actions: np.ndarray, scale: float) -> np.ndarray:
+    """What a residual policy sends: ``clip(base + scale * policy, -1, 1)`` ``(K, 2)``."""
+    return np.clip(base_actions + scale * policy_actions, -1.0, 1.0).astype(np.float32)
 
 
 def to_goal_layout(obs: np.ndarray, layout: ObservationLayout, index: np.ndarray, goal_rows: np.ndarray,
@@ -116,6 +127,15 @@ class LoadedModel:
     def robots(self) -> list[int]:
         return [int(n) for n in self.config["observation"]["robots"]]
 
+    @property
+    def base(self) -> str | None:
+        """The base controller spec of a residual policy (None: the network acts alone)."""
+        return self.config.get("policy", {}).get("base")
+
+    @property
+    def residual_scale(self) -> float:
+        return float(self.config.get("policy", {}).get("residual_scale", 1.0))
+
 
 def save_model(path: Path | str, network: PolicyNetwork, config: dict) -> Path:
     """Write ``config.json`` and ``policy.safetensors`` into the folder ``path`` (each atomically)."""
@@ -165,10 +185,17 @@ def load_model(path: Path | str) -> LoadedModel:
         raise ValueError(f"{weights_path}: not a readable safetensors file: {exc}") from None
     net = config["network"]
     network = PolicyNetwork.from_tensors(tensors, net["activation"], net["obs_clip"], net["obs_eps"])
+    base = config.get("policy", {}).get("base")
     expected = ObservationLayout(2, goal=True, max_robots=int(config["observation"]["max_robots"])).size - OWN
+    expected += 2 if base else 0
     if network.obs_mean.size != expected or net["input_size"] != expected:
         raise ValueError(f"{weights_path}: the network reads {network.obs_mean.size} features, its observation layout "
-                         f"({config['observation']['max_robots']} robot slots) gives {expected}")
+                         f"({config['observation']['max_robots']} robot slots{', base ' + base if base else ''}) "
+                         f"gives {expected}")
+    if base:
+        from controllers.base import make_controller
+
+        make_controller(base)  # a bad base spec fails at load
     return LoadedModel(path, config, network)
 
 
@@ -180,7 +207,8 @@ class PPOController:
 
     Reads at ``reset(spec)``: the number of robots (refused with a message naming both when the model was not
     trained for it), A, rho's place in the observation, the collision distance and the observation layout (the goal
-    block is built from the spec when the env does not provide it). Keeps no state between calls.
+    block is built from the spec when the env does not provide it); a residual model resets its base controller
+    from the same spec. The network keeps no state between calls (a base controller may).
     """
 
     def __init__(self, path: str) -> None:
@@ -202,6 +230,12 @@ class PPOController:
         self._layout = spec.layout
         self._index = spec.index
         self._goal_rows = goal_block(spec.adjacency, model.slots, spec.collision_distance)  # (N, G)
+        self._base = None
+        if model.base:
+            from controllers.base import make_controller
+
+            self._base = make_controller(model.base)
+            self._base.reset(spec)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
@@ -212,6 +246,13 @@ class PPOController:
             raise ValueError(f"observations of size {obs.shape[1]} do not match the layout the controller was reset "
                              f"with ({self._layout.describe()})")
         index = np.array([self._index[name] for name in names])
-        features = policy_features(to_goal_layout(obs, self._layout, index, self._goal_rows, self.model.slots))
-        actions = self.model.network(features.astype(np.float64)).astype(np.float32)  # (K, 2)
+        goal_obs = to_goal_layout(obs, self._layout, index, self._goal_rows, self.model.slots)
+        base = None
+        if self._base is not None:
+            taught = self._base(observations)
+            base = np.stack([taught[name] for name in names]).astype(np.float64)  # (K, 2)
+        actions = self.model.network(policy_features(goal_obs, base).astype(np.float64))  # (K, 2)
+        if base is not None:
+            actions = residual_action(base, actions, self.model.residual_scale)
+        actions = actions.astype(np.float32)
         return {name: actions[k] for k, name in enumerate(names)}

@@ -16,7 +16,7 @@ from controllers.ppo import load_model  # noqa: E402
 from evaluation.episode import run_episode  # noqa: E402
 from minik_env import tasks  # noqa: E402
 from training.train import TrainConfig, train  # noqa: E402
-from training.vec_env import MinikVecEnv, TaskDistribution  # noqa: E402
+from training.vec_env import MinikVecEnv, Residual, TaskDistribution  # noqa: E402
 
 ORACLE = TaskDistribution(robots=(3, 2), observation="oracle", noise=(0.0, 0.05), episode_s=2.0)
 ONBOARD = TaskDistribution(robots=(3,), episode_s=20.0, warmup_max_s=18.0)
@@ -193,3 +193,30 @@ def test_resume_refuses_changed_settings_and_fresh_runs_refuse_a_used_folder(smo
         train(config, log=lambda message: None)
     with pytest.raises(ValueError, match="the settings differ"):
         train(config, resume=True, log=lambda message: None)
+
+
+def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
+    from controllers.ppo import PolicyNetwork, save_model
+    from controllers.ppo import residual_action as combine
+
+    dist = TaskDistribution(robots=(5,), observation="oracle")
+    size = dist.feature_size + 2
+    rng = np.random.default_rng(0)
+    hidden = (rng.normal(size=(8, size)), rng.normal(size=8))
+    network = PolicyNetwork(np.zeros(size), np.ones(size), (hidden, (np.zeros((2, 8)), np.zeros(2))), "tanh", 10.0,
+                            1e-8)
+    save_model(tmp_path / "residual", network, {"observation": {"max_robots": 5, "robots": [5], "goal": True},
+                                                "policy": {"base": "law", "residual_scale": 1.0}})
+    env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
+    law_env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
+    residual, _ = run_episode(env, make_controller(f"ppo:{tmp_path / 'residual'}"), seed=3)
+    law, _ = run_episode(law_env, make_controller("law"), seed=3)
+    assert residual.path_length == law.path_length and residual.path_length[0] > 0.1
+    np.testing.assert_allclose(combine(np.array([[0.9, -0.5]]), np.array([[0.5, -1.0]]), 0.5), [[1.0, -1.0]])
+    # the adapter appends the base's action and sends base + correction
+    venv = MinikVecEnv(dist, copies=1, residual=Residual("law"))
+    venv.seed(0)
+    obs = venv.reset()
+    copy = venv.copies[0]
+    np.testing.assert_array_equal(obs[:, -2:], copy.base_actions)
+    assert venv.observation_space.shape == (size,)

@@ -36,7 +36,7 @@ import numpy as np
 
 from controllers.discovery import Discovery
 from controllers.ppo import LoadedModel, PolicyNetwork, PPOController, save_model
-from training.vec_env import EpisodeCopy, MinikVecEnv, TaskDistribution
+from training.vec_env import EpisodeCopy, MinikVecEnv, Residual, TaskDistribution
 
 CHECKPOINTS = "checkpoints"
 PROGRESS_FIELDS = ["timesteps", "env_steps", "wall_s", "success", "episodes", "mean_time_s", "collisions_per_episode",
@@ -69,6 +69,9 @@ class TrainConfig:
     hidden: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     log_std_init: float = -0.5
+    # residual policy: the network corrects this base controller's action (None: it acts alone)
+    base: str | None = None
+    residual_scale: float = 1.0
     # warm start
     init_from: str | None = None  # teacher controller spec (planner, law, ...)
     bc_episodes: int = 40
@@ -108,6 +111,14 @@ class TrainConfig:
             from controllers import make_controller
 
             make_controller(self.init_from)  # a bad teacher spec fails here, before anything runs
+        if self.base is not None:
+            if self.init_from is not None:
+                raise ValueError("a residual policy (base) starts at its base's behaviour: init_from does not apply")
+            Residual(self.base, self.residual_scale)  # checks the spec and the scale
+
+    @property
+    def residual(self) -> Residual | None:
+        return None if self.base is None else Residual(self.base, self.residual_scale)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -143,6 +154,7 @@ def model_config(config: TrainConfig, extra: dict) -> dict:
     dist = config.distribution
     return {"observation": {"max_robots": dist.slots, "robots": sorted(set(dist.robots)), "goal": True,
                             "sensing": dist.observation},
+            "policy": {"base": config.base, "residual_scale": config.residual_scale},
             "training": {"config": config.to_dict(), "package_version": __version__, "git_commit": _git_commit(),
                          **extra}}
 
@@ -306,7 +318,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     torch.set_num_threads(1)
 
     venv = MinikVecEnv(config.distribution, copies=config.copies, subprocess=config.subprocess,
-                       workers=config.workers)
+                       workers=config.workers, residual=config.residual)
     slots = venv.num_envs
     if resume:
         normalizer = VecNormalize.load(str(checkpoints / "vecnormalize.pkl"), venv)

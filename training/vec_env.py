@@ -2,7 +2,7 @@
 
 Card
 ----
-``MinikVecEnv(distribution, copies=8, subprocess=False, workers=2)`` is a
+``MinikVecEnv(distribution, copies=8, subprocess=False, workers=2, residual=None)`` is a
 ``stable_baselines3.common.vec_env.VecEnv`` with ``num_envs = sum of N over the copies``: copy c holds
 ``distribution.robots[c % len(robots)]`` robots for its whole life, and each of its episodes is a fresh
 :class:`TaskDistribution` draw (goal, rho, body, noise, start). Slot order: copy 0's robots 0..N-1, then copy 1's, ...
@@ -10,7 +10,10 @@ Card
 - **Observations** ``(num_envs, D)`` float32: :func:`controllers.ppo.policy_features` of the env's goal layout
   (``goal_in_observation=True``, ``max_robots`` = the distribution's slots), exactly what ``ppo:PATH`` feeds the
   network at evaluation. Training never reads ``state()`` or true positions; the reward (the env's) does.
-- **Actions** ``(num_envs, 2)`` in [-1, 1] (the env clips).
+- **Actions** ``(num_envs, 2)`` in [-1, 1] (the env clips). With ``residual=Residual("law")`` every copy runs its
+  own instance of the base controller (reset from the episode's team spec after the warm-up): the observation gets
+  the base's action appended and the env receives ``clip(base + scale * action, -1, 1)``, exactly as ``ppo:PATH``
+  does with a residual model.
 - **Rewards**: the env's cooperative team reward, the same for every robot of a copy.
 - **Episode ends** (every robot of a copy at once): ``dones`` is True for the copy's slots, each slot's info holds
   ``terminal_observation`` (the final observation; the returned one is the next episode's first), and
@@ -39,8 +42,9 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 import minik_env
+from controllers.base import make_controller
 from controllers.discovery import Discovery
-from controllers.ppo import policy_features
+from controllers.ppo import policy_features, residual_action
 from controllers.random_policy import StopController
 from minik_env import tasks
 from minik_env.observation import OWN, ObservationLayout
@@ -115,11 +119,28 @@ class TaskDistribution:
                                       max_robots=self.slots, **noise)
 
 
+@dataclass(frozen=True)
+class Residual:
+    """A residual policy's base: the controller spec whose action the network corrects, and the correction's scale
+    (the robot sends ``clip(base + scale * action, -1, 1)``; see controllers.ppo)."""
+
+    base: str
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        make_controller(self.base)  # a bad spec fails here
+        if not 0 < self.scale <= 2:
+            raise ValueError(f"residual scale must be in (0, 2], got {self.scale!r}")
+
+
 class EpisodeCopy:
     """One env copy: draws episodes, runs the warm-up, and steps its N robots as N slots."""
 
-    def __init__(self, distribution: TaskDistribution, n: int, copy_index: int) -> None:
-        self.distribution, self.n, self.copy_index = distribution, n, copy_index
+    def __init__(self, distribution: TaskDistribution, n: int, copy_index: int,
+                 residual: Residual | None = None) -> None:
+        self.distribution, self.n, self.copy_index, self.residual = distribution, n, copy_index, residual
+        self.base = None
+        self.base_actions: np.ndarray | None = None
         self.agents = [f"robot_{i}" for i in range(n)]
         self.rng = np.random.default_rng()
         self.env: minik_env.MinikParallelEnv | None = None
@@ -149,7 +170,15 @@ class EpisodeCopy:
                                f"({self.distribution.episode_s} s) long enough?)")
         self.raw = observations
         self.episode_return, self.episode_steps = 0.0, 0
+        if self.residual is not None:
+            self.base = make_controller(self.residual.base)
+            self.base.reset(self.env.team_spec())
+            self._update_base()
         return self.features(), [infos[a] for a in self.agents]
+
+    def _update_base(self) -> None:
+        taught = self.base(self.raw)
+        self.base_actions = np.stack([taught[a] for a in self.agents]).astype(np.float32)  # (N, 2)
 
     def _warm_up(self, observations: dict, infos: dict) -> tuple[dict | None, dict]:
         """Discovery motion until everyone knows everyone; (None, {}) when the draw must be replaced."""
@@ -165,10 +194,12 @@ class EpisodeCopy:
         return None, {}
 
     def features(self) -> np.ndarray:
-        return policy_features(np.stack([self.raw[a] for a in self.agents]))
+        return policy_features(np.stack([self.raw[a] for a in self.agents]), self.base_actions)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         """Actions ``(N, 2)`` -> features ``(N, D)``, rewards ``(N,)``, dones ``(N,)``, infos (final step's)."""
+        if self.residual is not None:
+            actions = residual_action(self.base_actions, actions, self.residual.scale)
         observations, rewards, terms, truncs, infos = self.env.step(
             {a: actions[i] for i, a in enumerate(self.agents)})
         reward = float(rewards[self.agents[0]])
@@ -177,6 +208,8 @@ class EpisodeCopy:
         self.raw = observations
         infos = [dict(infos[a]) for a in self.agents]
         if self.env.agents:
+            if self.residual is not None:
+                self._update_base()
             return self.features(), np.full(self.n, reward, dtype=np.float32), np.zeros(self.n, dtype=bool), infos
         terminated = bool(terms[self.agents[0]])
         truncated = bool(truncs[self.agents[0]]) and not terminated
@@ -191,8 +224,9 @@ class EpisodeCopy:
         return features, np.full(self.n, reward, dtype=np.float32), np.ones(self.n, dtype=bool), infos
 
 
-def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int) -> None:
-    copies = [EpisodeCopy(distribution, n, first_copy + k) for k, n in enumerate(sizes)]
+def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int,
+            residual: Residual | None) -> None:
+    copies = [EpisodeCopy(distribution, n, first_copy + k, residual) for k, n in enumerate(sizes)]
     try:
         while True:
             command, data = remote.recv()
@@ -218,14 +252,16 @@ class MinikVecEnv(VecEnv):
     """Every robot of ``copies`` env copies as one slot of an SB3 ``VecEnv`` (see the module card)."""
 
     def __init__(self, distribution: TaskDistribution, copies: int = 8, subprocess: bool = False,
-                 workers: int = 2) -> None:
+                 workers: int = 2, residual: Residual | None = None) -> None:
         if not (type(copies) is int and 1 <= copies <= 1024):
             raise ValueError(f"copies must be an integer in [1, 1024], got {copies!r}")
         if not (type(workers) is int and 1 <= workers <= 64):
             raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
         self.distribution = distribution
         self.sizes = [distribution.robots[c % len(distribution.robots)] for c in range(copies)]
-        obs_space = spaces.Box(-np.inf, np.inf, (distribution.feature_size,), dtype=np.float32)
+        self.residual = residual
+        size = distribution.feature_size + (2 if residual is not None else 0)
+        obs_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         super().__init__(sum(self.sizes), obs_space, spaces.Box(-1.0, 1.0, (2,), dtype=np.float32))
         self.subprocess = subprocess
         self._actions: np.ndarray | None = None
@@ -237,13 +273,13 @@ class MinikVecEnv(VecEnv):
             for block in self._blocks:
                 parent, child = context.Pipe()
                 process = context.Process(target=_worker, args=(child, distribution, [self.sizes[c] for c in block],
-                                                                block[0]), daemon=True)
+                                                                block[0], residual), daemon=True)
                 process.start()
                 child.close()
                 self._remotes.append(parent)
                 self._processes.append(process)
         else:
-            self.copies = [EpisodeCopy(distribution, n, c) for c, n in enumerate(self.sizes)]
+            self.copies = [EpisodeCopy(distribution, n, c, residual) for c, n in enumerate(self.sizes)]
         self._closed = False
 
     # --- VecEnv ---------------------------------------------------------------------------------------------------

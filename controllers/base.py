@@ -12,7 +12,7 @@ object: a learned policy that sees only its observation vector starts on equal t
 the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a[0] = v / v_max``,
 ``a[1] = omega / omega_max``), one for every agent present in ``observations``.
 
-Specs: ``name`` or ``name:key=value,key=value``; a first value without a key is the first parameter
+Specs: ``name`` or ``name:key=value,key=value``; a first value without a key is the class's required parameter
 (``ppo:models/NAME`` is ``ppo:path=models/NAME``); values are read as int, float, bool (``true``/``false``),
 ``none``, else kept as strings. The keys are the keyword arguments of the registered class.
 """
@@ -97,8 +97,8 @@ def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:
     for position, item in enumerate(filter(None, (part.strip() for part in arg_text.split(",")))):
         key, eq, value = item.partition("=")
         key = key.strip()
-        if not eq and position == 0 and _parameters(cls):  # a bare first value: the first parameter (ppo:PATH)
-            key, eq, value = _parameters(cls)[0], "=", item
+        if not eq and position == 0 and _required(cls):  # a bare first value: the required parameter (ppo:PATH)
+            key, eq, value = _required(cls)[0], "=", item
         if not eq or not key:
             raise ValueError(f"malformed parameter {item!r} in spec {spec!r}; expected key=value")
         if key in kwargs:
@@ -119,6 +119,12 @@ def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) 
 def _parameters(cls: type) -> list[str]:
     params = inspect.signature(cls.__init__).parameters.values()
     return [p.name for p in params if p.name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+
+
+def _required(cls: type) -> list[str]:
+    params = inspect.signature(cls.__init__).parameters.values()
+    return [p.name for p in params if p.name != "self" and p.default is p.empty
+            and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
 
 
 def _describe() -> str:

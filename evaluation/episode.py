@@ -1,6 +1,9 @@
 """One episode of one controller in one environment, and the record of what happened.
 
-Controllers see only their observations; every metric here comes from the environment's true state.
+Controllers see only their observations; every metric here comes from the environment's true state, read through
+the env's public read-only API only (``true_poses()``, ``contacts()``, ``wall_contacts()``, ``known_matrix()``,
+``estimated_views()``, ``estimate_errors()`` and public attributes; see the ``minik_env.env`` card), so a wrapped env
+that forwards attributes runs too.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     """Run ``controller`` in ``env`` until termination or truncation.
 
     Args:
-        env: a minik ``MinikParallelEnv``.
+        env: a minik ``MinikParallelEnv``, or a wrapper that forwards its public attributes.
         controller: object with ``reset(spec)`` (it gets ``env.team_spec()``) and ``__call__(observations)``.
         seed: reset seed (random starts, sensor noise).
         initial_poses: ``(N, 2)`` or ``(N, 3)`` start poses, or None for random starts.
@@ -62,7 +65,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     options = {"initial_poses": initial_poses} if initial_poses is not None else None
     observations, _ = env.reset(seed=seed, options=options)
     controller.reset(env.team_spec())
-    poses = [env.world.poses.copy()]
+    poses = [env.true_poses()]
     errors = [_median_error(env)]
     frames = [env.render_frame()] if record_frames else []
     terminated = truncated = False
@@ -70,7 +73,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
         actions = controller(observations)
         observations, _, terms, truncs, _ = env.step(actions)
         terminated, truncated = any(terms.values()), any(truncs.values())
-        poses.append(env.world.poses.copy())
+        poses.append(env.true_poses())
         errors.append(_median_error(env))
         if record_frames and (env.step_count % frame_every == 0 or not env.agents):
             frames.append(env.render_frame())
@@ -87,8 +90,8 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
         steps=env.step_count,
         sim_time=env.time,
         path_length=[float(x) for x in env.path_length],
-        collisions=int(np.triu(env.world.total_contacts, 1).sum()),
-        wall_contacts=int(env.world.wall_contacts.sum()),
+        collisions=int(np.triu(env.contacts(), 1).sum()),
+        wall_contacts=int(env.wall_contacts().sum()),
         min_separation=float(env.min_separation),
         final_satisfied_fraction=float(satisfied.mean()),
         estimate_error=float(np.median(finite)) if finite.size else None,
@@ -110,20 +113,14 @@ def _median_error(env: MinikParallelEnv) -> float:
 
 
 def _known_fraction(env: MinikParallelEnv) -> float:
-    known = env.provider.estimates().known
+    known = env.known_matrix()
     n = env.task.n
     return float((known.sum() - np.trace(known)) / (n * (n - 1)))
 
 
 def _realized_on_estimates(env: MinikParallelEnv) -> bool:
     """Whether every robot's own estimated configuration (its ego view) satisfies the goal."""
-    estimates = env.provider.estimates()
-    n = env.task.n
-    for i in range(n):
-        if not np.delete(estimates.known[i], i).all():
-            return False
-        view = estimates.rel[i].copy()
-        view[i] = 0.0
-        if not env.task.is_realized(view):
-            return False
-    return True
+    if not env.known_matrix().all():
+        return False
+    views = env.estimated_views()  # (N, N, 2), own position at the origin
+    return all(env.task.is_realized(view) for view in views)

@@ -1,4 +1,8 @@
-"""Benchmark figures: success rate versus noise, time-to-realize distributions, trajectories of a few episodes."""
+"""Benchmark figures: success rate versus noise, time-to-realize distributions, trajectories of a few episodes.
+
+Figures are ``minik_env.rendering.new_figure`` figures (own Agg canvas, no pyplot): headless, and the process's
+matplotlib backend is left as it is.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +14,7 @@ import numpy as np
 from evaluation.metrics import SummaryRow, summarize
 from evaluation.suite import Suite
 from minik_env.config import EnvConfig
-from minik_env.rendering import plot_trajectories
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from minik_env.rendering import new_figure, plot_trajectories
 
 
 def _series(row: SummaryRow) -> str:
@@ -29,9 +24,9 @@ def _series(row: SummaryRow) -> str:
 def plot_success_vs_noise(episodes: Sequence[dict], path: str | Path) -> Path:
     """Success rate (pooled over tasks) with its 95% Wilson interval against the noise level, one line per
     controller x sensor."""
-    plt = _pyplot()
     pooled = summarize(episodes, pool_tasks=True)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = new_figure(figsize=(6, 4))
+    ax = fig.subplots()
     for name in dict.fromkeys(_series(r) for r in pooled):
         series = sorted((r for r in pooled if _series(r) == name), key=lambda r: r.noise)
         x = np.array([r.noise for r in series])
@@ -51,10 +46,10 @@ def plot_success_vs_noise(episodes: Sequence[dict], path: str | Path) -> Path:
 def plot_time_to_realize(episodes: Sequence[dict], path: str | Path) -> Path:
     """Box plots of the time to realize of the successful episodes, per task, one box per controller x sensor x
     noise level."""
-    plt = _pyplot()
     tasks = list(dict.fromkeys(e["task"] for e in episodes))
     series = list(dict.fromkeys((e["controller"], e["sensor"], e["noise_model"], e["noise"]) for e in episodes))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * len(tasks) * max(1, len(series)) ** 0.5), 4))
+    fig = new_figure(figsize=(max(6.0, 1.2 * len(tasks) * max(1, len(series)) ** 0.5), 4))
+    ax = fig.subplots()
     width = 0.8 / len(series)
     for s, (controller, sensor, model, noise) in enumerate(series):
         data = [[e["time_to_realize"] for e in episodes if e["task"] == t and e["realized"]
@@ -96,10 +91,7 @@ def plot_episode_trajectories(episodes: Sequence[dict], suite: Suite, folder: st
 
 
 def _save(fig, path: str | Path) -> Path:
-    import matplotlib.pyplot as plt
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

@@ -39,8 +39,20 @@ steps (default 100 = 10 s, as the reference). **Truncation**: after ``max_steps`
 
 **Infos** (per agent): ``collisions`` (contact begins of this robot with other robots so far), ``wall_contacts``,
 ``realized`` (bool, true positions), ``hold`` (consecutive realized steps), ``margins`` (per pair i<j, positive =
-satisfied), ``time`` (s), and with on-board sensing ``estimate_error`` (mean error of this robot's completed
-positions of the robots it knows, m) and ``known`` (how many robots it knows).
+satisfied), ``time`` (s), ``known`` (how many robots it knows), and with on-board sensing ``estimate_error``
+(mean error of this robot's completed positions of the robots it knows, m; ``None`` while it knows nobody, so that
+infos compare equal across identically seeded runs, which NaN never does).
+
+**Read-only state** (what the benchmark harness measures, so that it never reaches into ``world`` or
+``provider``; public methods, so wrappers that forward attributes pass them through; each returns a copy, as of the
+last reset/step): ``true_poses()`` ``(N, 3)`` true x, y, theta (float64, unlike ``state()``); ``contacts()``
+``(N, N)`` robot-robot contact begins since reset (symmetric, zero diagonal); ``wall_contacts()`` ``(N,)``
+robot-wall contact begins since reset; ``known_matrix()`` ``(N, N)`` bool, whether robot i knows robot j (diagonal
+True); ``estimated_views()`` ``(N, N, 2)``, where robot i believes robot j is, in i's current body frame (zeros
+where unknown and on the diagonal); ``estimate_errors()`` ``(N, N)`` error of i's completed position of j (m, NaN
+where unknown; None with oracle observations). Attributes: ``realized``, ``step_count``, ``time``, ``hold``,
+``time_first_realized``, ``path_length`` ``(N,)``, ``min_separation``. ``np_random`` is the generator that
+``reset(seed=...)`` re-seeds (start poses, sensor and odometry noise); PettingZoo's wrappers read it.
 
 **Arguments** of ``parallel_env(A, rho, collision_distance=0.5, **config)``, all fields of
 :class:`minik_env.config.EnvConfig`:
@@ -69,7 +81,9 @@ random non-overlapping poses inside the arena.
 **Version history**
 
 - ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
-  observation layout is unchanged.
+  observation layout is unchanged. Later, same observations and dynamics: the read-only state methods and
+  ``np_random``; ``estimate_error`` is None (was NaN) for a robot that knows nobody; an action dict that omits a
+  live agent raises ValueError (was a silent zero command).
 - ``minik_v0``: first release.
 """
 
@@ -137,6 +151,7 @@ class MinikParallelEnv(ParallelEnv):
         self._camera = self.config.sensor_config().camera
         self._view: View | None = None
         self._human_figure = None
+        self._estimates: Estimates | None = None  # the provider's estimates of the last reset/step
 
     # --- spaces -----------------------------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -178,7 +193,7 @@ class MinikParallelEnv(ParallelEnv):
         self._realized = bool(self.task.satisfied_margins(self._margins).all())
         self._errors = self._compute_estimate_errors()
         self._view = None
-        estimates = self.provider.estimates()
+        estimates = self._estimates = self.provider.estimates()
         return self._observations(estimates), self._infos(estimates)
 
     def step(self, actions: dict):
@@ -209,7 +224,8 @@ class MinikParallelEnv(ParallelEnv):
                              success, self.config.progress_weight, self.config.collision_penalty,
                              self.config.success_bonus)
         agents = self.agents
-        estimates = self.provider.estimates()  # once per step: observations and infos share it
+        # once per step: observations, infos and the read-only accessors share it
+        estimates = self._estimates = self.provider.estimates()
         observations = self._observations(estimates)
         infos = self._infos(estimates)
         rewards = {a: reward for a in agents}
@@ -227,6 +243,48 @@ class MinikParallelEnv(ParallelEnv):
     def realized(self) -> bool:
         """Whether the goal holds at the true positions now (evaluated once per reset/step)."""
         return self._realized
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (start poses, sensor and odometry noise); ``reset(seed=...)`` replaces it.
+
+        PettingZoo's wrappers draw from ``env.unwrapped.np_random`` (e.g. ``FrameSkipParallelV1`` with a range).
+        """
+        return self._rng
+
+    # --- read-only state for the harness (copies: callers can never write into the episode) --------------------
+    def true_poses(self) -> np.ndarray:
+        """``(N, 3)`` float64 true world poses x, y, theta (theta in [-pi, pi))."""
+        return self.world.poses
+
+    def contacts(self) -> np.ndarray:
+        """``(N, N)`` robot-robot contact begins since reset (symmetric, zero diagonal)."""
+        return self.world.total_contacts
+
+    def wall_contacts(self) -> np.ndarray:
+        """``(N,)`` robot-wall contact begins since reset."""
+        return self.world.wall_contacts
+
+    def known_matrix(self) -> np.ndarray:
+        """``(N, N)`` bool: whether robot i knows robot j now (the diagonal is True: a robot knows itself)."""
+        known = self._current_estimates().known.copy()
+        np.fill_diagonal(known, True)
+        return known
+
+    def estimated_views(self) -> np.ndarray:
+        """``(N, N, 2)``: where robot i believes robot j is now, in i's current body frame (its ego view).
+
+        Zeros where i does not know j and on the diagonal (a robot is at its own origin).
+        """
+        estimates = self._current_estimates()
+        rel = np.where(estimates.known[..., None], estimates.rel, 0.0)
+        rel[np.arange(self.task.n), np.arange(self.task.n)] = 0.0
+        return rel
+
+    def _current_estimates(self) -> Estimates:
+        if self._estimates is None:
+            raise RuntimeError("no estimates before the first reset(); call reset() first")
+        return self._estimates
 
     def estimate_errors(self) -> np.ndarray | None:
         """``(N, N)`` error (m) of each robot's completed position of each other robot, NaN where unknown.
@@ -313,15 +371,15 @@ class MinikParallelEnv(ParallelEnv):
             finite = np.isfinite(self._errors)
             count = finite.sum(axis=1)
             total = np.where(finite, self._errors, 0.0).sum(axis=1)
-            row_error = np.where(count > 0, total / np.maximum(count, 1), math.nan)  # (N,)
+            row_error = np.where(count > 0, total / np.maximum(count, 1), math.nan)  # (N,), NaN: knows nobody
         infos = {}
         for a in self.agents:
             i = self._index[a]
             info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": self._realized,
                     "hold": self.hold, "margins": self._margins.copy(), "time": self.time,
                     "known": int(known[i].sum() - known[i, i])}
-            if row_error is not None:
-                info["estimate_error"] = float(row_error[i])
+            if row_error is not None:  # None, not NaN, for a robot that knows nobody: NaN != NaN breaks seed tests
+                info["estimate_error"] = float(row_error[i]) if np.isfinite(row_error[i]) else None
             infos[a] = info
         return infos
 
@@ -331,6 +389,9 @@ class MinikParallelEnv(ParallelEnv):
         unknown = sorted(set(actions) - set(self.agents))
         if unknown:
             raise ValueError(f"actions for unknown or finished agents {unknown}; live agents: {self.agents}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:  # a silent zero command would hide a controller that forgot a robot
+            raise ValueError(f"actions missing for live agents {missing}; every live agent needs an action")
         command = np.zeros((self.task.n, 2))
         for agent, action in actions.items():
             if np.shape(action) != (2,):

@@ -2,17 +2,25 @@
 
 ``render_frame`` draws robots (with heading and camera field-of-view wedge), the goal edges (green when satisfied,
 red when violated; a non-adjacent pair that is too close is drawn in orange), optional rho circles and the arena.
+
+Plots are drawn on :func:`new_figure` figures (a ``matplotlib.figure.Figure`` on its own Agg canvas, not pyplot): they
+work headless without ``matplotlib.use("Agg")``, which would switch the backend of the whole process and break
+``render_mode="human"`` windows opened afterwards.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from minik_env.task import Task
+
+if TYPE_CHECKING:  # matplotlib is imported only when a plot is drawn
+    from matplotlib.figure import Figure
 
 #: Robot colours (RGB), cycled.
 PALETTE = np.array([
@@ -135,20 +143,29 @@ def write_video(frames: list[np.ndarray], path: str | Path, fps: float = 10.0) -
     return path
 
 
+def new_figure(**kwargs) -> Figure:
+    """A ``matplotlib.figure.Figure(**kwargs)`` on its own Agg canvas: savefig works on any backend, pyplot never
+    sees it (nothing to close) and the process's backend stays as it is."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
+
+
 def plot_trajectories(trajectory: np.ndarray, task: Task, path: str | Path, *, title: str = "",
                       radius: float = 0.21) -> Path:
     """Trajectories ``(T, N, 3)`` with start (hollow) and final (filled) configuration and the goal edges at the end.
 
     Final goal edges: green when satisfied, red when violated. Written as PNG with matplotlib.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = new_figure(figsize=(6, 6))
+    ax = fig.subplots()
     final = trajectory[-1]
     satisfied = task.satisfied(final[:, :2])
     for (i, j), ok in zip(zip(*np.triu_indices(task.n, 1)), satisfied):
@@ -157,8 +174,8 @@ def plot_trajectories(trajectory: np.ndarray, task: Task, path: str | Path, *, t
     for k in range(task.n):
         color = PALETTE[k % len(PALETTE)] / 255
         ax.plot(trajectory[:, k, 0], trajectory[:, k, 1], color=color, lw=1, alpha=0.8)
-        ax.add_patch(plt.Circle(trajectory[0, k, :2], radius, fill=False, color=color, lw=1.5))
-        ax.add_patch(plt.Circle(final[k, :2], radius, color=color, zorder=3))
+        ax.add_patch(Circle(trajectory[0, k, :2], radius, fill=False, color=color, lw=1.5))
+        ax.add_patch(Circle(final[k, :2], radius, color=color, zorder=3))
         ax.annotate(str(k), final[k, :2] + radius, fontsize=9)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
@@ -167,5 +184,4 @@ def plot_trajectories(trajectory: np.ndarray, task: Task, path: str | Path, *, t
     ax.set_title(title or f"{task.n} robots, rho = {task.rho} m (hollow: start, filled: end)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

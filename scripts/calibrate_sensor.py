@@ -17,10 +17,14 @@ derived   max_range, max_view_angle, min_pixel_size: the hard gates (grid search
           pipeline's detections over all samples (fewest disagreements; ties: smallest max_range);
           noise_level s of ``gaussian_relative``: RMS over both axes of (marker centre error / d), detected samples
           inside the gates; heading_noise: RMS normal-angle error there.
-outputs   docs/img/sensor_calibration.png, docs/data/sensor_calibration.json (all numbers, plus the Gazebo table),
-          docs/img/sensor_camera_view.png (an example camera view with the decoded markers).
+outputs   ``--png`` (default out/figures/img/sensor_calibration.png), ``--json`` (default
+          out/figures/data/sensor_calibration.json: all numbers, plus the Gazebo table), and sensor_camera_view.png
+          next to the ``--png`` file (an example camera view with the decoded markers).
 
-Run: ``python scripts/calibrate_sensor.py --seed 0`` (about 1.5 min on 2 cores).
+Run: ``python scripts/calibrate_sensor.py --seed 0`` (about 1.5 min on 2 cores; writes under out/figures/).
+Regenerate the figures and data of docs/sensing.md on purpose with
+``python scripts/calibrate_sensor.py --seed 0 --png docs/img/sensor_calibration.png --json
+docs/data/sensor_calibration.json``.
 """
 
 from __future__ import annotations
@@ -31,16 +35,13 @@ import sys
 import time
 from pathlib import Path
 
-import matplotlib
+import cv2
+import numpy as np
 
-matplotlib.use("Agg")
-import cv2  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from minik_env.config import CameraConfig, SensorConfig  # noqa: E402
-from minik_env.geometry import wrap_angle  # noqa: E402
-from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view  # noqa: E402
+from minik_env.config import CameraConfig, SensorConfig
+from minik_env.geometry import wrap_angle
+from minik_env.rendering import new_figure
+from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view
 
 ROOT = Path(__file__).resolve().parents[1]
 DISTANCES = np.arange(0.5, 6.0 + 1e-9, 0.25)
@@ -164,7 +165,8 @@ def example_view(config: SensorConfig, path: Path) -> None:
     corners, ids, _ = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_6X6_250)).detectMarkers(
         image)
     view = cv2.aruco.drawDetectedMarkers(cv2.cvtColor(image, cv2.COLOR_GRAY2BGR), corners, ids)
-    fig, ax = plt.subplots(figsize=(8, 6.4))
+    fig = new_figure(figsize=(8, 6.4))
+    ax = fig.subplots()
     ax.imshow(view[..., ::-1])
     ax.set_title("camera of a robot at the origin; robots at "
                  + ", ".join(f"({x:g}, {y:g})" for x, y, _ in targets) + "\ndetected: "
@@ -172,11 +174,11 @@ def example_view(config: SensorConfig, path: Path) -> None:
     ax.axis("off")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
-    fig, ax = plt.subplots(2, 3, figsize=(15, 8.5))
+    fig = new_figure(figsize=(15, 8.5))
+    ax = fig.subplots(2, 3)
     dist = data["sweep"] == 0
     stats = [statistics(data, dist & (data["grid"] == d)) for d in DISTANCES]
     get = lambda key, rows: np.array([s.get(key, np.nan) for s in rows])  # noqa: E731
@@ -220,7 +222,6 @@ def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def main() -> None:
@@ -229,8 +230,9 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=100, help="renders per grid point")
     parser.add_argument("--blur", type=float, default=0.5, help="gaussian blur sigma, pixels")
     parser.add_argument("--pixel-noise", type=float, default=2.0, help="std of pixel noise, grey levels")
-    parser.add_argument("--png", type=Path, default=ROOT / "docs/img/sensor_calibration.png")
-    parser.add_argument("--json", type=Path, default=ROOT / "docs/data/sensor_calibration.json")
+    # out/, not docs/: the docs figures are regenerated on purpose, by passing their paths
+    parser.add_argument("--png", type=Path, default=ROOT / "out/figures/img/sensor_calibration.png")
+    parser.add_argument("--json", type=Path, default=ROOT / "out/figures/data/sensor_calibration.json")
     args = parser.parse_args()
 
     config = SensorConfig()

@@ -14,10 +14,12 @@ those samples that are known at all.
 Estimators: ``seed`` (Method 1 + 2 + completion), ``lsq_positions`` (least squares on positions only: the seed's
 information), ``lsq`` (least squares with the measured headings too).
 
-Run (writes docs/data/estimator_noise.json, docs/img/estimator_noise.png)::
+Run (writes ``--out``, default out/figures/data/estimator_noise.json, and ``--plot``, default
+out/figures/img/estimator_noise.png; the data and figure of docs/estimation.md are regenerated on purpose by passing
+their paths: ``--out docs/data/estimator_noise.json --plot docs/img/estimator_noise.png``)::
 
-    /work/venv/bin/python scripts/estimator_noise_experiment.py --seeds 20
-    /work/venv/bin/python scripts/estimator_noise_experiment.py --timing   # ms per env step for N = 5 (prints)
+    python scripts/estimator_noise_experiment.py --seeds 20
+    python scripts/estimator_noise_experiment.py --timing   # ms per env step for N = 5 (prints)
 """
 
 from __future__ import annotations
@@ -155,12 +157,10 @@ def timing(steps: int = 600, repeats: int = 3) -> None:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    import matplotlib
+    from minik_env.rendering import new_figure  # own Agg canvas: the process's matplotlib backend stays as it is
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=False)
+    fig = new_figure(figsize=(10, 4))
+    axes = fig.subplots(1, 2, sharey=False)
     width = 0.8 / len(ESTIMATORS)
     for ax, stat in zip(axes, ("median", "p90")):
         for e, est in enumerate(ESTIMATORS):
@@ -182,8 +182,9 @@ def plot(rows: list[dict], path: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=20)
-    parser.add_argument("--out", type=Path, default=ROOT / "docs/data/estimator_noise.json")
-    parser.add_argument("--plot", type=Path, default=ROOT / "docs/img/estimator_noise.png")
+    # out/, not docs/: the docs figure and data are regenerated on purpose, by passing their paths
+    parser.add_argument("--out", type=Path, default=ROOT / "out/figures/data/estimator_noise.json")
+    parser.add_argument("--plot", type=Path, default=ROOT / "out/figures/img/estimator_noise.png")
     parser.add_argument("--timing", action="store_true", help="only measure ms per env step for N = 5")
     args = parser.parse_args()
     if args.timing:

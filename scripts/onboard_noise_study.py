@@ -5,8 +5,9 @@ reference's noise05, where its on-board mode realized tree5 in 1/10 layouts), on
 (``seed``: the seed's Methods 1/2 and first-found chains; ``lsq``: weighted least squares with outlier rejection and
 most-certain chains), and plots the median completed-position error of all robot pairs over time.
 
-Usage: ``python scripts/onboard_noise_study.py [--goal tree5] [--noise 0.05] [--seed 0] [--out docs]``
-Writes ``OUT/img/onboard_noise_<goal>.png`` and ``OUT/data/onboard_noise_<goal>.json``.
+Usage: ``python scripts/onboard_noise_study.py [--goal tree5] [--noise 0.05] [--seed 0] [--out out/figures]``
+Writes ``OUT/img/onboard_noise_<goal>.png`` and ``OUT/data/onboard_noise_<goal>.json`` (OUT defaults to
+out/figures; the figure and data of docs/benchmark.md are regenerated on purpose with ``--out docs``).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def main() -> int:
     parser.add_argument("--noise", type=float, default=0.05)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--layouts", default="1-10", help="e.g. 1-10 or 1,3,5")
-    parser.add_argument("--out", default="docs")
+    parser.add_argument("--out", default="out/figures", help="folder for img/ and data/ (docs: the docs' files)")
     args = parser.parse_args()
     first, _, last = args.layouts.partition("-")
     layouts = list(range(int(first), int(last) + 1)) if last else [int(k) for k in args.layouts.split(",")]
@@ -67,13 +68,11 @@ def main() -> int:
 
 
 def plot(runs: dict[str, list[dict]], args: argparse.Namespace, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from minik_env.rendering import new_figure  # own Agg canvas: the process's matplotlib backend stays as it is
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = plt.subplots(1, len(runs), figsize=(11, 4), sharey=True)
+    fig = new_figure(figsize=(11, 4))
+    axes = fig.subplots(1, len(runs), sharey=True)
     for ax, (name, rs) in zip(axes, runs.items()):
         for r in rs:
             error = np.array(r["error"], dtype=float)
@@ -89,7 +88,6 @@ def plot(runs: dict[str, list[dict]], args: argparse.Namespace, path: Path) -> N
                  f"(green: realized, red: not)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

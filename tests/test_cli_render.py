@@ -1,10 +1,21 @@
+import matplotlib
 import numpy as np
 import pytest
 from PIL import Image
 
+from evaluation.plots import plot_success_vs_noise, plot_time_to_realize
 from minik_cli import main as cli_main
 from minik_env import tasks
 from minik_env.rendering import View, plot_trajectories, render_frame, write_video
+
+
+@pytest.fixture
+def svg_backend():
+    """The process runs a backend other than Agg (as a human-mode session would); restored afterwards."""
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")
+    yield "svg"
+    matplotlib.use(before)
 
 
 def test_render_frame_colours_goal_edges():
@@ -47,3 +58,18 @@ def test_cli_reports_bad_input(capsys):
     assert "unknown reference goal" in capsys.readouterr().err
     assert cli_main(["tasks"]) == 0
     assert "tree5" in capsys.readouterr().out
+
+
+def test_plots_leave_the_process_backend_alone(tmp_path, svg_backend):
+    # matplotlib.use("Agg") inside a plotting function would switch every later figure, human windows included
+    trajectory = np.cumsum(np.random.default_rng(0).normal(size=(20, 5, 3)) * 0.1, axis=0)
+    base = {"controller": "law", "sensor": "oracle", "noise_model": "gaussian", "time_to_first_realize": 1.0,
+            "path_length": [1.0, 3.0], "collisions": 0, "min_separation": 0.6,
+            "realized_on_estimates_not_truth": False, "estimate_error": None}
+    episodes = [{**base, "task": task, "noise": noise, "realized": ok, "time_to_realize": 10.0 if ok else None}
+                for task in ("a", "b") for noise in (0.0, 0.05) for ok in (True, False)]
+    written = [plot_trajectories(trajectory, tasks.reference_task("tree5"), tmp_path / "t.png"),
+               plot_success_vs_noise(episodes, tmp_path / "s.png"),
+               plot_time_to_realize(episodes, tmp_path / "sub" / "r.png")]
+    assert matplotlib.get_backend() == svg_backend
+    assert [Image.open(path).format for path in written] == ["PNG"] * 3

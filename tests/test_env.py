@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, render_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 from pettingzoo.utils import parallel_to_aec
+from pettingzoo.utils.wrappers import FrameSkipParallelV1
 
 import minik_env
 from minik_env import tasks
+from minik_env.geometry import world_to_body
 from minik_env.observation import obs_size, unpack
 
 TREE5 = tasks.reference_goal("tree5")
@@ -29,6 +31,40 @@ def test_parallel_api(observation):
 @pytest.mark.parametrize("observation", ["oracle", "onboard"])
 def test_aec_api_checks_observations_against_spaces(observation):
     api_test(parallel_to_aec(make(observation=observation)), num_cycles=100)
+
+
+@pytest.mark.parametrize("observation", ["oracle", "onboard"])
+def test_seed_tests(observation):
+    # identically seeded envs must give equal infos too: a NaN estimate_error (a robot that knows nobody) never does
+    seed_test(lambda: minik_env.env(TREE5, 3.0, observation=observation, max_steps=100), num_cycles=50)
+    parallel_seed_test(lambda: make(observation=observation, max_steps=100), num_cycles=50)
+
+
+def test_estimate_error_info_is_none_for_a_robot_that_knows_nobody():
+    # two robots 10 m apart, beyond the 4 m camera range: neither knows the other
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="onboard", arena=None)
+    _, infos = env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [10.0, 0.0, np.pi]]})
+    assert [(info["known"], info["estimate_error"]) for info in infos.values()] == [(0, None), (0, None)]
+    # face to face 2 m apart: both know each other at once and get a finite error
+    _, infos = env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [2.0, 0.0, np.pi]]})
+    for info in infos.values():
+        assert info["known"] == 1 and isinstance(info["estimate_error"], float)
+        assert 0 <= info["estimate_error"] < 0.5
+    oracle = make(observation="oracle")
+    _, infos = oracle.reset(seed=0)
+    assert all("estimate_error" not in info for info in infos.values())
+
+
+def test_np_random_is_the_generator_reset_seeds():
+    env, other = make(observation="oracle"), make(observation="oracle")
+    before = env.np_random
+    assert isinstance(before, np.random.Generator)
+    env.reset(seed=5)
+    other.reset(seed=5)
+    assert env.np_random is not before and env.np_random is env.unwrapped.np_random
+    np.testing.assert_array_equal(env.np_random.integers(0, 2**31, 8), other.np_random.integers(0, 2**31, 8))
+    # PettingZoo's FrameSkipParallelV1 draws the frame count from env.unwrapped.np_random
+    parallel_seed_test(lambda: FrameSkipParallelV1(make(observation="oracle", max_steps=60), (1, 3)), num_cycles=20)
 
 
 def test_render_modes():
@@ -88,9 +124,12 @@ def test_bad_actions_raise_and_leave_state_unchanged():
     env.reset(seed=1)
     state = env.state().copy()
     good = {a: np.zeros(2, np.float32) for a in env.agents}
+    partial = {a: action for a, action in good.items() if a not in ("robot_1", "robot_3")}
     for bad, match in [({**good, "robot_0": np.array([np.nan, 0.0])}, "not finite"),
                        ({**good, "robot_9": np.zeros(2)}, "unknown"),
-                       ({**good, "robot_1": np.zeros(3)}, "shape")]:
+                       ({**good, "robot_1": np.zeros(3)}, "shape"),
+                       (partial, r"missing for live agents \['robot_1', 'robot_3'\]"),
+                       ({}, "missing for live agents")]:
         with pytest.raises(ValueError, match=match):
             env.step(bad)
         np.testing.assert_array_equal(env.state(), state)
@@ -224,3 +263,31 @@ def test_reset_and_step_inputs_are_not_half_applied():
         make(max_steps=True)
     with pytest.raises(ValueError, match="fast marker sensor only"):
         make(sensor="aruco_image", noise_level=0.05)
+
+
+def test_read_only_state_accessors_are_copies_of_the_truth():
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="oracle", arena=None)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.known_matrix()
+    env.reset(options={"initial_poses": [[0.0, 0.0, 0.0], [1.0, 0.0, np.pi]]})
+    for _ in range(30):  # head-on: the two bodies touch
+        env.step({"robot_0": np.array([1.0, 0.0]), "robot_1": np.array([1.0, 0.0])})
+    poses = env.true_poses()
+    assert poses.dtype == np.float64 and poses.shape == (2, 3)
+    np.testing.assert_array_equal(poses.astype(np.float32).ravel(), env.state())
+    contacts = env.contacts()
+    assert contacts.shape == (2, 2) and contacts[0, 1] == contacts[1, 0] >= 1 and np.trace(contacts) == 0
+    np.testing.assert_array_equal(env.wall_contacts(), [0, 0])
+    np.testing.assert_array_equal(env.known_matrix(), np.ones((2, 2), dtype=bool))
+    views = env.estimated_views()  # oracle: the truth in each robot's body frame
+    np.testing.assert_allclose(views[0, 1], world_to_body(poses[0], poses[1, :2]), atol=1e-12)
+    np.testing.assert_array_equal(views[[0, 1], [0, 1]], 0.0)
+    for get in (env.true_poses, env.contacts, env.wall_contacts, env.known_matrix, env.estimated_views):
+        assert not np.shares_memory(get(), get())  # a fresh copy every call, never the env's own array
+    poses[...] = 0.0
+    assert not np.array_equal(env.true_poses(), poses)
+    # on board: robot 0 of two robots 10 m apart knows only itself, and its view of robot 1 is zeros
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="onboard", arena=None)
+    env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [10.0, 0.0, np.pi]]})
+    np.testing.assert_array_equal(env.known_matrix(), np.eye(2, dtype=bool))
+    np.testing.assert_array_equal(env.estimated_views(), 0.0)

@@ -6,8 +6,12 @@ import json
 
 import numpy as np
 import pytest
+from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+import minik_env
+from controllers import make_controller
 from evaluation.cli import resolve_specs, split_specs
+from evaluation.episode import run_episode
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
 from evaluation.runner import load_results, make_job, plan, run_suite
 from evaluation.suite import SuiteError, list_suites, load_suite, parse_suite
@@ -198,3 +202,27 @@ def test_cli_bench_and_run(tmp_path, tiny_path, capsys):
     video = tmp_path / "run.gif"
     assert main(["run", "--task", "path3", "--sensor", "oracle", "--max-steps", "10", "--video", str(video)]) == 0
     assert video.stat().st_size > 0 and "random start" in capsys.readouterr().out
+
+
+# --- episode -----------------------------------------------------------------------------------------------------
+class PublicOnly(BaseParallelWrapper):
+    """Forwards the env's public attributes but not its internals: the harness must do with the public API."""
+
+    def __getattr__(self, name: str):
+        if name in ("world", "provider", "odometry"):
+            raise AttributeError(f"{name!r} is internal to the env, not its public API")
+        return super().__getattr__(name)
+
+
+@pytest.mark.parametrize("observation, spec", [("oracle", "planner"), ("onboard", "discovery+law")])
+def test_run_episode_needs_only_the_public_env_api(observation, spec):
+    task = tasks.reference_task("tree5")
+    runs = []
+    for wrap in (False, True):
+        env = minik_env.parallel_env(task.A, task.rho, observation=observation, max_steps=300)
+        runs.append(run_episode(PublicOnly(env) if wrap else env, make_controller(spec), seed=1,
+                                initial_poses=tasks.reference_layout(3)))
+    (bare, bare_trace), (wrapped, wrapped_trace) = runs
+    assert wrapped.to_dict() == bare.to_dict()
+    np.testing.assert_array_equal(wrapped_trace.trajectory, bare_trace.trajectory)
+    np.testing.assert_array_equal(wrapped_trace.estimate_error, bare_trace.estimate_error)

@@ -1,5 +1,17 @@
-"""PPO training on the minik tasks (stable-baselines3, torch; the ``rl`` extra).
+"""PPO training on the minik tasks (stable-baselines3, torch: the ``rl`` extra).
 
-Not implemented yet: it comes with the RL issue. The package exists so that the layout of the design card
-(``minik_env/``, ``controllers/``, ``training/``, ``evaluation/``) is in place.
+- :mod:`training.vec_env`: :class:`TaskDistribution` (what a training episode is drawn from) and
+  :class:`MinikVecEnv`, the parameter-sharing adapter (every robot of every env copy is one slot of one SB3
+  ``VecEnv``; correct ``terminal_observation`` / ``TimeLimit.truncated``, seeding, in-process or subprocesses).
+- :mod:`training.train`: :class:`TrainConfig` and :func:`train`, one path from a config to a model folder that
+  ``ppo:PATH`` loads (optional DAgger warm start from a teacher controller, or a residual policy over a base
+  controller; validation with the best model kept; checkpoints and resume).
+- :mod:`training.cli`: ``minik train``.
+
+See docs/learning.md for the commands that trained the shipped models and their results.
 """
+
+from training.train import TrainConfig, train
+from training.vec_env import MinikVecEnv, Residual, TaskDistribution
+
+__all__ = ["MinikVecEnv", "Residual", "TaskDistribution", "TrainConfig", "train"]

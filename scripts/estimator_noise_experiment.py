@@ -2,9 +2,9 @@
 
 Setup (per seed): 3 robots in a random connected layout (neighbours 1.5-3 m apart, random headings), the fast
 marker sensor with uniform position noise +-a on each detected marker centre (a = 0, 0.1, 0.5 m, as the seed's
-turtlesim tests; heading noise 0.05 rad), exact odometry, a perfect message bus. Motion: discovery (every robot
-turns in place at pi/6 rad/s, one full turn, 12 s), then every robot drives at 0.15 m/s on a smooth random curve
-for 30 s (kinematic, no collisions), so both of the seed's methods get data. Every estimator sees the same layouts
+turtlesim tests; the calibrated heading noise of ``SensorConfig``, 0.19 rad), exact odometry, a perfect message bus.
+Motion: discovery (every robot turns in place at pi/6 rad/s, one full turn, 12 s), then every robot drives at
+0.15 m/s on a smooth random curve for 30 s (kinematic, no collisions), so both of the seed's methods get data. Every estimator sees the same layouts
 and the same detection noise (same seeds).
 
 Metric: completed-position error |P^i_j(t) estimated - true| (m) for every ordered pair i != j and every step from
@@ -170,7 +170,7 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.set_xticks(np.arange(len(NOISE_LEVELS)), [f"+-{a:g} m" if a else "none" for a in NOISE_LEVELS])
         ax.set_yscale("log")
         ax.set_ylabel(f"{stat} completed-position error (m)")
-        ax.set_xlabel("uniform position noise (heading noise 0.05 rad throughout)")
+        ax.set_xlabel(f"uniform position noise (heading noise {SensorConfig().heading_noise:g} rad throughout)")
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend()
     fig.suptitle("3 robots: discovery (12 s) then driving (30 s); errors after discovery")

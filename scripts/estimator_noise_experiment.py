@@ -4,8 +4,8 @@ Setup (per seed): 3 robots in a random connected layout (neighbours 1.5-3 m apar
 marker sensor with uniform position noise +-a on each detected marker centre (a = 0, 0.1, 0.5 m, as the seed's
 turtlesim tests; the calibrated heading noise of ``SensorConfig``, 0.19 rad), exact odometry, a perfect message bus.
 Motion: discovery (every robot turns in place at pi/6 rad/s, one full turn, 12 s), then every robot drives at
-0.15 m/s on a smooth random curve for 30 s (kinematic, no collisions), so both of the seed's methods get data. Every estimator sees the same layouts
-and the same detection noise (same seeds).
+0.15 m/s on a smooth random curve for 30 s (kinematic, no collisions), so both of the seed's methods get data.
+Every estimator sees the same layouts and the same detection noise (same seeds).
 
 Metric: completed-position error |P^i_j(t) estimated - true| (m) for every ordered pair i != j and every step from
 the end of discovery on, where known; median and 90th percentile over steps, pairs and seeds; and the fraction of

@@ -220,3 +220,17 @@ def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
     copy = venv.copies[0]
     np.testing.assert_array_equal(obs[:, -2:], copy.base_actions)
     assert venv.observation_space.shape == (size,)
+
+
+def test_resume_continues_from_the_checkpoint(smoke_model, tmp_path):
+    import shutil
+
+    folder = tmp_path / "resumed"
+    shutil.copytree(smoke_model, folder)
+    saved = json.loads((folder / "checkpoints" / "state.json").read_text())
+    config = dataclasses.replace(TrainConfig.from_dict(saved["config"]), out=str(folder), timesteps=2500)
+    train(config, resume=True, log=lambda message: None)  # a copied folder resumes under its new path
+    final = json.loads((folder / "config.json").read_text())["training"]
+    assert final["total_timesteps"] >= 2500 > saved["timesteps"]
+    rows = (folder / "progress.csv").read_text().splitlines()
+    assert int(rows[-1].split(",")[0]) >= 2500

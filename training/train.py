@@ -305,11 +305,12 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
             raise ValueError(f"--resume: {state_path} does not exist (nothing to resume in {out})")
         state = json.loads(state_path.read_text())
         recorded = TrainConfig.from_dict(state["config"])
-        if dataclasses.replace(recorded, timesteps=config.timesteps) != config:
-            changed = [f.name for f in dataclasses.fields(config)
-                       if f.name != "timesteps" and getattr(config, f.name) != getattr(recorded, f.name)]
+        if dataclasses.replace(recorded, timesteps=config.timesteps, out=config.out) != config:
+            changed = [f.name for f in dataclasses.fields(config) if f.name not in ("timesteps", "out")
+                       and getattr(config, f.name) != getattr(recorded, f.name)]
             raise ValueError(f"--resume: the settings differ from the run in {out} ({', '.join(changed)}); only "
                              f"--timesteps may change")
+        state["config"] = config.to_dict()  # a moved folder resumes under its new path
     else:
         if out.exists() and any(out.iterdir()):
             raise ValueError(f"--out {out} exists and is not empty; pass --resume to continue it or choose another")

@@ -14,7 +14,9 @@ the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a
 
 Specs: ``name`` or ``name:key=value,key=value``; a first value without a key is the class's required parameter
 (``ppo:models/NAME`` is ``ppo:path=models/NAME``); values are read as int, float, bool (``true``/``false``),
-``none``, else kept as strings. The keys are the keyword arguments of the registered class.
+``none``, else kept as strings. The keys are the keyword arguments of the registered class. Bad values are a
+ValueError naming the spec (and, from the class's own checks, the parameter): numbers must be finite, and bools are
+not numbers (:func:`check_number`, :func:`check_int`, :func:`check_bool`).
 """
 
 from __future__ import annotations
@@ -88,7 +90,14 @@ def make_controller_with(spec: str, **extra: Any) -> Controller:
     name = name.strip()
     if name not in _REGISTRY:
         raise ValueError(f"unknown controller {name!r} in spec {spec!r}; available: {_describe()}")
-    return _REGISTRY[name](**_parse_kwargs(spec, name, arg_text), **extra)
+    kwargs = _parse_kwargs(spec, name, arg_text)
+    try:
+        return _REGISTRY[name](**kwargs, **extra)
+    except TypeError as exc:  # a value of the wrong type ("law:k=abc") or a missing required parameter
+        given = f" (parameters given: {sorted(kwargs)})" if kwargs else ""
+        raise ValueError(f"controller spec {spec!r}: {exc}{given}") from None
+    except ValueError as exc:
+        raise ValueError(f"controller spec {spec!r}: {exc}") from None
 
 
 def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:
@@ -109,6 +118,38 @@ def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:
         raise ValueError(f"unknown parameter(s) {unknown} for controller {name!r}; "
                          f"it accepts: {_parameters(cls)}")
     return kwargs
+
+
+def check_number(name: str, value: Any, *, low: float | None = None, strict: bool = False,
+                 none: bool = False) -> float | None:
+    """``value`` as a float: a finite real number, not a bool or a string, ``> low`` (strict) or ``>= low``; None
+    passes through when ``none``. Otherwise a ValueError naming ``name``."""
+    if value is None and none:
+        return None
+    ok = (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+          and np.isfinite(value))
+    if ok and low is not None:
+        ok = value > low if strict else value >= low
+    if not ok:
+        bound = "" if low is None else f" {'>' if strict else '>='} {low:g}"
+        raise ValueError(f"{name} must be a finite number{bound}{' or None' if none else ''}, got {value!r}")
+    return float(value)
+
+
+def check_int(name: str, value: Any, *, low: int, none: bool = False) -> int | None:
+    """``value`` as an int >= ``low`` (not a bool, not a float); None passes through when ``none``."""
+    if value is None and none:
+        return None
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= low):
+        raise ValueError(f"{name} must be an integer >= {low}{' or None' if none else ''}, got {value!r}")
+    return int(value)
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """``value`` if it is True or False (a spec writes ``true``/``false``)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return bool(value)
 
 
 def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) -> np.ndarray:

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from controllers.base import Controller, make_controller, register
+from controllers.base import Controller, check_bool, check_number, make_controller, register
 from minik_env.geometry import rotate, wrap_angle
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
@@ -55,20 +55,18 @@ class Discovery:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`;
         omega: turning rate in rad/s (sign = direction, not 0); min_time: stay in discovery at least this long
         (None: one full turn); max_time: hand over after this many seconds regardless; explore: drive legs when a
-        full turn did not find everyone; leg_length: metres per leg."""
-        if not (math.isfinite(omega) and omega != 0):
+        full turn did not find everyone; leg_length: metres per leg (> 0). Numbers must be finite, not bools."""
+        if check_number("omega", omega) == 0:
             raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
         full_turn = 2 * math.pi / abs(omega)
-        min_time = full_turn if min_time is None else min_time
-        if not min_time >= 0:
-            raise ValueError(f"min_time must be None or >= 0, got {min_time!r}")
-        if max_time is not None and not max_time >= min_time:
+        min_time = full_turn if min_time is None else check_number("min_time", min_time, low=0.0, none=True)
+        if max_time is not None and check_number("max_time", max_time, none=True) < min_time:
             raise ValueError(f"max_time must be None or >= min_time ({min_time}), got {max_time!r}")
-        if not leg_length > 0:
-            raise ValueError(f"leg_length must be > 0, got {leg_length!r}")
+        check_number("leg_length", leg_length, low=0.0, strict=True)
+        explore = check_bool("explore", explore)
         self.controller = make_controller(controller) if isinstance(controller, str) else controller
         self.omega, self.min_time, self.max_time = float(omega), float(min_time), max_time
-        self.explore, self.leg_length, self.full_turn = bool(explore), float(leg_length), full_turn
+        self.explore, self.leg_length, self.full_turn = explore, float(leg_length), full_turn
         self.phases: dict[str, str] = {}
 
     def reset(self, spec: TeamSpec) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.base import register, to_action
+from controllers.base import check_bool, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
 from minik_env.observation import unpack_all
@@ -32,6 +32,9 @@ class RealizationLaw:
         hold_s: that hold time (reference: 10 s).
         look_ahead: look-ahead distance of the near-identity mapping, m.
 
+    Numbers must be finite (no bools): k, look_ahead, and v_max, omega_max, eta_dt when given, > 0; hold_s >= 0;
+    stop_when_realized True or False.
+
     Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
     index = position), v_max, omega_max, dt and the observation layout. Reads at each call: every agent's own
     observation only, through ``minik_env.observation.unpack`` (positions of all robots in its ego body frame, own
@@ -53,15 +56,17 @@ class RealizationLaw:
                  hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
-        if not k > 0:
-            raise ValueError(f"k must be > 0, got {k!r}")
-        self.k = float(k)
+        # finite and positive: k=inf would freeze the robots, a negative v_max drive them away from the goal
+        self.k = check_number("k", k, low=0.0, strict=True)
+        check_number("v_max", v_max, low=0.0, strict=True, none=True)
+        check_number("omega_max", omega_max, low=0.0, strict=True, none=True)
+        check_number("eta_dt", eta_dt, low=0.0, strict=True, none=True)
         self.v_max, self.omega_max = v_max, omega_max
         self.mapping = mapping
         self.eta_dt = eta_dt
-        self.stop_when_realized = bool(stop_when_realized)
-        self.hold_s = float(hold_s)
-        self.look_ahead = float(look_ahead)
+        self.stop_when_realized = check_bool("stop_when_realized", stop_when_realized)
+        self.hold_s = check_number("hold_s", hold_s, low=0.0)
+        self.look_ahead = check_number("look_ahead", look_ahead, low=0.0, strict=True)
 
     def reset(self, spec: TeamSpec) -> None:
         self._A = spec.adjacency

@@ -44,6 +44,13 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    whether it has arrived. While some robot's view does not realize the goal, robot 0 plans again from its current
    view when no robot progressed for ``replan_s`` seconds (a deadlock), or ``settle_s`` seconds after every robot
    arrived (the first plan of an on-board episode rests on the first, rough estimates of the discovery).
+5. **Give up** ("no configuration found"): at reset when :func:`minik_env.task.infeasibility` proves the goal
+   unrealizable (a star with 6 or more leaves), or when the best plan's targets do not realize the goal at all
+   (``Plan.violation >= margin``: a constraint is violated even without the margin). Every robot then outputs zero
+   for the rest of the episode (driving to targets that violate the goal would push robots into each other) and
+   nothing is planned again; ``infeasible`` is True and ``infeasible_reason`` says why. A plan that is not
+   ``feasible`` only by missing the margin (the descent sometimes ends millimetres short of it on realizable goals)
+   still realizes the goal and is driven to, as before.
 """
 
 from __future__ import annotations
@@ -53,13 +60,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import register, to_action
+from controllers.base import check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from minik_env.geometry import rotate
 from minik_env.observation import unpack_all
 from minik_env.spec import TeamSpec
+from minik_env.task import infeasibility
 
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
+MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
+MAX_ITERATIONS = 100_000
 
 
 @dataclass(frozen=True)
@@ -288,6 +298,8 @@ class RelabelPlanner:
         v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
             the spec's limits.
 
+    Numbers must be finite (no bools); ``iterations`` at most 100_000, ``exhaustive_max`` at most 8 (8! starts).
+
     Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
     index = position), v_max, omega_max, dt and the observation layout. At each call: every agent's own observation only
     (``minik_env.observation.unpack``: odometry pose in F^i(0), everyone's position in its ego frame, known flags),
@@ -295,7 +307,8 @@ class RelabelPlanner:
 
     State: ``plan`` (robot 0's latest :class:`Plan`, in its ego frame at planning time), ``plans`` (how many so far),
     ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance``,
-    ``arrived`` and ``stalled_s`` (progress bookkeeping). Until the first plan every robot outputs zero (with
+    ``arrived`` and ``stalled_s`` (progress bookkeeping), ``infeasible`` and ``infeasible_reason`` (it gave up: see
+    step 5 of the module card). Until the first plan every robot outputs zero (with
     ``discovery+`` the wrapper turns the ones that still miss someone).
     """
 
@@ -308,25 +321,23 @@ class RelabelPlanner:
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
+        # finite numbers only (margin=inf would plan nothing), no bools
         for name, value in (("margin", margin), ("perturbation", perturbation), ("bias", bias),
                             ("hold_margin", hold_margin), ("travel_weight", travel_weight)):
-            if not (isinstance(value, (int, float)) and value >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+            check_number(name, value, low=0.0)
         for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
                             ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress),
                             ("settle_s", settle_s)):
-            if not (isinstance(value, (int, float)) and value > 0):
-                raise ValueError(f"{name} must be a number > 0, got {value!r}")
-        for name, value in (("iterations", iterations), ("exhaustive_max", exhaustive_max)):
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not (isinstance(safety_distance, (int, float)) and safety_distance > stop_distance):
+            check_number(name, value, low=0.0, strict=True)
+        for name, value, high in (("iterations", iterations, MAX_ITERATIONS), ("exhaustive_max", exhaustive_max,
+                                                                              MAX_EXHAUSTIVE)):
+            if check_int(name, value, low=1) > high:  # N! descents: 9! would take hours
+                raise ValueError(f"{name} must be an integer in [1, {high}], got {value!r}")
+        if check_number("safety_distance", safety_distance) <= stop_distance:
             raise ValueError(f"safety_distance must exceed stop_distance ({stop_distance}), got {safety_distance!r}")
-        if replan_s is not None and not (isinstance(replan_s, (int, float)) and replan_s > 0):
-            raise ValueError(f"replan_s must be a number > 0 or None, got {replan_s!r}")
+        check_number("replan_s", replan_s, low=0.0, strict=True, none=True)
         for name, value in (("v_max", v_max), ("omega_max", omega_max)):
-            if value is not None and not (isinstance(value, (int, float)) and value > 0):
-                raise ValueError(f"{name} must be a number > 0 or None, got {value!r}")
+            check_number(name, value, low=0.0, strict=True, none=True)
         self.plan_config = PlanConfig(float(margin), iterations, float(step), float(travel_weight), exhaustive_max,
                                       float(perturbation))
         self.mapping, self.look_ahead, self.tolerance = mapping, float(look_ahead), float(tolerance)
@@ -358,10 +369,15 @@ class RelabelPlanner:
         self.best_distance = np.full(self._n, np.inf)  # (N,)
         self.arrived = np.zeros(self._n, dtype=bool)  # (N,) the broadcast "arrived" bits
         self.stalled_s = 0.0
+        reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
+        self.infeasible = reason is not None
+        self.infeasible_reason = None if reason is None else f"no configuration found: {reason}"
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
+        if self.infeasible:  # gave up: stand still rather than push towards targets that violate the goal
+            return {name: np.zeros(2, dtype=np.float32) for name in observations}
         batch = unpack_all(observations, self._index, self._layout)
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         odometry = batch.odometry  # (M, 3) own pose in F^i(0)
@@ -373,6 +389,15 @@ class RelabelPlanner:
             if not everyone or 0 not in idx:
                 return {name: np.zeros(2, dtype=np.float32) for name in names}
             self._replan(idx, rel, odometry)
+            # targets that miss only the margin still realize the goal: they are driven to, as ever (on realizable
+            # goals the descent sometimes ends a few mm short of the margin); targets that miss the goal itself are not
+            if self.plan.violation >= self.plan_config.margin:
+                self.infeasible = True
+                self.infeasible_reason = (
+                    f"no configuration found: the best of {self.plan.candidates} candidate targets misses the goal "
+                    f"constraints by {self.plan.violation - self.plan_config.margin:.3f} m (and the margin "
+                    f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
+                return {name: np.zeros(2, dtype=np.float32) for name in names}
 
         # own target in the ego frame: F^i(0) -> body frame through the odometry pose
         target = rotate(-odometry[:, 2], self.targets[idx] - odometry[:, :2])  # (M, 2)

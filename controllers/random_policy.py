@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.base import register
+from controllers.base import check_int, register
 from minik_env.spec import TeamSpec
 
 
@@ -12,11 +12,12 @@ from minik_env.spec import TeamSpec
 class RandomController:
     """Actions drawn uniformly from [-1, 1]^2 for every agent present, independently at every call.
 
-    seed: seeds the generator once, at construction (episodes continue the same stream, so a run of episodes is
-    reproducible without repeating itself). ``reset`` reads nothing from the spec.
+    seed: an integer >= 0 or None; seeds the generator once, at construction (episodes continue the same stream, so
+    a run of episodes is reproducible without repeating itself). ``reset`` reads nothing from the spec.
     """
 
     def __init__(self, seed: int | None = None) -> None:
+        check_int("seed", seed, low=0, none=True)
         self.seed = seed
         self._rng = np.random.default_rng(seed)
 

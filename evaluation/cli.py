@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import re
 import sys
 import time
 from pathlib import Path
@@ -19,6 +21,7 @@ from evaluation.runner import SENSOR_SETTINGS
 from evaluation.suite import Suite, SuiteTask, load_suite, parse_suite, read_json, reference_env
 from minik_env import tasks as goals
 from minik_env.config import EnvConfig
+from minik_env.rendering import check_video_path, check_writable_folder
 
 
 def split_specs(text: str) -> list[str]:
@@ -69,55 +72,116 @@ def resolve_specs(specs: list[str], suite, sensor: str | None, discovery: bool) 
     return resolved
 
 
-def _floats(text: str) -> list[float]:
+# argparse types: a bad value is "minik CMD: error: argument --X: ..." before anything runs
+def _int_at_least(low: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < low:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {low}, got {text!r}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+positive_int = _int_at_least(1)
+nonnegative_int = _int_at_least(0)
+
+
+def _number(text: str, positive: bool) -> float:
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
+        value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+        value = math.nan
+    if not math.isfinite(value) or (value <= 0 if positive else value < 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number {'> 0' if positive else '>= 0'}, got {text!r}")
+    return value
 
 
-def resolve_task(text: str, rho: float) -> tuple[Suite, SuiteTask]:
+def positive_number(text: str) -> float:
+    return _number(text, positive=True)
+
+
+def level(text: str) -> float:
+    """A noise level: a finite number >= 0."""
+    return _number(text, positive=False)
+
+
+def _floats(text: str) -> list[float]:
+    parts = [x for x in text.split(",") if x.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(f"expected comma-separated noise levels, got {text!r}")
+    try:
+        return [level(x) for x in parts]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers >= 0, got {text!r}") from None
+
+
+def resolve_task(text: str, rho: float | None = None) -> tuple[Suite, SuiteTask]:
     """``--task``: ``SUITE:TASK`` (suite name or file), a suite or task JSON file, a reference goal (tree5, ...),
-    a named goal (cycle6: random starts, rho ``rho``) or a one-task suite name."""
+    a named goal (cycle6: random starts, rho ``rho``, default 3 m) or a one-task suite name. ``rho`` applies to a
+    named goal only: every other task has its own, and a ``--rho`` that would be ignored is refused."""
+    named = False
     if ":" in text:
         suite_text, _, name = text.rpartition(":")
         suite = load_suite(suite_text)
-        return suite, suite.task(name)
-    path = Path(text)
-    if path.suffix == ".json" or path.exists():
-        data = read_json(path)
-        if isinstance(data, dict) and "tasks" not in data:  # a single task entry
-            data = {"name": path.stem, "env": reference_env(), "tasks": [data], "seeds": [0]}
-        suite = parse_suite(data, source=path.name)
-    elif text in goals.REFERENCE_GOALS:
+        task = suite.task(name)
+    elif text in goals.REFERENCE_GOALS and not Path(text).is_file():
         suite = load_suite("reference")
-        return suite, suite.task(text)
+        task = suite.task(text)
     else:
-        try:
-            goals.goal_by_name(text)
-        except ValueError as goal_error:
-            try:
-                suite = load_suite(text)
-            except ValueError as suite_error:
-                raise ValueError(f"--task {text!r} is neither a goal nor a suite: {goal_error}; "
-                                 f"{suite_error}") from None
+        path = Path(text)
+        if path.suffix == ".json" or path.is_file():
+            data = read_json(path)
+            if isinstance(data, dict) and "tasks" not in data:  # a single task entry; the file stem may not be a slug
+                stem = re.sub(r"[^A-Za-z0-9._-]", "-", path.stem).lstrip("._-")[:64] or "task"
+                data = {"name": stem, "env": reference_env(), "tasks": [data], "seeds": [0]}
+            suite = parse_suite(data, source=path.name)
         else:
-            suite = parse_suite({"name": text, "env": reference_env(),
-                                 "tasks": [{"name": text, "goal": text, "rho": rho}], "seeds": [0]}, source=text)
-    if len(suite.tasks) != 1:
-        raise ValueError(f"suite {suite.name!r} has several tasks; pick one with {text}:TASK, one of "
-                         f"{[t.name for t in suite.tasks]}")
-    return suite, suite.tasks[0]
+            try:
+                goals.goal_by_name(text)
+            except ValueError as goal_error:
+                try:
+                    suite = load_suite(text)
+                except ValueError as suite_error:
+                    raise ValueError(f"--task {text!r} is neither a goal nor a suite: {goal_error}; "
+                                     f"{suite_error}") from None
+            else:
+                named = True
+                suite = parse_suite({"name": text, "env": reference_env(),
+                                     "tasks": [{"name": text, "goal": text, "rho": 3.0 if rho is None else rho}],
+                                     "seeds": [0]}, source=text)
+        if len(suite.tasks) != 1:
+            raise ValueError(f"suite {suite.name!r} has several tasks; pick one with {text}:TASK, one of "
+                             f"{[t.name for t in suite.tasks]}")
+        task = suite.tasks[0]
+    if rho is not None and not named:
+        raise ValueError(f"--rho applies to a named goal such as cycle6; task {text!r} has its own rho "
+                         f"({task.task.rho:g} m)")
+    return suite, task
+
+
+def check_out_folder(out: Path) -> None:
+    """``--out`` must be a folder this process can create or write into (checked before any episode runs)."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} is a file, not a folder")
+    check_writable_folder(out, what="--out")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from evaluation.runner import execute, make_job
+    from evaluation.runner import check_controllers, execute, make_job
 
+    if args.video is not None:
+        check_video_path(args.video)  # before the episode, not after it
     suite, task = resolve_task(args.task, args.rho)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
     [spec] = resolve_specs([args.controller or suite.controllers[0]], suite, args.sensor, args.discovery)
     job = make_job(suite, task, spec, layout=layout, seed=args.seed,
                    sensor=args.sensor, noise_model=args.noise_model, noise=args.noise, max_steps=args.max_steps)
+    check_controllers([job])
     progress = None if args.json else progress_line(f"  {job.task}", EnvConfig.from_kwargs(**job.env).dt)
     episode, trace = execute(job, record_frames=args.video is not None, progress=progress)
     if progress is not None:
@@ -156,6 +220,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
     controllers = resolve_specs(controllers, suite, args.sensor, args.discovery)
     out = Path(args.out or f"out/bench/{suite.name}")
+    check_out_folder(out)  # run_suite then checks the plan and every spec: nothing is written before both pass
     start = time.perf_counter()
     results = run_suite(suite, controllers, sensor=args.sensor, noise_model=args.noise_model,
                         noise_levels=args.noise, max_steps=args.max_steps, limit=args.limit,
@@ -186,11 +251,12 @@ def add_commands(subparsers) -> None:
     run.add_argument("--task", default="tree5",
                      help="reference goal (tree5, ...), named goal with random starts (cycle6), suite or task JSON "
                           "file, or SUITE:TASK (default tree5)")
-    run.add_argument("--layout", type=int, help="start layout, from 1 (pos1..pos10 of the reference); "
+    run.add_argument("--layout", type=positive_int, help="start layout, from 1 (pos1..pos10 of the reference); "
                                                 "default 1 where the task has layouts")
     run.add_argument("--controller", help="controller spec: law, law:k=3, random:seed=0, ... (default: the suite's "
                                           "first, else law)")
-    run.add_argument("--rho", type=float, default=3.0, help="rho of a named goal such as cycle6 (default 3)")
+    run.add_argument("--rho", type=positive_number,
+                     help="rho of a named goal such as cycle6 (default 3); other tasks have their own")
     run.add_argument("--json", action="store_true", help="print the episode record as JSON")
     run.add_argument("--video", help="write a .gif or .mp4 of the episode")
     run.set_defaults(func=cmd_run)
@@ -200,10 +266,10 @@ def add_commands(subparsers) -> None:
     bench.add_argument("--suite", default="reference", help="suite name (minik tasks lists them) or JSON file")
     bench.add_argument("--controllers", help="comma-separated controller specs (default: the suite's)")
     bench.add_argument("--noise", type=_floats, help="comma-separated noise levels (default: the suite's)")
-    bench.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    bench.add_argument("--jobs", type=positive_int, default=1, help="worker processes (default 1)")
     bench.add_argument("--out", help="output folder (default out/bench/SUITE); rerunning resumes")
-    bench.add_argument("--limit", type=int, help="only the first K starts of every task (quick checks)")
-    bench.add_argument("--trajectories", type=int, default=4,
+    bench.add_argument("--limit", type=positive_int, help="only the first K starts of every task (quick checks)")
+    bench.add_argument("--trajectories", type=nonnegative_int, default=4,
                        help="trajectory plots: first start of the first K tasks per controller (default 4)")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=cmd_bench)
@@ -213,8 +279,9 @@ def add_commands(subparsers) -> None:
                             help="onboard (fast marker model), oracle (complete information) or aruco_image "
                                  "(default: onboard; a suite's env may say otherwise)")
         parser.add_argument("--noise-model", choices=list(NOISE_MODELS), help="detection noise model")
-        parser.add_argument("--max-steps", type=int, help="episode limit in steps (default: the suite's)")
+        parser.add_argument("--max-steps", type=positive_int, help="episode limit in steps (default: the suite's)")
         parser.add_argument("--no-discovery", dest="discovery", action="store_false",
                             help="on on-board sensing, run the specs as given (default: add discovery+ where missing)")
-    run.add_argument("--noise", type=float, help="noise level (default: the calibrated one)")
-    run.add_argument("--seed", type=int, default=0, help="suite seed: random starts and sensor noise (default 0)")
+    run.add_argument("--noise", type=level, help="noise level (default: the calibrated one)")
+    run.add_argument("--seed", type=nonnegative_int, default=0,
+                     help="suite seed: random starts and sensor noise (default 0)")

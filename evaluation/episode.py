@@ -18,7 +18,12 @@ from minik_env.env import MinikParallelEnv
 
 @dataclass
 class EpisodeRecord:
-    """Metrics of one episode (the per-episode schema of ``results.json``; later versions only add fields)."""
+    """Metrics of one episode (the per-episode schema of ``results.json``; later versions only add fields).
+
+    ``extra`` holds ``truncated``, and only where they apply ``infeasible`` (why the goal cannot be realized, from
+    ``Task.infeasibility()``) and ``gave_up`` (why the controller stopped, e.g. the planner's "no configuration
+    found").
+    """
 
     realized: bool  # terminated by success: realized at the true positions and held for hold_steps
     time_to_first_realize: float | None  # s, first time the goal held at the true positions
@@ -100,8 +105,26 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
         known_fraction=_known_fraction(env),
         extra={"truncated": bool(truncated)},
     )
+    # only for the episodes they concern, so that every other record keeps its fields
+    infeasible = env.task.infeasibility()
+    if infeasible is not None:
+        record.extra["infeasible"] = infeasible  # the goal cannot be realized (minik_env.task.infeasibility)
+    gave_up = _gave_up(controller)
+    if gave_up is not None:
+        record.extra["gave_up"] = gave_up  # the controller stopped: "no configuration found" (the planner)
     times = np.arange(len(trajectory)) * env.config.dt
     return record, EpisodeTrace(trajectory, times, np.array(errors), frames)
+
+
+def _gave_up(controller) -> str | None:
+    """The reason a controller (or the one a wrapper such as ``discovery+`` runs) gave up, if it did."""
+    for _ in range(8):  # wrappers nest a few deep at most
+        if getattr(controller, "infeasible", False):
+            return str(getattr(controller, "infeasible_reason", None) or "gave up")
+        controller = getattr(controller, "controller", None)
+        if controller is None:
+            return None
+    return None
 
 
 def _median_error(env: MinikParallelEnv) -> float:

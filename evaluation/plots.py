@@ -6,6 +6,7 @@ matplotlib backend is left as it is.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -74,7 +75,8 @@ def plot_time_to_realize(episodes: Sequence[dict], path: str | Path) -> Path:
 
 
 def plot_episode_trajectories(episodes: Sequence[dict], suite: Suite, folder: str | Path) -> list[Path]:
-    """``minik_env.rendering.plot_trajectories`` of every episode that kept its trajectory."""
+    """``minik_env.rendering.plot_trajectories`` of every episode that kept its trajectory, as
+    ``folder/TASK_START_CONTROLLER_SENSOR.png``: one file name, never a path (see :func:`plot_name`)."""
     written = []
     for e in episodes:
         if "trajectory" not in e:
@@ -83,11 +85,26 @@ def plot_episode_trajectories(episodes: Sequence[dict], suite: Suite, folder: st
         radius = EnvConfig.from_kwargs(**{**suite.env, **task.env}).radius
         start = f"pos{e['layout']}" if e["layout"] is not None else f"seed {e['seed']}"
         outcome = f"realized at {e['time_to_realize']:.0f} s" if e["realized"] else "not realized"
-        name = f"{e['task']}_{start.replace(' ', '')}_{e['controller']}_{e['sensor']}".replace(":", "-")
-        written.append(plot_trajectories(np.array(e["trajectory"]["poses"]), task.task, Path(folder) / f"{name}.png",
+        path = inside(folder, plot_name(e["task"], start.replace(" ", ""), e["controller"], e["sensor"]))
+        written.append(plot_trajectories(np.array(e["trajectory"]["poses"]), task.task, path,
                                          title=f"{e['controller']} on {e['task']}, {start} ({e['sensor']}): "
                                                f"{outcome}", radius=radius))
     return written
+
+
+def plot_name(*parts: str) -> str:
+    """``"_".join(parts) + ".png"`` with every character outside ``[A-Za-z0-9._+=,-]`` (``:``, ``/``, spaces, ...)
+    replaced by ``-``: a spec such as ``ppo:../../x`` must not reach outside the plot folder."""
+    name = re.sub(r"[^A-Za-z0-9._+=,-]", "-", "_".join(parts))
+    return f"{'-' + name if name.startswith('.') else name}.png"  # no hidden files, never "." or ".."
+
+
+def inside(folder: str | Path, name: str) -> Path:
+    """``folder / name``, refused (ValueError) unless it resolves to a path inside ``folder``."""
+    path = Path(folder) / name
+    if not path.resolve().is_relative_to(Path(folder).resolve()) or path.resolve() == Path(folder).resolve():
+        raise ValueError(f"plot file {name!r} would lie outside the output folder {str(folder)!r}")
+    return path
 
 
 def _save(fig, path: str | Path) -> Path:

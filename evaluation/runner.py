@@ -14,6 +14,7 @@ import json
 import multiprocessing
 import os
 import time
+import warnings
 import zlib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -131,6 +132,7 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
         if level is not None:
             env["oracle_noise"] = float(level)
     config = EnvConfig.from_kwargs(**env)
+    config.check_success_possible()  # e.g. --max-steps below the suite's hold_steps
     if task.layouts is None:
         if layout is not None:
             raise ValueError(f"task {task.name!r} has random starts; drop the layout (the seed picks the start)")
@@ -152,9 +154,19 @@ def plan(suite: Suite, controllers: Sequence[str], *, sensor: str | None = None,
          trajectories: int = 0) -> list[Job]:
     """Every job of a benchmark: controller x task x start (layout x seed, or seed) x noise level.
 
-    ``limit`` keeps the first ``limit`` starts of every task; ``trajectories`` keeps the trajectory of the first
-    start of the first ``trajectories`` tasks at the first noise level, per controller (for the plots).
+    ``limit`` (None or >= 1) keeps the first ``limit`` starts of every task; ``trajectories`` (>= 0) keeps the
+    trajectory of the first start of the first ``trajectories`` tasks at the first noise level, per controller (for
+    the plots). ``noise_levels``: None (the suite's) or a non-empty sequence of finite numbers >= 0.
     """
+    if isinstance(controllers, str) or not controllers or not all(isinstance(c, str) for c in controllers):
+        raise ValueError(f"controllers must be a non-empty list of controller specs, got {controllers!r}")
+    if limit is not None and not (_is_int(limit) and limit >= 1):  # 0 or -1 would silently drop starts
+        raise ValueError(f"limit must be None or an integer >= 1, got {limit!r}")
+    if not (_is_int(trajectories) and trajectories >= 0):
+        raise ValueError(f"trajectories must be an integer >= 0, got {trajectories!r}")
+    if noise_levels is not None and not (len(noise_levels) > 0 and all(_is_level(x) for x in noise_levels)):
+        raise ValueError(f"noise_levels must be None or a non-empty list of finite numbers >= 0, got "
+                         f"{list(noise_levels)!r}")
     levels = list(noise_levels if noise_levels is not None else suite.noise_levels or [None])
     jobs: list[Job] = []
     for controller in controllers:
@@ -170,6 +182,43 @@ def plan(suite: Suite, controllers: Sequence[str], *, sensor: str | None = None,
     for job in jobs:  # duplicates (e.g. a suite listing a level twice) run once; the first keeps its trajectory flag
         unique.setdefault(job.key, job)
     return list(unique.values())
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_level(value: Any) -> bool:
+    return (isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+            and bool(np.isfinite(value)) and value >= 0)
+
+
+def check_controllers(jobs: Sequence[Job]) -> None:
+    """Build every controller spec of ``jobs`` once and reset it on every task it will meet, so that a bad spec
+    (``law:k=abc``, ``nope``, a ppo model for another N, a planner margin that leaves no room) is a ValueError naming
+    the spec before any episode runs, not a traceback after others have."""
+    from controllers import make_controller
+    from minik_env.spec import TeamSpec
+    from minik_env.task import Task
+
+    built: dict[str, Any] = {}
+    checked: set[tuple] = set()
+    for job in jobs:
+        if job.controller not in built:
+            built[job.controller] = make_controller(job.controller)  # its errors name the spec
+        config = EnvConfig.from_kwargs(**job.env)
+        spec_key = (job.controller, job.task, config.v_max, config.omega_max, config.dt, config.goal_in_observation,
+                    config.max_robots)
+        if spec_key in checked:
+            continue
+        checked.add(spec_key)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an infeasible goal warned when the suite was parsed
+            task = Task(job.A, job.rho, job.collision_distance)
+        try:
+            built[job.controller].reset(TeamSpec.from_task(task, config))
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"controller spec {job.controller!r} cannot run task {job.task!r}: {exc}") from None
 
 
 def execute(job: Job, *, record_frames: bool = False,
@@ -208,7 +257,8 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
     Args:
         suite: a :class:`Suite`, a shipped suite name or a suite file.
         controllers: one spec (``"law"``, ``"discovery+law"``, ``"law:k=3"``) or several; each is built with
-            ``controllers.make_controller`` inside the worker.
+            ``controllers.make_controller`` once up front (:func:`check_controllers`: a bad spec fails before any
+            episode) and again inside the worker for every episode.
         sensor: ``onboard`` | ``oracle`` | ``aruco_image`` (None: the suite's env).
         noise_model, noise_levels: override the suite's noise model and noise axis.
         jobs: worker processes (1: in this process). Results do not depend on it.
@@ -219,8 +269,11 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
 
     suite = suite if isinstance(suite, Suite) else load_suite(suite)
     specs = [controllers] if isinstance(controllers, str) else list(controllers)
+    if not (_is_int(jobs) and jobs >= 1):
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     todo_all = plan(suite, specs, sensor=sensor, noise_model=noise_model, noise_levels=noise_levels,
                     max_steps=max_steps, limit=limit, trajectories=trajectories)
+    check_controllers(todo_all)  # every spec, before the first episode
     stored = _load_episodes(results_path, suite.name) if results_path is not None else {}
     done = {job.key: stored[job.key] for job in todo_all
             if job.key in stored and (not job.keep_trajectory or "trajectory" in stored[job.key])}

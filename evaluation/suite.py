@@ -21,6 +21,16 @@ and optionally ``"collision_distance"`` (default 0.5), ``"layouts"`` (a list of 
 without layouts every seed gives a random start) and ``"env"`` (per-task EnvConfig overrides).
 Unknown keys are rejected; errors name the file, the task and the field.
 
+Everything is checked when the suite is parsed, before any episode runs: numbers are JSON numbers (not bools, not
+strings), layouts lie inside the task's arena without overlapping bodies (``minik_env.env.check_initial_poses``),
+random starts fit in their start square, ``hold_steps <= max_steps``. Names become output paths (results folders,
+plot files), so the suite name and every task name must be a slug: ``[A-Za-z0-9][A-Za-z0-9._-]{0,63}`` (no ``/``, no
+``..``, not absolute). Bounds, so that a suite cannot exhaust the machine: a file of at most 10 MB (``MAX_FILE_BYTES``),
+at most 1000 tasks after ``random_feasible`` expansion (``count <= 1000``), at most 100 robots per task, 10000 seeds,
+100 noise levels, 1000 layouts per task, 100 controllers; the EnvConfig bounds of ``minik_env.config`` apply to
+``env``. A goal that ``minik_env.task.infeasibility`` proves unrealizable (a star with 6 or more leaves) is accepted
+with a warning, and its episodes record the reason in ``extra["infeasible"]``.
+
 Besides the files, ``random-N`` (N = 3..10) names a generated suite: 5 random feasible goals of N robots x 5 seeds
 of random starts, with the reference's parameters.
 """
@@ -28,6 +38,7 @@ of random starts, with the reference's parameters.
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +48,8 @@ import numpy as np
 
 from minik_env import tasks as goals
 from minik_env.config import EnvConfig
-from minik_env.task import Task
+from minik_env.env import check_initial_poses, check_start_area
+from minik_env.task import Task, check_thresholds
 
 SUITE_KEYS = {"name", "description", "env", "tasks", "seeds", "noise_levels", "controllers"}
 TASK_KEYS = {"name", "A", "goal", "reference", "random_feasible", "rho", "collision_distance", "layouts", "env"}
@@ -45,6 +57,16 @@ GOAL_KEYS = ("A", "goal", "reference", "random_feasible")
 RANDOM_KEYS = {"n", "count", "seed"}
 RANDOM_SUITE = re.compile(r"random-(\d+)")
 RANDOM_SIZES = range(3, 11)
+#: Suite and task names: they become folder and file names, so no separators, no leading dot, at most 64 characters.
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+MAX_FILE_BYTES = 10_000_000
+MAX_TASKS = 1000  # after random_feasible expansion
+MAX_ROBOTS = 100
+MAX_RANDOM_COUNT = 1000
+MAX_SEEDS = 10_000
+MAX_NOISE_LEVELS = 100
+MAX_LAYOUTS = 1000
+MAX_CONTROLLERS = 100
 
 
 class SuiteError(ValueError):
@@ -96,7 +118,7 @@ def list_suites() -> list[tuple[str, str]]:
 def load_suite(name_or_path: str | Path) -> Suite:
     """A shipped suite by name (``reference``, ``seed-turtlesim``, ``random-5``, ...) or a suite JSON file."""
     path = Path(name_or_path)
-    if path.suffix == ".json" or path.exists():
+    if path.suffix == ".json" or path.is_file():
         return parse_suite(read_json(path), source=path.name)
     name = str(name_or_path)
     match = RANDOM_SUITE.fullmatch(name)
@@ -107,18 +129,36 @@ def load_suite(name_or_path: str | Path) -> Suite:
         return parse_suite(_random_suite_data(n), source=name)
     shipped = SUITE_DIR / f"{name}.json"
     if not shipped.is_file():
+        if path.is_dir():
+            raise SuiteError(f"{name}: is a folder, not a suite JSON file")
         names = [n for n, _ in list_suites()]
         raise ValueError(f"unknown suite {name!r}; shipped suites: {names}, or give a path to a suite JSON file")
     return parse_suite(json.loads(shipped.read_text()), source=f"{name}.json")
 
 
 def read_json(path: Path) -> Any:
-    """The JSON content of a suite (or task) file; a syntax error names the file."""
+    """The JSON content of a suite (or task) file; every problem (a folder, a binary or oversized file, a syntax
+    error, nesting too deep for the parser) is a SuiteError naming the file."""
     if not path.exists():
         raise FileNotFoundError(f"suite file {str(path)!r} does not exist")
+    if path.is_dir():
+        raise SuiteError(f"{path.name}: is a folder, not a suite JSON file")
+    size = path.stat().st_size
+    if size > MAX_FILE_BYTES:
+        raise SuiteError(f"{path.name}: {size} bytes; a suite file may have at most {MAX_FILE_BYTES}")
     try:
-        return json.loads(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise SuiteError(f"{path.name}: not a UTF-8 text file (a suite is a JSON file)") from None
+    except OSError as exc:
+        raise SuiteError(f"{path.name}: cannot be read: {exc.strerror or exc}") from None
+    try:
+        return json.loads(text)
     except json.JSONDecodeError as exc:
+        raise SuiteError(f"{path.name}: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise SuiteError(f"{path.name}: not valid JSON: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise SuiteError(f"{path.name}: not valid JSON: {exc}") from None
 
 
@@ -154,22 +194,27 @@ def parse_suite(data: Any, source: str = "<dict>") -> Suite:
     for key in ("name", "tasks", "seeds"):
         if key not in data:
             raise fail("missing", key=key)
-    if not isinstance(data["name"], str) or not data["name"]:
-        raise fail(f"must be a non-empty string, got {data['name']!r}", key="name")
+    problem = _name_problem(data["name"])
+    if problem:
+        raise fail(problem, key="name")
     env = data.get("env", {})
     if not isinstance(env, dict):
         raise fail(f"must be an object of EnvConfig fields, got {env!r}", key="env")
     seeds = data["seeds"]
-    if not (isinstance(seeds, list) and seeds and all(isinstance(s, int) and s >= 0 for s in seeds)
+    if not (isinstance(seeds, list) and 0 < len(seeds) <= MAX_SEEDS and all(_is_int(s) and s >= 0 for s in seeds)
             and len(set(seeds)) == len(seeds)):
-        raise fail(f"must be a non-empty list of distinct integers >= 0, got {seeds!r}", key="seeds")
+        raise fail(f"must be a non-empty list of at most {MAX_SEEDS} distinct integers >= 0, got {_short(seeds)}",
+                   key="seeds")
     noise_levels = data.get("noise_levels")
-    if noise_levels is not None and not (isinstance(noise_levels, list) and noise_levels and all(
-            isinstance(x, (int, float)) and x >= 0 for x in noise_levels)):
-        raise fail(f"must be a non-empty list of numbers >= 0, got {noise_levels!r}", key="noise_levels")
+    if noise_levels is not None and not (isinstance(noise_levels, list) and 0 < len(noise_levels) <= MAX_NOISE_LEVELS
+                                         and all(_is_real(x) and math.isfinite(x) and x >= 0 for x in noise_levels)):
+        raise fail(f"must be a non-empty list of at most {MAX_NOISE_LEVELS} finite numbers >= 0, got "
+                   f"{_short(noise_levels)}", key="noise_levels")
     controllers = data.get("controllers", ["law"])
-    if not (isinstance(controllers, list) and controllers and all(isinstance(c, str) and c for c in controllers)):
-        raise fail(f"must be a non-empty list of controller specs, got {controllers!r}", key="controllers")
+    if not (isinstance(controllers, list) and 0 < len(controllers) <= MAX_CONTROLLERS
+            and all(isinstance(c, str) and c.strip() for c in controllers)):
+        raise fail(f"must be a non-empty list of at most {MAX_CONTROLLERS} controller specs, got "
+                   f"{_short(controllers)}", key="controllers")
     if not isinstance(data["tasks"], list) or not data["tasks"]:
         raise fail("must be a non-empty list of tasks", key="tasks")
 
@@ -177,9 +222,9 @@ def parse_suite(data: Any, source: str = "<dict>") -> Suite:
     for index, entry in enumerate(data["tasks"], start=1):
         label = entry.get("name", entry.get("reference", f"#{index}")) if isinstance(entry, dict) else f"#{index}"
         try:
-            suite_tasks.extend(_parse_task(entry, env))
+            suite_tasks.extend(_parse_task(entry, env, MAX_TASKS - len(suite_tasks)))
         except _FieldError as exc:
-            raise fail(exc.message, str(label), exc.key) from None
+            raise fail(exc.message, _cut(str(label)), exc.key) from None
     names = [t.name for t in suite_tasks]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
@@ -190,14 +235,40 @@ def parse_suite(data: Any, source: str = "<dict>") -> Suite:
                  controllers=tuple(controllers), source=source)
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_real(value: Any) -> bool:
+    """A JSON number: int or float, not a bool (JSON true is Python True, an int) and not a string."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr(value)``, cut to ``limit`` characters: an error message must not print a 10 MB list."""
+    return _cut(repr(value), limit)
+
+
+def _cut(text: str, limit: int = 80) -> str:
+    return text if len(text) <= limit else f"{text[:limit]}..."
+
+
+def _name_problem(name: Any) -> str | None:
+    """Why ``name`` cannot be a suite or task name (it becomes a folder or file name), or None."""
+    if isinstance(name, str) and NAME.fullmatch(name):
+        return None
+    return (f"must be a name of letters, digits, '.', '_' and '-' that starts with a letter or digit, at most 64 "
+            f"characters (it names output files), got {_short(name)}")
+
+
 class _FieldError(Exception):
     def __init__(self, key: str | None, message: str) -> None:
         super().__init__(message)
         self.key, self.message = key, message
 
 
-def _parse_task(entry: Any, suite_env: dict) -> list[SuiteTask]:
-    """One task entry -> one SuiteTask (or ``count`` of them for ``random_feasible``)."""
+def _parse_task(entry: Any, suite_env: dict, room: int) -> list[SuiteTask]:
+    """One task entry -> one SuiteTask (or ``count`` of them for ``random_feasible``); at most ``room`` tasks."""
     if not isinstance(entry, dict):
         raise _FieldError(None, f"a task must be a JSON object, got {type(entry).__name__}")
     unknown = sorted(set(entry) - TASK_KEYS)
@@ -207,13 +278,16 @@ def _parse_task(entry: Any, suite_env: dict) -> list[SuiteTask]:
     if len(given) != 1:
         raise _FieldError(None, f"give the goal by exactly one of {list(GOAL_KEYS)}, got {given or 'none'}")
     kind = given[0]
+    if room < 1:
+        raise _FieldError(None, f"a suite may have at most {MAX_TASKS} tasks")
 
     overrides = entry.get("env", {})
     if not isinstance(overrides, dict):
-        raise _FieldError("env", f"must be an object of EnvConfig fields, got {overrides!r}")
+        raise _FieldError("env", f"must be an object of EnvConfig fields, got {_short(overrides)}")
     env = {**suite_env, **overrides}
     try:
         config = EnvConfig.from_kwargs(**env)
+        config.check_success_possible()
     except (TypeError, ValueError) as exc:
         raise _FieldError("env", str(exc)) from None
 
@@ -221,15 +295,26 @@ def _parse_task(entry: Any, suite_env: dict) -> list[SuiteTask]:
         if set(entry) - {"reference", "name", "env"}:
             raise _FieldError(None, "a reference task takes its rho, collision distance and layouts from the "
                                     "reference data; only 'name' and 'env' may be added")
+        if not isinstance(entry["reference"], str):
+            raise _FieldError("reference", f"must be a reference goal name, got {_short(entry['reference'])}")
         try:
             task = goals.reference_task(entry["reference"])
         except ValueError as exc:
             raise _FieldError("reference", str(exc)) from None
+        name = entry.get("name", entry["reference"])
+        problem = _name_problem(name)
+        if problem:
+            raise _FieldError("name", problem)
         layouts = tuple(goals.reference_layout(k) for k in range(1, len(goals.reference_data()["layouts"]) + 1))
-        return [SuiteTask(entry.get("name", entry["reference"]), task, layouts, overrides)]
+        for k, layout in enumerate(layouts, start=1):  # a task env may shrink the arena or grow the bodies
+            _check_layout(layout, task.n, config, k)
+        return [SuiteTask(name, task, layouts, overrides)]
 
-    if "name" not in entry or not isinstance(entry["name"], str) or not entry["name"]:
-        raise _FieldError("name", f"every task needs a non-empty string name, got {entry.get('name')!r}")
+    if "name" not in entry:
+        raise _FieldError("name", "every task needs a name")
+    problem = _name_problem(entry["name"])
+    if problem:
+        raise _FieldError("name", problem)
     if "rho" not in entry:
         raise _FieldError("rho", "missing")
     rho, collision_distance = entry["rho"], entry.get("collision_distance", 0.5)
@@ -237,47 +322,93 @@ def _parse_task(entry: Any, suite_env: dict) -> list[SuiteTask]:
     if kind == "random_feasible":
         if "layouts" in entry:
             raise _FieldError("layouts", "random goals start from random poses; drop the layouts")
-        return [SuiteTask(f"{entry['name']}-g{k + 1}", task, None, overrides)
-                for k, task in enumerate(_random_goals(entry["random_feasible"], rho, collision_distance))]
+        tasks = _random_goals(entry["random_feasible"], rho, collision_distance, room)
+        names = [f"{entry['name']}-g{k + 1}" for k in range(len(tasks))]
+        if _name_problem(names[-1]):
+            raise _FieldError("name", f"{names[-1]!r}, the name of the last random goal, is longer than 64 "
+                                      f"characters; shorten the task name")
+        _check_random_starts(tasks[0], config)
+        return [SuiteTask(name, task, None, overrides) for name, task in zip(names, tasks)]
 
     if kind == "goal":
+        if not isinstance(entry["goal"], str):
+            raise _FieldError("goal", f"must be a goal name such as 'cycle6', got {_short(entry['goal'])}")
         try:
             A = goals.goal_by_name(entry["goal"])
-        except (TypeError, ValueError) as exc:
+        except ValueError as exc:
             raise _FieldError("goal", str(exc)) from None
     else:
         A = entry["A"]
+        if isinstance(A, list) and len(A) > MAX_ROBOTS:  # before building a large matrix
+            raise _FieldError("A", f"a suite task may have at most {MAX_ROBOTS} robots, got {len(A)}")
     try:
         task = Task(A, rho, collision_distance)
     except ValueError as exc:  # Task checks A, then rho, then collision_distance; its messages start with the name
         message = str(exc)
         key = next((k for k in ("collision_distance", "rho") if message.startswith(k)), kind)
         raise _FieldError(key, message) from None
-    layouts = _parse_layouts(entry["layouts"], task.n, config) if "layouts" in entry else None
+    if task.n > MAX_ROBOTS:
+        raise _FieldError(kind, f"a suite task may have at most {MAX_ROBOTS} robots, got {task.n}")
+    if "layouts" in entry:
+        layouts = _parse_layouts(entry["layouts"], task.n, config)
+    else:
+        layouts = None
+        _check_random_starts(task, config)
     return [SuiteTask(entry["name"], task, layouts, overrides)]
 
 
-def _random_goals(spec: Any, rho: Any, collision_distance: Any) -> list[Task]:
+def _random_goals(spec: Any, rho: Any, collision_distance: Any, room: int) -> list[Task]:
     if not isinstance(spec, dict) or set(spec) - RANDOM_KEYS or "n" not in spec:
         raise _FieldError("random_feasible", f"must be an object {{'n': N, 'count': K, 'seed': S}} ('count' "
-                                             f"default 5, 'seed' default 0), got {spec!r}")
+                                             f"default 5, 'seed' default 0), got {_short(spec)}")
     n, count, seed = spec["n"], spec.get("count", 5), spec.get("seed", 0)
-    for key, value, minimum in (("n", n, 2), ("count", count, 1), ("seed", seed, 0)):
-        if not isinstance(value, int) or value < minimum:
-            raise _FieldError("random_feasible", f"{key} must be an integer >= {minimum}, got {value!r}")
+    for key, value, low, high in (("n", n, 2, MAX_ROBOTS), ("count", count, 1, MAX_RANDOM_COUNT),
+                                  ("seed", seed, 0, None)):
+        if not (_is_int(value) and value >= low and (high is None or value <= high)):
+            bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+            raise _FieldError("random_feasible", f"{key} must be an integer {bound}, got {_short(value)}")
+    if count > room:  # checked before generating: each goal costs sampling time
+        raise _FieldError("random_feasible", f"count {count} would take the suite beyond {MAX_TASKS} tasks")
     try:
-        rho = float(rho)
+        rho, collision_distance = check_thresholds(rho, collision_distance)
+    except ValueError as exc:
+        raise _FieldError("collision_distance" if str(exc).startswith("collision_distance") else "rho",
+                          str(exc)) from None
+    try:
         return [Task(goals.random_feasible(n, rho, np.random.default_rng([seed, k]), connected=True)[0], rho,
                      collision_distance) for k in range(count)]
-    except (TypeError, ValueError) as exc:
-        raise _FieldError("rho", str(exc)) from None
+    except (TypeError, ValueError, RuntimeError) as exc:
+        raise _FieldError("random_feasible", str(exc)) from None
+
+
+def _check_random_starts(task: Task, config: EnvConfig) -> None:
+    """Random starts of ``task`` must fit in the start square (the env's own check, here before any episode)."""
+    try:
+        check_start_area(task.n, task.rho, task.collision_distance, config)
+    except ValueError as exc:
+        raise _FieldError("env", str(exc)) from None
+
+
+def _check_layout(poses: np.ndarray, n: int, config: EnvConfig, k: int) -> None:
+    """The env's rule for start poses (bodies apart, inside the arena), applied when the suite is parsed."""
+    try:
+        check_initial_poses(poses, n, config, name=f"layout {k}")
+    except ValueError as exc:
+        raise _FieldError("layouts", str(exc)) from None
 
 
 def _parse_layouts(layouts: Any, n: int, config: EnvConfig) -> tuple[np.ndarray, ...]:
     if not isinstance(layouts, list) or not layouts:
-        raise _FieldError("layouts", f"must be a non-empty list of start layouts, got {layouts!r}")
+        raise _FieldError("layouts", f"must be a non-empty list of start layouts, got {_short(layouts)}")
+    if len(layouts) > MAX_LAYOUTS:
+        raise _FieldError("layouts", f"at most {MAX_LAYOUTS} layouts per task, got {len(layouts)}")
     parsed = []
     for k, layout in enumerate(layouts, start=1):
+        if not (isinstance(layout, list) and all(isinstance(pose, list) for pose in layout)):
+            raise _FieldError("layouts", f"layout {k} is not a list of [x, y] or [x, y, theta] poses")
+        bad = [v for pose in layout for v in pose if not _is_real(v)]  # true and "3" would pass as 1.0 and 3.0
+        if bad:
+            raise _FieldError("layouts", f"layout {k}: coordinates must be numbers, got {_short(bad[0])}")
         try:
             poses = np.asarray(layout, dtype=float)
         except (TypeError, ValueError):
@@ -285,11 +416,6 @@ def _parse_layouts(layouts: Any, n: int, config: EnvConfig) -> tuple[np.ndarray,
         if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (2, 3):
             raise _FieldError("layouts", f"layout {k} must have shape ({n}, 2) or ({n}, 3) for {n} robots, "
                                          f"got {poses.shape}")
-        if not np.all(np.isfinite(poses)):
-            raise _FieldError("layouts", f"layout {k} contains NaN or infinite values")
-        gaps = np.linalg.norm(poses[:, None, :2] - poses[None, :, :2], axis=-1)[np.triu_indices(n, 1)]
-        if gaps.min() < 2 * config.radius:
-            raise _FieldError("layouts", f"layout {k}: robots overlap ({gaps.min():.3f} m apart, bodies of radius "
-                                         f"{config.radius} need {2 * config.radius:.3f} m)")
+        _check_layout(poses, n, config, k)
         parsed.append(poses if poses.shape[1] == 3 else np.concatenate([poses, np.zeros((n, 1))], axis=1))
     return tuple(parsed)

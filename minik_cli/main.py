@@ -18,8 +18,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from evaluation.cli import progress_line
     from evaluation.episode import run_episode
     from minik_env import tasks
-    from minik_env.rendering import plot_trajectories, write_video
+    from minik_env.rendering import check_writable_folder, plot_trajectories, write_video
 
+    check_writable_folder(args.out, what="--out")  # before the episode, not after it
     task = tasks.reference_task(args.goal)
     env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation=args.sensor,
                                  max_steps=args.max_steps, render_size=480)
@@ -68,15 +69,18 @@ def cmd_tasks(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from evaluation.cli import nonnegative_int, positive_int
+
     parser = argparse.ArgumentParser(prog="minik", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     demo = sub.add_parser("demo", help="the realization law on tree5 from pos1, with a GIF and a PNG")
     demo.add_argument("--goal", default="tree5", help="reference goal (default tree5)")
-    demo.add_argument("--layout", type=int, default=1, help="reference layout 1..10 (default 1)")
+    demo.add_argument("--layout", type=positive_int, default=1, help="reference layout 1..10 (default 1)")
     demo.add_argument("--sensor", choices=["onboard", "oracle"], default="onboard")
     demo.add_argument("--controller", default="law", help="controller spec (default law)")
-    demo.add_argument("--seed", type=int, default=0)
-    demo.add_argument("--max-steps", type=int, default=6000, help="episode limit in 0.1 s steps (default 600 s)")
+    demo.add_argument("--seed", type=nonnegative_int, default=0)
+    demo.add_argument("--max-steps", type=positive_int, default=6000,
+                      help="episode limit in 0.1 s steps (default 600 s)")
     demo.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     demo.set_defaults(func=cmd_demo)
     tasks_p = sub.add_parser("tasks", help="list goals, layouts and benchmark suites")

@@ -4,6 +4,12 @@
 :func:`minik_env.parallel_env`. The sensing, odometry and estimation modules take their own narrow configs
 (`CameraConfig`, `SensorConfig`, `EstimatorConfig`), which `EnvConfig` builds for them.
 Defaults come from the reference implementation (``minik_env/data/reference_scenarios.json``) unless noted.
+
+Bounds (a ValueError names the field): ``substeps`` 1..1000, ``max_steps`` and ``hold_steps`` 1..10_000_000,
+``comm_delay_steps`` 0..10_000, ``render_size`` 1..4096, ``max_robots`` 2..1000; ``dt * v_max / substeps <= radius``
+(a body must not move further than its radius per physics substep, or it passes through walls and other robots).
+``hold_steps <= max_steps`` is checked by :meth:`EnvConfig.check_success_possible`, which the benchmark harness calls
+(the env accepts it: training runs truncated episodes).
 """
 
 from __future__ import annotations
@@ -11,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+
+import numpy as np
 
 OBSERVATIONS = ("onboard", "oracle")
 SENSORS = ("marker", "aruco_image")
@@ -127,12 +135,14 @@ class EnvConfig:
             _check_number(name, getattr(self, name), low=0.0)
             if not getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
-        for name in ("substeps", "max_steps", "hold_steps", "render_size"):
+        for name, (low, high) in INT_BOUNDS.items():
             value = getattr(self, name)
-            if not (type(value) is int and value >= 1):  # bool is an int subclass: reject it
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not (type(self.comm_delay_steps) is int and self.comm_delay_steps >= 0):
-            raise ValueError(f"comm_delay_steps must be an integer >= 0, got {self.comm_delay_steps!r}")
+            if not (type(value) is int and low <= value <= high):  # bool is an int subclass: reject it
+                raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        step = self.dt * self.v_max / self.substeps
+        if step > self.radius:  # a body that jumps further than its radius per substep tunnels through walls
+            raise ValueError(f"dt * v_max / substeps = {step:g} m exceeds the robot radius {self.radius:g} m: a robot "
+                             f"would pass through walls and other robots; raise substeps or lower dt or v_max")
         if not isinstance(self.goal_in_observation, bool):
             raise ValueError(f"goal_in_observation must be True or False, got {self.goal_in_observation!r}")
         if self.max_robots is not None and not (type(self.max_robots) is int and 2 <= self.max_robots <= 1000):
@@ -146,7 +156,7 @@ class EnvConfig:
             raise ValueError("noise_level, dropout_rate and outlier_rate apply to the fast marker sensor only, "
                              "not to sensor='aruco_image' (its errors come from the rendered images)")
         if self.arena is not None:
-            if len(self.arena) != 4 or not all(math.isfinite(v) for v in self.arena):
+            if len(self.arena) != 4 or not all(_is_real(v) and math.isfinite(v) for v in self.arena):
                 raise ValueError(f"arena must be (xmin, xmax, ymin, ymax) or None, got {self.arena!r}")
             xmin, xmax, ymin, ymax = self.arena
             if xmax - xmin <= 4 * self.radius or ymax - ymin <= 4 * self.radius:
@@ -187,12 +197,34 @@ class EnvConfig:
         )
 
 
+    def check_success_possible(self) -> None:
+        """Refuse ``hold_steps > max_steps``, under which no episode can succeed (the benchmark harness calls it for
+        every suite task and job; the env itself accepts it, for training on truncated episodes)."""
+        if self.hold_steps > self.max_steps:
+            raise ValueError(f"hold_steps ({self.hold_steps}) exceeds max_steps ({self.max_steps}): no episode could "
+                             f"succeed; lower hold_steps or raise max_steps")
+
+
 REWARD_WEIGHTS = ("progress_weight", "collision_penalty", "success_bonus")  # any finite sign
+#: Inclusive bounds of the integer fields: beyond them a suite could exhaust the machine (comm_delay_steps=1e9 takes
+#: gigabytes, substeps=1e7 takes minutes per step).
+INT_BOUNDS: dict[str, tuple[int, int]] = {
+    "substeps": (1, 1000),
+    "max_steps": (1, 10_000_000),
+    "hold_steps": (1, 10_000_000),
+    "render_size": (1, 4096),
+    "comm_delay_steps": (0, 10_000),
+}
+
+
+def _is_real(value) -> bool:
+    """A real number: int or float (numpy's too), not a bool, not a string."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
 
 
 def _check_number(name: str, value, low: float | None, strict: bool = False) -> None:
     """A finite real number (not a bool, not a string) above ``low`` (``> low`` when strict, else ``>=``)."""
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = _is_real(value) and math.isfinite(value)
     if ok and low is not None:
         ok = value > low if strict else value >= low
     if not ok:

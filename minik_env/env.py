@@ -58,10 +58,12 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
 :class:`minik_env.config.EnvConfig`:
 
 - ``radius=0.21``: robot body radius (m). ``v_max=0.2`` (m/s), ``omega_max=pi/3`` (rad/s): action scaling.
-- ``dt=0.1``: control step (s); ``substeps=10``: physics substeps per step.
+- ``dt=0.1``: control step (s); ``substeps=10``: physics substeps per step (at most 1000); ``dt * v_max /
+  substeps`` must not exceed ``radius`` (no robot may move further than its radius per substep).
 - ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
   ``None`` for an open plane.
-- ``max_steps=3000``, ``hold_steps=100``; ``start_extent=None``: side of the square of random starts (m).
+- ``max_steps=3000`` (at most 10_000_000), ``hold_steps=100``; ``start_extent=None``: side of the square of random
+  starts (m); one too small for N robots is refused at a reset with random starts.
 - ``goal_in_observation=False``, ``max_robots=None`` (N): the goal block and padding (see above).
 - ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``; ``oracle_noise=0``: std (m) of
   gaussian noise on every position in oracle mode (measured once per step for all robots, as the reference's
@@ -69,14 +71,16 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
   default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
 - ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
-- ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0``;
-  ``comm_drop_rate=0``.
+- ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
+  10_000); ``comm_drop_rate=0``.
 - ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``: reward weights.
-- ``render_mode=None | "rgb_array" | "human"``; ``render_size=640``; ``show_rho=False``.
+- ``render_mode=None | "rgb_array" | "human"``; ``render_size=640`` (at most 4096); ``show_rho=False``.
 
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` (N x 2 or N x 3, headings 0 when omitted) gives
-exact start poses (the reference layouts are ``minik_env.tasks.reference_layout(k)``); otherwise robots start at
-random non-overlapping poses inside the arena.
+exact start poses (the reference layouts are ``minik_env.tasks.reference_layout(k)``; checked by
+:func:`check_initial_poses`); otherwise robots start at random non-overlapping poses inside the arena. An unknown
+option close to a known one (``initial_pose``) is a ValueError naming the known one; other unknown options are
+ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
@@ -89,6 +93,7 @@ random non-overlapping poses inside the arena.
 
 from __future__ import annotations
 
+import difflib
 import math
 import warnings
 
@@ -167,11 +172,18 @@ class MinikParallelEnv(ParallelEnv):
     # --- episode ----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
+        for key in unknown:  # a typo of a known option would silently start from random poses
+            close = difflib.get_close_matches(key, RESET_OPTIONS, n=1) if isinstance(key, str) else []
+            if close:
+                raise ValueError(f"unknown reset option {key!r}; did you mean {close[0]!r}? known: "
+                                 f"{list(RESET_OPTIONS)}")
         if unknown:  # a warning, not an error: PettingZoo's API tests pass options={"options": 1}
             warnings.warn(f"ignoring unknown reset options {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
         given = options.get("initial_poses")
         poses = None if given is None else self._check_initial_poses(given)  # validate before changing anything
+        if poses is None:  # only random starts need room: an env always given its poses may have a tiny start square
+            check_start_area(self.task.n, self.task.rho, self.task.collision_distance, self.config)
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         if poses is None:
@@ -403,55 +415,97 @@ class MinikParallelEnv(ParallelEnv):
         return command
 
     def _check_initial_poses(self, poses) -> np.ndarray:
-        poses = np.array(poses, dtype=float)  # a copy: the caller's array is never written
-        n = self.task.n
-        if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (2, 3):
-            raise ValueError(f"initial_poses must have shape ({n}, 2) or ({n}, 3), got {poses.shape}")
-        if not np.all(np.isfinite(poses)):
-            raise ValueError("initial_poses contains NaN or infinite values")
-        if poses.shape[1] == 2:
-            poses = np.concatenate([poses, np.zeros((n, 1))], axis=1)
-        poses[:, 2] = wrap_angle(poses[:, 2])
-        d = pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)]
-        if np.any(d < 2 * self.config.radius):
-            i, j = np.array(np.triu_indices(n, 1))[:, np.argmin(d)]
-            raise ValueError(f"initial_poses: robots {i} and {j} overlap ({d.min():.3f} m apart, "
-                             f"bodies need {2 * self.config.radius:.3f} m)")
-        if self.config.arena is not None:
-            xmin, xmax, ymin, ymax = self.config.arena
-            r = self.config.radius
-            outside = ((poses[:, 0] - r < xmin) | (poses[:, 0] + r > xmax) | (poses[:, 1] - r < ymin)
-                       | (poses[:, 1] + r > ymax))
-            if np.any(outside):
-                raise ValueError(f"initial_poses: robots {np.flatnonzero(outside).tolist()} are outside the arena "
-                                 f"{self.config.arena}")
-        return poses
+        return check_initial_poses(poses, self.task.n, self.config)
 
     def _random_poses(self) -> np.ndarray:
-        n, r = self.task.n, self.config.radius
-        # a square of side start_extent (default rho * sqrt(N) + 2 m, the spread of the reference layouts for
-        # N = 5), centred in the arena and clipped to it: a team spread over a whole large arena never meets
-        side = self.config.start_extent or self.task.rho * math.sqrt(n) + 2.0
-        centre = np.zeros(2)
-        if self.config.arena is not None:
-            xmin, xmax, ymin, ymax = self.config.arena
-            centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
-        lo, hi = centre - side / 2, centre + side / 2
-        if self.config.arena is not None:
-            lo = np.maximum(lo, [xmin + 2 * r, ymin + 2 * r])
-            hi = np.minimum(hi, [xmax - 2 * r, ymax - 2 * r])
-        min_gap = 2 * r + max(self.task.collision_distance - 2 * r, 0.0) + 0.1
+        n = self.task.n
+        lo, hi = start_box(n, self.task.rho, self.config)
+        min_gap = start_gap(self.task.collision_distance, self.config)
         for _ in range(10_000):
             xy = self._rng.uniform(lo, hi, size=(n, 2))
             if pairwise_distances(xy)[np.triu_indices(n, 1)].min() >= min_gap:
                 theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
                 return np.concatenate([xy, theta], axis=1)
-        raise RuntimeError(f"could not place {n} robots without overlap in the arena {self.config.arena}")
+        w, h = hi - lo
+        raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
+                           f"(start_extent {self.config.start_extent}, arena {self.config.arena}); raise start_extent "
+                           f"or enlarge the arena")
 
     @staticmethod
     def _min_separation(poses: np.ndarray) -> float:
         n = len(poses)
         return float(pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)].min())
+
+
+def check_initial_poses(poses, n: int, config: EnvConfig, name: str = "initial_poses") -> np.ndarray:
+    """Validated start poses ``(N, 3)`` (a copy, headings wrapped; ``(N, 2)`` input gets headings 0).
+
+    The rule of ``reset(options={"initial_poses": ...})``, a pure function so that suites check their layouts when
+    they are parsed: shape ``(n, 2)`` or ``(n, 3)``, finite, no two bodies overlapping (centres ``>= 2 radius``
+    apart), every body inside the arena. Errors start with ``name``.
+    """
+    poses = np.array(poses, dtype=float)  # a copy: the caller's array is never written
+    if poses.ndim != 2 or poses.shape[0] != n or poses.shape[1] not in (2, 3):
+        raise ValueError(f"{name} must have shape ({n}, 2) or ({n}, 3), got {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    if poses.shape[1] == 2:
+        poses = np.concatenate([poses, np.zeros((n, 1))], axis=1)
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    d = pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)]
+    if np.any(d < 2 * config.radius):
+        i, j = np.array(np.triu_indices(n, 1))[:, np.argmin(d)]
+        raise ValueError(f"{name}: robots {i} and {j} overlap ({d.min():.3f} m apart, "
+                         f"bodies need {2 * config.radius:.3f} m)")
+    if config.arena is not None:
+        xmin, xmax, ymin, ymax = config.arena
+        r = config.radius
+        outside = ((poses[:, 0] - r < xmin) | (poses[:, 0] + r > xmax) | (poses[:, 1] - r < ymin)
+                   | (poses[:, 1] + r > ymax))
+        if np.any(outside):
+            raise ValueError(f"{name}: robots {np.flatnonzero(outside).tolist()} are outside the arena "
+                             f"{config.arena}")
+    return poses
+
+
+def start_box(n: int, rho: float, config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Corners ``(lo, hi)`` of the square of random starts: side ``start_extent`` (default rho * sqrt(N) + 2 m, the
+    spread of the reference layouts for N = 5), centred in the arena and clipped to it two radii from the walls: a
+    team spread over a whole large arena never meets."""
+    r = config.radius
+    side = config.start_extent or rho * math.sqrt(n) + 2.0
+    centre = np.zeros(2)
+    if config.arena is not None:
+        xmin, xmax, ymin, ymax = config.arena
+        centre = np.array([(xmin + xmax) / 2, (ymin + ymax) / 2])
+    lo, hi = centre - side / 2, centre + side / 2
+    if config.arena is not None:
+        lo = np.maximum(lo, [xmin + 2 * r, ymin + 2 * r])
+        hi = np.minimum(hi, [xmax - 2 * r, ymax - 2 * r])
+    return lo, hi
+
+
+def start_gap(collision_distance: float, config: EnvConfig) -> float:
+    """Smallest centre distance between random starts: bodies apart, outside the barrier, and 0.1 m to spare."""
+    r = config.radius
+    return 2 * r + max(collision_distance - 2 * r, 0.0) + 0.1
+
+
+def check_start_area(n: int, rho: float, collision_distance: float, config: EnvConfig) -> None:
+    """Refuse a start square that cannot hold ``n`` random starts (a necessary condition: the disks of diameter
+    :func:`start_gap` around the starts are disjoint and lie in the square grown by half a gap), naming what to
+    change: ``start_extent`` when it is what limits the square, else the arena."""
+    lo, hi = start_box(n, rho, config)
+    gap = start_gap(collision_distance, config)
+    w, h = hi - lo
+    if n * math.pi * gap ** 2 / 4 <= (w + gap) * (h + gap):
+        return
+    need = gap * (math.sqrt(n * math.pi) / 2 - 1)  # side of the smallest square that passes this check
+    if config.start_extent is not None and config.start_extent < need:
+        raise ValueError(f"start_extent {config.start_extent:g} m is too small for {n} robots of radius "
+                         f"{config.radius:g} m ({gap:.2f} m apart at the start): it needs at least {need:.2f} m")
+    raise ValueError(f"the arena {config.arena} is too small for random starts of {n} robots of radius "
+                     f"{config.radius:g} m ({gap:.2f} m apart)")
 
 
 def raw_env(A, rho: float, collision_distance: float = 0.5, **config) -> MinikParallelEnv:

@@ -10,6 +10,7 @@ work headless without ``matplotlib.use("Agg")``, which would switch the backend 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -118,13 +119,45 @@ def _draw_grid(img: np.ndarray, view: View) -> None:
         cv2.line(img, (0, int(v)), (view.size, int(v)), (235, 235, 235), 1)
 
 
+#: The video formats :func:`write_video` writes.
+VIDEO_SUFFIXES = (".gif", ".mp4")
+
+
+def check_video_path(path: str | Path) -> Path:
+    """Refuse a video path :func:`write_video` could not write, before any frame is rendered: a suffix other than
+    ``.gif``/``.mp4``, a folder, or a parent that is a file or not writable. Creates nothing."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(f"video path must end in .gif or .mp4, got {path.name!r}")
+    if path.is_dir():
+        raise ValueError(f"video path {str(path)!r} is a folder")
+    check_writable_folder(path.parent, what="the folder of the video")
+    return path
+
+
+def check_writable_folder(folder: str | Path, what: str = "output folder") -> Path:
+    """Refuse a folder that exists as a file, or whose nearest existing ancestor is a file or not writable, so that a
+    command fails before it computes anything. Creates nothing."""
+    folder = Path(folder)
+    existing = folder
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ValueError(f"{what} {str(folder)!r}: {str(existing)!r} is a file, not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ValueError(f"{what} {str(folder)!r}: {str(existing)!r} is not writable")
+    return folder
+
+
 def write_video(frames: list[np.ndarray], path: str | Path, fps: float = 10.0) -> Path:
     """Write RGB frames to ``.gif`` (Pillow) or ``.mp4`` (OpenCV, mp4v). Returns the path."""
     path = Path(path)
     if not frames:
         raise ValueError("no frames to write")
-    path.parent.mkdir(parents=True, exist_ok=True)
     suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise ValueError(f"video path must end in .gif or .mp4, got {path.name!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         from PIL import Image
 

@@ -2,13 +2,22 @@
 
 The topology is *realized* at positions b when, for every pair i < j with d_ij = |b_i - b_j|,
 ``d_ij < rho`` where ``a_ij = 1`` and ``d_ij >= rho`` where ``a_ij = 0``.
+
+Not every A is realizable in the plane; :func:`infeasibility` is a cheap necessary-condition check (a robot with more
+than 5 pairwise non-adjacent neighbours, e.g. the centre of a star with 6 or more leaves), and :class:`Task` warns
+when it fails.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
+
+#: At most this many points pairwise >= rho apart fit within distance < rho of one point in the plane.
+MAX_INDEPENDENT_NEIGHBOURS = 5
+_SEARCH_BUDGET = 20_000  # search nodes per robot: the check stays cheap on large dense goals (it may then miss one)
 
 
 class Task:
@@ -20,19 +29,25 @@ class Task:
         collision_distance: rho_ij of the law's barrier (sum of two robot radii in the reference: 0.5 m).
 
     Raises:
-        ValueError: naming the problem (shape, symmetry, entries, diagonal, non-finite values, rho).
+        ValueError: naming the problem (shape, symmetry, entries, diagonal, complex or non-numeric entries,
+            non-finite values, rho or collision_distance that is not a real number: bools and strings are refused).
+
+    Warns (UserWarning) when :meth:`infeasibility` proves the goal unrealizable; the task can still be run.
     """
 
     def __init__(self, A, rho: float, collision_distance: float = 0.5) -> None:
         self.A = _validate_adjacency(A)
-        self.rho = _validate_positive("rho", rho)
-        self.collision_distance = _validate_positive("collision_distance", collision_distance)
-        if self.rho <= self.collision_distance:
-            raise ValueError(
-                f"rho ({self.rho}) must be larger than collision_distance ({self.collision_distance}): "
-                "robots could not be adjacent without colliding")
+        self.rho, self.collision_distance = check_thresholds(rho, collision_distance)
         self.A.setflags(write=False)
         self._upper = np.triu_indices(self.n, k=1)
+        self._infeasibility = infeasibility(self.A)
+        if self._infeasibility is not None:
+            warnings.warn(f"goal cannot be realized: {self._infeasibility}", stacklevel=2)
+
+    def infeasibility(self) -> str | None:
+        """Why the goal cannot be realized in the plane (see :func:`infeasibility`), or None when the check passes
+        (which does not prove it realizable: deciding that is NP-hard)."""
+        return self._infeasibility
 
     @property
     def n(self) -> int:
@@ -81,11 +96,82 @@ class Task:
         return hash((self.A.tobytes(), self.n, self.rho, self.collision_distance))
 
 
+def check_thresholds(rho, collision_distance) -> tuple[float, float]:
+    """``(rho, collision_distance)`` as floats, checked as :class:`Task` checks them: finite real numbers > 0 (not
+    bools, not strings), rho > collision_distance. ValueError messages start with the name at fault."""
+    rho = _validate_positive("rho", rho)
+    collision_distance = _validate_positive("collision_distance", collision_distance)
+    if rho <= collision_distance:
+        raise ValueError(f"rho ({rho}) must be larger than collision_distance ({collision_distance}): "
+                         "robots could not be adjacent without colliding")
+    return rho, collision_distance
+
+
+def infeasibility(A: np.ndarray) -> str | None:
+    """A reason why the 0/1 adjacency matrix ``A`` (N, N) cannot be realized in the plane, or None.
+
+    Necessary condition: no robot has more than 5 pairwise non-adjacent neighbours. Two neighbours j, k of robot i
+    lie at distances < rho from it; if the angle between them seen from i is <= 60 degrees, then
+    ``d_jk^2 <= d_ij^2 + d_ik^2 - d_ij d_ik <= max(d_ij, d_ik)^2 < rho^2``, so they would be adjacent. Pairwise
+    non-adjacent neighbours are therefore more than 60 degrees apart around i, and 6 of them do not fit in 360.
+    So a star with 6 or more leaves (``tasks.star(n)`` for n >= 7) is not realizable. The search for 6 such
+    neighbours is exact up to a node budget per robot (then it may miss one): cheap for any N.
+    """
+    A = np.asarray(A) != 0
+    size = MAX_INDEPENDENT_NEIGHBOURS + 1
+    degree = A.sum(axis=1)  # (N,)
+    common = A.astype(float) @ A.astype(float)  # (N, N) common neighbours, exact in float for any N here
+    for i in np.flatnonzero(degree >= size):
+        # a neighbour j can be one of the 6 only if it is non-adjacent to >= 5 other neighbours of i
+        apart = degree[i] - 1 - common[i]  # (N,) neighbours of i that are not adjacent to j (for j in N(i))
+        neighbours = np.flatnonzero(A[i] & (apart >= size - 1))
+        if neighbours.size < size:
+            continue
+        found = _independent_set(A[np.ix_(neighbours, neighbours)], size)
+        if found is not None:
+            leaves = [int(neighbours[k]) for k in found]
+            return (f"robot {i} has {len(leaves)} pairwise non-adjacent neighbours {leaves}: at most "
+                    f"{MAX_INDEPENDENT_NEIGHBOURS} points pairwise >= rho apart fit within distance < rho of a point "
+                    f"in the plane")
+    return None
+
+
+def _independent_set(adjacent: np.ndarray, size: int) -> list[int] | None:
+    """``size`` pairwise non-adjacent vertices of the graph ``adjacent`` (M, M) bool, or None.
+
+    Vertices with fewer than ``size - 1`` non-neighbours are peeled off first (repeatedly: a dense neighbourhood
+    empties at once), then a depth-first search of at most ``_SEARCH_BUDGET`` nodes looks through the rest.
+    """
+    apart = ~adjacent & ~np.eye(len(adjacent), dtype=bool)  # (M, M) pairwise non-adjacent
+    keep = np.ones(len(adjacent), dtype=bool)
+    while True:
+        weak = keep & ((apart & keep).sum(axis=1) < size - 1)
+        if not weak.any():
+            break
+        keep &= ~weak
+    budget = [_SEARCH_BUDGET]
+
+    def extend(chosen: list[int], candidates: np.ndarray) -> list[int] | None:
+        if len(chosen) == size:
+            return chosen
+        for position, v in enumerate(candidates):
+            if len(chosen) + len(candidates) - position < size or budget[0] <= 0:
+                return None
+            budget[0] -= 1
+            rest = candidates[position + 1:]
+            found = extend(chosen + [int(v)], rest[apart[v, rest]])
+            if found is not None:
+                return found
+        return None
+
+    return extend([], np.flatnonzero(keep))
+
+
 def _validate_positive(name: str, value) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    # bools and strings are refused: True would be rho = 1 m and "3" would hide a malformed file
+    if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    value = float(value)
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite, got {value}")
     if value <= 0:
@@ -102,6 +188,8 @@ def _validate_adjacency(A) -> np.ndarray:
         raise ValueError(f"adjacency matrix must be square, got shape {raw.shape}")
     if raw.shape[0] < 2:
         raise ValueError(f"a task needs at least 2 robots, got {raw.shape[0]}")
+    if np.iscomplexobj(raw):  # numpy would drop the imaginary parts, with only a warning
+        raise ValueError(f"adjacency matrix entries must be 0 or 1, got complex dtype {raw.dtype}")
     if raw.dtype == bool:
         raw = raw.astype(np.int64)
     if not (np.issubdtype(raw.dtype, np.integer) or np.issubdtype(raw.dtype, np.floating)):

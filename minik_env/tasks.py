@@ -57,7 +57,11 @@ def cycle(n: int) -> np.ndarray:
 
 
 def star(n: int, centre: int = 0) -> np.ndarray:
-    """Every robot adjacent to ``centre`` only."""
+    """Every robot adjacent to ``centre`` only.
+
+    Realizable in the plane for n <= 6 only: the leaves must be pairwise >= rho apart and all within rho of the
+    centre, and at most 5 such points fit (see :func:`minik_env.task.infeasibility`; a :class:`Task` of a larger star
+    warns, and the planner gives up on it at once)."""
     n = _check_n(n)
     if not 0 <= centre < n:
         raise ValueError(f"centre must be in [0, {n}), got {centre}")
@@ -131,13 +135,22 @@ def _is_connected(A: np.ndarray) -> bool:
 GOAL_BUILDERS = {"complete": complete, "cycle": cycle, "path": path, "star": star}
 
 
+#: Largest robot count :func:`goal_by_name` builds (``"cycle100000"`` would allocate gigabytes).
+MAX_NAMED_ROBOTS = 1000
+
+
 def goal_by_name(name: str, n: int | None = None) -> np.ndarray:
-    """A builder name with the robot count (``"cycle6"``, ``"path5"``: 0-1-2-3-4), else a reference goal
-    (``"tree5"``, ``"edge_plus_path3"``). The reference's own path5 (1-0-4-3-2) is ``reference_goal("path5")``."""
+    """A builder name with the robot count (``"cycle6"``, ``"path5"``: 0-1-2-3-4; at most ``MAX_NAMED_ROBOTS``
+    robots), else a reference goal (``"tree5"``, ``"edge_plus_path3"``). The reference's own path5 (1-0-4-3-2) is
+    ``reference_goal("path5")``."""
+    if not isinstance(name, str):
+        raise ValueError(f"a goal name must be a string such as 'cycle6', got {name!r}")
     for prefix, builder in GOAL_BUILDERS.items():
         if name.startswith(prefix):
             suffix = name[len(prefix):]
-            if suffix.isdigit():
+            if suffix.isdigit() and suffix.isascii():
+                if int(suffix) > MAX_NAMED_ROBOTS:
+                    raise ValueError(f"goal {name!r}: at most {MAX_NAMED_ROBOTS} robots, got {int(suffix)}")
                 return builder(int(suffix))
             if suffix == "" and n is not None:
                 return builder(n)

@@ -7,8 +7,8 @@ success with its 95% Wilson interval, median time to realize, median path length
 learning curves of the models (``OUT/learning_curves.png``, from each model's ``progress.csv``).
 
 Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
-seed-turtlesim] [--limit K]``. The policies: ``models/ppo3-*`` on the 3-robot suites, ``models/ppo5-*`` on the
-5-robot ones.
+seed-turtlesim] [--limit K]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the 3-robot suites,
+``models/ppo5-*`` on the 5-robot ones.
 """
 
 from __future__ import annotations
@@ -21,14 +21,15 @@ from evaluation.metrics import summarize
 from evaluation.runner import load_results
 from minik_cli import main as minik
 
-MODELS = {3: ("models/ppo3-scratch", "models/ppo3-dagger"), 5: ("models/ppo5-scratch", "models/ppo5-dagger")}
+#: The policies per N: from scratch, warm-started by DAgger from the planner, and the residual over the law.
+MODELS = {n: tuple(f"models/ppo{n}-{kind}" for kind in ("scratch", "dagger", "residual")) for n in (3, 5)}
 SUITES = {"random-3": 3, "seed-turtlesim": 3, "random-5": 5, "reference": 5}
 NOISE = 0.05
 
 
 def controllers(n: int) -> list[str]:
-    scratch, dagger = MODELS[n]
-    return [f"discovery+{spec}" for spec in ("law", "planner", f"ppo:{scratch}", f"ppo:{dagger}", "random:seed=0")]
+    models = [f"ppo:{m}" for m in MODELS[n]]
+    return [f"discovery+{spec}" for spec in ("law", "planner", *models, "random:seed=0")]
 
 
 def fmt(value, pattern: str) -> str:

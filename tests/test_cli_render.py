@@ -1,3 +1,5 @@
+import os
+
 import matplotlib
 import numpy as np
 import pytest
@@ -6,7 +8,14 @@ from PIL import Image
 from evaluation.plots import plot_success_vs_noise, plot_time_to_realize
 from minik_cli import main as cli_main
 from minik_env import tasks
-from minik_env.rendering import View, plot_trajectories, render_frame, write_video
+from minik_env.rendering import (
+    View,
+    check_video_path,
+    check_writable_folder,
+    plot_trajectories,
+    render_frame,
+    write_video,
+)
 
 
 @pytest.fixture
@@ -53,9 +62,41 @@ def test_demo_command_realizes_and_writes_outputs(tmp_path, capsys):
     assert (tmp_path / "trajectories.png").stat().st_size > 1000
 
 
-def test_cli_reports_bad_input(capsys):
+def test_video_paths_are_checked_before_anything_is_rendered(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert check_video_path(tmp_path / "new" / "run.MP4").name == "run.MP4"
+    for path, message in ((tmp_path / "run.avi", "must end in .gif or .mp4, got 'run.avi'"),
+                          (blocker / "run.gif", "a-file' is a file, not a folder"),
+                          (blocker / "deeper" / "run.gif", "a-file' is a file, not a folder")):
+        with pytest.raises(ValueError, match=message):
+            check_video_path(path)
+    (tmp_path / "dir.gif").mkdir()
+    with pytest.raises(ValueError, match="is a folder"):
+        check_video_path(tmp_path / "dir.gif")
+    with pytest.raises(ValueError, match=".gif or .mp4"):
+        write_video([np.zeros((8, 8, 3), np.uint8)], tmp_path / "sub" / "a.avi")
+    assert not (tmp_path / "sub").exists() and not (tmp_path / "new").exists()  # nothing was created
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write anywhere")
+def test_unwritable_output_folder_is_refused(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    with pytest.raises(ValueError, match="is not writable"):
+        check_writable_folder(locked / "out")
+
+
+def test_cli_reports_bad_input(tmp_path, capsys):
     assert cli_main(["demo", "--goal", "hexagon", "--out", "/tmp/unused"]) == 2
     assert "unknown reference goal" in capsys.readouterr().err
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    assert cli_main(["demo", "--out", str(blocker)]) == 2  # before the episode, not after it
+    assert "is a file, not a folder" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli_main(["demo", "--layout", "0"])
+    assert "argument --layout: expected an integer >= 1, got '0'" in capsys.readouterr().err
     assert cli_main(["tasks"]) == 0
     assert "tree5" in capsys.readouterr().out
 

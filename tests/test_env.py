@@ -6,6 +6,7 @@ from pettingzoo.utils.wrappers import FrameSkipParallelV1
 
 import minik_env
 from minik_env import tasks
+from minik_env.env import check_initial_poses
 from minik_env.geometry import world_to_body
 from minik_env.observation import obs_size, unpack
 
@@ -291,3 +292,57 @@ def test_read_only_state_accessors_are_copies_of_the_truth():
     env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [10.0, 0.0, np.pi]]})
     np.testing.assert_array_equal(env.known_matrix(), np.eye(2, dtype=bool))
     np.testing.assert_array_equal(env.estimated_views(), 0.0)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"substeps": 1001}, r"substeps must be an integer in \[1, 1000\], got 1001"),
+    ({"comm_delay_steps": 10**9}, r"comm_delay_steps must be an integer in \[0, 10000\]"),
+    ({"comm_delay_steps": True}, "comm_delay_steps must be an integer"),
+    ({"max_steps": 10_000_001}, r"max_steps must be an integer in \[1, 10000000\]"),
+    ({"render_size": 4097}, r"render_size must be an integer in \[1, 4096\]"),
+    ({"dt": 20.0}, r"dt \* v_max / substeps = 0.4 m exceeds the robot radius 0.21 m: a robot would pass through walls"),
+    ({"v_max": 30.0, "substeps": 10}, "exceeds the robot radius"),
+    ({"arena": (True, 6.0, -10.0, 10.0)}, "arena must be"),
+])
+def test_config_bounds(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        minik_env.EnvConfig(**kwargs)
+
+
+def test_hold_longer_than_the_episode_is_refused_by_the_harness_check():
+    config = minik_env.EnvConfig(max_steps=50, hold_steps=51)  # the env accepts it: training truncates episodes
+    with pytest.raises(ValueError, match=r"hold_steps \(51\) exceeds max_steps \(50\): no episode could succeed"):
+        config.check_success_possible()
+    minik_env.EnvConfig(max_steps=50, hold_steps=50).check_success_possible()
+    # physics: a robot never moves further than its radius per substep, so the largest valid step still works
+    env = make(observation="oracle", dt=10.0, max_steps=5)  # 0.2 m per substep, radius 0.21 m
+    env.reset(seed=0)
+    env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+
+
+def test_reset_option_typo_is_an_error_and_other_unknown_options_warn():
+    env = make(observation="oracle")
+    with pytest.raises(ValueError, match="unknown reset option 'initial_pose'; did you mean 'initial_poses'"):
+        env.reset(options={"initial_pose": tasks.reference_layout(1)})
+    with pytest.warns(UserWarning, match="ignoring unknown reset options"):  # what PettingZoo's API tests pass
+        env.reset(options={"options": 1})
+
+
+def test_a_start_square_too_small_for_the_team_names_start_extent():
+    env = make(observation="oracle", start_extent=1e-9)
+    with pytest.raises(ValueError, match="start_extent 1e-09 m is too small for 5 robots of radius 0.21 m"):
+        env.reset(seed=0)
+    env.reset(options={"initial_poses": tasks.reference_layout(1)})  # given poses need no start square
+    crowded = minik_env.parallel_env(tasks.complete(200), 3.0, observation="oracle", arena=(0.0, 3.0, 0.0, 3.0))
+    with pytest.raises(ValueError, match=r"the arena \(0.0, 3.0, 0.0, 3.0\) is too small for random starts of 200"):
+        crowded.reset(seed=0)
+
+
+def test_check_initial_poses_is_the_rule_of_reset():
+    config = minik_env.EnvConfig()
+    poses = check_initial_poses([[0.0, 0.0], [1.0, 0.0]], 2, config)
+    np.testing.assert_array_equal(poses, [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"layout 3: robots 0 and 1 overlap \(0.100 m apart"):
+        check_initial_poses([[0.0, 0.0], [0.1, 0.0]], 2, config, name="layout 3")
+    with pytest.raises(ValueError, match=r"initial_poses: robots \[1\] are outside the arena"):
+        check_initial_poses([[0.0, 0.0], [5.9, 0.0]], 2, config)

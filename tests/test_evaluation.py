@@ -13,7 +13,8 @@ from controllers import make_controller
 from evaluation.cli import resolve_specs, split_specs
 from evaluation.episode import run_episode
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
-from evaluation.runner import load_results, make_job, plan, run_suite
+from evaluation.plots import plot_episode_trajectories, plot_name
+from evaluation.runner import execute, load_results, make_job, plan, run_suite
 from evaluation.suite import SuiteError, list_suites, load_suite, parse_suite
 from minik_cli import main
 from minik_env import tasks
@@ -115,6 +116,68 @@ def test_random_suites_are_deterministic_feasible_goals():
     (lambda d: d["tasks"][1].update(goal="blob3"), "tiny.json: task 'path3': field 'goal': unknown goal 'blob3'"),
     (lambda d: d.update(seeds=[]), "tiny.json: field 'seeds'"),
     (lambda d: d.pop("tasks"), "tiny.json: field 'tasks': missing"),
+    # names become output paths
+    (lambda d: d.update(name="../../x"), "tiny.json: field 'name': must be a name of letters, digits"),
+    (lambda d: d.update(name="/tmp/x"), "tiny.json: field 'name': must be a name"),
+    (lambda d: d.update(name="x" * 65), "tiny.json: field 'name': must be a name"),
+    (lambda d: d["tasks"][0].update(name="../pair"), "tiny.json: task '../pair': field 'name': must be a name"),
+    (lambda d: d["tasks"][0].update(name=".hidden"), "task '.hidden': field 'name': must be a name"),
+    (lambda d: d["tasks"].append({"reference": "tree5", "name": "a/b"}), "task 'a/b': field 'name': must be a name"),
+    (lambda d: d["tasks"].append({"name": "r" * 62, "random_feasible": {"n": 3, "count": 10}, "rho": 3.0}),
+     "the name of the last random goal, is longer than 64 characters"),
+    # sizes that would exhaust the machine
+    (lambda d: d["tasks"].append({"name": "r", "random_feasible": {"n": 3, "count": 1000000}, "rho": 3.0}),
+     "task 'r': field 'random_feasible': count must be an integer in [1, 1000], got 1000000"),
+    (lambda d: d["tasks"].append({"name": "r", "random_feasible": {"n": 101}, "rho": 3.0}),
+     "field 'random_feasible': n must be an integer in [2, 100], got 101"),
+    (lambda d: d["tasks"].extend({"name": f"r{k}", "random_feasible": {"n": 2, "count": 1000}, "rho": 3.0}
+                                 for k in range(2)), "count 1000 would take the suite beyond 1000 tasks"),
+    (lambda d: d["tasks"].append({"name": "big", "goal": "cycle101", "rho": 3.0}),
+     "task 'big': field 'goal': a suite task may have at most 100 robots, got 101"),
+    (lambda d: d["tasks"].append({"name": "huge", "goal": "cycle100000", "rho": 3.0}),
+     "field 'goal': goal 'cycle100000': at most 1000 robots"),
+    (lambda d: d.update(seeds=list(range(10001))), "field 'seeds': must be a non-empty list of at most 10000"),
+    (lambda d: d.update(noise_levels=[0.1] * 101), "field 'noise_levels': must be a non-empty list of at most 100"),
+    (lambda d: d["tasks"][0].update(env={"comm_delay_steps": 10**9}),
+     "field 'env': comm_delay_steps must be an integer in [0, 10000], got 1000000000"),
+    (lambda d: d["tasks"][0].update(env={"substeps": 10**7}), "field 'env': substeps must be an integer in [1, 1000]"),
+    (lambda d: d["tasks"][0].update(env={"render_size": 5000}), "field 'env': render_size must be an integer in"),
+    (lambda d: d["tasks"][0].update(env={"max_steps": 10**8}), "field 'env': max_steps must be an integer in"),
+    # values that run but make no sense
+    (lambda d: d["tasks"][0].update(env={"hold_steps": 51}),
+     "task 'pair': field 'env': hold_steps (51) exceeds max_steps (50): no episode could succeed"),
+    (lambda d: d["tasks"][0].update(env={"dt": 20.0}),
+     "field 'env': dt * v_max / substeps = 0.4 m exceeds the robot radius 0.21 m"),
+    (lambda d: d["tasks"].append({"name": "c5", "goal": "cycle5", "rho": 3.0, "env": {"start_extent": 1e-9}}),
+     "task 'c5': field 'env': start_extent 1e-09 m is too small for 5 robots of radius 0.21 m"),
+    # types: bools and strings are not numbers
+    (lambda d: d["tasks"][0].update(rho=True), "task 'pair': field 'rho': rho must be a number, got True"),
+    (lambda d: d["tasks"][0].update(rho="3"), "task 'pair': field 'rho': rho must be a number, got '3'"),
+    (lambda d: d["tasks"][0].update(collision_distance=True), "field 'collision_distance': collision_distance must"),
+    (lambda d: d["tasks"].append({"name": "r", "random_feasible": {"n": 3}, "rho": "3"}),
+     "task 'r': field 'rho': rho must be a number, got '3'"),
+    (lambda d: d["tasks"].append({"name": "r", "random_feasible": {"n": True}, "rho": 3.0}),
+     "n must be an integer in [2, 100], got True"),
+    (lambda d: d.update(seeds=[True]), "tiny.json: field 'seeds': must be a non-empty list"),
+    (lambda d: d.update(seeds=["0"]), "tiny.json: field 'seeds': must be a non-empty list"),
+    (lambda d: d.update(noise_levels=[True]), "tiny.json: field 'noise_levels'"),
+    (lambda d: d.update(noise_levels=["0.1"]), "tiny.json: field 'noise_levels'"),
+    (lambda d: d.update(noise_levels=[float("inf")]), "tiny.json: field 'noise_levels'"),
+    (lambda d: d["tasks"][0]["layouts"][0].__setitem__(1, [True, 3.5]),
+     "task 'pair': field 'layouts': layout 1: coordinates must be numbers, got True"),
+    (lambda d: d["tasks"][0]["layouts"][0].__setitem__(1, ["3.5", 0.0]),
+     "task 'pair': field 'layouts': layout 1: coordinates must be numbers, got '3.5'"),
+    (lambda d: d["tasks"][1].update(goal=5), "task 'path3': field 'goal': must be a goal name such as 'cycle6', got 5"),
+    (lambda d: d["tasks"].append({"reference": ["tree5"]}), "field 'reference': must be a reference goal name"),
+    # layouts are checked against the task's arena and radius when the suite is parsed, as the env checks them
+    (lambda d: d["tasks"][0]["layouts"][0].__setitem__(1, [100.0, 0.0]),
+     "task 'pair': field 'layouts': layout 1: robots [1] are outside the arena (-14.0, 6.0, -10.0, 10.0)"),
+    (lambda d: d["tasks"][0].update(env={"arena": [-1.0, 2.0, -1.0, 1.0]}),
+     "field 'layouts': layout 1: robots [1] are outside the arena (-1.0, 2.0, -1.0, 1.0)"),
+    (lambda d: d["tasks"][0].update(env={"radius": 1.8}),
+     "field 'layouts': layout 1: robots 0 and 1 overlap (3.500 m apart, bodies need 3.600 m)"),
+    (lambda d: d["tasks"].append({"reference": "tree5", "env": {"arena": [-5.0, 5.0, -5.0, 5.0]}}),
+     "task 'tree5': field 'layouts': layout 1: robots [0, 1] are outside the arena"),
 ])
 def test_malformed_suite_names_file_task_and_field(tmp_path, change, message):
     data = json.loads(json.dumps(TINY))
@@ -124,6 +187,42 @@ def test_malformed_suite_names_file_task_and_field(tmp_path, change, message):
     with pytest.raises(SuiteError) as info:
         load_suite(path)
     assert message in str(info.value)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("[" * 100_000 + "]" * 100_000, "deep.json: not valid JSON: nested too deeply"),
+    (b"\xff\xfe\x00\x01binary", "deep.json: not a UTF-8 text file"),
+    ("1" * 5000, "deep.json: not valid JSON"),  # Python refuses integers of more than 4300 digits
+    (" " * 10_000_001, "deep.json: 10000001 bytes; a suite file may have at most 10000000"),
+])
+def test_unreadable_suite_files_name_the_file(tmp_path, content, message):
+    path = tmp_path / "deep.json"
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    with pytest.raises(SuiteError) as info:
+        load_suite(path)
+    assert message in str(info.value)
+
+
+def test_a_folder_is_not_a_suite(tmp_path):
+    (tmp_path / "folder.json").mkdir()
+    with pytest.raises(SuiteError, match="folder.json: is a folder, not a suite JSON file"):
+        load_suite(tmp_path / "folder.json")
+    with pytest.raises(SuiteError, match="is a folder"):
+        load_suite(tmp_path)
+    assert load_suite("reference").name == "reference"  # shipped names still load
+
+
+def test_an_unrealizable_goal_is_accepted_with_a_warning_and_recorded():
+    data = {**TINY, "tasks": [{"name": "star7", "goal": "star7", "rho": 3.0, "env": {"max_steps": 5}},
+                              TINY["tasks"][0]]}
+    with pytest.warns(UserWarning, match="goal cannot be realized: robot 0 has 6 pairwise non-adjacent"):
+        suite = parse_suite(data)
+    star = make_job(suite, suite.task("star7"), "stop", layout=None, seed=0)
+    with pytest.warns(UserWarning, match="goal cannot be realized"):
+        episode, _ = execute(star)
+    assert episode["extra"]["infeasible"].startswith("robot 0 has 6 pairwise non-adjacent neighbours")
+    pair, _ = execute(make_job(suite, suite.task("pair"), "stop", layout=1, seed=0))
+    assert pair["extra"] == {"truncated": True}  # the record of a realizable goal is unchanged
 
 
 # --- runner ------------------------------------------------------------------------------------------------------
@@ -153,6 +252,26 @@ def test_jobs_run_the_spec_as_given_and_share_seeds(capsys):
         make_job(suite, task, "law", layout=1, seed=0, sensor="aruco_image", noise=0.05)
     zero = make_job(suite, task, "law", layout=1, seed=0, sensor="oracle", noise=0.0)
     assert (zero.noise_model, zero.noise) == ("none", 0.0)
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"limit": 0}, "limit must be None or an integer >= 1, got 0"),
+    ({"limit": -1}, "limit must be None or an integer >= 1, got -1"),
+    ({"jobs": 0}, "jobs must be an integer >= 1, got 0"),
+    ({"noise_levels": []}, "noise_levels must be None or a non-empty list"),
+    ({"noise_levels": [True]}, "noise_levels must be None or a non-empty list"),
+    ({"trajectories": -1}, "trajectories must be an integer >= 0"),
+    ({"max_steps": 4}, r"hold_steps \(5\) exceeds max_steps \(4\)"),
+    ({"controllers": ["law", "nope"]}, "unknown controller 'nope'"),
+    ({"controllers": ["law:k=abc"]}, "controller spec 'law:k=abc': k must be a finite number > 0, got 'abc'"),
+    ({"controllers": ["planner:margin=1.3"]}, "controller spec 'planner:margin=1.3' cannot run task 'pair': margin"),
+])
+def test_run_suite_refuses_bad_arguments_before_any_episode(tmp_path, tiny_path, kwargs, message):
+    results = tmp_path / "out" / "results.json"
+    controllers = kwargs.pop("controllers", ["law"])
+    with pytest.raises(ValueError, match=message):
+        run_suite(tiny_path, controllers, results_path=results, progress=False, **kwargs)
+    assert not results.parent.exists()  # nothing ran, nothing was written
 
 
 def test_tiny_suite_same_results_with_one_or_two_jobs(tiny_path):
@@ -200,8 +319,73 @@ def test_cli_bench_and_run(tmp_path, tiny_path, capsys):
     same = next(e for e in episodes if e["task"] == "path3" and e["layout"] == 2)
     assert strip_wall([record]) == strip_wall([same])  # minik run reproduces the bench episode
     video = tmp_path / "run.gif"
-    assert main(["run", "--task", "path3", "--sensor", "oracle", "--max-steps", "10", "--video", str(video)]) == 0
+    assert main(["run", "--task", "path3", "--sensor", "oracle", "--max-steps", "100", "--video", str(video)]) == 0
     assert video.stat().st_size > 0 and "random start" in capsys.readouterr().out
+    # every output of the bench lies under --out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bench", "run.gif", "tiny.json"]
+
+
+def test_trajectory_plots_stay_in_their_folder(tmp_path):
+    suite = parse_suite(TINY)
+    episode = {"task": "pair", "layout": 1, "seed": 0, "controller": "discovery+ppo:../../../../evil", "sensor": "/x",
+               "realized": False, "time_to_realize": None, "trajectory": {"poses": np.zeros((3, 2, 3)).tolist()}}
+    folder = tmp_path / "out" / "trajectories"
+    [path] = plot_episode_trajectories([episode], suite, folder)
+    assert path.parent == folder and path.name == "pair_pos1_discovery+ppo-..-..-..-..-evil_-x.png"
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == [path]
+    assert plot_name("..", "x") == "-.._x.png" and plot_name("a b", "c:d") == "a-b_c-d.png"
+
+
+def run_cli(args: list[str], capsys) -> tuple[int, str]:
+    """Exit code and stderr of ``minik ARGS``; argparse errors exit 2 too."""
+    try:
+        code = main(args)
+    except SystemExit as exc:
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--controllers", "law,nope"], "minik bench: error: unknown controller 'nope' in spec 'nope'"),
+    (["--controllers", "law:k=abc"], "minik bench: error: controller spec 'law:k=abc': k must be a finite number"),
+    (["--controllers", "law:v_max=-1"], "v_max must be a finite number > 0 or None, got -1"),
+    (["--limit", "-1"], "argument --limit: expected an integer >= 1, got '-1'"),
+    (["--limit", "0"], "argument --limit: expected an integer >= 1, got '0'"),
+    (["--noise", ""], "argument --noise: expected comma-separated noise levels, got ''"),
+    (["--noise", "0.1,nan"], "argument --noise: expected comma-separated finite numbers >= 0"),
+    (["--jobs", "0"], "argument --jobs: expected an integer >= 1, got '0'"),
+    (["--trajectories", "-2"], "argument --trajectories: expected an integer >= 0"),
+    (["--max-steps", "4"], "minik bench: error: hold_steps (5) exceeds max_steps (4)"),
+])
+def test_cli_bench_refuses_bad_input_before_running(tmp_path, tiny_path, capsys, extra, message):
+    out = tmp_path / "bench"
+    code, err = run_cli(["bench", "--suite", str(tiny_path), "--controllers", "law", "--out", str(out), "--quiet",
+                         *extra], capsys)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_cli_checks_output_paths_and_rho_before_running(tmp_path, tiny_path, capsys):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    for out, message in ((blocker, "is a file, not a folder"), (blocker / "sub", "a-file' is a file, not a folder")):
+        code, err = run_cli(["bench", "--suite", str(tiny_path), "--out", str(out), "--quiet"], capsys)
+        assert code == 2 and message in err
+    task = ["run", "--task", f"{tiny_path}:pair", "--sensor", "oracle"]
+    for video, message in (("x.avi", "video path must end in .gif or .mp4, got 'x.avi'"),
+                           (str(blocker / "x.gif"), "a-file' is a file, not a folder"),
+                           (str(tmp_path), "video path must end in .gif or .mp4")):
+        code, err = run_cli([*task, "--video", video], capsys)
+        assert code == 2 and message in err
+    code, err = run_cli(["run", "--task", "tree5", "--rho", "2"], capsys)
+    assert code == 2 and "--rho applies to a named goal such as cycle6; task 'tree5' has its own rho (3 m)" in err
+    code, err = run_cli([*task, "--rho", "2"], capsys)
+    assert code == 2 and "has its own rho" in err
+    code, err = run_cli(["run", "--task", "cycle6", "--rho", "-1"], capsys)
+    assert code == 2 and "argument --rho: expected a finite number > 0, got '-1'" in err
+    code, err = run_cli([*task, "--controller", "law:k=inf"], capsys)
+    assert code == 2 and "k must be a finite number > 0, got inf" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "tiny.json"]  # nothing was written
 
 
 # --- episode -----------------------------------------------------------------------------------------------------

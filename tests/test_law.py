@@ -112,6 +112,27 @@ def test_make_controller_parses_specs() -> None:
     ("law:k", "malformed parameter 'k'"),
     ("law:k=3,k=4", "given twice"),
     ("law:mapping=spiral", "mapping must be one of"),
+    # values of the wrong type, or that run but make no sense: a ValueError naming the spec and the parameter
+    ("law:k=abc", r"controller spec 'law:k=abc': k must be a finite number > 0, got 'abc'"),
+    ("law:k=inf", "k must be a finite number > 0, got inf"),
+    ("law:k=true", "k must be a finite number > 0, got True"),
+    ("law:hold_s=-5", "hold_s must be a finite number >= 0, got -5"),
+    ("law:v_max=-1", "v_max must be a finite number > 0 or None, got -1"),
+    ("law:omega_max=nan", "omega_max must be a finite number > 0 or None"),
+    ("law:eta_dt=-1", "eta_dt must be a finite number > 0 or None, got -1"),
+    ("law:look_ahead=0", "look_ahead must be a finite number > 0"),
+    ("law:stop_when_realized=1", "stop_when_realized must be true or false, got 1"),
+    ("discovery:omega=inf+law", "controller spec 'discovery:omega=inf': omega must be a finite number"),
+    ("discovery:omega=0+law", "omega must be a finite non-zero turning rate"),
+    ("discovery:leg_length=0+law", "leg_length must be a finite number > 0"),
+    ("discovery:min_time=-1+law", "min_time must be a finite number >= 0"),
+    ("discovery:max_time=inf+law", "max_time must be a finite number"),
+    ("discovery:explore=2+law", "explore must be true or false, got 2"),
+    ("discovery+law:k=abc", "controller spec 'law:k=abc': k must be"),
+    ("random:seed=-1", "seed must be an integer >= 0 or None, got -1"),
+    ("random:seed=1.5", "seed must be an integer >= 0 or None, got 1.5"),
+    ("random:seed=true", "seed must be an integer >= 0 or None, got True"),
+    ("ppo", r"controller spec 'ppo': .*missing 1 required positional argument: 'path'"),
 ])
 def test_make_controller_errors(spec: str, message: str) -> None:
     with pytest.raises(ValueError, match=message):

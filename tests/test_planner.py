@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 
 import numpy as np
 import pytest
@@ -100,11 +102,17 @@ def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
 
 
 @pytest.mark.parametrize("spec, message", [
-    ("planner:margin=-1", "margin must be a number >= 0"),
+    ("planner:margin=-1", "margin must be a finite number >= 0"),
+    ("planner:margin=inf", "margin must be a finite number >= 0, got inf"),
+    ("planner:bias=true", "bias must be a finite number >= 0, got True"),
+    ("planner:step=nan", "step must be a finite number > 0"),
+    ("planner:exhaustive_max=9", r"exhaustive_max must be an integer in \[1, 8\]"),
+    ("planner:iterations=true", "iterations must be an integer >= 1"),
+    ("planner:v_max=inf", "v_max must be a finite number > 0 or None"),
     ("planner:mapping=spiral", "mapping must be one of"),
     ("planner:iterations=0", "iterations must be an integer >= 1"),
     ("planner:safety_distance=0.5", "safety_distance must exceed stop_distance"),
-    ("planner:replan_s=0", "replan_s must be a number > 0 or None"),
+    ("planner:replan_s=0", "replan_s must be a finite number > 0 or None"),
     ("planner:speed=1", "unknown parameter"),
 ])
 def test_bad_spec_parameters(spec, message):
@@ -142,3 +150,47 @@ def test_realizes_the_other_reference_combinations(goal):
 def test_onboard_sensing_with_discovery(layout):
     record = run("cycle5", layout, "discovery+planner", observation="onboard")
     assert record.realized and record.collisions == 0
+
+
+def test_unrealizable_star_stops_at_once_without_collisions():
+    # a centre with 6 leaves pairwise >= rho apart, all within rho: no such configuration exists in the plane
+    with pytest.warns(UserWarning, match="goal cannot be realized: robot 0 has 6 pairwise non-adjacent"):
+        env = minik_env.parallel_env(tasks.star(7), RHO, observation="oracle", max_steps=300)
+    ctrl = make_controller("planner")
+    start = time.perf_counter()
+    record, _ = run_episode(env, ctrl, seed=0)
+    assert time.perf_counter() - start < 30  # it never searched for targets (no 600 s of driving and replanning)
+    assert ctrl.infeasible and ctrl.plans == 0 and ctrl.infeasible_reason.startswith("no configuration found")
+    assert record.collisions == 0 and not record.realized and max(record.path_length) == 0.0
+    assert record.extra["infeasible"].startswith("robot 0 has 6 pairwise non-adjacent neighbours")
+    assert record.extra["gave_up"] == ctrl.infeasible_reason
+
+
+def test_a_plan_whose_targets_miss_the_goal_gives_up_with_zero_actions():
+    A = tasks.reference_goal("cycle5")
+    ctrl = make_controller("planner:iterations=1")  # one descent step cannot reach the goal from a line
+    ctrl.reset(fake_env(A))
+    assert not ctrl.infeasible
+    poses = tasks.reference_layout(1)
+    for _ in range(3):
+        actions = ctrl(observations(poses, A))
+        assert all(np.array_equal(a, np.zeros(2)) for a in actions.values())
+    assert ctrl.infeasible and ctrl.plans == 1 and ctrl.plan.violation >= 0.4  # planned once, then stopped
+    assert "misses the goal constraints" in ctrl.infeasible_reason
+    ctrl.reset(fake_env(A))  # a new episode starts afresh
+    assert not ctrl.infeasible and ctrl.infeasible_reason is None
+
+
+def test_a_plan_short_of_the_margin_only_is_still_driven_to(monkeypatch):
+    # on realizable goals the descent sometimes ends millimetres short of the margin: those targets realize the goal
+    import controllers.planner as planner_module
+
+    real = planner_module.plan_targets
+    monkeypatch.setattr(planner_module, "plan_targets",
+                        lambda *args, **kwargs: dataclasses.replace(real(*args, **kwargs), violation=0.01))
+    A = tasks.reference_goal("cycle5")
+    ctrl = make_controller("planner")
+    ctrl.reset(fake_env(A))
+    actions = ctrl(observations(tasks.reference_layout(1), A))
+    assert not ctrl.plan.feasible and not ctrl.infeasible
+    assert any(np.abs(a).max() > 0 for a in actions.values())

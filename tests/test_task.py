@@ -1,3 +1,5 @@
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -5,6 +7,7 @@ from hypothesis import strategies as st
 
 from minik_env import Task
 from minik_env import tasks as T
+from minik_env.task import infeasibility
 
 
 @pytest.mark.parametrize(
@@ -23,11 +26,57 @@ from minik_env import tasks as T
         ([[0, 1], [1, 0]], 0.4, "larger than collision_distance"),
         ([["a", "b"], ["b", "a"]], 3.0, "cannot be read as 0/1"),
         ([[0, 1, 0], [1, 0]], 3.0, "rectangular"),
+        ([[0, 1j], [1j, 0]], 3.0, "complex"),  # numpy would make it an all-zero goal, with only a warning
+        (np.array([[0, 1], [1, 0]], dtype=complex), 3.0, "complex"),
+        ([[0, None], [None, 0]], 3.0, "NaN or infinite"),
+        ([[0, 1], [1, 0]], True, "rho must be a number, got True"),
+        ([[0, 1], [1, 0]], "3", "rho must be a number, got '3'"),
+        ([[0, 1], [1, 0]], None, "rho must be a number"),
+        ([[0, 1], [1, 0]], float("inf"), "rho must be finite"),
     ],
 )
 def test_bad_input_gets_a_clear_error(A, rho, match):
     with pytest.raises(ValueError, match=match):
         Task(A, rho)
+
+
+@pytest.mark.parametrize("value", [True, "0.5", np.bool_(True), [0.5]])
+def test_collision_distance_must_be_a_real_number(value):
+    with pytest.raises(ValueError, match="collision_distance must be a number"):
+        Task([[0, 1], [1, 0]], 3.0, value)
+    assert Task([[0, 1], [1, 0]], np.float32(3.0), np.int64(1)).collision_distance == 1.0  # numpy numbers are fine
+
+
+def test_stars_with_six_or_more_leaves_are_refused_as_unrealizable_with_a_warning():
+    for n in range(2, 7):
+        assert Task(T.star(n), 3.0).infeasibility() is None
+    for n, centre in ((7, 0), (9, 4)):
+        with pytest.warns(UserWarning, match=f"goal cannot be realized: robot {centre} has 6 pairwise non-adjacent"):
+            task = Task(T.star(n, centre), 3.0)
+        assert "at most 5 points pairwise >= rho apart" in task.infeasibility()
+        assert task.is_realized(np.zeros((n, 2))) is False  # the task can still be built and used
+    A = T.star(7)
+    A[1, 2] = A[2, 1] = 1  # two leaves adjacent: 5 pairwise non-adjacent leaves remain, which fit
+    assert Task(A, 3.0).infeasibility() is None
+    assert infeasibility(T.complete(300)) is None  # dense goals stay cheap: every neighbour is adjacent to the rest
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(2, 30), rho=st.floats(1.0, 5.0), seed=st.integers(0, 2**31 - 1))
+def test_realizable_goals_pass_the_infeasibility_check(n, rho, seed):
+    A, _ = T.random_feasible(n, rho, seed, min_separation=0.1)  # realized by construction
+    assert infeasibility(A) is None
+
+
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(6, 10), density=st.floats(0.0, 1.0), seed=st.integers(0, 2**31 - 1))
+def test_infeasibility_finds_every_six_pairwise_non_adjacent_neighbours(n, density, seed):
+    rng = np.random.default_rng(seed)
+    A = np.triu(rng.random((n, n)) < density, 1)
+    A = (A | A.T).astype(int)
+    brute = any(not A[np.ix_(c, c)].any() for i in range(n)
+                for c in itertools.combinations(np.flatnonzero(A[i]), 6))
+    assert (infeasibility(A) is not None) == brute
 
 
 def test_accepts_lists_arrays_bools_and_float_zero_one():
@@ -73,6 +122,10 @@ def test_named_goals():
     np.testing.assert_array_equal(T.goal_by_name("cycle6"), T.cycle(6))
     with pytest.raises(ValueError, match="unknown goal"):
         T.goal_by_name("hexagon")
+    with pytest.raises(ValueError, match="a goal name must be a string"):
+        T.goal_by_name(5)
+    with pytest.raises(ValueError, match="at most 1000 robots, got 100000"):
+        T.goal_by_name("cycle100000")  # not an 80 GB matrix
 
 
 @settings(max_examples=60, deadline=None)

@@ -311,10 +311,15 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
             raise ValueError(f"--resume: the settings differ from the run in {out} ({', '.join(changed)}); only "
                              f"--timesteps may change")
         state["config"] = config.to_dict()  # a moved folder resumes under its new path
+        if "commands" not in state:  # runs started before commands were kept: the model's config has the first
+            first = json.loads((out / "config.json").read_text())["training"].get("command")
+            state["commands"] = [first]
+        state["commands"].append(command)
     else:
         if out.exists() and any(out.iterdir()):
             raise ValueError(f"--out {out} exists and is not empty; pass --resume to continue it or choose another")
-        state = {"timesteps": 0, "wall_s": 0.0, "best": None, "config": config.to_dict(), "warm_start": None}
+        state = {"timesteps": 0, "wall_s": 0.0, "best": None, "config": config.to_dict(), "warm_start": None,
+                 "commands": [command]}
     checkpoints.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
 
@@ -342,7 +347,8 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     progress_path = out / "progress.csv"
 
     def model_info(extra: dict) -> dict:
-        info = {"command": command, "timesteps": model.num_timesteps, "env_steps": model.num_timesteps // slots,
+        info = {"command": state["commands"][0], "resumed_with": state["commands"][1:],
+                "timesteps": model.num_timesteps, "env_steps": model.num_timesteps // slots,
                 "slots": slots, "wall_s": round(wall_before + time.perf_counter() - started, 1),
                 "warm_start": state["warm_start"], **extra}
         return model_config(config, info)
@@ -436,7 +442,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     best = state["best"]
     final = json.loads((out / "config.json").read_text())  # the best model's config, with the whole run's totals
     final["training"].update(total_timesteps=model.num_timesteps, total_env_steps=model.num_timesteps // slots,
-                             total_wall_s=state["wall_s"])
+                             total_wall_s=state["wall_s"], resumed_with=state["commands"][1:])
     tmp = out / "config.json.tmp"
     tmp.write_text(json.dumps(final, indent=2) + "\n")
     tmp.replace(out / "config.json")

@@ -370,8 +370,9 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
             if new_file:
                 writer.writeheader()
             writer.writerow(row)
-        for key in ("success", "collisions_per_episode"):
-            model.logger.record(f"validation/{key}", result[key])
+        if getattr(model, "_logger", None) is not None:  # SB3 makes its logger in learn(): none when resuming done
+            for key in ("success", "collisions_per_episode"):
+                model.logger.record(f"validation/{key}", result[key])
         log(f"[{row['timesteps']:>9} steps, {row['wall_s']:7.0f} s] validation success {result['success']:.2f} "
             f"({result['episodes']} episodes), mean time {result['mean_time_s']}, collisions "
             f"{result['collisions_per_episode']:.2f}{'  (best, saved)' if improved else ''}")

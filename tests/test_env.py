@@ -294,6 +294,24 @@ def test_read_only_state_accessors_are_copies_of_the_truth():
     np.testing.assert_array_equal(env.estimated_views(), 0.0)
 
 
+@pytest.mark.parametrize("observation", ["oracle", "onboard"])
+def test_infos_share_one_read_only_margin_array_per_step(observation):
+    # one copy per step for all agents: N copies of the N (N - 1) / 2 margins would be O(N^3) memory per step
+    env = make(observation=observation)
+    _, infos = env.reset(seed=0)
+    for _ in range(2):
+        arrays = [info["margins"] for info in infos.values()]
+        assert len(arrays) == 5 and all(a is arrays[0] for a in arrays)
+        assert arrays[0].shape == (10,) and not arrays[0].flags.writeable
+        np.testing.assert_array_equal(arrays[0], env.task.pair_margins(env.true_poses()[:, :2]))
+        with pytest.raises(ValueError, match="read-only"):
+            arrays[0][0] = 1.0
+        kept = arrays[0].copy()
+        _, _, _, _, infos = env.step({a: np.array([1.0, 0.5]) for a in env.agents})
+        assert infos["robot_0"]["margins"] is not arrays[0]  # a new array every step: the old one stays as it was
+        np.testing.assert_array_equal(arrays[0], kept)
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"substeps": 1001}, r"substeps must be an integer in \[1, 1000\], got 1001"),
     ({"comm_delay_steps": 10**9}, r"comm_delay_steps must be an integer in \[0, 10000\]"),

@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,10 +20,11 @@ from evaluation.cli import resolve_specs, split_specs
 from evaluation.episode import run_episode
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
 from evaluation.plots import plot_episode_trajectories, plot_name
-from evaluation.runner import execute, load_results, make_job, plan, run_suite
-from evaluation.suite import SuiteError, list_suites, load_suite, parse_suite
+from evaluation.runner import episode_settings, execute, load_results, make_job, plan, run_suite
+from evaluation.suite import SuiteError, SuiteTask, list_suites, load_suite, parse_suite
 from minik_cli import main
 from minik_env import tasks
+from minik_env.config import EnvConfig
 
 TINY = {
     "name": "tiny",
@@ -286,16 +293,251 @@ def test_tiny_suite_same_results_with_one_or_two_jobs(tiny_path):
 
 def test_resume_keeps_finished_episodes(tmp_path, tiny_path):
     results = tmp_path / "out" / "results.json"
+    log = results.with_suffix(".jsonl")
     first = run_suite(tiny_path, "law", results_path=results, progress=False)
     again = run_suite(tiny_path, "law", results_path=results, progress=False)
     assert again.computed == 0 and again.episodes == first.episodes  # same wall_s: nothing recomputed
+    for path in (results, log):  # the log and the snapshot written at the end hold the same episodes
+        data = load_results(path)
+        assert data["suite"] == "tiny" and data["schema_version"] == 1 and data["episodes"] == first.episodes
+    lines = log.read_text().splitlines()
+    assert len(lines) == 5 and json.loads(lines[0]) == {"format": "minik-results", "suite": "tiny",
+                                                         "schema_version": 1}
+    # drop the second episode from both files: only it is run again
+    log.write_text("\n".join(lines[:2] + lines[3:]) + "\n")
     data = load_results(results)
-    assert data["suite"] == "tiny" and data["schema_version"] == 1
     data["episodes"].pop(1)
     results.write_text(json.dumps(data))
     third = run_suite(tiny_path, "law", results_path=results, progress=False)
     assert third.computed == 1 and strip_wall(third.episodes) == strip_wall(first.episodes)
-    assert len(load_results(results)["episodes"]) == 4
+    assert len(load_results(results)["episodes"]) == 4 and len(load_results(log)["episodes"]) == 4
+
+
+def test_a_legacy_results_json_is_resumed_and_copied_into_the_log(tmp_path, tiny_path):
+    # what earlier versions wrote: results.json alone, {"suite", "schema_version", "episodes"}, rewritten per episode
+    results = tmp_path / "out" / "results.json"
+    first = run_suite(tiny_path, "law", results_path=results, progress=False)
+    results.with_suffix(".jsonl").unlink()
+    legacy = first.episodes[:1] + first.episodes[2:]
+    results.write_text(json.dumps({"suite": "tiny", "schema_version": 1, "episodes": legacy}))
+    again = run_suite(tiny_path, "law", results_path=results, progress=False)
+    assert again.computed == 1 and strip_wall(again.episodes) == strip_wall(first.episodes)
+    assert [e["key"] for e in load_results(results.with_suffix(".jsonl"))["episodes"]] == (
+        [e["key"] for e in legacy] + [first.episodes[1]["key"]])  # the legacy episodes first, then the new one
+
+
+def test_a_torn_last_line_is_ignored_on_resume_and_cut_off(tmp_path, tiny_path):
+    results = tmp_path / "out" / "results.json"
+    log = results.with_suffix(".jsonl")
+    first = run_suite(tiny_path, "law", results_path=results, progress=False)
+    text = log.read_text()
+    log.write_text(text[:len(text) - 40])  # killed while writing the last episode
+    results.unlink()
+    assert len(load_results(log)["episodes"]) == 3  # the torn line does not count
+    again = run_suite(tiny_path, "law", results_path=results, progress=False)
+    assert again.computed == 1 and strip_wall(again.episodes) == strip_wall(first.episodes)
+    lines = log.read_text().splitlines()
+    assert len(lines) == 5 and all(json.loads(line) for line in lines)  # the fragment was cut, not glued on
+    # a log killed while writing its header is started afresh
+    log.write_text('{"format": "minik-res')
+    assert run_suite(tiny_path, "law", results_path=results, progress=False).computed == 0  # results.json has all
+    assert len(load_results(log)["episodes"]) == 4
+
+
+@pytest.mark.parametrize("content, message", [
+    ('{"format": "minik-results", "suite": "tiny", "schema_version": 1}\n{"key": "a"\n{"key": "b"}\n',
+     "results.jsonl: line 2 is not valid JSON"),
+    ('{"suite": "tiny"}\n', "results.jsonl: line 1 is not a minik results header"),
+    ('{"format": "minik-results", "suite": "tiny", "schema_version": 1}\n[1, 2]\n',
+     "results.jsonl: line 2 is not an episode record"),
+    ('{"format": "minik-results", "suite": "tiny", "schema_version": 9}\n', "schema_version 9 is newer"),
+    ('{"format": "minik-results", "suite": "other", "schema_version": 1}\n',
+     "holds results of suite 'other', not 'tiny'; write to another folder"),
+])
+def test_a_malformed_log_is_an_error_naming_the_file_and_line(tmp_path, tiny_path, content, message):
+    log = tmp_path / "out" / "results.jsonl"
+    log.parent.mkdir()
+    log.write_text(content)
+    with pytest.raises(ValueError, match=message):
+        run_suite(tiny_path, "law", results_path=log.with_suffix(".json"), progress=False)
+    assert log.read_text() == content and not log.with_suffix(".json").exists()  # nothing was written
+
+
+def test_job_key_and_episode_seed_are_stable():
+    # results files are resumed by key: these values were computed by the code that wrote the existing ones
+    suite = parse_suite(TINY)
+    job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
+    onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
+    assert (job.key, job.episode_seed) == ("cefafd527322eea3", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("4f0721868d2e0519", 2884663425)
+
+
+def test_records_carry_the_resolved_fault_and_noise_settings():
+    suite = parse_suite(TINY)
+    faults = {"dropout_rate": 0.3, "outlier_rate": 0.05, "comm_drop_rate": 0.5, "comm_delay_steps": 20,
+              "odometry_noise": 0.05, "heading_noise": 0.1}
+    task = SuiteTask("pair", suite.tasks[0].task, suite.tasks[0].layouts, faults)
+    job = make_job(suite, task, "discovery+law", layout=1, seed=0, sensor="onboard", max_steps=20)
+    episode, _ = execute(job)
+    assert episode["settings"] == {"observation": "onboard", "sensor": "marker", "noise_model": "gaussian_relative",
+                                   "noise_level": 0.016, **faults, "oracle_noise": 0.0, "estimator": "lsq"}
+    oracle, _ = execute(make_job(suite, suite.tasks[0], "law", layout=1, seed=0, sensor="oracle", noise=0.05))
+    assert (oracle["settings"]["observation"], oracle["settings"]["oracle_noise"]) == ("oracle", 0.05)
+    assert oracle["settings"]["dropout_rate"] == 0.0
+
+
+def test_the_faults_suite_sets_one_fault_per_task():
+    suite = load_suite("faults")
+    assert suite.controllers == ("discovery+law", "discovery+planner") and suite.seeds == (0,)
+    seen = set()
+    for task in suite.tasks:
+        job = make_job(suite, task, "discovery+law", layout=1, seed=0)
+        settings = episode_settings(EnvConfig.from_kwargs(**job.env))
+        active = {k: v for k, v in settings.items() if k in FAULT_FIELDS and v}
+        assert len(active) <= 1 and (settings["observation"], settings["sensor"]) == ("onboard", "marker")
+        goal = task.name.split("-")[0]
+        assert task.task == tasks.reference_task(goal)
+        seen.add((goal, *active.items()))
+    assert len(seen) == len(suite.tasks) == 22  # tree5 and cycle5, no fault and 5 faults at 2 levels each
+    assert {f for _, *fault in seen for f, _ in fault} == FAULT_FIELDS
+
+
+FAULT_FIELDS = {"dropout_rate", "outlier_rate", "comm_drop_rate", "comm_delay_steps", "odometry_noise"}
+
+
+def test_ray_backend_runs_the_same_episodes_as_the_process_backend(tmp_path, tiny_path):
+    pytest.importorskip("ray")
+    results = tmp_path / "ray" / "results.json"
+    local = run_suite(tiny_path, ["law", "random:seed=3"], progress=False)
+    on_ray = run_suite(tiny_path, ["law", "random:seed=3"], jobs=2, backend="ray", results_path=results,
+                       progress=False)
+    assert on_ray.computed == 8 and strip_wall(on_ray.episodes) == strip_wall(local.episodes)
+    logged = sorted(load_results(results.with_suffix(".jsonl"))["episodes"], key=lambda e: e["key"])
+    assert strip_wall(logged) == strip_wall(sorted(local.episodes, key=lambda e: e["key"]))  # in finishing order
+    again = run_suite(tiny_path, ["law", "random:seed=3"], backend="ray", results_path=results, progress=False)
+    assert again.computed == 0 and again.episodes == on_ray.episodes  # resumed (no Ray is started for nothing)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--address", "auto"], "an address is for the ray backend only (got backend 'process', address 'auto')"),
+    (["--backend", "ray"], "the ray backend needs Ray: pip install 'minik[ray]'"),
+    (["--backend", "dask"], "argument --backend: invalid choice: 'dask'"),
+])
+def test_cli_bench_checks_the_backend_before_running(tmp_path, tiny_path, capsys, monkeypatch, extra, message):
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed: import ray raises ImportError
+    out = tmp_path / "bench"
+    code, err = run_cli(["bench", "--suite", str(tiny_path), "--out", str(out), "--quiet", *extra], capsys)
+    assert code == 2 and message in err and "Traceback" not in err
+    assert not out.exists()
+
+
+# --- interrupts: Ctrl-C and kills of a parallel bench --------------------------------------------------------------
+#: "stop" never realizes a pair started 3.5 m or 4 m apart: 8 short episodes (pair, 100 steps), then 4 of path3
+#: from layout 1 that would run for minutes (200,000 steps), which a signal finds in flight (from layout 2, path3
+#: is realized at the start: 4 short ones).
+SLOW = {**TINY, "name": "slow", "env": {"observation": "oracle", "max_steps": 100, "hold_steps": 5},
+        "tasks": [TINY["tasks"][0], {**TINY["tasks"][1], "env": {"max_steps": 200_000}}], "seeds": [0, 1, 2, 3]}
+SHORT_EPISODES = 8
+needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads processes from /proc (Linux)")
+
+
+@pytest.fixture
+def bench_process():
+    """Starts ``minik bench`` subprocesses; kills what is left of them (their process groups) after the test."""
+    started: list[subprocess.Popen] = []
+    yield started
+    for process in started:
+        try:  # the group outlives its leader while orphaned workers are in it
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        process.communicate()
+
+
+def start_bench(tmp_path: Path, started: list[subprocess.Popen]) -> tuple[subprocess.Popen, Path]:
+    """``minik bench --jobs 2`` on the SLOW suite in its own session (so that a signal to its process group is what
+    Ctrl-C in a terminal sends), and the path of its log; returns once the short episodes are written, when both
+    workers run long ones."""
+    suite = tmp_path / "slow.json"
+    suite.write_text(json.dumps(SLOW))
+    out = tmp_path / "bench"
+    command = [sys.executable, "-c", "import sys; from minik_cli import main; sys.exit(main())", "bench", "--suite",
+               str(suite), "--controllers", "stop", "--jobs", "2", "--out", str(out), "--quiet"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               start_new_session=True)
+    started.append(process)
+    log = out / "results.jsonl"
+    deadline = time.monotonic() + 180
+    while not (log.exists() and log.read_text().count("\n") >= 1 + SHORT_EPISODES):  # the header, the short ones
+        assert process.poll() is None, f"the bench ended early: {process.communicate()}"
+        assert time.monotonic() < deadline, "the short episodes took more than 180 s"
+        time.sleep(0.05)
+    time.sleep(0.5)  # both workers are in long episodes now
+    return process, log
+
+
+def state(pid: int) -> str | None:
+    """The state letter of a process (None: gone)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except (FileNotFoundError, ProcessLookupError, IndexError):
+        return None
+
+
+def children(pid: int) -> list[int]:
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rpartition(")")[2].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def wait_gone(pids: list[int], timeout: float) -> list[int]:
+    """The pids still running (zombies count as gone) after waiting up to ``timeout`` s for them to end."""
+    deadline = time.monotonic() + timeout
+    while True:
+        alive = [pid for pid in pids if state(pid) not in (None, "Z")]
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.1)
+
+
+@needs_proc
+@pytest.mark.parametrize("group", [True, False], ids=["ctrl-c", "kill-int"])
+def test_ctrl_c_stops_a_parallel_bench_keeps_its_episodes_and_says_so_in_one_line(tmp_path, bench_process, group):
+    process, log = start_bench(tmp_path, bench_process)
+    workers = children(process.pid)
+    assert len(workers) >= 2  # the two workers (and the multiprocessing resource tracker)
+    # Ctrl-C in a terminal signals the bench and its workers; kill -INT the bench alone
+    (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
+    start = time.monotonic()
+    _, err = process.communicate(timeout=60)  # the episodes in flight would run for minutes
+    stopped = time.monotonic() - start
+    assert process.returncode == 130
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("minik bench: interrupted: ") and f"in {log}; rerun the same command" in lines[0]
+    kept = load_results(log)["episodes"]
+    assert SHORT_EPISODES <= len(kept) < 16 and f"{len(kept)} of 16 episodes finished ({len(kept)} in this run)" in (
+        lines[0])
+    assert load_results(log.with_suffix(".json"))["episodes"] == kept  # the snapshot too
+    assert stopped < 5, f"took {stopped:.1f} s to stop"  # about 0.1-0.3 s
+    assert wait_gone(workers, timeout=5) == []
+
+
+@needs_proc
+def test_workers_die_with_a_killed_bench(tmp_path, bench_process):
+    process, log = start_bench(tmp_path, bench_process)
+    workers = children(process.pid)
+    assert len(workers) >= 2
+    process.kill()  # SIGKILL to the bench alone: no cleanup of its own runs
+    process.communicate(timeout=30)
+    assert wait_gone(workers, timeout=5) == []  # else they finish their episodes first: minutes
+    assert len(load_results(log)["episodes"]) >= SHORT_EPISODES  # what was written stays readable
 
 
 # --- commands ----------------------------------------------------------------------------------------------------

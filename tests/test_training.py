@@ -234,3 +234,9 @@ def test_resume_continues_from_the_checkpoint(smoke_model, tmp_path):
     assert final["total_timesteps"] >= 2500 > saved["timesteps"]
     rows = (folder / "progress.csv").read_text().splitlines()
     assert int(rows[-1].split(",")[0]) >= 2500
+    # resuming a finished run only validates and finalizes (no SB3 logger exists then)
+    done = json.loads((folder / "checkpoints" / "state.json").read_text())["timesteps"]
+    train(dataclasses.replace(config, timesteps=done), resume=True, command="again", log=lambda message: None)
+    final = json.loads((folder / "config.json").read_text())["training"]
+    assert final["total_timesteps"] == done and final["resumed_with"] == [None, "again"]
+    assert len((folder / "progress.csv").read_text().splitlines()) == len(rows) + 1

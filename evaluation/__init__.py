@@ -1,4 +1,5 @@
-"""The benchmark: suites of tasks, a parallel resumable runner, metrics with Wilson intervals, tables and plots.
+"""The benchmark: suites of tasks, a parallel resumable runner (worker processes or Ray tasks; an append-only results
+log), metrics with Wilson intervals, tables and plots.
 
 ``evaluation.run_suite(suite, controllers, ...)`` runs every controller on the same tasks, starts, seeds and noise
 levels; ``minik bench`` and ``minik run`` are its command line (see docs/benchmark.md).

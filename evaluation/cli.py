@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from controllers.base import with_discovery
-from evaluation.runner import SENSOR_SETTINGS
+from evaluation.runner import BACKENDS, SENSOR_SETTINGS
 from evaluation.suite import Suite, SuiteTask, load_suite, parse_suite, read_json, reference_env
 from minik_env import tasks as goals
 from minik_env.config import EnvConfig
@@ -208,7 +208,8 @@ def _command_line(args: argparse.Namespace) -> str:
     """The ``minik bench`` command that reproduces ``args`` (for the header of summary.md)."""
     options = {"suite": args.suite, "controllers": args.controllers, "sensor": args.sensor,
                "noise-model": args.noise_model, "noise": ",".join(f"{x:g}" for x in args.noise or []) or None,
-               "max-steps": args.max_steps, "limit": args.limit, "jobs": args.jobs}
+               "max-steps": args.max_steps, "limit": args.limit, "jobs": args.jobs,
+               "backend": None if args.backend == "process" else args.backend, "address": args.address}
     return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
 
 
@@ -225,21 +226,23 @@ def cmd_bench(args: argparse.Namespace) -> int:
     results = run_suite(suite, controllers, sensor=args.sensor, noise_model=args.noise_model,
                         noise_levels=args.noise, max_steps=args.max_steps, limit=args.limit,
                         trajectories=args.trajectories, jobs=args.jobs, results_path=out / "results.json",
-                        progress=not args.quiet)
+                        progress=not args.quiet, backend=args.backend, address=args.address)
     rows = results.summary()
     metrics.write_csv(rows, out / "summary.csv")
     table = metrics.markdown_table(rows)
     machine = f"{platform.machine()} {os.cpu_count()} CPUs, Python {platform.python_version()}"
     (out / "summary.md").write_text(
         f"# {suite.name}\n\n{suite.description}\n\n`{_command_line(args)}`: "
-        f"{len(results.episodes)} episodes ({results.computed} run now, {args.jobs} jobs, "
+        f"{len(results.episodes)} episodes ({results.computed} run now, {args.jobs} jobs"
+        f"{'' if args.backend == 'process' else f' on {args.backend}'}, "
         f"{time.perf_counter() - start:.0f} s wall; {machine}), seeds {list(suite.seeds)}.\n\n{table}")
     plots.plot_success_vs_noise(results.episodes, out / "success_vs_noise.png")
     plots.plot_time_to_realize(results.episodes, out / "time_to_realize.png")
     plots.plot_episode_trajectories(results.episodes, suite, out / "trajectories")
     print(table, end="")
-    print(f"wrote {out}/results.json, summary.csv, summary.md, success_vs_noise.png, time_to_realize.png, "
-          f"trajectories/ ({results.computed} episodes run, {len(results.episodes) - results.computed} resumed)")
+    print(f"wrote {out}/results.jsonl, results.json, summary.csv, summary.md, success_vs_noise.png, "
+          f"time_to_realize.png, trajectories/ ({results.computed} episodes run, "
+          f"{len(results.episodes) - results.computed} resumed)")
     return 0
 
 
@@ -262,11 +265,16 @@ def add_commands(subparsers) -> None:
     run.set_defaults(func=cmd_run)
 
     bench = subparsers.add_parser("bench", help="every controller on every task, layout, seed and noise level of "
-                                                "a suite: results.json, summary.csv/.md and plots")
+                                                "a suite: results.jsonl/.json, summary.csv/.md and plots")
     bench.add_argument("--suite", default="reference", help="suite name (minik tasks lists them) or JSON file")
     bench.add_argument("--controllers", help="comma-separated controller specs (default: the suite's)")
     bench.add_argument("--noise", type=_floats, help="comma-separated noise levels (default: the suite's)")
-    bench.add_argument("--jobs", type=positive_int, default=1, help="worker processes (default 1)")
+    bench.add_argument("--jobs", type=positive_int, default=1,
+                       help="worker processes, or the CPUs of a local Ray (default 1; on a Ray cluster, its CPUs)")
+    bench.add_argument("--backend", choices=list(BACKENDS), default="process",
+                       help="process: spawned worker processes (default); ray: Ray tasks, on a local Ray of --jobs "
+                            "CPUs or on the cluster at --address (needs the ray extra)")
+    bench.add_argument("--address", help="Ray cluster to run on (auto, HOST:6379, ray://HOST:10001); --backend ray")
     bench.add_argument("--out", help="output folder (default out/bench/SUITE); rerunning resumes")
     bench.add_argument("--limit", type=positive_int, help="only the first K starts of every task (quick checks)")
     bench.add_argument("--trajectories", type=nonnegative_int, default=4,

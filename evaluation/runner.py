@@ -2,24 +2,38 @@
 
 One *job* is one episode: a controller spec on one task from one start (a layout, or a random start drawn from the
 seed) at one noise level. Its episode seed is derived from the suite seed, the task name and the layout only, so
-every controller and noise level meets the same start and the same random stream, whatever the job count or order.
-Finished episodes are written (atomically) to ``results.json`` as they complete; a rerun with the same arguments
-skips them.
+every controller and noise level meets the same start and the same random stream, whatever the job count, order or
+backend.
+
+Results (``evaluation.results``): every finished episode is appended (one fsync'd JSON line) to ``results.jsonl``
+beside the ``results_path``; when :func:`run_suite` ends (also on an error or Ctrl-C) it rewrites ``results.json``
+(atomically) from every stored episode, for the tools that read that file. A rerun with the same arguments reads
+both (a ``results.json`` alone, from an earlier version, too) and skips the episodes they hold.
+
+Backends: ``process`` runs the jobs in this process (``jobs=1``) or in ``jobs`` spawned worker processes, which die
+with this one (also when it is SIGKILLed: :func:`_worker_init`); ``ray`` runs them as Ray tasks, on a local Ray or a
+cluster. Ctrl-C stops the workers at once and raises :class:`Interrupted`, after the finished episodes are written.
 """
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import json
 import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
 import warnings
 import zlib
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from functools import partial
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +41,12 @@ import numpy as np
 
 from evaluation.episode import EpisodeTrace, run_episode
 from evaluation.metrics import SummaryRow, table_rows
+
+# SCHEMA_VERSION and load_results are re-exported: scripts and tests import them from evaluation.runner
+from evaluation.results import SCHEMA_VERSION, ResultsLog, load_results, load_stored, write_snapshot  # noqa: F401
 from evaluation.suite import Suite, SuiteTask, load_suite
 from minik_env.config import EnvConfig
 
-SCHEMA_VERSION = 1
 #: ``--sensor`` choices and the EnvConfig fields each sets.
 SENSOR_SETTINGS: dict[str, dict[str, str]] = {
     "onboard": {"observation": "onboard", "sensor": "marker"},
@@ -110,6 +126,20 @@ def noise_level(config: EnvConfig) -> float:
     if config.observation == "oracle":
         return config.oracle_noise
     return 0.0 if config.sensor == "aruco_image" else config.sensor_config().noise_level
+
+
+def episode_settings(config: EnvConfig) -> dict[str, Any]:
+    """The sensing, noise and fault settings of an episode, resolved (the calibrated noise level where none was
+    given): the ``settings`` field of its record, so that a dropout or message-drop run is told apart by its record,
+    not by a task name. The camera model's settings (``noise_model`` .. ``outlier_rate``) act under on-board marker
+    sensing only, ``oracle_noise`` under oracle observations only; they are recorded whatever the sensing."""
+    camera = config.sensor_config()
+    return {"observation": config.observation, "sensor": config.sensor, "noise_model": camera.noise_model,
+            "noise_level": camera.noise_level, "heading_noise": camera.heading_noise,
+            "dropout_rate": camera.dropout_rate, "outlier_rate": camera.outlier_rate,
+            "odometry_noise": config.odometry_noise, "comm_delay_steps": config.comm_delay_steps,
+            "comm_drop_rate": config.comm_drop_rate, "oracle_noise": config.oracle_noise,
+            "estimator": config.estimator}
 
 
 def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | None, seed: int,
@@ -236,7 +266,7 @@ def execute(job: Job, *, record_frames: bool = False,
                "episode_seed": job.episode_seed, "controller": job.controller, "sensor": job.sensor,
                "noise_model": job.noise_model, "noise": job.noise, "n_robots": len(job.A),
                "max_steps": env.config.max_steps, **record.to_dict(),
-               "wall_s": round(time.perf_counter() - start, 3)}
+               "settings": episode_settings(env.config), "wall_s": round(time.perf_counter() - start, 3)}
     if job.keep_trajectory:
         kept = np.concatenate([trace.trajectory[::TRAJECTORY_EVERY], trace.trajectory[-1:]])
         episode["trajectory"] = {"dt": TRAJECTORY_EVERY * env.config.dt, "poses": np.round(kept, 4).tolist()}
@@ -248,10 +278,15 @@ def _execute_record(job: Job) -> dict:
     return execute(job)[0]
 
 
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) stopped :func:`run_suite`; the message says where the finished episodes are."""
+
+
 def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, sensor: str | None = None,
               noise_model: str | None = None, noise_levels: Sequence[float] | None = None,
               max_steps: int | None = None, limit: int | None = None, trajectories: int = 0, jobs: int = 1,
-              results_path: str | Path | None = None, progress: bool = True) -> Results:
+              results_path: str | Path | None = None, progress: bool = True, backend: str = "process",
+              address: str | None = None) -> Results:
     """Run controller spec(s) on a suite (see :func:`plan` for the episodes and :func:`make_job` for overrides).
 
     Args:
@@ -261,9 +296,18 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
             episode) and again inside the worker for every episode.
         sensor: ``onboard`` | ``oracle`` | ``aruco_image`` (None: the suite's env).
         noise_model, noise_levels: override the suite's noise model and noise axis.
-        jobs: worker processes (1: in this process). Results do not depend on it.
-        results_path: ``results.json`` to resume from and write to after every episode.
+        jobs: worker processes (1: in this process), or the CPUs of a local Ray. Results do not depend on it.
+        results_path: ``results.json`` (or ``.jsonl``) to resume from: every finished episode is appended to
+            ``results.jsonl`` beside it, and ``results.json`` is rewritten from all stored episodes when the call
+            ends, also when it fails or is interrupted (``evaluation.results``).
         progress: show a tqdm bar.
+        backend: ``process`` (a pool of spawned worker processes, which die with this one) or ``ray`` (Ray tasks:
+            a local Ray of ``jobs`` CPUs, or the cluster at ``address``); the same episodes either way.
+        address: the Ray cluster to connect to (``ray.init(address=...)``: ``auto``, ``HOST:6379``,
+            ``ray://HOST:10001``); only with ``backend="ray"``.
+
+    Ctrl-C raises :class:`Interrupted` (a KeyboardInterrupt) after stopping the workers at once (the episodes in
+    flight are lost; every finished one is in the log).
     """
     from tqdm import tqdm
 
@@ -271,76 +315,192 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
     specs = [controllers] if isinstance(controllers, str) else list(controllers)
     if not (_is_int(jobs) and jobs >= 1):
         raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
+    check_backend(backend, address)
     todo_all = plan(suite, specs, sensor=sensor, noise_model=noise_model, noise_levels=noise_levels,
                     max_steps=max_steps, limit=limit, trajectories=trajectories)
     check_controllers(todo_all)  # every spec, before the first episode
-    stored = _load_episodes(results_path, suite.name) if results_path is not None else {}
+    stored, logged = load_stored(results_path, suite.name) if results_path is not None else ({}, set())
     done = {job.key: stored[job.key] for job in todo_all
             if job.key in stored and (not job.keep_trajectory or "trajectory" in stored[job.key])}
     todo = [job for job in todo_all if job.key not in done]
+    log = ResultsLog(results_path, suite.name) if results_path is not None else None
 
     bar = tqdm(total=len(todo_all), initial=len(done), desc=suite.name, unit="ep", disable=not progress)
-
-    def finish(episode: dict) -> None:
-        done[episode["key"]] = stored[episode["key"]] = episode
-        if results_path is not None:
-            _write_results(results_path, suite.name, stored)
-        bar.update()
-        bar.set_postfix(realized=sum(e["realized"] for e in done.values()))
-
+    computed, realized = 0, sum(bool(e["realized"]) for e in done.values())  # counted, not summed per episode
     try:
-        for job, result in _episodes(todo, jobs):
-            try:
-                episode = result()
-            except Exception as exc:
-                raise RuntimeError(f"episode failed: {job.describe()}: {type(exc).__name__}: {exc}") from exc
-            finish(episode)
+        if log is not None:
+            log.open(e for key, e in stored.items() if key not in logged)  # the log alone then holds every episode
+        with closing(_episodes(todo, jobs, backend, address)) as finished:
+            for job, result in finished:
+                try:
+                    episode = result()
+                except Exception as exc:
+                    raise RuntimeError(f"episode failed: {job.describe()}: {type(exc).__name__}: {exc}") from exc
+                done[episode["key"]] = stored[episode["key"]] = episode
+                if log is not None:
+                    log.append(episode)
+                computed += 1
+                realized += bool(episode["realized"])
+                bar.update()
+                bar.set_postfix(realized=realized)
+    except KeyboardInterrupt:
+        where = f"in {log.path}" if log is not None else "not saved (no results path)"
+        raise Interrupted(f"{len(done)} of {len(todo_all)} episodes finished ({computed} in this run), {where}; "
+                          f"rerun the same command to resume") from None
     finally:
         bar.close()
+        if log is not None:
+            log.close()
+            write_snapshot(results_path, suite.name, stored.values())
     return Results(suite.name, [done[job.key] for job in todo_all], computed=len(todo))
 
 
-def _episodes(todo: list[Job], jobs: int) -> Iterator[tuple[Job, Callable[[], dict]]]:
-    """Yield ``(job, result)`` as jobs finish (in ``jobs`` spawned worker processes when > 1); ``result()`` returns
-    the episode or raises the worker's exception."""
-    if jobs <= 1:
+BACKENDS = ("process", "ray")
+
+
+def check_backend(backend: str, address: str | None) -> None:
+    """The backend exists, ``address`` goes with ``ray`` only, and Ray is installed where it is asked for (checked
+    before any episode runs)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise ValueError(f"an address is for the ray backend only (got backend {backend!r}, address {address!r})")
+    if backend == "ray":
+        _import_ray()
+
+
+def _import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise ValueError("the ray backend needs Ray: pip install 'minik[ray]' (or pip install ray)") from None
+    return ray
+
+
+def _episodes(todo: list[Job], jobs: int, backend: str = "process",
+              address: str | None = None) -> Iterator[tuple[Job, Callable[[], dict]]]:
+    """Yield ``(job, result)`` as jobs finish; ``result()`` returns the episode or raises the worker's exception.
+    At most a few jobs per worker are queued at a time, so a 100,000-episode plan does not become 100,000 futures
+    (and a stop has little to cancel)."""
+    if not todo:  # all resumed: start no workers (nor a Ray)
+        return
+    if backend == "ray":
+        yield from _ray_episodes(todo, jobs, address)
+    elif jobs <= 1:
         for job in todo:
             yield job, partial(_execute_record, job)
+    else:
+        yield from _process_episodes(todo, jobs)
+
+
+def _process_episodes(todo: list[Job], jobs: int) -> Iterator[tuple[Job, Callable[[], dict]]]:
+    """``jobs`` spawned worker processes (:func:`_worker_init`: they die with this process and ignore Ctrl-C,
+    which this process handles): on a stop (Ctrl-C, an error, the caller closing the generator) they are killed at
+    once instead of finishing the episodes in flight."""
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    queue = iter(todo)
+    pending: dict[Future, Job] = {}
+    finished_all = False
+
+    def submit(count: int) -> None:
+        for job in islice(queue, count):
+            pending[pool.submit(_execute_record, job)] = job
+
+    try:
+        submit(2 * jobs)  # one running and one waiting per worker
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in finished:
+                submit(1)
+                yield pending.pop(future), future.result
+        finished_all = True
+    finally:
+        if not finished_all:
+            _kill_workers(pool)
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """SIGKILL the pool's workers (``terminate_workers`` from Python 3.14 on; before it, the pool's process table)."""
+    terminate = getattr(pool, "terminate_workers", None)
+    if terminate is not None:
+        terminate(signal.SIGKILL)
         return
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending = {pool.submit(_execute_record, job): job for job in todo}
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.kill()
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.join(timeout=5)
+
+
+PARENT_POLL_S = 0.5
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Make a worker process die with the process that started it, also when that one is SIGKILLed (no cleanup runs
+    there): on Linux the kernel sends SIGKILL on the parent's death (``prctl(PR_SET_PDEATHSIG)``); elsewhere, and as
+    a fallback, a daemon thread exits the worker once its parent is gone. Ctrl-C in a terminal reaches the whole
+    process group: workers ignore it, the parent stops them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
         try:
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    yield pending.pop(future), future.result
-        finally:
-            pool.shutdown(wait=False, cancel_futures=True)
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watchdog below still works
+    if not _parent_alive(parent_pid):  # it died before prctl: no signal will come
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="minik-parent-watchdog", daemon=True).start()
 
 
-def load_results(path: str | Path) -> dict:
-    """A ``results.json`` as a dict (``suite``, ``schema_version``, ``episodes``)."""
-    data = json.loads(Path(path).read_text())
-    if data.get("schema_version", 0) > SCHEMA_VERSION:
-        raise ValueError(f"{path}: schema_version {data['schema_version']} is newer than this code "
-                         f"({SCHEMA_VERSION})")
-    return data
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-def _load_episodes(path: str | Path, suite_name: str) -> dict[str, dict]:
-    if not Path(path).exists():
-        return {}
-    data = load_results(path)
-    if data["suite"] != suite_name:
-        raise ValueError(f"{path} holds results of suite {data['suite']!r}, not {suite_name!r}; "
-                         "write to another folder")
-    return {e["key"]: e for e in data["episodes"]}
+def _parent_alive(parent_pid: int) -> bool:
+    # an orphan is re-parented (to init or a subreaper): a changed parent pid means the parent is gone
+    return os.getppid() == parent_pid
 
 
-def _write_results(path: str | Path, suite_name: str, episodes: dict[str, dict]) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"suite": suite_name, "schema_version": SCHEMA_VERSION,
-                               "episodes": list(episodes.values())}))
-    os.replace(tmp, path)
+def _watch_parent(parent_pid: int) -> None:
+    while _parent_alive(parent_pid):
+        time.sleep(PARENT_POLL_S)
+    os._exit(1)
+
+
+def _ray_episodes(todo: list[Job], jobs: int, address: str | None) -> Iterator[tuple[Job, Callable[[], dict]]]:
+    """The jobs as Ray tasks of one CPU each: on a local Ray of ``jobs`` CPUs started here (and shut down at the
+    end), or on the cluster at ``address``. On a stop the tasks in flight are cancelled (force: their workers are
+    killed)."""
+    import logging
+
+    ray = _import_ray()
+    started = not ray.is_initialized()
+    if started:
+        if address is None:
+            ray.init(num_cpus=jobs, include_dashboard=False, logging_level=logging.WARNING)
+        else:
+            ray.init(address=address, logging_level=logging.WARNING)
+    task = ray.remote(num_cpus=1)(_execute_record)
+    window = 2 * max(jobs, int(ray.cluster_resources().get("CPU", jobs)))
+    queue = iter(todo)
+    pending: dict[Any, Job] = {}
+    finished_all = False
+
+    def submit(count: int) -> None:
+        for job in islice(queue, count):
+            pending[task.remote(job)] = job
+
+    try:
+        submit(window)
+        while pending:
+            [ready], _ = ray.wait(list(pending), num_returns=1)
+            submit(1)
+            yield pending.pop(ready), partial(ray.get, ready)
+        finished_all = True
+    finally:
+        if not finished_all:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()

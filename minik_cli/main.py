@@ -93,13 +93,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Exit status after Ctrl-C: 128 + SIGINT, what a shell reports for a process that SIGINT ended.
+EXIT_INTERRUPTED = 130
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run a ``minik`` command; a bad input is one ``error:`` line and exit status 2, Ctrl-C one ``interrupted``
+    line (``minik bench`` says where its finished episodes are) and exit status 130, neither with a traceback."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
     except (ValueError, FileNotFoundError) as exc:
         print(f"minik {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:
+        detail = f": {exc}" if str(exc) else ""
+        print(f"minik {args.command}: interrupted{detail}", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

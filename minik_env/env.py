@@ -39,7 +39,9 @@ steps (default 100 = 10 s, as the reference). **Truncation**: after ``max_steps`
 
 **Infos** (per agent): ``collisions`` (contact begins of this robot with other robots so far), ``wall_contacts``,
 ``realized`` (bool, true positions), ``hold`` (consecutive realized steps), ``margins`` (per pair i<j, positive =
-satisfied), ``time`` (s), ``known`` (how many robots it knows), and with on-board sensing ``estimate_error``
+satisfied; one read-only array per step, the same object in every agent's info, so that a step costs O(N^2) memory,
+not O(N^3): copy it before changing it; a new array every step, so one kept from an earlier step stays as it was),
+``time`` (s), ``known`` (how many robots it knows), and with on-board sensing ``estimate_error``
 (mean error of this robot's completed positions of the robots it knows, m; ``None`` while it knows nobody, so that
 infos compare equal across identically seeded runs, which NaN never does).
 
@@ -384,11 +386,14 @@ class MinikParallelEnv(ParallelEnv):
             count = finite.sum(axis=1)
             total = np.where(finite, self._errors, 0.0).sum(axis=1)
             row_error = np.where(count > 0, total / np.maximum(count, 1), math.nan)  # (N,), NaN: knows nobody
+        # one read-only copy shared by every agent: a copy each would take O(N^3) memory per step (4 GB at N = 1000)
+        margins = self._margins.copy()
+        margins.flags.writeable = False
         infos = {}
         for a in self.agents:
             i = self._index[a]
             info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": self._realized,
-                    "hold": self.hold, "margins": self._margins.copy(), "time": self.time,
+                    "hold": self.hold, "margins": margins, "time": self.time,
                     "known": int(known[i].sum() - known[i, i])}
             if row_error is not None:  # None, not NaN, for a robot that knows nobody: NaN != NaN breaks seed tests
                 info["estimate_error"] = float(row_error[i]) if np.isfinite(row_error[i]) else None

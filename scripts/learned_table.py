@@ -4,7 +4,8 @@ Runs (or resumes) one ``minik bench`` per suite, on-board sensing (fast marker m
 noise model (``gaussian_relative`` sigma = 0.05 x distance; ``uniform`` +-0.05 m for seed-turtlesim), every
 controller behind the discovery motion, and writes ``OUT/learned_table.md`` (pooled rows per suite and controller:
 success with its 95% Wilson interval, median time to realize, median path length, collisions per episode) and the
-learning curves of the models (``OUT/learning_curves.png``, from each model's ``progress.csv``).
+learning curves of the models (``OUT/learning_curves.png``, from each model's ``progress.csv``), and the table of
+the models themselves (how each was trained, from its ``config.json``).
 
 Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
 seed-turtlesim] [--limit K]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the 3-robot suites,
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 from pathlib import Path
 
 from evaluation.metrics import summarize
@@ -45,6 +47,26 @@ def table(rows_by_suite: dict[str, list]) -> str:
             lines.append(f"| {suite} | `{name}` | {row.successes}/{row.episodes} | "
                          f"{row.ci_low:.2f}-{row.ci_high:.2f} | {fmt(row.median_time_to_realize, '.1f')} | "
                          f"{row.median_path_length:.2f} | {row.collisions_per_episode:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def models_table(model_dirs: list[Path]) -> str:
+    """The shipped models: how each was trained (from its config.json) and what its kept weights scored."""
+    lines = ["| model | N | kind | timesteps (robot-steps) | env-steps | wall-clock | kept weights: validation success "
+             "(at timesteps) | command |", "|---|---|---|---|---|---|---|---|"]
+    for folder in model_dirs:
+        if not (folder / "config.json").is_file():
+            continue
+        config = json.loads((folder / "config.json").read_text())
+        training = config["training"]
+        settings = training["config"]
+        kind = (f"residual over `{config['policy']['base']}`" if config.get("policy", {}).get("base") else
+                f"DAgger from `{settings['init_from']}` + PPO" if settings.get("init_from") else "PPO from scratch")
+        validation = training.get("validation", {})
+        lines.append(f"| `{folder}` | {', '.join(map(str, config['observation']['robots']))} | {kind} | "
+                     f"{training['total_timesteps']:,} | {training['total_env_steps']:,} | "
+                     f"{training['total_wall_s'] / 60:.0f} min | {validation.get('success', 0):.2f} "
+                     f"({validation.get('timesteps', 0):,}) | `{training['command']}` |")
     return "\n".join(lines) + "\n"
 
 
@@ -93,9 +115,10 @@ def main() -> int:
         episodes = load_results(out / suite / "results.json")["episodes"]
         rows = summarize(episodes, pool_tasks=True)
         rows_by_suite[suite] = sorted(rows, key=lambda r: specs.index(r.controller))
-    text = table(rows_by_suite)
+    model_dirs = [Path(m) for group in MODELS.values() for m in group]
+    text = table(rows_by_suite) + "\n" + models_table(model_dirs)
     (out / "learned_table.md").write_text(text)
-    plot_learning_curves([Path(m) for pair in MODELS.values() for m in pair], out / "learning_curves.png")
+    plot_learning_curves(model_dirs, out / "learning_curves.png")
     print(text)
     return 0
 

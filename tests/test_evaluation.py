@@ -525,7 +525,7 @@ def test_ctrl_c_stops_a_parallel_bench_keeps_its_episodes_and_says_so_in_one_lin
     assert SHORT_EPISODES <= len(kept) < 16 and f"{len(kept)} of 16 episodes finished ({len(kept)} in this run)" in (
         lines[0])
     assert load_results(log.with_suffix(".json"))["episodes"] == kept  # the snapshot too
-    assert stopped < 5, f"took {stopped:.1f} s to stop"  # about 0.1-0.3 s
+    assert stopped < 5, f"took {stopped:.1f} s to stop"  # about 0.5 s on a loaded 2-core machine
     assert wait_gone(workers, timeout=5) == []
 
 

@@ -4,6 +4,10 @@ purpose, by passing the docs paths explicitly)."""
 from __future__ import annotations
 
 import ast
+import importlib.util
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -35,3 +39,42 @@ def test_the_scan_sees_output_defaults():
 def test_no_script_writes_into_docs_by_default(path):
     into_docs = {name: source for name, source in argparse_defaults(path).items() if "docs" in source}
     assert not into_docs, f"{path.name}: defaults point into docs/ (use out/): {into_docs}"
+
+
+def load_script(name: str):
+    """A script under scripts/ as a module (they are not a package)."""
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"script_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_soak_reports_memory_and_speed_across_resets(tmp_path):
+    out = tmp_path / "soak.json"
+    script = Path(__file__).resolve().parents[1] / "scripts" / "soak.py"
+    subprocess.run([sys.executable, str(script), "--steps", "250", "--every", "100", "--max-steps", "60", "--out",
+                    str(out)], check=True, capture_output=True)
+    report = json.loads(out.read_text())
+    assert (report["steps"], report["n_robots"], report["episodes"]) == (250, 5, 5)  # 60-step episodes: 4 resets
+    assert [s["step"] for s in report["rss"]] == [0, 100, 200, 250]
+    assert all(s["rss_mib"] > 0 for s in report["rss"]) and report["peak_rss_mib"] >= report["rss"][0]["rss_mib"]
+    assert report["steps_per_s"] > 0 and report["command"].endswith(f"--out {out}")
+
+
+def test_faults_table_reads_the_fault_from_the_record():
+    faults_table = load_script("faults_table")
+    base = {"settings": {name: 0 for name in faults_table.FAULTS}, "collisions": 0, "estimate_error": 0.01}
+
+    def episode(task, controller, realized, **fault):
+        return {**base, "key": task + controller, "task": task, "controller": controller, "realized": realized,
+                "settings": {**base["settings"], **fault}}
+
+    episodes = [episode("tree5-x", "law", True), episode("cycle5-x", "law", False),
+                episode("tree5-y", "law", True, comm_drop_rate=0.9), episode("cycle5-y", "law", True,
+                                                                              comm_drop_rate=0.9)]
+    rows = faults_table.table(episodes, ["law"]).splitlines()[2:]
+    assert rows == ["| none | - | law | 1/1 | 0/1 | 1/2 | 0.00 | 0.010 |",
+                    "| message drop | 0.9 | law | 1/1 | 1/1 | 2/2 | 0.00 | 0.010 |"]  # the task names say nothing
+    with pytest.raises(ValueError, match="several faults"):
+        faults_table.fault_of(episode("tree5-z", "law", True, comm_drop_rate=0.5, dropout_rate=0.3))

@@ -240,3 +240,24 @@ def test_resume_continues_from_the_checkpoint(smoke_model, tmp_path):
     final = json.loads((folder / "config.json").read_text())["training"]
     assert final["total_timesteps"] == done and final["resumed_with"] == [None, "again"]
     assert len((folder / "progress.csv").read_text().splitlines()) == len(rows) + 1
+
+
+def test_curriculum_starts_close_and_grows_to_the_full_spread():
+    dist = TaskDistribution(robots=(3,), observation="oracle", episode_s=2.0, curriculum_timesteps=1000)
+    rng = np.random.default_rng(0)
+    early, late = dist.make_env(3, rng, progress=0.0), dist.make_env(3, rng, progress=1.0)
+    assert early.config.start_extent == pytest.approx((early.task.rho * np.sqrt(3) + 2.0) / 2)
+    assert late.config.start_extent is None  # the env's default spread
+
+    def first_observations(subprocess: bool, progress: float) -> np.ndarray:
+        venv = MinikVecEnv(dist, copies=2, subprocess=subprocess)
+        try:
+            venv.set_progress(progress)
+            venv.seed(0)
+            return venv.reset()
+        finally:
+            venv.close()
+
+    close = first_observations(False, 0.0)
+    assert not np.array_equal(close, first_observations(False, 7.0))  # 7 is clipped to 1: the full spread
+    np.testing.assert_array_equal(close, first_observations(True, 0.0))  # the workers got the progress too

@@ -44,7 +44,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise ValueError(f"minik train needs the rl extra (pip install -e '.[rl]'): {exc}") from None
     distribution = TaskDistribution(robots=args.robots, max_robots=args.max_robots, rho=args.rho, bodies=args.bodies,
-                                    observation=args.sensor, noise=args.noise, episode_s=args.episode_s)
+                                    observation=args.sensor, noise=args.noise, episode_s=args.episode_s,
+                                    curriculum_timesteps=args.curriculum)
     config = TrainConfig(out=args.out, distribution=distribution, timesteps=args.timesteps, seed=args.seed,
                          copies=args.copies, subprocess=args.subprocess, workers=args.workers,
                          init_from=args.init_from, n_steps=args.n_steps, batch_size=args.batch_size,
@@ -70,6 +71,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--bodies", type=_bodies, default=((0.21, 0.5),),
                    help="RADIUS:COLLISION pairs drawn per episode (default 0.21:0.5, the reference robots)")
     p.add_argument("--episode-s", type=float, default=120.0, help="episode limit in s, discovery included (120)")
+    p.add_argument("--curriculum", type=int, default=0,
+                   help="K: random starts grow from half to full spread over the first K timesteps (0: off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="model folder (models/NAME); ppo:models/NAME loads it")
     p.add_argument("--init-from", help="warm start by DAgger from this teacher controller spec (e.g. planner)")

@@ -12,7 +12,8 @@ by behaviour cloning (DAgger) from a teacher controller.
 3. PPO for ``timesteps`` robot-steps (SB3 counts one step of one slot as one timestep; env-steps = timesteps /
    slots); with a warm start, the actor is frozen for the first ``critic_warmup`` rollouts so that the value function
    learns the teacher's returns before the policy gradient moves the actor;
-4. every ``eval_every`` timesteps: the deterministic policy runs the fixed validation episodes (``eval_episodes``
+4. with a curriculum (``distribution.curriculum_timesteps``), the adapter's progress is set at every rollout;
+5. every ``eval_every`` timesteps: the deterministic policy runs the fixed validation episodes (``eval_episodes``
    goals and starts drawn from the task distribution with ``eval_seed``, never the benchmark suites) through the
    benchmark's own episode runner as ``discovery+ppo``; the best validation success (ties: lower mean time) is
    written as the model (``config.json`` + ``policy.safetensors``, what ``ppo:OUT`` loads), the curve goes to
@@ -397,8 +398,13 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
             self.rollouts = 0
             self.frozen = config.init_from is not None and not resume and config.critic_warmup > 0
             self._set_actor_frozen(self.frozen)
+            self._curriculum()
             if self.model.num_timesteps == 0:
                 run_validation()
+
+        def _curriculum(self) -> None:
+            if config.distribution.curriculum_timesteps:
+                venv.set_progress(self.model.num_timesteps / config.distribution.curriculum_timesteps)
 
         def _set_actor_frozen(self, frozen: bool) -> None:
             policy = self.model.policy
@@ -412,6 +418,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
 
         def _on_rollout_end(self) -> None:
             self.rollouts += 1
+            self._curriculum()
             if self.frozen and self.rollouts > config.critic_warmup:
                 self.frozen = False
                 self._set_actor_frozen(False)

@@ -25,6 +25,8 @@ Card
   from there; the policy is evaluated the same way, as ``discovery+ppo:PATH``. A draw whose team does not connect
   within ``warmup_max_s``, or that ends during the warm-up, is replaced by the next draw (``warmup_redraws`` counts
   them).
+- **Curriculum** (``distribution.curriculum_timesteps``): the trainer calls ``set_progress(timesteps / K)``; episodes
+  drawn after that start closer together (see :class:`TaskDistribution`).
 - **Seeding**: ``seed(s)`` gives copy c the generator ``SeedSequence([s, c])`` from its next reset on, so a rollout is
   reproducible and the same in-process and in subprocesses. ``subprocess=True`` runs the copies in ``workers``
   spawned processes (copies split in contiguous blocks), step for step equal to in-process.
@@ -64,7 +66,10 @@ class TaskDistribution:
     in a square of side ``rho sqrt(N) + 2`` m at the arena centre, no overlap). observation: ``onboard`` or
     ``oracle``; noise: (low, high) of the uniform ``gaussian_relative`` level (on-board) or of ``oracle_noise`` (m).
     episode_s: step limit of an episode (s, discovery included); warmup: run the discovery motion first
-    (on-board); warmup_max_s: give up a draw whose team is not connected by then.
+    (on-board); warmup_max_s: give up a draw whose team is not connected by then. curriculum_timesteps: 0 (off) or
+    K: the square of random starts grows linearly from half the env's default side to the full side over the first
+    K training timesteps (closer starts: the team connects sooner and the goal is nearer), as set by
+    :meth:`MinikVecEnv.set_progress`; validation always draws from the full distribution.
     """
 
     robots: tuple[int, ...] = (3,)
@@ -77,6 +82,7 @@ class TaskDistribution:
     episode_s: float = 120.0
     warmup: bool = True
     warmup_max_s: float = 120.0
+    curriculum_timesteps: int = 0
 
     def __post_init__(self) -> None:
         if not self.robots or not all(type(n) is int and 2 <= n <= 100 for n in self.robots):
@@ -96,6 +102,8 @@ class TaskDistribution:
             raise ValueError(f"observation must be 'onboard' or 'oracle', got {self.observation!r}")
         if not (self.episode_s > 0 and self.warmup_max_s > 0):
             raise ValueError("episode_s and warmup_max_s must be > 0")
+        if not (type(self.curriculum_timesteps) is int and 0 <= self.curriculum_timesteps <= 10**10):
+            raise ValueError(f"curriculum_timesteps must be an integer in [0, 1e10], got {self.curriculum_timesteps!r}")
 
     @property
     def slots(self) -> int:
@@ -105,8 +113,9 @@ class TaskDistribution:
     def feature_size(self) -> int:
         return ObservationLayout(2, goal=True, max_robots=self.slots).size - OWN
 
-    def make_env(self, n: int, rng: np.random.Generator) -> minik_env.MinikParallelEnv:
-        """One episode's env: a goal, rho, body and noise level drawn from ``rng``."""
+    def make_env(self, n: int, rng: np.random.Generator, progress: float = 1.0) -> minik_env.MinikParallelEnv:
+        """One episode's env: a goal, rho, body and noise level drawn from ``rng``; ``progress`` in [0, 1] is how far
+        the curriculum has come (1: the full distribution)."""
         rho = float(rng.uniform(*self.rho))
         radius, collision = self.bodies[int(rng.integers(len(self.bodies)))]
         connected = bool(rng.random() < self.connected_fraction)
@@ -114,9 +123,12 @@ class TaskDistribution:
         level = float(rng.uniform(*self.noise))
         noise = {"noise_level": level} if self.observation == "onboard" else {"oracle_noise": level}
         dt = minik_env.EnvConfig.dt
+        extent = None  # the env's default square of random starts
+        if self.curriculum_timesteps and progress < 1.0:
+            extent = (rho * math.sqrt(n) + 2.0) * (0.5 + 0.5 * max(progress, 0.0))  # default side: rho sqrt(N) + 2
         return minik_env.parallel_env(A, rho, collision, radius=radius, observation=self.observation,
                                       max_steps=max(1, round(self.episode_s / dt)), goal_in_observation=True,
-                                      max_robots=self.slots, **noise)
+                                      max_robots=self.slots, start_extent=extent, **noise)
 
 
 @dataclass(frozen=True)
@@ -146,6 +158,7 @@ class EpisodeCopy:
         self.env: minik_env.MinikParallelEnv | None = None
         self.raw: dict[str, np.ndarray] = {}
         self.warmup_redraws = 0
+        self.progress = 1.0  # of the curriculum (MinikVecEnv.set_progress)
         self.episode_return = 0.0
         self.episode_steps = 0
 
@@ -157,7 +170,7 @@ class EpisodeCopy:
         for _ in range(MAX_REDRAWS):
             if self.env is not None:
                 self.env.close()
-            self.env = self.distribution.make_env(self.n, self.rng)
+            self.env = self.distribution.make_env(self.n, self.rng, self.progress)
             observations, infos = self.env.reset(seed=int(self.rng.integers(2**31)))
             if self.distribution.warmup and self.distribution.observation == "onboard":
                 observations, infos = self._warm_up(observations, infos)
@@ -238,6 +251,10 @@ def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy
             elif command == "seed":
                 for copy in copies:
                     copy.seed(data)
+                remote.send(None)
+            elif command == "progress":
+                for copy in copies:
+                    copy.progress = data
                 remote.send(None)
             elif command == "redraws":
                 remote.send(sum(copy.warmup_redraws for copy in copies))
@@ -323,6 +340,18 @@ class MinikVecEnv(VecEnv):
         for slot in np.flatnonzero(dones):
             self.reset_infos[slot] = infos[slot].pop("reset_info", {})
         return features, rewards, dones, infos
+
+    def set_progress(self, progress: float) -> None:
+        """How far the curriculum has come, in [0, 1] (clipped); episodes drawn from now on use it."""
+        progress = float(np.clip(progress, 0.0, 1.0))
+        if self.subprocess:
+            for remote in self._remotes:
+                remote.send(("progress", progress))
+            for remote in self._remotes:
+                remote.recv()
+        else:
+            for copy in self.copies:
+                copy.progress = progress
 
     def warmup_redraws(self) -> int:
         """Draws replaced because the team did not connect in time or the episode ended during the warm-up."""

@@ -8,10 +8,19 @@
   controller; validation with the best model kept; checkpoints and resume).
 - :mod:`training.cli`: ``minik train``.
 
-See docs/learning.md for the commands that trained the shipped models and their results.
+The names below load on first use, so that ``minik`` (which registers ``minik train``) works without the ``rl``
+extra. See docs/learning.md for the commands that trained the shipped models and their results.
 """
 
-from training.train import TrainConfig, train
-from training.vec_env import MinikVecEnv, Residual, TaskDistribution
+from importlib import import_module
 
-__all__ = ["MinikVecEnv", "Residual", "TaskDistribution", "TrainConfig", "train"]
+_EXPORTS = {"MinikVecEnv": "training.vec_env", "Residual": "training.vec_env", "TaskDistribution": "training.vec_env",
+            "TrainConfig": "training.train", "train": "training.train"}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'training' has no attribute {name!r}")

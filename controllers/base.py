@@ -21,8 +21,11 @@ not numbers (:func:`check_number`, :func:`check_int`, :func:`check_bool`).
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import inspect
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -98,6 +101,47 @@ def make_controller_with(spec: str, **extra: Any) -> Controller:
         raise ValueError(f"controller spec {spec!r}: {exc}{given}") from None
     except ValueError as exc:
         raise ValueError(f"controller spec {spec!r}: {exc}") from None
+
+
+def resolved_spec(spec: str) -> dict[str, Any]:
+    """What a spec builds, for the benchmark's resume key: ``{"name", "params"}`` with every constructor argument of
+    the registered class, defaults filled in (``inspect.signature(...).bind`` + ``apply_defaults``); a wrapped
+    controller (``wrapper+inner``, or a wrapper's default spec string) is resolved the same way, recursively; a
+    ``ppo`` spec adds ``model_sha1``, a hash of its ``policy.safetensors`` and ``config.json`` bytes. A bad spec
+    raises the error :func:`make_controller` raises for it."""
+    try:
+        head, plus, inner = spec.partition("+")
+        name, _, arg_text = head.strip().partition(":")
+        name = name.strip()
+        cls = _REGISTRY[name]
+        kwargs = _parse_kwargs(head, name, arg_text)
+        if plus:
+            kwargs["controller"] = inner
+        bound = inspect.signature(cls.__init__).bind(None, **kwargs)  # None: self
+        bound.apply_defaults()
+        params = dict(list(bound.arguments.items())[1:])
+        if isinstance(params.get("controller"), str):
+            params["controller"] = resolved_spec(params["controller"])
+        if name == "ppo":
+            params["model_sha1"] = _model_sha1(Path(params["path"]))
+    except (KeyError, TypeError, ValueError, OSError):
+        make_controller(spec)  # the error a bad spec gets everywhere
+        raise
+    return {"name": name, "params": params}
+
+
+def _model_sha1(path: Path) -> str:
+    files = [path / "policy.safetensors", path / "config.json"]
+    return _file_sha1(tuple((str(f.resolve()), f.stat().st_size, f.stat().st_mtime_ns) for f in files))
+
+
+@functools.lru_cache(maxsize=64)
+def _file_sha1(files: tuple[tuple[str, int, int], ...]) -> str:
+    """sha1 over the bytes of the files (cached by path, size and modification time)."""
+    digest = hashlib.sha1()
+    for name, _, _ in files:
+        digest.update(Path(name).read_bytes())
+    return digest.hexdigest()
 
 
 def _parse_kwargs(spec: str, name: str, arg_text: str) -> dict[str, Any]:

@@ -52,6 +52,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from minik_env.task import satisfied_pairs
+
 #: Relative size below which a robot's gradient is treated as rounding noise (zero direction): about 4500 ulp.
 NOISE = 1e-12
 
@@ -92,8 +94,7 @@ def is_realized(positions: np.ndarray, A: np.ndarray, rho: float) -> np.ndarray:
 
 def realized_from_pair_d2(pair_d2: np.ndarray, A: np.ndarray, rho: float) -> np.ndarray:
     """:func:`is_realized` from squared pair distances ``(..., P)`` in ``np.triu_indices(N, 1)`` order."""
-    iu, ju, _, _ = _pairs(np.asarray(A).shape[0])
-    return np.all((pair_d2 < rho * rho) == (np.asarray(A)[iu, ju] == 1), axis=-1)
+    return np.all(satisfied_pairs(pair_d2, A, rho, squared=True), axis=-1)
 
 
 @dataclass(frozen=True)

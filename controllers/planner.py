@@ -65,7 +65,7 @@ from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_m
 from minik_env.geometry import rotate
 from minik_env.observation import unpack_all
 from minik_env.spec import TeamSpec
-from minik_env.task import infeasibility
+from minik_env.task import infeasibility, satisfied_pairs
 
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
@@ -232,7 +232,7 @@ def realized_with(rel: np.ndarray, A: np.ndarray, rho: float, margin: float) -> 
     """
     i, j = np.triu_indices(A.shape[0], 1)
     d = np.linalg.norm(rel[:, i] - rel[:, j], axis=-1)  # (M, P)
-    return np.where(A[i, j] == 1, d < rho - margin, d >= rho + margin).all(axis=1)
+    return satisfied_pairs(d, A, rho, margin).all(axis=1)
 
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:

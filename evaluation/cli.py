@@ -226,7 +226,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     results = run_suite(suite, controllers, sensor=args.sensor, noise_model=args.noise_model,
                         noise_levels=args.noise, max_steps=args.max_steps, limit=args.limit,
                         trajectories=args.trajectories, jobs=args.jobs, results_path=out / "results.json",
-                        progress=not args.quiet, backend=args.backend, address=args.address)
+                        progress=not args.quiet, backend=args.backend, address=args.address,
+                        allow_mixed=args.allow_mixed)
     rows = results.summary()
     metrics.write_csv(rows, out / "summary.csv")
     table = metrics.markdown_table(rows)
@@ -280,6 +281,8 @@ def add_commands(subparsers) -> None:
     bench.add_argument("--trajectories", type=nonnegative_int, default=4,
                        help="trajectory plots: first start of the first K tasks per controller (default 4)")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
+    bench.add_argument("--allow-mixed", action="store_true",
+                       help="on resume, reuse episodes run by another package version or git commit")
     bench.set_defaults(func=cmd_bench)
 
     for parser in (run, bench):

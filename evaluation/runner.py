@@ -23,6 +23,7 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -32,13 +33,14 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import closing
 from dataclasses import asdict, dataclass, field
-from functools import partial
+from functools import cached_property, partial
 from itertools import islice
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+import minik_env
 from evaluation.episode import EpisodeTrace, run_episode
 from evaluation.metrics import SummaryRow, table_rows
 
@@ -81,11 +83,19 @@ class Job:
         entropy = [self.seed, zlib.crc32(self.task.encode()), 0 if self.layout is None else self.layout]
         return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
-    @property
+    @cached_property
     def key(self) -> str:
-        """Identity of the episode in ``results.json``: a hash of everything that determines its outcome."""
+        """Identity of the episode in ``results.json``: a hash of everything that determines its outcome: the job's
+        fields, the resolved EnvConfig (every field, defaults included), the controller spec's resolved parameters
+        (:func:`controllers.base.resolved_spec`: defaults filled in, a ppo model's file hashes) and the package
+        version, so that a changed default is a new episode. (The git commit is checked on resume, not keyed.)"""
+        from controllers.base import resolved_spec
+
         identity = {k: v for k, v in asdict(self).items() if k != "keep_trajectory"}
-        return hashlib.sha1(json.dumps(identity, sort_keys=True).encode()).hexdigest()[:16]
+        identity["resolved_env"] = asdict(EnvConfig.from_kwargs(**self.env))
+        identity["resolved_controller"] = resolved_spec(self.controller)
+        identity["package_version"] = minik_env.__version__
+        return hashlib.sha1(json.dumps(identity, sort_keys=True, default=repr).encode()).hexdigest()[:16]
 
     def describe(self) -> str:
         start = f"layout {self.layout}" if self.layout is not None else "random start"
@@ -251,10 +261,53 @@ def check_controllers(jobs: Sequence[Job]) -> None:
             raise ValueError(f"controller spec {job.controller!r} cannot run task {job.task!r}: {exc}") from None
 
 
-def execute(job: Job, *, record_frames: bool = False,
-            progress: Callable[[int, int, bool], None] | None = None) -> tuple[dict, EpisodeTrace]:
-    """Run one job; returns its ``results.json`` episode dict and the trace (trajectory, frames)."""
-    import minik_env
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent  #: the checkout (or site-packages) this code runs from
+
+
+def git_commit(root: Path = PACKAGE_ROOT) -> str | None:
+    """``git rev-parse HEAD`` of the checkout this package runs from, plus ``-dirty`` when a tracked file differs
+    from it; None outside a git checkout (an installed package) or without git. Reads only (no index refresh)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "--no-optional-locks", *args], cwd=root, capture_output=True, text=True,
+                              check=True, timeout=30).stdout.strip()
+
+    try:
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != root.resolve():
+            return None  # some enclosing repository, not this package's checkout
+        head = git("rev-parse", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return head + ("-dirty" if dirty else "")
+
+
+def code_version() -> dict[str, str | None]:
+    """``{"package_version", "git_commit"}`` of the running code, recorded in every episode dict (once per run)."""
+    return {"package_version": minik_env.__version__, "git_commit": git_commit()}
+
+
+def check_same_code(episodes: Sequence[dict], code: dict[str, str | None], where: Any) -> None:
+    """Refuse to reuse stored episodes run by another package version or git commit (or by unknown code: episodes
+    written before these fields were recorded); ``run_suite(allow_mixed=True)`` / ``--allow-mixed`` skips it."""
+    other: dict[tuple[Any, Any], int] = {}
+    for episode in episodes:
+        ran = (episode.get("package_version"), episode.get("git_commit"))
+        if ran != (code["package_version"], code["git_commit"]):
+            other[ran] = other.get(ran, 0) + 1
+    if other:
+        def name(version: Any, commit: Any) -> str:
+            return ("unknown code (no package_version/git_commit recorded)" if version is None and commit is None
+                    else f"package version {version}, git commit {commit}")
+        found = "; ".join(f"{count} by {name(*ran)}" for ran, count in sorted(other.items(), key=str))
+        raise ValueError(f"{where}: {sum(other.values())} stored episode(s) to reuse were run by other code ({found});"
+                         f" this is {name(code['package_version'], code['git_commit'])}. Rerun with --allow-mixed "
+                         f"(run_suite(allow_mixed=True)) to reuse them anyway, or write to another folder")
+
+
+def execute(job: Job, *, record_frames: bool = False, progress: Callable[[int, int, bool], None] | None = None,
+            code: dict[str, str | None] | None = None) -> tuple[dict, EpisodeTrace]:
+    """Run one job; returns its ``results.json`` episode dict and the trace (trajectory, frames). ``code``: the
+    ``package_version`` and ``git_commit`` to record (None: :func:`code_version` now)."""
     from controllers import make_controller
 
     env = minik_env.parallel_env(job.A, job.rho, job.collision_distance, **job.env)
@@ -266,7 +319,8 @@ def execute(job: Job, *, record_frames: bool = False,
                "episode_seed": job.episode_seed, "controller": job.controller, "sensor": job.sensor,
                "noise_model": job.noise_model, "noise": job.noise, "n_robots": len(job.A),
                "max_steps": env.config.max_steps, **record.to_dict(),
-               "settings": episode_settings(env.config), "wall_s": round(time.perf_counter() - start, 3)}
+               "settings": episode_settings(env.config), "wall_s": round(time.perf_counter() - start, 3),
+               **(code_version() if code is None else code)}
     if job.keep_trajectory:
         kept = np.concatenate([trace.trajectory[::TRAJECTORY_EVERY], trace.trajectory[-1:]])
         episode["trajectory"] = {"dt": TRAJECTORY_EVERY * env.config.dt, "poses": np.round(kept, 4).tolist()}
@@ -275,7 +329,7 @@ def execute(job: Job, *, record_frames: bool = False,
 
 
 def _execute_record(job: Job) -> dict:
-    return execute(job)[0]
+    return execute(job, code={})[0]  # run_suite adds its code version (computed once per run, not per episode)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -286,7 +340,7 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
               noise_model: str | None = None, noise_levels: Sequence[float] | None = None,
               max_steps: int | None = None, limit: int | None = None, trajectories: int = 0, jobs: int = 1,
               results_path: str | Path | None = None, progress: bool = True, backend: str = "process",
-              address: str | None = None) -> Results:
+              address: str | None = None, allow_mixed: bool = False) -> Results:
     """Run controller spec(s) on a suite (see :func:`plan` for the episodes and :func:`make_job` for overrides).
 
     Args:
@@ -305,6 +359,9 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
             a local Ray of ``jobs`` CPUs, or the cluster at ``address``); the same episodes either way.
         address: the Ray cluster to connect to (``ray.init(address=...)``: ``auto``, ``HOST:6379``,
             ``ray://HOST:10001``); only with ``backend="ray"``.
+        allow_mixed: reuse stored episodes run by another package version or git commit (or by unknown code:
+            episodes without these fields); by default that is a ValueError naming both and the count
+            (:func:`check_same_code`). Every episode records ``package_version`` and ``git_commit``.
 
     Ctrl-C raises :class:`Interrupted` (a KeyboardInterrupt) after stopping the workers at once (the episodes in
     flight are lost; every finished one is in the log).
@@ -322,6 +379,9 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
     stored, logged = load_stored(results_path, suite.name) if results_path is not None else ({}, set())
     done = {job.key: stored[job.key] for job in todo_all
             if job.key in stored and (not job.keep_trajectory or "trajectory" in stored[job.key])}
+    code = code_version()
+    if not allow_mixed:
+        check_same_code(list(done.values()), code, results_path)
     todo = [job for job in todo_all if job.key not in done]
     log = ResultsLog(results_path, suite.name) if results_path is not None else None
 
@@ -333,7 +393,7 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
         with closing(_episodes(todo, jobs, backend, address)) as finished:
             for job, result in finished:
                 try:
-                    episode = result()
+                    episode = {**result(), **code}
                 except Exception as exc:
                     raise RuntimeError(f"episode failed: {job.describe()}: {type(exc).__name__}: {exc}") from exc
                 done[episode["key"]] = stored[episode["key"]] = episode

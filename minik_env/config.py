@@ -6,7 +6,10 @@
 Defaults come from the reference implementation (``minik_env/data/reference_scenarios.json``) unless noted.
 
 Bounds (a ValueError names the field): ``substeps`` 1..1000, ``max_steps`` and ``hold_steps`` 1..10_000_000,
-``comm_delay_steps`` 0..10_000, ``render_size`` 1..4096, ``max_robots`` 2..1000; ``dt * v_max / substeps <= radius``
+``comm_delay_steps`` 0..10_000, ``render_size`` 1..4096, ``max_robots`` 2..1000; ``max_range > 0``,
+``0 < max_view_angle <= pi``, ``min_pixel_size >= 0``, ``outlier_scale >= 0`` (the gates are refused with
+``sensor="aruco_image"`` unless left at their defaults: the image pipeline does not use them);
+``dt * v_max / substeps <= radius``
 (a body must not move further than its radius per physics substep, or it passes through walls and other robots).
 ``hold_steps <= max_steps`` is checked by :meth:`EnvConfig.check_success_possible`, which the benchmark harness calls
 (the env accepts it: training runs truncated episodes).
@@ -24,11 +27,6 @@ OBSERVATIONS = ("onboard", "oracle")
 SENSORS = ("marker", "aruco_image")
 NOISE_MODELS = ("none", "gaussian_relative", "uniform", "stereo")
 ESTIMATORS = ("seed", "lsq")
-
-#: Noise level used when a noise model is chosen without a level. ``gaussian_relative``: sigma = s * distance
-#: (0.05 is what the reference implementation used); ``uniform``: +-a metres (the seed's turtlesim tests used
-#: 0.1, 0.5, 1, 2); ``stereo``: disparity noise in pixels.
-DEFAULT_NOISE_LEVEL = {"none": 0.0, "gaussian_relative": 0.05, "uniform": 0.1, "stereo": 0.5}
 
 
 @dataclass(frozen=True)
@@ -66,6 +64,12 @@ class SensorConfig:
     outlier_scale: float = 2.0  # m, spread of outliers
 
 
+#: Noise level used when a noise model is chosen without a level. ``gaussian_relative``: sigma = s * distance,
+#: SensorConfig's calibrated default (the reference implementation used 0.05); ``uniform``: +-a metres (the seed's
+#: turtlesim tests used 0.1, 0.5, 1, 2); ``stereo``: disparity noise in pixels.
+DEFAULT_NOISE_LEVEL = {"none": 0.0, "gaussian_relative": SensorConfig.noise_level, "uniform": 0.1, "stereo": 0.5}
+
+
 @dataclass(frozen=True)
 class EstimatorConfig:
     """Frame-transformation estimator (seed's pos_calculator) and robot-to-robot messaging."""
@@ -99,11 +103,15 @@ class EnvConfig:
     goal_in_observation: bool = False  # append the goal block (minik_env.observation): for learned policies
     max_robots: int | None = None  # robot slots of the observation (None: N); > N pads, needs goal_in_observation
     noise_model: str = "gaussian_relative"
-    noise_level: float | None = None  # None: SensorConfig's calibrated default for gaussian_relative,
-    # DEFAULT_NOISE_LEVEL for the other models
+    noise_level: float | None = None  # None: DEFAULT_NOISE_LEVEL of the model (gaussian_relative: SensorConfig's)
     heading_noise: float = SensorConfig.heading_noise
-    dropout_rate: float = 0.0
-    outlier_rate: float = 0.0
+    dropout_rate: float = SensorConfig.dropout_rate
+    outlier_rate: float = SensorConfig.outlier_rate
+    outlier_scale: float = SensorConfig.outlier_scale
+    # detection gates of the fast marker sensor (the image pipeline's come from its images)
+    max_range: float = SensorConfig.max_range
+    max_view_angle: float = SensorConfig.max_view_angle
+    min_pixel_size: float = SensorConfig.min_pixel_size
     odometry_noise: float = 0.0  # per-step multiplicative std on v and omega (reference: off)
     estimator: str = EstimatorConfig.method
     window_s: float = EstimatorConfig.window_s
@@ -126,10 +134,10 @@ class EnvConfig:
         _check_choice("estimator", self.estimator, ESTIMATORS)
         if self.render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
-        for name in ("radius", "v_max", "omega_max", "dt", "window_s"):
+        for name in ("radius", "v_max", "omega_max", "dt", "window_s", "max_range", "max_view_angle"):
             _check_number(name, getattr(self, name), low=0.0, strict=True)
         for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise", "progress_weight",
-                     "collision_penalty", "success_bonus"):
+                     "collision_penalty", "success_bonus", "outlier_scale", "min_pixel_size"):
             _check_number(name, getattr(self, name), low=None if name in REWARD_WEIGHTS else 0.0)
         for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
             _check_number(name, getattr(self, name), low=0.0)
@@ -155,6 +163,12 @@ class EnvConfig:
             # the image pipeline's errors come from the rendered images; a noise model would be silently unused
             raise ValueError("noise_level, dropout_rate and outlier_rate apply to the fast marker sensor only, "
                              "not to sensor='aruco_image' (its errors come from the rendered images)")
+        if not self.max_view_angle <= math.pi:
+            raise ValueError(f"max_view_angle must be in (0, pi] rad, got {self.max_view_angle!r}")
+        gates = [name for name in SENSOR_GATES if getattr(self, name) != getattr(SensorConfig, name)]
+        if self.sensor == "aruco_image" and gates:  # the image pipeline detects what its images show: unused
+            raise ValueError(f"{', '.join(gates)} apply to the fast marker sensor only, not to sensor='aruco_image' "
+                             f"(its detections come from the rendered images)")
         if self.arena is not None:
             if len(self.arena) != 4 or not all(_is_real(v) and math.isfinite(v) for v in self.arena):
                 raise ValueError(f"arena must be (xmin, xmax, ymin, ymax) or None, got {self.arena!r}")
@@ -174,17 +188,18 @@ class EnvConfig:
 
     def sensor_config(self) -> SensorConfig:
         """The camera-sensor config this environment config describes."""
-        level = self.noise_level
-        if level is None:
-            level = SensorConfig.noise_level if self.noise_model == "gaussian_relative" else (
-                DEFAULT_NOISE_LEVEL[self.noise_model])
+        level = DEFAULT_NOISE_LEVEL[self.noise_model] if self.noise_level is None else self.noise_level
         return SensorConfig(
+            max_range=self.max_range,
+            max_view_angle=self.max_view_angle,
+            min_pixel_size=self.min_pixel_size,
+            occlusion_radius=self.radius,
             noise_model=self.noise_model,
             noise_level=float(level),
             heading_noise=self.heading_noise,
             dropout_rate=self.dropout_rate,
             outlier_rate=self.outlier_rate,
-            occlusion_radius=self.radius,
+            outlier_scale=self.outlier_scale,
         )
 
     def estimator_config(self) -> EstimatorConfig:
@@ -205,6 +220,8 @@ class EnvConfig:
                              f"succeed; lower hold_steps or raise max_steps")
 
 
+#: EnvConfig fields that gate the fast marker sensor's detections (SensorConfig's, under the same names).
+SENSOR_GATES = ("max_range", "max_view_angle", "min_pixel_size")
 REWARD_WEIGHTS = ("progress_weight", "collision_penalty", "success_bonus")  # any finite sign
 #: Inclusive bounds of the integer fields: beyond them a suite could exhaust the machine (comm_delay_steps=1e9 takes
 #: gigabytes, substeps=1e7 takes minutes per step).

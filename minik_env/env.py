@@ -71,7 +71,12 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
   gaussian noise on every position in oracle mode (measured once per step for all robots, as the reference's
   complete mode with an overhead camera).
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
-  default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``.
+  default), ``heading_noise=0.19`` rad, ``dropout_rate=0``, ``outlier_rate=0``, ``outlier_scale=2`` (m, spread of
+  the outliers).
+- ``max_range=4`` (m), ``max_view_angle=70 deg`` (rad, between a marker face's normal and the line of sight),
+  ``min_pixel_size=10`` (apparent marker width in pixels): the fast marker sensor's detection gates (defaults
+  calibrated against the image pipeline, docs/sensing.md; ``SensorConfig``'s). Unused by (and, changed, refused
+  with) ``sensor="aruco_image"``.
 - ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``.

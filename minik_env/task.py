@@ -10,6 +10,7 @@ when it fails.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
@@ -18,6 +19,32 @@ import numpy as np
 #: At most this many points pairwise >= rho apart fit within distance < rho of one point in the plane.
 MAX_INDEPENDENT_NEIGHBOURS = 5
 _SEARCH_BUDGET = 20_000  # search nodes per robot: the check stays cheap on large dense goals (it may then miss one)
+
+
+def satisfied_pairs(d, A, rho: float, margin: float = 0.0, *, squared: bool = False) -> np.ndarray:
+    """The goal test, per pair: ``d < rho - margin`` where ``a_ij = 1``, ``d >= rho + margin`` where ``a_ij = 0``.
+
+    d: pair distances ``(..., P)``, pairs i < j in ``np.triu_indices(N, 1)`` order, any leading batch shape; with
+    ``squared`` they are squared distances, compared with ``rho * rho`` (margin 0 only). Returns ``(..., P)`` bool;
+    ``.all(axis=-1)`` is whether the configuration realizes A. A NaN distance satisfies no constraint. Every goal
+    test (:meth:`Task.satisfied`, ``controllers.navigation``, ``controllers.planner``) is this function.
+    """
+    A = np.asarray(A)
+    i, j = _upper(A.shape[0])
+    near, far = rho - margin, rho + margin
+    if squared:
+        if margin != 0.0:
+            raise ValueError(f"squared distances take margin 0 only, got {margin!r}")
+        near = far = rho * rho
+    return np.where(A[i, j] == 1, np.asarray(d) < near, np.asarray(d) >= far)
+
+
+@functools.lru_cache(maxsize=64)
+def _upper(n: int) -> tuple[np.ndarray, np.ndarray]:
+    i, j = np.triu_indices(n, k=1)
+    i.setflags(write=False)
+    j.setflags(write=False)
+    return i, j
 
 
 class Task:
@@ -66,12 +93,15 @@ class Task:
         return np.where(self.A[i, j] == 1, self.rho - d, d - self.rho)
 
     def satisfied(self, positions) -> np.ndarray:
-        """Per pair i < j whether its constraint holds, ``(N (N - 1) / 2,)`` bool."""
-        return self.satisfied_margins(self.pair_margins(positions))
+        """Per pair i < j whether its constraint holds, ``(N (N - 1) / 2,)`` bool (:func:`satisfied_pairs`)."""
+        positions = self._check_positions(positions)
+        i, j = self._upper
+        return satisfied_pairs(np.hypot(*(positions[i] - positions[j]).T), self.A, self.rho)
 
     def satisfied_margins(self, margins: np.ndarray) -> np.ndarray:
         """Per pair whether its constraint holds, from :meth:`pair_margins`: adjacent pairs need a margin > 0
         (``rho - d > 0`` is exactly ``d < rho`` in floating point), non-adjacent ones >= 0 (``d >= rho``)."""
+        # on signed margins, not distances (the env keeps them for its reward): satisfied_pairs' test, exactly
         i, j = self._upper
         return np.where(self.A[i, j] == 1, margins > 0, margins >= 0)
 

@@ -364,12 +364,81 @@ def test_a_malformed_log_is_an_error_naming_the_file_and_line(tmp_path, tiny_pat
 
 
 def test_job_key_and_episode_seed_are_stable():
-    # results files are resumed by key: these values were computed by the code that wrote the existing ones
+    # results files are resumed by key: the key hashes the resolved EnvConfig, the controller's resolved parameters
+    # and the package version, so it changes with a new EnvConfig field or default (then old episodes are rerun);
+    # the episode seed (the start and random stream every controller meets) must never change
     suite = parse_suite(TINY)
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
-    assert (job.key, job.episode_seed) == ("cefafd527322eea3", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("4f0721868d2e0519", 2884663425)
+    assert (job.key, job.episode_seed) == ("c8bb7f6df2ea2aef", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("ac176ff25d1b544a", 2884663425)
+
+
+def test_job_key_follows_resolved_defaults(monkeypatch):
+    import dataclasses
+
+    import evaluation.runner as runner
+    from controllers.law import RealizationLaw
+
+    suite = parse_suite(TINY)
+    job = make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0)
+    again = make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0)
+    assert again.key == job.key
+    # a controller default changes (law's k, inside the discovery wrapper): a new key, the same episode seed
+    defaults = RealizationLaw.__init__.__defaults__
+    monkeypatch.setattr(RealizationLaw.__init__, "__defaults__", (7,) + defaults[1:])
+    patched = make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0)
+    assert patched.key != job.key and patched.episode_seed == job.episode_seed
+    monkeypatch.setattr(RealizationLaw.__init__, "__defaults__", defaults)
+    assert make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0).key == job.key
+
+    # an EnvConfig default changes (one the job's overrides do not set)
+    @dataclasses.dataclass(frozen=True)
+    class Patched(EnvConfig):
+        success_bonus: float = 11.0
+
+    assert "success_bonus" not in job.env
+    monkeypatch.setattr(runner, "EnvConfig", Patched)
+    assert make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0).key != job.key
+    monkeypatch.undo()
+    monkeypatch.setattr(minik_env, "__version__", "9.9.9")  # the package version is keyed too
+    assert make_job(suite, suite.tasks[0], "discovery+law", layout=1, seed=0).key != job.key
+
+
+def test_ppo_key_hashes_the_model_files(tmp_path):
+    import shutil
+
+    from controllers.base import resolved_spec
+
+    model = tmp_path / "model"
+    shutil.copytree(Path(__file__).resolve().parent.parent / "models" / "ppo3-dagger", model,
+                    ignore=shutil.ignore_patterns("checkpoints", "tb", "*.csv"))
+    first = resolved_spec(f"discovery+ppo:{model}")
+    config = json.loads((model / "config.json").read_text())
+    (model / "config.json").write_text(json.dumps(config, indent=1))  # other bytes, same meaning
+    assert resolved_spec(f"discovery+ppo:{model}") != first
+    with pytest.raises(ValueError, match="ppo model"):
+        resolved_spec(f"ppo:{tmp_path / 'missing'}")
+
+
+def test_resume_refuses_episodes_of_other_code_unless_allow_mixed(tmp_path, tiny_path, capsys):
+    results = tmp_path / "out" / "results.json"
+    first = run_suite(tiny_path, "law", results_path=results, progress=False)
+    assert all(e["package_version"] == minik_env.__version__ and "git_commit" in e for e in first.episodes)
+    log = results.with_suffix(".jsonl")
+    lines = log.read_text().splitlines()
+    episodes = [json.loads(line) for line in lines[1:]]
+    episodes[0]["git_commit"] = "0" * 40
+    del episodes[1]["package_version"], episodes[1]["git_commit"]  # a legacy episode: unknown code
+    log.write_text("\n".join(lines[:1] + [json.dumps(e) for e in episodes]) + "\n")
+    results.unlink()
+    with pytest.raises(ValueError, match=r"2 stored episode\(s\).*1 by package version .*git commit 0000000000.*"
+                                         r"1 by unknown code.*--allow-mixed"):
+        run_suite(tiny_path, "law", results_path=results, progress=False)
+    assert run_suite(tiny_path, "law", results_path=results, progress=False, allow_mixed=True).computed == 0
+    command = ["bench", "--suite", str(tiny_path), "--controllers", "law", "--out", str(results.parent), "--quiet"]
+    assert main(command) != 0 and "rerun with --allow-mixed" in capsys.readouterr().err.lower()
+    assert main(command + ["--allow-mixed"]) == 0
 
 
 def test_records_carry_the_resolved_fault_and_noise_settings():

@@ -336,3 +336,37 @@ def test_rng_none():
 def test_unknown_noise_model_is_rejected():
     with pytest.raises(ValueError, match="noise_model"):
         detect_all(FACING, config(noise_model="laplace"))
+
+
+def test_env_config_sets_the_sensor_gates_and_outlier_scale():
+    from minik_env.config import DEFAULT_NOISE_LEVEL, EnvConfig, SensorConfig
+
+    default = EnvConfig()
+    assert default.sensor_config() == SensorConfig(occlusion_radius=default.radius)  # one source of the defaults
+    assert DEFAULT_NOISE_LEVEL["gaussian_relative"] == SensorConfig.noise_level == default.sensor_config().noise_level
+    changed = EnvConfig(max_range=1.0, min_pixel_size=25.0, max_view_angle=0.3, outlier_scale=0.5).sensor_config()
+    assert (changed.max_range, changed.min_pixel_size, changed.max_view_angle, changed.outlier_scale) == (
+        1.0, 25.0, 0.3, 0.5)
+
+    def seen(poses, **kwargs) -> bool:
+        cfg = EnvConfig(noise_model="none", **kwargs).sensor_config()
+        return bool(detect_all(np.array(poses, dtype=float), cfg, np.random.default_rng(0)).seen[0, 1])
+
+    facing = [[0.0, 0.0, 0.0], [2.0, 0.0, math.pi]]  # 2 m ahead, a face turned to the camera
+    assert seen(facing) and not seen(facing, max_range=1.0) and seen(facing, max_range=2.5)
+    # 278 px * 0.15 m / (2 m - 0.15 m - 0.15 m) = 24.5 px
+    assert seen(facing, min_pixel_size=24.0) and not seen(facing, min_pixel_size=25.0)
+    oblique = [[0.0, 0.0, 0.0], [2.0, 0.0, math.pi + math.pi / 4]]  # its faces at 45 deg to the line of sight
+    assert seen(oblique) and not seen(oblique, max_view_angle=math.radians(40.0))
+    # outliers spread +-outlier_scale around the true centre
+    poses = np.array(facing)
+    for scale in (0.5, 3.0):
+        cfg = EnvConfig(noise_model="none", outlier_rate=0.9, outlier_scale=scale).sensor_config()
+        rng = np.random.default_rng(1)
+        errors = [np.abs(detect_all(poses, cfg, rng).rel[0, 1] - [2.0, 0.0]).max() for _ in range(200)]
+        assert 0.6 * scale < max(errors) <= scale + 1e-9
+    for bad in ({"max_range": 0.0}, {"max_view_angle": 4.0}, {"min_pixel_size": -1.0}, {"outlier_scale": -0.1}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            EnvConfig(**bad)
+    with pytest.raises(ValueError, match="max_range apply to the fast marker sensor only"):
+        EnvConfig(sensor="aruco_image", max_range=3.0)

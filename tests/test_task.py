@@ -161,3 +161,30 @@ def test_goal_names_prefer_builders_over_reference_names():
     np.testing.assert_array_equal(T.goal_by_name("path5"), T.path(5))  # 0-1-2-3-4
     assert not np.array_equal(T.reference_goal("path5"), T.path(5))  # the reference's path is 1-0-4-3-2
     np.testing.assert_array_equal(T.goal_by_name("tree5"), T.reference_goal("tree5"))
+
+
+def test_one_goal_test_behind_every_call_site():
+    from controllers.navigation import is_realized, realized_from_pair_d2
+    from controllers.planner import realized_with
+    from minik_env.task import satisfied_pairs
+
+    A = np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]])
+    task = Task(A, 1.0)
+    exact = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]])  # the non-adjacent pair exactly at rho: satisfied
+    np.testing.assert_array_equal(task.satisfied(exact), [True, True, True])
+    assert task.is_realized(exact) and is_realized(exact, A, 1.0) and realized_with(exact[None], A, 1.0, 0.0)[0]
+    assert not task.is_realized(exact * 2) and not realized_with(exact[None], A, 1.0, 0.01)[0]
+    rng = np.random.default_rng(0)
+    views = rng.uniform(-1.0, 1.0, size=(4, 200, 3, 2))  # a batch of batches
+    i, j = np.triu_indices(3, 1)
+    d = np.linalg.norm(views[..., i, :] - views[..., j, :], axis=-1)
+    d2 = ((views[..., i, :] - views[..., j, :]) ** 2).sum(axis=-1)
+    ok = satisfied_pairs(d, A, 1.0)
+    assert ok.shape == (4, 200, 3) and 0 < ok.all(axis=-1).sum() < 800
+    np.testing.assert_array_equal(ok, np.where(A[i, j] == 1, d < 1.0, d >= 1.0))
+    np.testing.assert_array_equal(realized_from_pair_d2(d2, A, 1.0), satisfied_pairs(d2, A, 1.0, squared=True).all(-1))
+    np.testing.assert_array_equal([task.satisfied(v) for v in views[0]], satisfied_pairs(d[0], A, 1.0))
+    np.testing.assert_array_equal(realized_with(views[0], A, 1.0, 0.1), satisfied_pairs(d[0], A, 1.0, 0.1).all(-1))
+    assert satisfied_pairs(d[0], A, 1.0, 0.1).sum() < ok[0].sum()  # a margin tightens both sides
+    with pytest.raises(ValueError, match="margin 0 only"):
+        satisfied_pairs(d2, A, 1.0, 0.1, squared=True)

@@ -304,10 +304,7 @@ class MinikVecEnv(VecEnv):
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1)[0])
         if self.subprocess:
-            for remote in self._remotes:
-                remote.send(("seed", seed))
-            for remote in self._remotes:
-                remote.recv()
+            self._gather("seed", seed)
         else:
             for copy in self.copies:
                 copy.seed(seed)
@@ -345,10 +342,7 @@ class MinikVecEnv(VecEnv):
         """How far the curriculum has come, in [0, 1] (clipped); episodes drawn from now on use it."""
         progress = float(np.clip(progress, 0.0, 1.0))
         if self.subprocess:
-            for remote in self._remotes:
-                remote.send(("progress", progress))
-            for remote in self._remotes:
-                remote.recv()
+            self._gather("progress", progress)
         else:
             for copy in self.copies:
                 copy.progress = progress
@@ -390,6 +384,7 @@ class MinikVecEnv(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
     def _gather(self, command: str, data: Any) -> list:
+        """Send one command to every worker, then collect the answers (lists are flattened in copy order)."""
         for remote in self._remotes:
             remote.send((command, data))
         gathered = [remote.recv() for remote in self._remotes]

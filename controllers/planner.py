@@ -70,6 +70,8 @@ from minik_env.task import infeasibility, satisfied_pairs
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
+#: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
+INTENT_SIZE = 4
 
 
 @dataclass(frozen=True)
@@ -308,9 +310,13 @@ class RelabelPlanner:
     State: ``plan`` (robot 0's latest :class:`Plan`, in its ego frame at planning time), ``plans`` (how many so far),
     ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance``,
     ``arrived`` and ``stalled_s`` (progress bookkeeping), ``infeasible`` and ``infeasible_reason`` (it gave up: see
-    step 5 of the module card). Until the first plan every robot outputs zero (with
+    step 5 of the module card), ``intent`` (after each call, per agent of that call, float32 ``(INTENT_SIZE,)``:
+    its target (x, y) in its ego frame, 1 when it has a target, 1 when its view holds the goal; zeros while it has
+    none: what a policy guided by the planner reads, see :mod:`controllers.ppo`). Until the first plan every robot outputs zero (with
     ``discovery+`` the wrapper turns the ones that still miss someone).
     """
+
+    intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
                  exhaustive_max: int = 6, perturbation: float = 0.05, mapping: str = "near_identity",
@@ -372,12 +378,17 @@ class RelabelPlanner:
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
         self.infeasible = reason is not None
         self.infeasible_reason = None if reason is None else f"no configuration found: {reason}"
+        self.intent: dict[str, np.ndarray] = {}
+
+    def _stand_still(self, names) -> dict[str, np.ndarray]:
+        self.intent = {name: np.zeros(INTENT_SIZE, dtype=np.float32) for name in names}
+        return {name: np.zeros(2, dtype=np.float32) for name in names}
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
         if self.infeasible:  # gave up: stand still rather than push towards targets that violate the goal
-            return {name: np.zeros(2, dtype=np.float32) for name in observations}
+            return self._stand_still(observations)
         batch = unpack_all(observations, self._index, self._layout)
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         odometry = batch.odometry  # (M, 3) own pose in F^i(0)
@@ -387,7 +398,7 @@ class RelabelPlanner:
 
         if self.plan is None or (everyone and self._stalled(satisfied)):
             if not everyone or 0 not in idx:
-                return {name: np.zeros(2, dtype=np.float32) for name in names}
+                return self._stand_still(names)
             self._replan(idx, rel, odometry)
             # targets that miss only the margin still realize the goal: they are driven to, as ever (on realizable
             # goals the descent sometimes ends a few mm short of the margin); targets that miss the goal itself are not
@@ -397,7 +408,7 @@ class RelabelPlanner:
                     f"no configuration found: the best of {self.plan.candidates} candidate targets misses the goal "
                     f"constraints by {self.plan.violation - self.plan_config.margin:.3f} m (and the margin "
                     f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
-                return {name: np.zeros(2, dtype=np.float32) for name in names}
+                return self._stand_still(names)
 
         # own target in the ego frame: F^i(0) -> body frame through the odometry pose
         target = rotate(-odometry[:, 2], self.targets[idx] - odometry[:, :2])  # (M, 2)
@@ -407,6 +418,8 @@ class RelabelPlanner:
         self.arrived[idx] = distance < self.tolerance
         self.stalled_s = 0.0 if improved.any() or satisfied.all() else self.stalled_s + self._dt
         moving = ~satisfied
+        intent = np.concatenate([target, np.ones((len(idx), 1)), satisfied[:, None]], axis=1).astype(np.float32)
+        self.intent = {name: intent[m] for m, name in enumerate(names)}
         actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
                             self._env_v_max, self._env_omega_max)  # (M, 2)
         return {name: actions[m] for m, name in enumerate(names)}

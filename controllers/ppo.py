@@ -12,9 +12,15 @@ Card
   loading a model never executes anything from the file (an SB3 ``.zip`` holds pickles: the trainer keeps one under
   ``checkpoints/`` for ``--resume`` only, and this controller never opens it).
 
-A **residual** model (trained with ``--base law``) carries a base controller: its network also reads the base's
-action and outputs a correction, and the robot sends ``clip(base + residual_scale * correction, -1, 1)``; the
-controller runs its own instance of the base (reset from the same spec), so the base is part of the policy.
+A model may carry a **base** controller, which the controller runs as its own instance (reset from the same spec),
+so the base is part of the policy. ``base_mode`` says how the network uses it:
+
+- ``residual`` (``--base law``): the network also reads the base's action ``(2,)`` and outputs a correction; the
+  robot sends ``clip(base + residual_scale * correction, -1, 1)``.
+- ``target`` (``--base planner --base-mode target``, a *guided* policy): the network reads the base's ``intent``
+  ``(4,)`` (the planner's target for this robot in its ego frame, whether it has one, whether its view holds the
+  goal) and acts alone. The planner decides where each robot goes; the network decides how it drives there, from
+  its own estimates of the others (collision avoidance included).
 
 Inference is numpy (no torch needed): the same network as SB3's ``MlpPolicy`` actor, evaluated at the mean action
 (deterministic). Every robot runs the same network on its own observation (parameter sharing); the network's input
@@ -39,16 +45,39 @@ MODEL_FORMAT = "minik-ppo"
 MODEL_FORMAT_VERSION = 1
 #: Version of :func:`policy_features`: a model records the one it was trained with, and a different one is refused.
 FEATURES_VERSION = 1
+#: What the network reads from its base controller, per mode: the base's action, or its ``intent`` (the planner's).
+BASE_MODES = {"residual": 2, "target": 4}
 ACTIVATIONS = {"tanh": np.tanh, "relu": lambda x: np.maximum(x, 0.0)}
 
 
-def policy_features(obs: np.ndarray, base_actions: np.ndarray | None = None) -> np.ndarray:
-    """Network input from goal-layout observations ``(K, size)`` -> ``(K, size - 4)`` (``+ 2`` with a base
+def policy_features(obs: np.ndarray, base_features: np.ndarray | None = None) -> np.ndarray:
+    """Network input from goal-layout observations ``(K, size)`` -> ``(K, size - 4)`` (``+ B`` with a base
     controller): everything but the own odometry pose in F^i(0), which locates the robot in a frame that says nothing
-    about the task (the others are already given in its current body frame), then the base controller's action
-    ``(K, 2)`` of a residual policy."""
+    about the task (the others are already given in its current body frame), then what the network reads from its
+    base ``(K, B)`` (``BASE_MODES``: the base's action of a residual policy, the planner's intent of a guided one)."""
     features = obs[..., OWN:]
-    return features if base_actions is None else np.concatenate([features, base_actions.astype(obs.dtype)], axis=-1)
+    return features if base_features is None else np.concatenate([features, base_features.astype(obs.dtype)], axis=-1)
+
+
+def base_features(base, observations: dict[str, np.ndarray], names: list[str], mode: str) -> tuple[np.ndarray, ...]:
+    """Run the base controller on ``observations``; its actions ``(K, 2)`` and what the network reads from it
+    ``(K, BASE_MODES[mode])`` for the agents ``names``."""
+    taught = base(observations)
+    actions = np.stack([taught[name] for name in names]).astype(np.float32)  # (K, 2)
+    if mode == "residual":
+        return actions, actions
+    return actions, np.stack([base.intent[name] for name in names]).astype(np.float32)
+
+
+def check_base(spec: str, mode: str) -> None:
+    """A ValueError unless ``spec`` builds a controller that serves ``mode`` (``target`` needs an ``intent``)."""
+    from controllers.base import make_controller
+
+    if mode not in BASE_MODES:
+        raise ValueError(f"base mode must be one of {sorted(BASE_MODES)}, got {mode!r}")
+    controller = make_controller(spec)
+    if mode == "target" and getattr(type(controller), "intent_size", None) != BASE_MODES["target"]:
+        raise ValueError(f"base mode 'target' reads a planner's intent; {spec!r} has none (use planner)")
 
 
 def residual_action(base_actions: np.ndarray, policy_actions: np.ndarray, scale: float) -> np.ndarray:
@@ -133,6 +162,10 @@ class LoadedModel:
         return self.config.get("policy", {}).get("base")
 
     @property
+    def base_mode(self) -> str:
+        return str(self.config.get("policy", {}).get("base_mode", "residual"))
+
+    @property
     def residual_scale(self) -> float:
         return float(self.config.get("policy", {}).get("residual_scale", 1.0))
 
@@ -185,18 +218,15 @@ def load_model(path: Path | str) -> LoadedModel:
         raise ValueError(f"{weights_path}: not a readable safetensors file: {exc}") from None
     net = config["network"]
     network = PolicyNetwork.from_tensors(tensors, net["activation"], net["obs_clip"], net["obs_eps"])
-    base = config.get("policy", {}).get("base")
-    expected = ObservationLayout(2, goal=True, max_robots=int(config["observation"]["max_robots"])).size - OWN
-    expected += 2 if base else 0
+    model = LoadedModel(path, config, network)
+    base, mode = model.base, model.base_mode
+    if base:
+        check_base(base, mode)  # a bad base spec or mode fails at load
+    expected = ObservationLayout(2, goal=True, max_robots=model.slots).size - OWN + (BASE_MODES[mode] if base else 0)
     if network.obs_mean.size != expected or net["input_size"] != expected:
         raise ValueError(f"{weights_path}: the network reads {network.obs_mean.size} features, its observation layout "
-                         f"({config['observation']['max_robots']} robot slots{', base ' + base if base else ''}) "
-                         f"gives {expected}")
-    if base:
-        from controllers.base import make_controller
-
-        make_controller(base)  # a bad base spec fails at load
-    return LoadedModel(path, config, network)
+                         f"({model.slots} robot slots{f', base {base} ({mode})' if base else ''}) gives {expected}")
+    return model
 
 
 @register("ppo")
@@ -207,7 +237,7 @@ class PPOController:
 
     Reads at ``reset(spec)``: the number of robots (refused with a message naming both when the model was not
     trained for it), A, rho's place in the observation, the collision distance and the observation layout (the goal
-    block is built from the spec when the env does not provide it); a residual model resets its base controller
+    block is built from the spec when the env does not provide it); a model with a base resets its base controller
     from the same spec. The network keeps no state between calls (a base controller may).
     """
 
@@ -247,12 +277,11 @@ class PPOController:
                              f"with ({self._layout.describe()})")
         index = np.array([self._index[name] for name in names])
         goal_obs = to_goal_layout(obs, self._layout, index, self._goal_rows, self.model.slots)
-        base = None
+        base_actions = extra = None
         if self._base is not None:
-            taught = self._base(observations)
-            base = np.stack([taught[name] for name in names]).astype(np.float64)  # (K, 2)
-        actions = self.model.network(policy_features(goal_obs, base).astype(np.float64))  # (K, 2)
-        if base is not None:
-            actions = residual_action(base, actions, self.model.residual_scale)
+            base_actions, extra = base_features(self._base, observations, names, self.model.base_mode)
+        actions = self.model.network(policy_features(goal_obs, extra).astype(np.float64))  # (K, 2)
+        if self._base is not None and self.model.base_mode == "residual":
+            actions = residual_action(base_actions, actions, self.model.residual_scale)
         actions = actions.astype(np.float32)
         return {name: actions[k] for k, name in enumerate(names)}

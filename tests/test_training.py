@@ -16,7 +16,7 @@ from controllers.ppo import load_model  # noqa: E402
 from evaluation.episode import run_episode  # noqa: E402
 from minik_env import tasks  # noqa: E402
 from training.train import TrainConfig, train  # noqa: E402
-from training.vec_env import MinikVecEnv, Residual, TaskDistribution  # noqa: E402
+from training.vec_env import Base, MinikVecEnv, TaskDistribution  # noqa: E402
 
 ORACLE = TaskDistribution(robots=(3, 2), observation="oracle", noise=(0.0, 0.05), episode_s=2.0)
 ONBOARD = TaskDistribution(robots=(3,), episode_s=20.0, warmup_max_s=18.0)
@@ -214,7 +214,7 @@ def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
     assert residual.path_length == law.path_length and residual.path_length[0] > 0.1
     np.testing.assert_allclose(combine(np.array([[0.9, -0.5]]), np.array([[0.5, -1.0]]), 0.5), [[1.0, -1.0]])
     # the adapter appends the base's action and sends base + correction
-    venv = MinikVecEnv(dist, copies=1, residual=Residual("law"))
+    venv = MinikVecEnv(dist, copies=1, base=Base("law"))
     venv.seed(0)
     obs = venv.reset()
     copy = venv.copies[0]
@@ -261,3 +261,32 @@ def test_curriculum_starts_close_and_grows_to_the_full_spread():
     close = first_observations(False, 0.0)
     assert not np.array_equal(close, first_observations(False, 7.0))  # 7 is clipped to 1: the full spread
     np.testing.assert_array_equal(close, first_observations(True, 0.0))  # the workers got the progress too
+
+
+def test_a_guided_policy_reads_the_planners_target_and_drives_itself(tmp_path):
+    from controllers.ppo import PolicyNetwork, save_model
+
+    dist = TaskDistribution(robots=(5,), observation="oracle", noise=(0.0, 0.0), episode_s=30.0)
+    venv = MinikVecEnv(dist, copies=1, base=Base("planner", mode="target"))
+    assert venv.observation_space.shape == (dist.feature_size + 4,)
+    venv.seed(0)
+    obs = venv.reset()
+    copy = venv.copies[0]
+    intent = np.stack([copy.base_controller.intent[a] for a in copy.agents])  # (5, 4)
+    np.testing.assert_array_equal(obs[:, -4:], intent)
+    assert (intent[:, 2] == 1).all()  # oracle: everyone is known, the plan exists at the first step
+    start = np.linalg.norm(intent[:, :2], axis=1)
+    for _ in range(40):  # the env receives the action itself: the planner's own actions drive the robots home
+        obs, _, dones, _ = venv.step(copy.base_actions)
+    assert not dones.any() and np.linalg.norm(obs[:, -4:-2], axis=1).sum() < start.sum() - 1.0
+    # a model's base must serve its mode; a guided model's network reads 4 more features
+    with pytest.raises(ValueError, match="reads a planner's intent; 'law' has none"):
+        Base("law", mode="target")
+    with pytest.raises(ValueError, match="base mode must be one of"):
+        TrainConfig(distribution=dist, base="planner", base_mode="targets")
+    size = dist.feature_size + 2
+    network = PolicyNetwork(np.zeros(size), np.ones(size), ((np.zeros((2, size)), np.zeros(2)),), "tanh", 10.0, 1e-8)
+    save_model(tmp_path / "guided", network, {"observation": {"max_robots": 5, "robots": [5], "goal": True},
+                                              "policy": {"base": "planner", "base_mode": "target"}})
+    with pytest.raises(ValueError, match=r"base planner \(target\)\) gives " + str(dist.feature_size + 4)):
+        load_model(tmp_path / "guided")

@@ -14,7 +14,7 @@ extra. See docs/learning.md for the commands that trained the shipped models and
 
 from importlib import import_module
 
-_EXPORTS = {"MinikVecEnv": "training.vec_env", "Residual": "training.vec_env", "TaskDistribution": "training.vec_env",
+_EXPORTS = {"MinikVecEnv": "training.vec_env", "Base": "training.vec_env", "TaskDistribution": "training.vec_env",
             "TrainConfig": "training.train", "train": "training.train"}
 
 __all__ = sorted(_EXPORTS)

@@ -52,7 +52,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                          learning_rate=args.learning_rate, hidden=args.hidden, bc_episodes=args.bc_episodes,
                          bc_rounds=args.bc_rounds, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, base=args.base,
-                         residual_scale=args.residual_scale)
+                         base_mode=args.base_mode, residual_scale=args.residual_scale)
     command = "minik train " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["train"] else None
     train(config, resume=args.resume, command=command, log=lambda message: print(message, flush=True))
     return 0
@@ -76,7 +76,10 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="model folder (models/NAME); ppo:models/NAME loads it")
     p.add_argument("--init-from", help="warm start by DAgger from this teacher controller spec (e.g. planner)")
-    p.add_argument("--base", help="residual policy: the network corrects this controller's action (e.g. law)")
+    p.add_argument("--base", help="a base controller the policy runs (e.g. law, planner); see --base-mode")
+    p.add_argument("--base-mode", choices=["residual", "target"], default="residual",
+                   help="residual: the network corrects the base's action; target: it reads the planner's target for "
+                        "its robot and drives itself (a guided policy; --init-from planner warm-starts it)")
     p.add_argument("--residual-scale", type=float, default=1.0, help="scale of the correction (default 1)")
     p.add_argument("--bc-episodes", type=int, default=40, help="teacher episodes per DAgger round (default 40)")
     p.add_argument("--bc-rounds", type=int, default=3, help="DAgger rounds (default 3)")

@@ -36,8 +36,8 @@ from pathlib import Path
 import numpy as np
 
 from controllers.discovery import Discovery
-from controllers.ppo import LoadedModel, PolicyNetwork, PPOController, save_model
-from training.vec_env import EpisodeCopy, MinikVecEnv, Residual, TaskDistribution
+from controllers.ppo import BASE_MODES, LoadedModel, PolicyNetwork, PPOController, save_model
+from training.vec_env import Base, EpisodeCopy, MinikVecEnv, TaskDistribution
 
 CHECKPOINTS = "checkpoints"
 PROGRESS_FIELDS = ["timesteps", "env_steps", "wall_s", "success", "episodes", "mean_time_s", "collisions_per_episode",
@@ -70,8 +70,10 @@ class TrainConfig:
     hidden: tuple[int, ...] = (128, 128)
     activation: str = "tanh"
     log_std_init: float = -0.5
-    # residual policy: the network corrects this base controller's action (None: it acts alone)
+    # a base controller the policy runs (None: the network acts alone); base_mode "residual": the network corrects
+    # its action; "target": the network reads the planner's intent (its target) and acts alone (a guided policy)
     base: str | None = None
+    base_mode: str = "residual"
     residual_scale: float = 1.0
     # warm start
     init_from: str | None = None  # teacher controller spec (planner, law, ...)
@@ -113,13 +115,18 @@ class TrainConfig:
 
             make_controller(self.init_from)  # a bad teacher spec fails here, before anything runs
         if self.base is not None:
-            if self.init_from is not None:
+            if self.init_from is not None and self.base_mode == "residual":
                 raise ValueError("a residual policy (base) starts at its base's behaviour: init_from does not apply")
-            Residual(self.base, self.residual_scale)  # checks the spec and the scale
+            Base(self.base, self.base_mode, self.residual_scale)  # checks the spec, the mode and the scale
 
     @property
-    def residual(self) -> Residual | None:
-        return None if self.base is None else Residual(self.base, self.residual_scale)
+    def base_policy(self) -> Base | None:
+        return None if self.base is None else Base(self.base, self.base_mode, self.residual_scale)
+
+    @property
+    def feature_size(self) -> int:
+        """The network's input size: the observation features, plus what it reads from its base."""
+        return self.distribution.feature_size + (0 if self.base is None else BASE_MODES[self.base_mode])
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -155,7 +162,7 @@ def model_config(config: TrainConfig, extra: dict) -> dict:
     dist = config.distribution
     return {"observation": {"max_robots": dist.slots, "robots": sorted(set(dist.robots)), "goal": True,
                             "sensing": dist.observation},
-            "policy": {"base": config.base, "residual_scale": config.residual_scale},
+            "policy": {"base": config.base, "base_mode": config.base_mode, "residual_scale": config.residual_scale},
             "training": {"config": config.to_dict(), "package_version": __version__, "git_commit": _git_commit(),
                          **extra}}
 
@@ -214,7 +221,7 @@ def collect_teacher(config: TrainConfig, teacher_spec: str, learner: PolicyNetwo
     rng = np.random.default_rng([seed, 7])
     features, labels = [], []
     for episode in range(episodes):
-        copy = EpisodeCopy(dist, dist.robots[episode % len(dist.robots)], episode)
+        copy = EpisodeCopy(dist, dist.robots[episode % len(dist.robots)], episode, config.base_policy)
         copy.seed(seed)
         obs, _ = copy.reset()
         teacher = make_controller(teacher_spec)
@@ -265,7 +272,7 @@ def fit_actor(model, normalizer, features: np.ndarray, actions: np.ndarray, conf
 def warm_start(model, normalizer, config: TrainConfig, log) -> dict:
     """DAgger from ``config.init_from``; returns what the warm start did (for ``config.json``)."""
     started = time.perf_counter()
-    features = np.zeros((0, config.distribution.feature_size), dtype=np.float32)
+    features = np.zeros((0, config.feature_size), dtype=np.float32)
     actions = np.zeros((0, 2), dtype=np.float32)
     learner, beta, losses = None, 1.0, []
     for round_ in range(config.bc_rounds):
@@ -325,7 +332,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     torch.set_num_threads(1)
 
     venv = MinikVecEnv(config.distribution, copies=config.copies, subprocess=config.subprocess,
-                       workers=config.workers, residual=config.residual)
+                       workers=config.workers, base=config.base_policy)
     slots = venv.num_envs
     if resume:
         normalizer = VecNormalize.load(str(checkpoints / "vecnormalize.pkl"), venv)

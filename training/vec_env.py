@@ -2,7 +2,7 @@
 
 Card
 ----
-``MinikVecEnv(distribution, copies=8, subprocess=False, workers=2, residual=None)`` is a
+``MinikVecEnv(distribution, copies=8, subprocess=False, workers=2, base=None)`` is a
 ``stable_baselines3.common.vec_env.VecEnv`` with ``num_envs = sum of N over the copies``: copy c holds
 ``distribution.robots[c % len(robots)]`` robots for its whole life, and each of its episodes is a fresh
 :class:`TaskDistribution` draw (goal, rho, body, noise, start). Slot order: copy 0's robots 0..N-1, then copy 1's, ...
@@ -10,10 +10,11 @@ Card
 - **Observations** ``(num_envs, D)`` float32: :func:`controllers.ppo.policy_features` of the env's goal layout
   (``goal_in_observation=True``, ``max_robots`` = the distribution's slots), exactly what ``ppo:PATH`` feeds the
   network at evaluation. Training never reads ``state()`` or true positions; the reward (the env's) does.
-- **Actions** ``(num_envs, 2)`` in [-1, 1] (the env clips). With ``residual=Residual("law")`` every copy runs its
-  own instance of the base controller (reset from the episode's team spec after the warm-up): the observation gets
-  the base's action appended and the env receives ``clip(base + scale * action, -1, 1)``, exactly as ``ppo:PATH``
-  does with a residual model.
+- **Actions** ``(num_envs, 2)`` in [-1, 1] (the env clips). With ``base=Base("law")`` every copy runs its own
+  instance of the base controller (reset from the episode's team spec after the warm-up): the observation gets the
+  base's action appended and the env receives ``clip(base + scale * action, -1, 1)``, exactly as ``ppo:PATH`` does
+  with a residual model; with ``Base("planner", mode="target")`` the observation gets the planner's intent (its
+  target for the robot) appended and the env receives the action itself (a guided policy).
 - **Rewards**: the env's cooperative team reward, the same for every robot of a copy.
 - **Episode ends** (every robot of a copy at once): ``dones`` is True for the copy's slots, each slot's info holds
   ``terminal_observation`` (the final observation; the returned one is the next episode's first), and
@@ -46,7 +47,7 @@ from stable_baselines3.common.vec_env import VecEnv
 import minik_env
 from controllers.base import make_controller
 from controllers.discovery import Discovery
-from controllers.ppo import policy_features, residual_action
+from controllers.ppo import BASE_MODES, base_features, check_base, policy_features, residual_action
 from controllers.random_policy import StopController
 from minik_env import tasks
 from minik_env.observation import OWN, ObservationLayout
@@ -132,15 +133,17 @@ class TaskDistribution:
 
 
 @dataclass(frozen=True)
-class Residual:
-    """A residual policy's base: the controller spec whose action the network corrects, and the correction's scale
-    (the robot sends ``clip(base + scale * action, -1, 1)``; see controllers.ppo)."""
+class Base:
+    """A policy's base controller (see controllers.ppo): its spec and how the network uses it, ``mode``
+    ``residual`` (the network corrects the base's action: the robot sends ``clip(base + scale * action, -1, 1)``)
+    or ``target`` (the network reads the planner's intent and acts alone; ``scale`` is unused)."""
 
-    base: str
+    spec: str
+    mode: str = "residual"
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        make_controller(self.base)  # a bad spec fails here
+        check_base(self.spec, self.mode)  # a bad spec or mode fails here
         if not 0 < self.scale <= 2:
             raise ValueError(f"residual scale must be in (0, 2], got {self.scale!r}")
 
@@ -148,11 +151,11 @@ class Residual:
 class EpisodeCopy:
     """One env copy: draws episodes, runs the warm-up, and steps its N robots as N slots."""
 
-    def __init__(self, distribution: TaskDistribution, n: int, copy_index: int,
-                 residual: Residual | None = None) -> None:
-        self.distribution, self.n, self.copy_index, self.residual = distribution, n, copy_index, residual
-        self.base = None
-        self.base_actions: np.ndarray | None = None
+    def __init__(self, distribution: TaskDistribution, n: int, copy_index: int, base: Base | None = None) -> None:
+        self.distribution, self.n, self.copy_index, self.base = distribution, n, copy_index, base
+        self.base_controller = None
+        self.base_actions: np.ndarray | None = None  # (N, 2)
+        self.base_features: np.ndarray | None = None  # (N, BASE_MODES[mode])
         self.agents = [f"robot_{i}" for i in range(n)]
         self.rng = np.random.default_rng()
         self.env: minik_env.MinikParallelEnv | None = None
@@ -183,15 +186,15 @@ class EpisodeCopy:
                                f"({self.distribution.episode_s} s) long enough?)")
         self.raw = observations
         self.episode_return, self.episode_steps = 0.0, 0
-        if self.residual is not None:
-            self.base = make_controller(self.residual.base)
-            self.base.reset(self.env.team_spec())
+        if self.base is not None:
+            self.base_controller = make_controller(self.base.spec)
+            self.base_controller.reset(self.env.team_spec())
             self._update_base()
         return self.features(), [infos[a] for a in self.agents]
 
     def _update_base(self) -> None:
-        taught = self.base(self.raw)
-        self.base_actions = np.stack([taught[a] for a in self.agents]).astype(np.float32)  # (N, 2)
+        self.base_actions, self.base_features = base_features(self.base_controller, self.raw, self.agents,
+                                                              self.base.mode)
 
     def _warm_up(self, observations: dict, infos: dict) -> tuple[dict | None, dict]:
         """Discovery motion until everyone knows everyone; (None, {}) when the draw must be replaced."""
@@ -207,12 +210,12 @@ class EpisodeCopy:
         return None, {}
 
     def features(self) -> np.ndarray:
-        return policy_features(np.stack([self.raw[a] for a in self.agents]), self.base_actions)
+        return policy_features(np.stack([self.raw[a] for a in self.agents]), self.base_features)
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict]]:
         """Actions ``(N, 2)`` -> features ``(N, D)``, rewards ``(N,)``, dones ``(N,)``, infos (final step's)."""
-        if self.residual is not None:
-            actions = residual_action(self.base_actions, actions, self.residual.scale)
+        if self.base is not None and self.base.mode == "residual":
+            actions = residual_action(self.base_actions, actions, self.base.scale)
         observations, rewards, terms, truncs, infos = self.env.step(
             {a: actions[i] for i, a in enumerate(self.agents)})
         reward = float(rewards[self.agents[0]])
@@ -221,7 +224,7 @@ class EpisodeCopy:
         self.raw = observations
         infos = [dict(infos[a]) for a in self.agents]
         if self.env.agents:
-            if self.residual is not None:
+            if self.base is not None:
                 self._update_base()
             return self.features(), np.full(self.n, reward, dtype=np.float32), np.zeros(self.n, dtype=bool), infos
         terminated = bool(terms[self.agents[0]])
@@ -237,9 +240,8 @@ class EpisodeCopy:
         return features, np.full(self.n, reward, dtype=np.float32), np.ones(self.n, dtype=bool), infos
 
 
-def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int,
-            residual: Residual | None) -> None:
-    copies = [EpisodeCopy(distribution, n, first_copy + k, residual) for k, n in enumerate(sizes)]
+def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int, base: Base | None) -> None:
+    copies = [EpisodeCopy(distribution, n, first_copy + k, base) for k, n in enumerate(sizes)]
     try:
         while True:
             command, data = remote.recv()
@@ -269,15 +271,15 @@ class MinikVecEnv(VecEnv):
     """Every robot of ``copies`` env copies as one slot of an SB3 ``VecEnv`` (see the module card)."""
 
     def __init__(self, distribution: TaskDistribution, copies: int = 8, subprocess: bool = False,
-                 workers: int = 2, residual: Residual | None = None) -> None:
+                 workers: int = 2, base: Base | None = None) -> None:
         if not (type(copies) is int and 1 <= copies <= 1024):
             raise ValueError(f"copies must be an integer in [1, 1024], got {copies!r}")
         if not (type(workers) is int and 1 <= workers <= 64):
             raise ValueError(f"workers must be an integer in [1, 64], got {workers!r}")
         self.distribution = distribution
         self.sizes = [distribution.robots[c % len(distribution.robots)] for c in range(copies)]
-        self.residual = residual
-        size = distribution.feature_size + (2 if residual is not None else 0)
+        self.base = base
+        size = distribution.feature_size + (BASE_MODES[base.mode] if base is not None else 0)
         obs_space = spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         super().__init__(sum(self.sizes), obs_space, spaces.Box(-1.0, 1.0, (2,), dtype=np.float32))
         self.subprocess = subprocess
@@ -290,13 +292,13 @@ class MinikVecEnv(VecEnv):
             for block in self._blocks:
                 parent, child = context.Pipe()
                 process = context.Process(target=_worker, args=(child, distribution, [self.sizes[c] for c in block],
-                                                                block[0], residual), daemon=True)
+                                                                block[0], base), daemon=True)
                 process.start()
                 child.close()
                 self._remotes.append(parent)
                 self._processes.append(process)
         else:
-            self.copies = [EpisodeCopy(distribution, n, c, residual) for c, n in enumerate(self.sizes)]
+            self.copies = [EpisodeCopy(distribution, n, c, base) for c, n in enumerate(self.sizes)]
         self._closed = False
 
     # --- VecEnv ---------------------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ OBSERVATIONS = ("onboard", "oracle")
 SENSORS = ("marker", "aruco_image")
 NOISE_MODELS = ("none", "gaussian_relative", "uniform", "stereo")
 ESTIMATORS = ("seed", "lsq")
+ODOMETRY_SOURCES = ("encoder", "exact")
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,7 @@ class EnvConfig:
     max_view_angle: float = SensorConfig.max_view_angle
     min_pixel_size: float = SensorConfig.min_pixel_size
     odometry_noise: float = 0.0  # per-step multiplicative std on v and omega (reference: off)
+    odometry: str = "encoder"  # what odometry integrates: the commanded wheel speeds, or "exact" body velocities
     estimator: str = EstimatorConfig.method
     window_s: float = EstimatorConfig.window_s
     min_displacement: float = EstimatorConfig.min_displacement
@@ -132,6 +134,7 @@ class EnvConfig:
         _check_choice("sensor", self.sensor, SENSORS)
         _check_choice("noise_model", self.noise_model, NOISE_MODELS)
         _check_choice("estimator", self.estimator, ESTIMATORS)
+        _check_choice("odometry", self.odometry, ODOMETRY_SOURCES)
         if self.render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
         for name in ("radius", "v_max", "omega_max", "dt", "window_s", "max_range", "max_view_angle"):

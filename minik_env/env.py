@@ -77,7 +77,11 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
   ``min_pixel_size=10`` (apparent marker width in pixels): the fast marker sensor's detection gates (defaults
   calibrated against the image pipeline, docs/sensing.md; ``SensorConfig``'s). Unused by (and, changed, refused
   with) ``sensor="aruco_image"``.
-- ``odometry_noise=0``: per-step multiplicative noise on measured v and omega.
+- ``odometry="encoder" | "exact"``: what each robot's odometry integrates: ``encoder`` (wheel encoders) the speeds
+  it commanded, so that a robot pushed by another or blocked by a wall drifts, as a real one does; ``exact`` the
+  body's true velocity (a robot always knows its own motion; for tests and ablations). The two agree in free space
+  (the world tracks commands exactly there). ``odometry_noise=0``: per-step multiplicative noise on the integrated
+  v and omega.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``.
 - ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``: reward weights.
@@ -91,6 +95,9 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v2``: odometry integrates the commanded speeds by default (``odometry="encoder"``; ``minik_v1``
+  integrated the true body velocity, now ``odometry="exact"``): observations differ from ``minik_v1`` only after
+  a contact or a wall blocks a robot.
 - ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
   observation layout is unchanged. Later, same observations and dynamics: the read-only state methods and
   ``np_random``; ``estimate_error`` is None (was NaN) for a robot that knows nobody; an action dict that omits a
@@ -133,7 +140,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v1",
+        "name": "minik_v2",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,
@@ -224,7 +231,9 @@ class MinikParallelEnv(ParallelEnv):
         before = self.world.poses
         new_contacts = self.world.step(v, omega)
         poses = self.world.poses
-        self.odometry.update(*self.world.body_velocities.T, self.config.dt)
+        # encoders count the commanded wheel turns; a contact or a wall shows up as drift, as on a real robot
+        measured = (v, omega) if self.config.odometry == "encoder" else self.world.body_velocities.T
+        self.odometry.update(*measured, self.config.dt)
         self.step_count += 1
         self.time = self.step_count * self.config.dt
         self.provider.update(poses, self.odometry.poses, self.time)

@@ -83,3 +83,36 @@ def test_bad_inputs_raise():
         Odometry(2, noise=-0.1)
     with pytest.raises(ValueError, match="n must be"):
         Odometry(0)
+
+
+@pytest.mark.parametrize("source", ["encoder", "exact"])
+def test_encoder_odometry_drifts_when_a_wall_blocks_the_robot(source):
+    import minik_env
+
+    # robot 0 faces the wall at x = 6 from 1 m away and drives on for 20 s (4 m of commanded travel)
+    env = minik_env.parallel_env(np.ones((2, 2)) - np.eye(2), 3.0, observation="oracle", odometry=source)
+    env.reset(seed=0, options={"initial_poses": [[5.0, 0.0, 0.0], [0.0, 5.0, 0.0]]})
+    for _ in range(200):
+        env.step({"robot_0": np.array([1.0, 0.0], dtype=np.float32), "robot_1": np.zeros(2, dtype=np.float32)})
+    travelled = env.true_poses()[0, 0] - 5.0
+    odometry_x = env.odometry.poses[0, 0]
+    assert 0.6 < travelled < 0.8  # stopped by the wall (its radius from it)
+    if source == "encoder":
+        assert odometry_x == pytest.approx(200 * 0.1 * env.config.v_max)  # counts every commanded wheel turn
+    else:
+        assert odometry_x == pytest.approx(travelled, abs=1e-6)
+
+
+def test_encoder_and_exact_odometry_agree_in_free_space():
+    import minik_env
+
+    runs = []
+    for source in ("encoder", "exact"):
+        env = minik_env.parallel_env(np.ones((3, 3)) - np.eye(3), 3.0, odometry=source)
+        obs, _ = env.reset(seed=4)
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            obs, *_ = env.step({a: rng.uniform(-0.3, 0.3, 2).astype(np.float32) for a in env.agents})
+        assert not env.contacts().any()
+        runs.append((env.odometry.poses, obs))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], atol=1e-9)

@@ -12,6 +12,16 @@ object: a learned policy that sees only its observation vector starts on equal t
 the per-agent observation vectors to per-agent float32 actions in [-1, 1]^2 (``a[0] = v / v_max``,
 ``a[1] = omega / omega_max``), one for every agent present in ``observations``.
 
+**One controller per robot.** ``make_controller`` returns a :class:`Team`: at ``reset`` it builds one instance of
+the spec per robot, and each instance only ever sees its own robot's observation; the team only fans observations
+out and actions in. Robots share nothing but messages.
+
+**Messages.** A controller that talks has ``outbox() -> {agent: payload}`` (what its robots broadcast after this
+call) and ``inbox({agent: [(sender, payload), ...]})`` (what they received, before the next call). The messages go
+through the env's radio, ``env.comm`` (:mod:`minik_env.comm`: the same delayed, lossy link as the estimator's):
+:func:`send_messages` before ``env.step`` and :func:`receive_messages` with the step's infos after it, as the
+benchmark runner and the training adapter do.
+
 Specs: ``name`` or ``name:key=value,key=value``; a first value without a key is the class's required parameter
 (``ppo:models/NAME`` is ``ppo:path=models/NAME``); values are read as int, float, bool (``true``/``false``),
 ``none``, else kept as strings. The keys are the keyword arguments of the registered class. Bad values are a
@@ -63,12 +73,19 @@ def available() -> dict[str, list[str]]:
     return {name: _parameters(cls) for name, cls in sorted(_REGISTRY.items())}
 
 
-def make_controller(spec: str) -> Controller:
-    """Build a controller from a spec such as ``law``, ``law:k=3``, ``law:k=3,mapping=near_identity``, ``random``.
+def make_controller(spec: str) -> Team:
+    """Build a controller from a spec such as ``law``, ``law:k=3``, ``law:k=3,mapping=near_identity``, ``random``:
+    a :class:`Team` that runs one instance of it per robot.
 
-    ``wrapper+inner`` composes: ``discovery+law:k=3`` is ``Discovery(controller=make_controller("law:k=3"))``
-    (the wrapper's own parameters go before the ``+``: ``discovery:omega=0.3+law``).
+    ``wrapper+inner`` composes: ``discovery+law:k=3`` is ``Discovery(controller=Law(k=3))`` on every robot
+    (the wrapper's own parameters go before the ``+``: ``discovery:omega=0.3+law``). A bad spec fails here, once.
     """
+    build_controller(spec)
+    return Team(spec)
+
+
+def build_controller(spec: str) -> Controller:
+    """One instance of ``spec`` (what a :class:`Team` runs on each robot)."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError(f"controller spec must be a non-empty string, got {spec!r}")
     head, plus, inner = spec.partition("+")
@@ -77,7 +94,89 @@ def make_controller(spec: str) -> Controller:
     name = head.partition(":")[0].strip()
     if name in _REGISTRY and "controller" not in _parameters(_REGISTRY[name]):
         raise ValueError(f"controller {name!r} in spec {spec!r} does not wrap another controller")
-    return make_controller_with(head, controller=make_controller(inner))
+    return make_controller_with(head, controller=build_controller(inner))
+
+
+class Team:
+    """One controller instance per robot, built from ``spec`` when a robot first appears and reset at every
+    ``reset`` (an instance lives across episodes, as a robot's program does); the team fans observations out,
+    actions in, and each robot's messages to and from its own instance. ``members``: ``{agent: controller}`` of the
+    current episode's robots."""
+
+    def __init__(self, spec: str) -> None:
+        self.spec = spec
+        self.members: dict[str, Controller] = {}
+        self._built: dict[str, Controller] = {}
+
+    def reset(self, spec: TeamSpec) -> None:
+        for agent in spec.agents:
+            if agent not in self._built:
+                self._built[agent] = build_controller(self.spec)
+        self.members = {agent: self._built[agent] for agent in spec.agents}
+        for member in self.members.values():
+            member.reset(spec)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        actions = {}
+        for agent, obs in observations.items():
+            actions.update(self.members[agent]({agent: obs}))
+        return actions
+
+    def outbox(self) -> dict[str, np.ndarray]:
+        out = {}
+        for agent, member in self.members.items():
+            payload = getattr(member, "outbox", dict)().get(agent)
+            if payload is not None:
+                out[agent] = payload
+        return out
+
+    def inbox(self, messages: dict[str, list]) -> None:
+        for agent, received in messages.items():
+            member = self.members.get(agent)
+            if member is not None and hasattr(member, "inbox"):
+                member.inbox({agent: received})
+
+    @property
+    def infeasible(self) -> bool:
+        return self.gave_up is not None
+
+    @property
+    def infeasible_reason(self) -> str | None:
+        return self.gave_up
+
+    @property
+    def gave_up(self) -> str | None:
+        """Why a robot's controller (or the one its wrapper runs) gave up, if one did (the planner's "no
+        configuration found")."""
+        for member in self.members.values():
+            for _ in range(8):  # wrappers nest a few deep at most
+                if getattr(member, "infeasible", False):
+                    return str(getattr(member, "infeasible_reason", None) or "gave up")
+                member = getattr(member, "controller", None)
+                if member is None:
+                    break
+        return None
+
+    def find(self, agent: str, cls: type):
+        """The ``cls`` instance that drives ``agent`` (its controller or one its wrappers run), or None."""
+        member = self.members.get(agent)
+        for _ in range(8):
+            if member is None or isinstance(member, cls):
+                return member
+            member = getattr(member, "controller", None) or getattr(member, "base", None)
+        return None
+
+
+def send_messages(controller, comm) -> None:
+    """Put ``controller``'s ``outbox()`` on the env's radio (``env.comm``), if it talks."""
+    for agent, payload in getattr(controller, "outbox", dict)().items():
+        comm.send(agent, payload)
+
+
+def receive_messages(controller, infos: dict[str, dict]) -> None:
+    """Hand ``controller`` what its robots received (``infos[agent]["messages"]`` of the step), if it listens."""
+    if hasattr(controller, "inbox"):
+        controller.inbox({agent: info.get("messages", []) for agent, info in infos.items()})
 
 
 def with_discovery(spec: str) -> str:

@@ -36,7 +36,7 @@ import math
 
 import numpy as np
 
-from controllers.base import Controller, check_bool, check_number, make_controller, register
+from controllers.base import Controller, build_controller, check_bool, check_number, register
 from minik_env.geometry import rotate, wrap_angle
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
@@ -64,7 +64,7 @@ class Discovery:
             raise ValueError(f"max_time must be None or >= min_time ({min_time}), got {max_time!r}")
         check_number("leg_length", leg_length, low=0.0, strict=True)
         explore = check_bool("explore", explore)
-        self.controller = make_controller(controller) if isinstance(controller, str) else controller
+        self.controller = build_controller(controller) if isinstance(controller, str) else controller
         self.omega, self.min_time, self.max_time = float(omega), float(min_time), max_time
         self.explore, self.leg_length, self.full_turn = explore, float(leg_length), full_turn
         self.phases: dict[str, str] = {}
@@ -107,6 +107,14 @@ class Discovery:
                 self.phases[agent], self._since[agent] = "turn", elapsed
             actions[agent] = self._turn.copy()
         return actions
+
+    def outbox(self) -> dict[str, np.ndarray]:
+        """The task controller's messages (it talks during the discovery too)."""
+        return getattr(self.controller, "outbox", dict)()
+
+    def inbox(self, messages: dict[str, list]) -> None:
+        if hasattr(self.controller, "inbox"):
+            self.controller.inbox(messages)
 
     def _start_leg(self, agent: str, i: int, odometry: np.ndarray, now: float) -> None:
         # Leg k ends at the k-th point of a sunflower (Fermat) spiral around the robot's start, the origin of its

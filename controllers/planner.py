@@ -56,6 +56,7 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,7 +64,7 @@ import numpy as np
 from controllers.base import check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from minik_env.geometry import rotate
-from minik_env.observation import unpack_all
+from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
 from minik_env.task import infeasibility, satisfied_pairs
 
@@ -72,6 +73,9 @@ MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4
+# the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
+READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
+STATUS = 8
 
 
 @dataclass(frozen=True)
@@ -297,6 +301,8 @@ class RelabelPlanner:
         settle_s: replan when every robot has been at its target for this long while some view does not realize
             the goal.
         progress: the progress that counts (m).
+        silence_s: a robot not heard for this long no longer leads (the next lowest index takes over); it should
+            exceed the link's delay.
         v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
             the spec's limits.
 
@@ -323,7 +329,7 @@ class RelabelPlanner:
                  look_ahead: float = 0.1, tolerance: float = 0.1, slow_radius: float = 0.3,
                  safety_distance: float = 1.0, stop_distance: float = 0.7, bias: float = 0.5,
                  hold_margin: float = 0.1, replan_s: float | None = 10.0, settle_s: float = 1.0,
-                 progress: float = 0.05,
+                 progress: float = 0.05, silence_s: float = 10.0,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
@@ -333,7 +339,7 @@ class RelabelPlanner:
             check_number(name, value, low=0.0)
         for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
                             ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress),
-                            ("settle_s", settle_s)):
+                            ("settle_s", settle_s), ("silence_s", silence_s)):
             check_number(name, value, low=0.0, strict=True)
         for name, value, high in (("iterations", iterations, MAX_ITERATIONS), ("exhaustive_max", exhaustive_max,
                                                                               MAX_EXHAUSTIVE)):
@@ -352,6 +358,7 @@ class RelabelPlanner:
         self.hold_margin, self.progress = float(hold_margin), float(progress)
         self.replan_s = None if replan_s is None else float(replan_s)
         self.settle_s = float(settle_s)
+        self.silence_s = float(silence_s)
         self.v_max, self.omega_max = v_max, omega_max
 
     def reset(self, spec: TeamSpec) -> None:
@@ -369,75 +376,149 @@ class RelabelPlanner:
                                   self._env_omega_max if self.omega_max is None else float(self.omega_max),
                                   self.mapping, self.look_ahead, self.tolerance, self.slow_radius,
                                   self.safety_distance, self.stop_distance, self.bias)
-        self.plan: Plan | None = None
-        self.plans = 0
-        self.targets = np.full((self._n, 2), np.nan)  # (N, 2) each in its own F^i(0)
-        self.best_distance = np.full(self._n, np.inf)  # (N,)
-        self.arrived = np.zeros(self._n, dtype=bool)  # (N,) the broadcast "arrived" bits
-        self.stalled_s = 0.0
+        self._replan_steps = None if self.replan_s is None else max(1, round(self.replan_s / spec.dt))
+        self._settle_steps = max(1, round(self.settle_s / spec.dt))
+        self._silence_steps = max(1, round(self.silence_s / spec.dt))
+        self.agent: str | None = None  # the robot this instance drives: the first (and only) one it is called for
+        self._me = -1
+        self.step = 0  # calls so far: the robots' common clock (they start together)
+        self.plan: Plan | None = None  # this robot's latest plan, when it led
+        self.plans = 0  # plans it made (as leader)
+        self.leader: int | None = None
+        self.follow: tuple[int, int] | None = None  # (leader, plan number) of the plan it drives to
+        self.target = np.full(2, np.nan)  # its target in its own F^i(0)
+        self.best_distance = math.inf
+        self._status = np.zeros((self._n, STATUS))  # the latest status heard from each robot (its own: current)
+        self._status[:, FOLLOW_LEADER] = -1.0
+        self._status[:, ARRIVED_STEP] = -1.0
+        self._heard = np.zeros(self._n, dtype=int)  # step each robot was last heard (0: the grace of the start)
+        self._plans_heard: dict[int, tuple[int, np.ndarray, np.ndarray, int]] = {}  # j -> (number, b, y, step)
+        self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
         self.infeasible = reason is not None
         self.infeasible_reason = None if reason is None else f"no configuration found: {reason}"
         self.intent: dict[str, np.ndarray] = {}
 
-    def _stand_still(self, names) -> dict[str, np.ndarray]:
-        self.intent = {name: np.zeros(INTENT_SIZE, dtype=np.float32) for name in names}
-        return {name: np.zeros(2, dtype=np.float32) for name in names}
+    # --- messages --------------------------------------------------------------------------------------------------
+    def outbox(self) -> dict[str, np.ndarray]:
+        return {} if self._outgoing is None else {self.agent: self._outgoing}
 
+    def inbox(self, messages: dict[str, list]) -> None:
+        for _, received in messages.items():
+            for sender, payload in received:
+                j = self._index[sender]
+                self._heard[j] = self.step
+                self._status[j] = payload[:STATUS]
+                if payload[PLAN_NUMBER] >= 0:
+                    n = self._n
+                    self._plans_heard[j] = (int(payload[PLAN_NUMBER]), payload[STATUS:STATUS + 2 * n].reshape(n, 2),
+                                            payload[STATUS + 2 * n:STATUS + 4 * n].reshape(n, 2), self.step)
+
+    # --- one step --------------------------------------------------------------------------------------------------
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:
             return {}
-        if self.infeasible:  # gave up: stand still rather than push towards targets that violate the goal
-            return self._stand_still(observations)
-        batch = unpack_all(observations, self._index, self._layout)
-        names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
-        odometry = batch.odometry  # (M, 3) own pose in F^i(0)
-        ready = batch.known.all(axis=1)  # (M,) the broadcast "ready" bits
-        satisfied = realized_with(rel, self._A, self._rho, self.hold_margin) & ready  # (M,)
-        everyone = len(idx) == self._n and ready.all()
+        if len(observations) > 1 or (self.agent is not None and self.agent not in observations):
+            raise ValueError(f"a RelabelPlanner drives one robot ({self.agent or 'the first it is called for'}), "
+                             f"got {sorted(observations)}; make_controller('planner') runs one per robot")
+        (name, obs), = observations.items()
+        if self.agent is None:
+            self.agent, self._me = name, self._index[name]
+        self.step += 1
+        me = self._me
+        view = unpack(obs, self._layout, me)
+        rel, odometry = view.rel, view.odometry  # (N, 2) everyone in its ego frame, (3,) own pose in F^i(0)
+        ready = bool(view.known.all())
+        satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
+        status = self._status[me]
+        status[READY], status[SATISFIED] = ready, satisfied
+        if not self.infeasible:
+            self._lead_or_follow(rel, odometry, ready)
+        action = np.zeros(2, dtype=np.float32)
+        intent = np.zeros(INTENT_SIZE, dtype=np.float32)
+        if not self.infeasible and np.isfinite(self.target).all():
+            target = rotate(-odometry[2], self.target - odometry[:2])  # own target, F^i(0) -> ego frame
+            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._drive)
+            if distance[0] < self.best_distance - self.progress:  # the broadcast progress
+                self.best_distance = float(distance[0])
+                status[PROGRESS_STEP] = self.step
+            arrived = distance[0] < self.tolerance
+            status[ARRIVED_STEP] = (status[ARRIVED_STEP] if status[ARRIVED_STEP] >= 0 else self.step) if arrived \
+                else -1.0
+            if not satisfied:  # hold still while its own view realizes the goal
+                action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
+            intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
+        status[GAVE_UP] = self.infeasible
+        self.intent = {name: intent}
+        self._compose(status)
+        return {name: action}
 
-        if self.plan is None or (everyone and self._stalled(satisfied)):
-            if not everyone or 0 not in idx:
-                return self._stand_still(names)
-            self._replan(idx, rel, odometry)
-            # targets that miss only the margin still realize the goal: they are driven to, as ever (on realizable
-            # goals the descent sometimes ends a few mm short of the margin); targets that miss the goal itself are not
-            if self.plan.violation >= self.plan_config.margin:
-                self.infeasible = True
-                self.infeasible_reason = (
-                    f"no configuration found: the best of {self.plan.candidates} candidate targets misses the goal "
-                    f"constraints by {self.plan.violation - self.plan_config.margin:.3f} m (and the margin "
-                    f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
-                return self._stand_still(names)
+    def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
+        """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""
+        me = self._me
+        # robots heard within silence_s (all of them during the first silence_s): the ones whose statuses count
+        fresh = self._fresh = (self.step - self._heard <= self._silence_steps) | (np.arange(self._n) == me)  # (N,)
+        leader = int(np.flatnonzero(fresh)[0])
+        if leader == me:  # another robot that plans does not hear this one: follow it rather than split the team
+            planning = [j for j, (_, _, _, heard) in self._plans_heard.items()
+                        if j != me and self.step - heard <= self._silence_steps]
+            leader = min(planning) if planning else me
+        self.leader = leader
+        if self._status[leader, GAVE_UP] and leader != me:
+            self.infeasible = True
+            self.infeasible_reason = f"no configuration found: the planning robot ({leader}) gave up"
+            return
+        if leader == me:
+            team_ready = ready and bool(self._status[fresh, READY].all())
+            if team_ready and (self.plan is None or self.follow != (me, self.plans) or self._stalled()):
+                self._replan(rel, odometry)
+            return
+        heard = self._plans_heard.get(leader)
+        if heard is not None and ready and self.follow != (leader, heard[0]):
+            number, start, targets, _ = heard
+            angle = kabsch_angle(start, rel)  # the leader's ego frame at planning -> this robot's ego frame
+            self._adopt(rotate(angle, targets[me] - start[me]), odometry, (leader, number))
 
-        # own target in the ego frame: F^i(0) -> body frame through the odometry pose
-        target = rotate(-odometry[:, 2], self.targets[idx] - odometry[:, :2])  # (M, 2)
-        v, omega, distance = drive(target, rel, idx, self._drive)
-        improved = distance < self.best_distance[idx] - self.progress  # (M,) the broadcast "progress" bits
-        self.best_distance[idx] = np.where(improved, distance, self.best_distance[idx])
-        self.arrived[idx] = distance < self.tolerance
-        self.stalled_s = 0.0 if improved.any() or satisfied.all() else self.stalled_s + self._dt
-        moving = ~satisfied
-        intent = np.concatenate([target, np.ones((len(idx), 1)), satisfied[:, None]], axis=1).astype(np.float32)
-        self.intent = {name: intent[m] for m, name in enumerate(names)}
-        actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
-                            self._env_v_max, self._env_omega_max)  # (M, 2)
-        return {name: actions[m] for m, name in enumerate(names)}
-
-    def _stalled(self, satisfied: np.ndarray) -> bool:
-        if self.replan_s is None or satisfied.all():
+    def _stalled(self) -> bool:
+        """A deadlock or a settled team that misses the goal, from the robots' latest statuses."""
+        status = self._status[self._fresh]  # a silent robot's last status says nothing about now
+        following = (status[:, FOLLOW_LEADER] == self._me) & (status[:, FOLLOW_NUMBER] == self.plans)
+        if self._replan_steps is None or status[:, SATISFIED].all() or not following.all():
             return False
-        return self.stalled_s >= (min(self.settle_s, self.replan_s) if self.arrived.all() else self.replan_s)
+        if (status[:, ARRIVED_STEP] >= 0).all() and self.step - status[:, ARRIVED_STEP].max() >= self._settle_steps:
+            return True
+        return self.step - status[:, PROGRESS_STEP].max() >= self._replan_steps
 
-    def _replan(self, idx: np.ndarray, rel: np.ndarray, odometry: np.ndarray) -> None:
-        """Robot 0 plans from its view and broadcasts (view, targets); each robot aligns them to its own view."""
-        planner = int(np.flatnonzero(idx == 0)[0])
-        self.plan = plan_targets(self._A, rel[planner], self._rho, self._collision, self.plan_config)
+    def _replan(self, rel: np.ndarray, odometry: np.ndarray) -> None:
+        """Plan from this robot's view; its own target is its planned displacement."""
+        self.plan = plan_targets(self._A, rel, self._rho, self._collision, self.plan_config)
         self.plans += 1
-        angle = kabsch_angle(self.plan.start[None], rel)  # (M,) robot 0's ego frame -> each robot's ego frame
-        displacement = (self.plan.targets - self.plan.start)[idx]  # (M, 2) own planned move, robot 0's frame
-        own = rotate(angle, displacement)  # (M, 2) own target in the ego frame, whose origin is the robot
-        self.targets[idx] = rotate(odometry[:, 2], own) + odometry[:, :2]  # ego -> F^i(0)
-        self.best_distance[idx] = np.inf
-        self.arrived[idx] = False
-        self.stalled_s = 0.0
+        # targets that miss only the margin still realize the goal: they are driven to, as ever (on realizable goals
+        # the descent sometimes ends a few mm short of the margin); targets that miss the goal itself are not
+        if self.plan.violation >= self.plan_config.margin:
+            self.infeasible = True
+            self.infeasible_reason = (
+                f"no configuration found: the best of {self.plan.candidates} candidate targets misses the goal "
+                f"constraints by {self.plan.violation - self.plan_config.margin:.3f} m (and the margin "
+                f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
+            return
+        me = self._me
+        self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans))
+
+    def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int]) -> None:
+        """Drive to ``displacement`` (ego frame) from here: stored in F^i(0), so that it stays put as the robot moves."""
+        self.target = rotate(odometry[2], displacement) + odometry[:2]
+        self.follow = key
+        self.best_distance = math.inf
+        status = self._status[self._me]
+        status[FOLLOW_LEADER], status[FOLLOW_NUMBER] = key
+        status[PROGRESS_STEP], status[ARRIVED_STEP] = self.step, -1.0
+
+    def _compose(self, status: np.ndarray) -> None:
+        """The broadcast of this step: the status, and the plan while this robot leads with one."""
+        if self.leader == self._me and self.plan is not None and self.follow == (self._me, self.plans):
+            status[PLAN_NUMBER] = self.plans
+            self._outgoing = np.concatenate([status, self.plan.start.ravel(), self.plan.targets.ravel()])
+        else:
+            status[PLAN_NUMBER] = -1.0
+            self._outgoing = status.copy()

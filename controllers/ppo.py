@@ -31,6 +31,7 @@ facts the law reads at reset, placed where the network expects them.
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,20 +63,23 @@ def policy_features(obs: np.ndarray, base_features: np.ndarray | None = None) ->
 def base_features(base, observations: dict[str, np.ndarray], names: list[str], mode: str) -> tuple[np.ndarray, ...]:
     """Run the base controller on ``observations``; its actions ``(K, 2)`` and what the network reads from it
     ``(K, BASE_MODES[mode])`` for the agents ``names``."""
+    from controllers.base import Team
+
     taught = base(observations)
     actions = np.stack([taught[name] for name in names]).astype(np.float32)  # (K, 2)
     if mode == "residual":
         return actions, actions
-    return actions, np.stack([base.intent[name] for name in names]).astype(np.float32)
+    intent = [(base.members[name] if isinstance(base, Team) else base).intent[name] for name in names]
+    return actions, np.stack(intent).astype(np.float32)
 
 
 def check_base(spec: str, mode: str) -> None:
     """A ValueError unless ``spec`` builds a controller that serves ``mode`` (``target`` needs an ``intent``)."""
-    from controllers.base import make_controller
+    from controllers.base import build_controller
 
     if mode not in BASE_MODES:
         raise ValueError(f"base mode must be one of {sorted(BASE_MODES)}, got {mode!r}")
-    controller = make_controller(spec)
+    controller = build_controller(spec)
     if mode == "target" and getattr(type(controller), "intent_size", None) != BASE_MODES["target"]:
         raise ValueError(f"base mode 'target' reads a planner's intent; {spec!r} has none (use planner)")
 
@@ -191,10 +195,8 @@ def save_model(path: Path | str, network: PolicyNetwork, config: dict) -> Path:
 
 
 def load_model(path: Path | str) -> LoadedModel:
-    """Read a model folder, checking its format; errors name the file and the problem."""
-    from safetensors import SafetensorError
-    from safetensors.numpy import load_file
-
+    """Read a model folder, checking its format; errors name the file and the problem. Cached on the files' paths,
+    sizes and modification times: every robot of a team runs its own controller on one read-only model."""
     path = Path(path)
     config_path, weights_path = path / "config.json", path / "policy.safetensors"
     if not path.is_dir():
@@ -202,6 +204,17 @@ def load_model(path: Path | str) -> LoadedModel:
     for required in (config_path, weights_path):
         if not required.is_file():
             raise ValueError(f"ppo model {str(path)!r}: {required.name} is missing")
+    stamp = tuple((f.stat().st_size, f.stat().st_mtime_ns) for f in (config_path, weights_path))
+    return _load_model(str(path), stamp)
+
+
+@functools.lru_cache(maxsize=16)
+def _load_model(folder: str, stamp: tuple) -> LoadedModel:
+    from safetensors import SafetensorError
+    from safetensors.numpy import load_file
+
+    path = Path(folder)
+    config_path, weights_path = path / "config.json", path / "policy.safetensors"
     try:
         config = json.loads(config_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -262,10 +275,18 @@ class PPOController:
         self._goal_rows = goal_block(spec.adjacency, model.slots, spec.collision_distance)  # (N, G)
         self._base = None
         if model.base:
-            from controllers.base import make_controller
+            from controllers.base import build_controller
 
-            self._base = make_controller(model.base)
+            self._base = build_controller(model.base)
             self._base.reset(spec)
+
+    def outbox(self) -> dict[str, np.ndarray]:
+        """The base controller's messages (the planner of a guided policy talks)."""
+        return getattr(self._base, "outbox", dict)()
+
+    def inbox(self, messages: dict[str, list]) -> None:
+        if hasattr(self._base, "inbox"):
+            self._base.inbox(messages)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         if not observations:

@@ -12,21 +12,27 @@ from minik_env.spec import TeamSpec
 class RandomController:
     """Actions drawn uniformly from [-1, 1]^2 for every agent present, independently at every call.
 
-    seed: an integer >= 0 or None; seeds the generator once, at construction (episodes continue the same stream, so
-    a run of episodes is reproducible without repeating itself). ``reset`` reads nothing from the spec.
+    seed: an integer >= 0 or None; robot i draws from its own generator ``default_rng([seed, i])``, made at its
+    first call (episodes continue the same streams, so a run of episodes is reproducible without repeating itself;
+    robots do not repeat each other). ``reset`` reads the robots' indices only.
     """
 
     def __init__(self, seed: int | None = None) -> None:
         check_int("seed", seed, low=0, none=True)
         self.seed = seed
-        self._rng = np.random.default_rng(seed)
+        self._rngs: dict[str, np.random.Generator] = {}
+        self._index: dict[str, int] = {}
 
     def reset(self, spec: TeamSpec) -> None:
-        """Nothing to read: the actions do not depend on the task."""
+        self._index = spec.index
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        actions = self._rng.uniform(-1.0, 1.0, size=(len(observations), 2)).astype(np.float32)  # (M, 2)
-        return {name: actions[m] for m, name in enumerate(observations)}
+        actions = {}
+        for name in observations:
+            if name not in self._rngs:
+                self._rngs[name] = np.random.default_rng(None if self.seed is None else [self.seed, self._index[name]])
+            actions[name] = self._rngs[name].uniform(-1.0, 1.0, size=2).astype(np.float32)
+        return actions
 
 
 @register("stop")

@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from controllers.base import receive_messages, send_messages
 from minik_env.env import MinikParallelEnv
 
 
@@ -61,7 +62,8 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
 
     Args:
         env: a minik ``MinikParallelEnv``, or a wrapper that forwards its public attributes.
-        controller: object with ``reset(spec)`` (it gets ``env.team_spec()``) and ``__call__(observations)``.
+        controller: object with ``reset(spec)`` (it gets ``env.team_spec()``) and ``__call__(observations)``; its
+            messages (``outbox()``, ``inbox(...)``, see ``controllers.base``) go through ``env.comm``.
         seed: reset seed (random starts, sensor noise).
         initial_poses: ``(N, 2)`` or ``(N, 3)`` start poses, or None for random starts.
         record_frames: keep an RGB frame every ``frame_every`` steps (for a GIF).
@@ -76,7 +78,9 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     terminated = truncated = False
     while env.agents:
         actions = controller(observations)
-        observations, _, terms, truncs, _ = env.step(actions)
+        send_messages(controller, env.comm)  # what the robots broadcast goes through the env's link
+        observations, _, terms, truncs, infos = env.step(actions)
+        receive_messages(controller, infos)
         terminated, truncated = any(terms.values()), any(truncs.values())
         poses.append(env.true_poses())
         errors.append(_median_error(env))

@@ -120,6 +120,7 @@ class EnvConfig:
     min_displacement: float = EstimatorConfig.min_displacement
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
+    comm_message_size: int = 512  # numbers per env.comm message (float32: 2 KiB)
     # reward
     progress_weight: float = 1.0
     collision_penalty: float = 1.0
@@ -234,6 +235,7 @@ INT_BOUNDS: dict[str, tuple[int, int]] = {
     "hold_steps": (1, 10_000_000),
     "render_size": (1, 4096),
     "comm_delay_steps": (0, 10_000),
+    "comm_message_size": (1, 1_000_000),
 }
 
 

@@ -83,7 +83,9 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
   (the world tracks commands exactly there). ``odometry_noise=0``: per-step multiplicative noise on the integrated
   v and omega.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
-  10_000); ``comm_drop_rate=0``.
+  10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
+  (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers
+  per message; see :mod:`minik_env.comm`).
 - ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``: reward weights.
 - ``render_mode=None | "rgb_array" | "human"``; ``render_size=640`` (at most 4096); ``show_rho=False``.
 
@@ -116,6 +118,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 from pettingzoo.utils import parallel_to_aec
 
+from minik_env.comm import CommChannel
 from minik_env.config import EnvConfig
 from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
 from minik_env.observation import (
@@ -167,6 +170,7 @@ class MinikParallelEnv(ParallelEnv):
         self.provider = self._make_provider()
         self._rng = np.random.default_rng()
         self.odometry = Odometry(n, self.config.odometry_noise, self._rng)
+        self.comm = self._make_comm()
         self._camera = self.config.sensor_config().camera
         self._view: View | None = None
         self._human_figure = None
@@ -207,6 +211,7 @@ class MinikParallelEnv(ParallelEnv):
         self.odometry.reset()
         self.initial_poses = poses.copy()
         self.provider.reset(poses, self._rng)
+        self.comm = self._make_comm()
         self.provider.update(poses, self.odometry.poses, 0.0)
         self.agents = self.possible_agents[:]
         self.step_count = 0
@@ -220,7 +225,7 @@ class MinikParallelEnv(ParallelEnv):
         self._errors = self._compute_estimate_errors()
         self._view = None
         estimates = self._estimates = self.provider.estimates()
-        return self._observations(estimates), self._infos(estimates)
+        return self._observations(estimates), self._infos(estimates, {a: [] for a in self.agents})
 
     def step(self, actions: dict):
         if not self.agents:
@@ -255,7 +260,7 @@ class MinikParallelEnv(ParallelEnv):
         # once per step: observations, infos and the read-only accessors share it
         estimates = self._estimates = self.provider.estimates()
         observations = self._observations(estimates)
-        infos = self._infos(estimates)
+        infos = self._infos(estimates, self.comm.deliver())
         rewards = {a: reward for a in agents}
         terminations = {a: success for a in agents}
         truncations = {a: truncate for a in agents}
@@ -390,7 +395,12 @@ class MinikParallelEnv(ParallelEnv):
                                  self.task.collision_distance)
         return {a: obs[self._index[a]] for a in self.agents}
 
-    def _infos(self, estimates: Estimates) -> dict[str, dict]:
+    def _make_comm(self) -> CommChannel:
+        # its own child generator: the drops never shift the sensor, odometry or start draws
+        return CommChannel(self.possible_agents, self.config.comm_delay_steps, self.config.comm_drop_rate,
+                           self.config.comm_message_size, self._rng.spawn(1)[0])
+
+    def _infos(self, estimates: Estimates, messages: dict[str, list]) -> dict[str, dict]:
         contacts = self.world.total_contacts.sum(axis=1)
         walls = self.world.wall_contacts
         known = estimates.known
@@ -408,7 +418,7 @@ class MinikParallelEnv(ParallelEnv):
             i = self._index[a]
             info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": self._realized,
                     "hold": self.hold, "margins": margins, "time": self.time,
-                    "known": int(known[i].sum() - known[i, i])}
+                    "known": int(known[i].sum() - known[i, i]), "messages": messages[a]}
             if row_error is not None:  # None, not NaN, for a robot that knows nobody: NaN != NaN breaks seed tests
                 info["estimate_error"] = float(row_error[i]) if np.isfinite(row_error[i]) else None
             infos[a] = info

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from controllers import Controller, RandomController, RealizationLaw, available, make_controller
+from controllers.base import Team, build_controller
 from controllers.mapping import heading_error_mapping, near_identity_mapping
 from minik_env.geometry import relative_positions, wrap_angle
 from minik_env.observation import Estimates, build_observations, obs_size
@@ -94,13 +95,16 @@ def test_near_identity_mapping() -> None:
 # --- registry -------------------------------------------------------------------------------------------------
 
 def test_make_controller_parses_specs() -> None:
-    assert isinstance(make_controller("law"), RealizationLaw)
-    law = make_controller("law:k=3")
+    team = make_controller("law")
+    team.reset(TeamSpec.from_task(Task(np.ones((3, 3)) - np.eye(3), 3.0)))
+    assert isinstance(team, Team) and all(isinstance(m, RealizationLaw) for m in team.members.values())
+    assert len({id(m) for m in team.members.values()}) == 3  # one instance per robot
+    law = build_controller("law:k=3")
     assert law.k == 3.0
-    law = make_controller(" law: k=3 , mapping=near_identity,stop_when_realized=false,eta_dt=0.5,v_max=none ")
+    law = build_controller(" law: k=3 , mapping=near_identity,stop_when_realized=false,eta_dt=0.5,v_max=none ")
     assert (law.k, law.mapping, law.stop_when_realized, law.eta_dt, law.v_max) == (3.0, "near_identity", False,
                                                                                     0.5, None)
-    rnd = make_controller("random:seed=7")
+    rnd = build_controller("random:seed=7")
     assert isinstance(rnd, RandomController) and rnd.seed == 7
     assert isinstance(law, Controller) and isinstance(rnd, Controller)
     assert {"law", "random"} <= set(available()) and "mapping" in available()["law"]

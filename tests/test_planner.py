@@ -36,6 +36,18 @@ def observations(poses: np.ndarray, A: np.ndarray, known: np.ndarray | None = No
     return {f"robot_{i}": obs[i] for i in range(n)}
 
 
+def talk(ctrl, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """One step of ``ctrl`` over a perfect link: its broadcasts reach every other robot before the next step."""
+    actions = ctrl(obs)
+    sent = ctrl.outbox()
+    ctrl.inbox({a: [(s, p) for s, p in sent.items() if s != a] for a in obs})
+    return actions
+
+
+def planning(ctrl, agent: str = "robot_0") -> RelabelPlanner:
+    return ctrl.members[agent]
+
+
 @pytest.mark.parametrize("goal", tasks.REFERENCE_GOALS)
 @pytest.mark.parametrize("layout", [1, 5, 7])
 def test_targets_realize_the_goal_on_robot_indices_with_the_margin(goal, layout):
@@ -92,13 +104,53 @@ def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
     ctrl.reset(fake_env(A))
     unknown = np.ones((5, 5), dtype=bool)
     unknown[2, 4] = False
-    waiting = ctrl(observations(poses, A, unknown))  # robot 2 does not know robot 4 yet: nobody plans or moves
-    assert ctrl.plan is None and all(np.array_equal(a, np.zeros(2)) for a in waiting.values())
-    actions = ctrl(observations(poses, A))
-    planned = body_to_world(poses[0], ctrl.plan.targets)  # robot 0's plan, (N, 2) world
-    own = np.stack([body_to_world(poses[i], ctrl.targets[i]) for i in range(5)])  # each robot's own target, world
+    for _ in range(3):  # robot 2 does not know robot 4 yet (its ready bit says so): nobody plans or moves
+        waiting = talk(ctrl, observations(poses, A, unknown))
+    assert planning(ctrl).plan is None and all(np.array_equal(a, np.zeros(2)) for a in waiting.values())
+    talk(ctrl, observations(poses, A))  # robot 2 broadcasts that it is ready ...
+    talk(ctrl, observations(poses, A))  # ... robot 0 hears it and plans ...
+    actions = talk(ctrl, observations(poses, A))  # ... and the others adopt its broadcast plan
+    leader = planning(ctrl)
+    assert leader.plans == 1 and all(m.follow == (0, 1) and m.leader == 0 for m in ctrl.members.values())
+    planned = body_to_world(poses[0], leader.plan.targets)  # robot 0's plan, (N, 2) world
+    own = np.stack([body_to_world(poses[i], planning(ctrl, f"robot_{i}").target) for i in range(5)])  # world
     assert np.allclose(own, planned, atol=1e-4)
     assert all(a.dtype == np.float32 and a.shape == (2,) and np.all(np.abs(a) <= 1.0) for a in actions.values())
+
+
+def test_each_robot_runs_its_own_planner_and_shares_only_messages():
+    A = tasks.reference_goal("cycle5")
+    obs = observations(tasks.reference_layout(5), A)
+    ctrl = make_controller("planner")
+    ctrl.reset(fake_env(A))
+    members = list(ctrl.members.values())
+    assert len({id(m) for m in members}) == 5
+    with pytest.raises(ValueError, match="drives one robot"):
+        members[0](obs)
+    # without messages every robot waits for the others' ready bits: nobody moves, only robot 0 would plan
+    for _ in range(3):
+        silent = ctrl(obs)
+    assert all(not a.any() for a in silent.values()) and all(m.plans == 0 for m in members)
+    # swapping two robots' controller objects before they have talked changes nothing: state comes from messages
+    swapped = make_controller("planner")
+    swapped.reset(fake_env(A))
+    swapped.members["robot_1"], swapped.members["robot_3"] = swapped.members["robot_3"], swapped.members["robot_1"]
+    first, second = [talk(ctrl, obs) for _ in range(3)][-1], [talk(swapped, obs) for _ in range(3)][-1]
+    assert all(np.array_equal(first[a], second[a]) for a in first)
+
+
+def test_a_silent_leader_is_replaced():
+    # robot 0's broadcasts never arrive: after silence_s robot 1 leads, robot 0 defers to its plan, all converge
+    A = tasks.reference_goal("cycle5")
+    obs = observations(tasks.reference_layout(5), A)
+    ctrl = make_controller("planner:silence_s=1.0")
+    ctrl.reset(fake_env(A))
+    for _ in range(15):
+        ctrl(obs)
+        sent = {s: p for s, p in ctrl.outbox().items() if s != "robot_0"}
+        ctrl.inbox({a: [(s, p) for s, p in sent.items() if s != a] for a in obs})
+    assert all(m.leader == 1 and m.follow == (1, 1) for m in ctrl.members.values())
+    assert planning(ctrl, "robot_1").plans == 1 and planning(ctrl).plans <= 1  # robot 0 planned alone, then deferred
 
 
 @pytest.mark.parametrize("spec, message", [
@@ -160,7 +212,8 @@ def test_unrealizable_star_stops_at_once_without_collisions():
     start = time.perf_counter()
     record, _ = run_episode(env, ctrl, seed=0)
     assert time.perf_counter() - start < 30  # it never searched for targets (no 600 s of driving and replanning)
-    assert ctrl.infeasible and ctrl.plans == 0 and ctrl.infeasible_reason.startswith("no configuration found")
+    assert ctrl.infeasible and planning(ctrl).plans == 0
+    assert ctrl.infeasible_reason.startswith("no configuration found")
     assert record.collisions == 0 and not record.realized and max(record.path_length) == 0.0
     assert record.extra["infeasible"].startswith("robot 0 has 6 pairwise non-adjacent neighbours")
     assert record.extra["gave_up"] == ctrl.infeasible_reason
@@ -172,10 +225,12 @@ def test_a_plan_whose_targets_miss_the_goal_gives_up_with_zero_actions():
     ctrl.reset(fake_env(A))
     assert not ctrl.infeasible
     poses = tasks.reference_layout(1)
-    for _ in range(3):
-        actions = ctrl(observations(poses, A))
+    for _ in range(4):
+        actions = talk(ctrl, observations(poses, A))
         assert all(np.array_equal(a, np.zeros(2)) for a in actions.values())
-    assert ctrl.infeasible and ctrl.plans == 1 and ctrl.plan.violation >= 0.4  # planned once, then stopped
+    leader = planning(ctrl)
+    assert ctrl.infeasible and leader.plans == 1 and leader.plan.violation >= 0.4  # planned once, then stopped
+    assert all(m.infeasible for m in ctrl.members.values())  # the others heard that it gave up
     assert "misses the goal constraints" in ctrl.infeasible_reason
     ctrl.reset(fake_env(A))  # a new episode starts afresh
     assert not ctrl.infeasible and ctrl.infeasible_reason is None
@@ -191,6 +246,7 @@ def test_a_plan_short_of_the_margin_only_is_still_driven_to(monkeypatch):
     A = tasks.reference_goal("cycle5")
     ctrl = make_controller("planner")
     ctrl.reset(fake_env(A))
-    actions = ctrl(observations(tasks.reference_layout(1), A))
-    assert not ctrl.plan.feasible and not ctrl.infeasible
+    for _ in range(3):
+        actions = talk(ctrl, observations(tasks.reference_layout(1), A))
+    assert not planning(ctrl).plan.feasible and not ctrl.infeasible
     assert any(np.abs(a).max() > 0 for a in actions.values())

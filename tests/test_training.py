@@ -272,9 +272,12 @@ def test_a_guided_policy_reads_the_planners_target_and_drives_itself(tmp_path):
     venv.seed(0)
     obs = venv.reset()
     copy = venv.copies[0]
-    intent = np.stack([copy.base_controller.intent[a] for a in copy.agents])  # (5, 4)
+    assert (obs[:, -2] == 0).all()  # no plan yet: robot 0 waits for the others' ready bits, over the env's radio
+    for _ in range(3):  # ready bits out, plan out, plan adopted
+        obs, *_ = venv.step(copy.base_actions)
+    intent = np.stack([copy.base_controller.members[a].intent[a] for a in copy.agents])  # (5, 4)
     np.testing.assert_array_equal(obs[:, -4:], intent)
-    assert (intent[:, 2] == 1).all()  # oracle: everyone is known, the plan exists at the first step
+    assert (intent[:, 2] == 1).all()
     start = np.linalg.norm(intent[:, :2], axis=1)
     for _ in range(40):  # the env receives the action itself: the planner's own actions drive the robots home
         obs, _, dones, _ = venv.step(copy.base_actions)

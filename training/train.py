@@ -215,7 +215,7 @@ def collect_teacher(config: TrainConfig, teacher_spec: str, learner: PolicyNetwo
                     episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Features ``(S, D)`` and teacher actions ``(S, 2)`` of ``episodes`` episodes; per step the teacher drives with
     probability ``beta`` (always when there is no learner), else the learner."""
-    from controllers import make_controller
+    from controllers.base import make_controller, receive_messages, send_messages
 
     dist = config.distribution
     rng = np.random.default_rng([seed, 7])
@@ -224,17 +224,25 @@ def collect_teacher(config: TrainConfig, teacher_spec: str, learner: PolicyNetwo
         copy = EpisodeCopy(dist, dist.robots[episode % len(dist.robots)], episode, config.base_policy)
         copy.seed(seed)
         obs, _ = copy.reset()
-        teacher = make_controller(teacher_spec)
-        teacher.reset(copy.env.team_spec())
+        # a guided policy's base is its teacher: the base's own actions label (one planner per robot on the radio)
+        teacher = None if teacher_spec == config.base else make_controller(teacher_spec)
+        if teacher is not None:
+            teacher.reset(copy.env.team_spec())
         while True:
-            taught = teacher(copy.raw)
-            target = np.stack([taught[a] for a in copy.agents])  # (N, 2)
+            if teacher is None:
+                target = copy.base_actions.copy()
+            else:
+                taught = teacher(copy.raw)
+                send_messages(teacher, copy.env.comm)
+                target = np.stack([taught[a] for a in copy.agents])  # (N, 2)
             features.append(obs)
             labels.append(target)
             drive = target if learner is None or rng.random() < beta else learner(obs.astype(np.float64))
-            obs, _, dones, _ = copy.step(drive.astype(np.float32))
+            obs, _, dones, infos = copy.step(drive.astype(np.float32))
             if dones.any():
                 break
+            if teacher is not None:
+                receive_messages(teacher, dict(zip(copy.agents, infos)))
         copy.env.close()
     return np.concatenate(features).astype(np.float32), np.concatenate(labels).astype(np.float32)
 

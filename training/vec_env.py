@@ -45,7 +45,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 import minik_env
-from controllers.base import make_controller
+from controllers.base import make_controller, receive_messages, send_messages
 from controllers.discovery import Discovery
 from controllers.ppo import BASE_MODES, base_features, check_base, policy_features, residual_action
 from controllers.random_policy import StopController
@@ -195,6 +195,7 @@ class EpisodeCopy:
     def _update_base(self) -> None:
         self.base_actions, self.base_features = base_features(self.base_controller, self.raw, self.agents,
                                                               self.base.mode)
+        send_messages(self.base_controller, self.env.comm)  # the planner's broadcasts go through the env's link
 
     def _warm_up(self, observations: dict, infos: dict) -> tuple[dict | None, dict]:
         """Discovery motion until everyone knows everyone; (None, {}) when the draw must be replaced."""
@@ -218,6 +219,8 @@ class EpisodeCopy:
             actions = residual_action(self.base_actions, actions, self.base.scale)
         observations, rewards, terms, truncs, infos = self.env.step(
             {a: actions[i] for i, a in enumerate(self.agents)})
+        if self.base is not None:
+            receive_messages(self.base_controller, infos)
         reward = float(rewards[self.agents[0]])
         self.episode_return += reward
         self.episode_steps += 1

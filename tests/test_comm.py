@@ -1,0 +1,76 @@
+"""env.comm, the controllers' radio: delay, drops, limits, and the planner's messages through it."""
+
+import numpy as np
+import pytest
+
+import minik_env
+from controllers import make_controller
+from evaluation.episode import run_episode
+from minik_env import tasks
+
+ZERO = np.zeros(2, dtype=np.float32)
+
+
+def step_all(env):
+    return env.step({a: ZERO for a in env.agents})
+
+
+def test_messages_arrive_after_the_delay_and_never_at_the_sender():
+    env = minik_env.parallel_env(np.ones((3, 3)) - np.eye(3), 3.0, observation="oracle", comm_delay_steps=2)
+    _, infos = env.reset(seed=0)
+    assert all(info["messages"] == [] for info in infos.values())
+    env.comm.send("robot_1", [1.0, 2.0])
+    received = [step_all(env)[4] for _ in range(3)]
+    assert all(r["robot_0"]["messages"] == [] for r in received[:2])
+    (sender, payload), = received[2]["robot_0"]["messages"]
+    assert sender == "robot_1" and payload.dtype == np.float32 and payload.tolist() == [1.0, 2.0]
+    assert received[2]["robot_1"]["messages"] == [] and len(received[2]["robot_2"]["messages"]) == 1
+
+
+def test_drops_are_independent_per_receiver_at_the_configured_rate():
+    env = minik_env.parallel_env(np.ones((3, 3)) - np.eye(3), 3.0, observation="oracle", comm_drop_rate=0.3)
+    env.reset(seed=1)
+    got = 0
+    for _ in range(400):
+        env.comm.send("robot_0", [0.0])
+        infos = step_all(env)[4]
+        got += len(infos["robot_1"]["messages"]) + len(infos["robot_2"]["messages"])
+    assert 0.65 < got / 800 < 0.75
+
+
+def test_bad_messages_are_refused():
+    env = minik_env.parallel_env(np.ones((2, 2)) - np.eye(2), 3.0, observation="oracle", comm_message_size=4)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="at most 4 numbers"):
+        env.comm.send("robot_0", np.zeros(5))
+    with pytest.raises(ValueError, match="non-finite"):
+        env.comm.send("robot_0", [np.nan])
+    with pytest.raises(ValueError, match="unknown agent 'robot_7'"):
+        env.comm.send("robot_7", [1.0])
+    env.comm.send("robot_0", [1.0])
+    with pytest.raises(ValueError, match="already sent a message this step"):
+        env.comm.send("robot_0", [2.0])
+
+
+@pytest.mark.parametrize("link", [{"comm_drop_rate": 0.9}, {"comm_delay_steps": 50}])
+def test_the_planner_realizes_a_reference_goal_over_a_bad_link(link):
+    env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=3000, **link)
+    record, _ = run_episode(env, make_controller("planner"), seed=0, initial_poses=tasks.reference_layout(1))
+    assert record.realized and record.collisions == 0
+
+
+def test_without_the_radio_each_robot_waits_out_the_silence_then_plans_alone():
+    # broadcasts never delivered: nobody hears the others' ready bits, so for silence_s (10 s) nobody plans; then
+    # each robot hears nobody, leads itself and plans from its own view; on identical (oracle) views the
+    # equivariant plans agree and the goal is realized
+    env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=3000)
+    ctrl = make_controller("planner")
+    obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
+    ctrl.reset(env.team_spec())
+    moved_at = {}
+    while env.agents:
+        obs, *_ = env.step(ctrl(obs))  # no send_messages / receive_messages
+        for i in np.flatnonzero(env.path_length > 0):
+            moved_at.setdefault(int(i), env.step_count)
+    assert min(moved_at.values()) > 100
+    assert all(m.leader == int(a[-1]) for a, m in ctrl.members.items()) and env.realized

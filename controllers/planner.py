@@ -22,15 +22,24 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    (gradients cannot leave a line, and no cycle of 5 is realizable on one) while keeping the plan
    rotation/translation-equivariant. Deterministic: fixed iterations, ties on travel broken by the lowest
    permutation index.
-2. **Share** (one broadcast message, communication being part of the reference design). Planning waits until every
-   robot's own observation knows every other robot (each robot broadcasts that "ready" bit). Then robot 0 plans from
-   its own view and broadcasts its view ``b^0`` and the targets ``y^0``, both in its ego frame: 4 N numbers. Robot i
-   fits the rotation R_i that best maps ``b^0`` onto its own view ``b^i`` (2-D Kabsch on the centred points, no
-   reflection: every ego frame is right-handed) and takes as its target its own position plus ``R_i (y^0_i -
-   b^0_i)``: it travels the displacement robot 0 planned for it. Broadcasting the targets rather than only the
-   permutation keeps the robots in agreement up to their estimate errors even where the descent's outcome is
-   sensitive to the start (near ties between permutations). The target is stored in the robot's initial frame
-   F^i(0) (through its odometry pose), so that it stays put while the robot moves.
+2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link
+   model of ``comm_delay_steps`` and ``comm_drop_rate``). Every robot broadcasts, every step, a status of
+   ``STATUS`` numbers: ready (its own view knows every other robot), satisfied (its view realizes the goal with
+   ``hold_margin``), the plan it follows (leader, number), the step it last made ``progress`` towards its target, the
+   step it arrived, and whether it gave up. **Leader**: the lowest-index robot heard within ``silence_s`` (every
+   robot counts as heard during the first ``silence_s``), itself included; a robot that would lead but hears
+   another robot's plan defers to the lowest such planner (that one cannot hear it). So a leader whose messages
+   are lost or who stops talking is replaced after ``silence_s``, and no robot is a leader that cannot fail. The
+   leader plans from its own view once every robot it hears is ready, and broadcasts its view ``b^l`` and the
+   targets ``y^l`` (both in its ego frame, 4 N numbers) with every status until it replans; lost copies are made up
+   by the next ones. Robot i adopts each new plan of its leader once: it fits the rotation R_i that best maps ``b^l``
+   onto its own view ``b^i`` (2-D Kabsch on the centred points, no reflection: every ego frame is right-handed) and
+   takes as its target its own position plus ``R_i (y^l_i - b^l_i)``: it travels the displacement the leader planned
+   for it. Broadcasting the targets rather than only the permutation keeps the robots in agreement up to their
+   estimate errors even where the descent's outcome is sensitive to the start (near ties between permutations).
+   The target is stored in the robot's initial frame F^i(0) (through its odometry pose), so that it stays put while
+   the robot moves. A robot that hears nobody at all leads itself and plans from its own view (the plan is
+   rotation/translation-equivariant, so on agreeing views the plans agree).
 3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
    ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter caps the velocity component
    towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
@@ -40,15 +49,16 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
    when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the goal with
    ``hold_margin``.
-4. **Replan**: every robot broadcasts whether it got ``progress`` metres nearer its target than ever before, and
-   whether it has arrived. While some robot's view does not realize the goal, robot 0 plans again from its current
-   view when no robot progressed for ``replan_s`` seconds (a deadlock), or ``settle_s`` seconds after every robot
-   arrived (the first plan of an on-board episode rests on the first, rough estimates of the discovery).
+4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
+   current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
+   ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
+   estimates of the discovery). Statuses of robots not heard within ``silence_s`` do not count.
 5. **Give up** ("no configuration found"): at reset when :func:`minik_env.task.infeasibility` proves the goal
    unrealizable (a star with 6 or more leaves), or when the best plan's targets do not realize the goal at all
    (``Plan.violation >= margin``: a constraint is violated even without the margin). Every robot then outputs zero
    for the rest of the episode (driving to targets that violate the goal would push robots into each other) and
-   nothing is planned again; ``infeasible`` is True and ``infeasible_reason`` says why. A plan that is not
+   nothing is planned again; ``infeasible`` is True and ``infeasible_reason`` says why; the others give up when
+   they hear that their leader did. A plan that is not
    ``feasible`` only by missing the margin (the descent sometimes ends millimetres short of it on realizable goals)
    still realizes the goal and is driven to, as before.
 """
@@ -308,18 +318,21 @@ class RelabelPlanner:
 
     Numbers must be finite (no bools); ``iterations`` at most 100_000, ``exhaustive_max`` at most 8 (8! starts).
 
-    Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
-    index = position), v_max, omega_max, dt and the observation layout. At each call: every agent's own observation only
-    (``minik_env.observation.unpack``: odometry pose in F^i(0), everyone's position in its ego frame, known flags),
-    plus the modelled broadcasts (ready bits, robot 0's plan, progress bits; see the module card).
+    One instance drives one robot (the first agent it is called for; ``make_controller("planner")`` builds a
+    :class:`~controllers.base.Team` of them). Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho,
+    collision_distance, the agents (robot index = position), v_max, omega_max, dt and the observation layout. At
+    each call: its robot's own observation only (``minik_env.observation.unpack``: odometry pose in F^i(0),
+    everyone's position in its ego frame, known flags); between calls, ``inbox`` gets what its robot received on
+    ``env.comm`` and ``outbox`` gives what it broadcasts (see the module card).
 
-    State: ``plan`` (robot 0's latest :class:`Plan`, in its ego frame at planning time), ``plans`` (how many so far),
-    ``targets`` ((N, 2) each robot's target in its own F^i(0), NaN before the first plan), ``best_distance``,
-    ``arrived`` and ``stalled_s`` (progress bookkeeping), ``infeasible`` and ``infeasible_reason`` (it gave up: see
-    step 5 of the module card), ``intent`` (after each call, per agent of that call, float32 ``(INTENT_SIZE,)``:
-    its target (x, y) in its ego frame, 1 when it has a target, 1 when its view holds the goal; zeros while it has
-    none: what a policy guided by the planner reads, see :mod:`controllers.ppo`). Until the first plan every robot outputs zero (with
-    ``discovery+`` the wrapper turns the ones that still miss someone).
+    State: ``agent``, ``step`` (calls so far), ``leader`` (the robot it follows or is), ``follow`` ((leader, plan
+    number) of the plan it drives to), ``plan`` and ``plans`` (its latest :class:`Plan`, in its ego frame at planning
+    time, and how many it made as leader), ``target`` ((2,) in its F^i(0), NaN before a plan), ``best_distance``,
+    ``infeasible`` and ``infeasible_reason`` (it gave up: see step 5 of the module card), ``intent`` (after each
+    call, float32 ``(INTENT_SIZE,)``: its target (x, y) in its ego frame, 1 when it has a target, 1 when its view
+    holds the goal; zeros while it has none: what a policy guided by the planner reads, see
+    :mod:`controllers.ppo`). Until its first plan a robot outputs zero (with ``discovery+`` the wrapper turns the
+    ones that still miss someone).
     """
 
     intent_size = INTENT_SIZE

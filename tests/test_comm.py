@@ -74,3 +74,32 @@ def test_without_the_radio_each_robot_waits_out_the_silence_then_plans_alone():
             moved_at.setdefault(int(i), env.step_count)
     assert min(moved_at.values()) > 100
     assert all(m.leader == int(a[-1]) for a, m in ctrl.members.items()) and env.realized
+
+
+@pytest.mark.parametrize("spec", ["discovery+planner", "discovery+law"])
+def test_robots_share_no_state_but_messages(spec):
+    # a run in which, mid-episode, every robot's controller object is replaced by its own deep copy (which cuts any
+    # object two robots shared) acts exactly as the run without copies
+    import copy
+
+    from controllers.base import receive_messages, send_messages
+
+    def run(copy_at: int | None) -> list[np.ndarray]:
+        env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, max_steps=400)
+        ctrl = make_controller(spec)
+        obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
+        ctrl.reset(env.team_spec())
+        actions = []
+        while env.agents:
+            if env.step_count == copy_at:
+                ctrl.members = {agent: copy.deepcopy(member) for agent, member in ctrl.members.items()}
+            act = ctrl(obs)
+            actions.append(np.stack([act[a] for a in env.agents]))
+            send_messages(ctrl, env.comm)
+            obs, _, _, _, infos = env.step(act)
+            receive_messages(ctrl, infos)
+        return actions
+
+    plain, copied = run(None), run(150)
+    assert len(plain) == len(copied) and all(np.array_equal(a, b) for a, b in zip(plain, copied))
+    assert np.abs(np.stack(plain[150:])).max() > 0  # the robots were moving when their controllers were copied

@@ -103,6 +103,10 @@ def random_feasible(n: int, rho: float, rng: np.random.Generator | int | None = 
     Positions are uniform in a square of side ``extent`` (default ``rho * sqrt(n)``, so that graphs are neither
     empty nor complete) with every pair at least ``min_separation`` apart, and no pair within 1e-6 of rho (so the
     goal is realized with a margin by the sampled configuration). ``connected=True`` resamples until A is connected.
+    When ``max_tries`` whole configurations fail (large N: a uniform configuration of 50 robots almost never keeps
+    every pair apart), the robots are placed one at a time instead (:func:`_place_sequentially`: each uniform in the
+    square, or, with ``connected``, within rho of a random earlier robot), so goals of 100 robots take well under a
+    second; the draws of every N that the whole-configuration sampling serves are unchanged.
     """
     n = _check_n(n)
     rng = np.random.default_rng(rng)
@@ -120,7 +124,36 @@ def random_feasible(n: int, rho: float, rng: np.random.Generator | int | None = 
         if connected and not _is_connected(A):
             continue
         return A, positions
-    raise RuntimeError(f"no feasible configuration of {n} robots found in {max_tries} tries (extent {extent})")
+    positions = _place_sequentially(n, rho, rng, extent, min_separation, connected, max_tries)
+    A = (pairwise_distances(positions) < rho).astype(np.int64)
+    np.fill_diagonal(A, 0)
+    return A, positions
+
+
+def _place_sequentially(n: int, rho: float, rng: np.random.Generator, extent: float, min_separation: float,
+                        connected: bool, max_tries: int) -> np.ndarray:
+    """Positions ``(n, 2)`` placed one by one, each tried up to ``max_tries`` times: uniform in the square, or, with
+    ``connected``, at a distance uniform in ``[min_separation, rho)`` and a uniform angle from a random earlier robot
+    (so it is adjacent to it and the graph stays connected); kept when it is ``min_separation`` from every earlier
+    one and no pair is within 1e-6 of rho."""
+    positions = np.empty((n, 2))
+    for k in range(n):
+        for _ in range(max_tries):
+            if connected and k > 0:
+                radius, angle = rng.uniform(min_separation, rho), rng.uniform(0.0, 2.0 * np.pi)
+                candidate = positions[rng.integers(k)] + radius * np.array([np.cos(angle), np.sin(angle)])
+                if np.any(candidate < 0.0) or np.any(candidate > extent):
+                    continue
+            else:
+                candidate = rng.uniform(0.0, extent, size=2)
+            d = np.linalg.norm(positions[:k] - candidate, axis=1)  # (k,)
+            if np.all(d >= min_separation) and np.all(np.abs(d - rho) >= 1e-6):
+                positions[k] = candidate
+                break
+        else:
+            raise RuntimeError(f"no feasible configuration of {n} robots found: robot {k} found no place in "
+                               f"{max_tries} tries (extent {extent})")
+    return positions
 
 
 def _is_connected(A: np.ndarray) -> bool:

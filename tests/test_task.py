@@ -188,3 +188,23 @@ def test_one_goal_test_behind_every_call_site():
     assert satisfied_pairs(d[0], A, 1.0, 0.1).sum() < ok[0].sum()  # a margin tightens both sides
     with pytest.raises(ValueError, match="margin 0 only"):
         satisfied_pairs(d2, A, 1.0, 0.1, squared=True)
+
+
+def test_random_feasible_serves_large_teams_and_keeps_the_small_draws():
+    import hashlib
+
+    from minik_env.geometry import pairwise_distances
+    from minik_env.tasks import _is_connected, random_feasible
+
+    # draws the whole-configuration sampling serves are unchanged (the random-N suites and training rest on them)
+    for (n, connected), digest in {(5, True): "83a45f1f69acf3e7", (7, False): "51d7c84499c7d602",
+                                   (10, True): "6fbdc1f3084d63ff"}.items():
+        _, positions = random_feasible(n, 3.0, 0, connected=connected)
+        assert hashlib.sha1(positions.tobytes()).hexdigest()[:16] == digest
+    for connected in (True, False):  # 100 robots: placed one at a time once whole configurations keep failing
+        A, positions = random_feasible(100, 3.0, 1, connected=connected)
+        d = pairwise_distances(positions)[np.triu_indices(100, 1)]
+        assert d.min() >= 0.5 and np.abs(d - 3.0).min() >= 1e-6 and (positions >= 0).all()
+        assert (positions <= 3.0 * np.sqrt(100)).all()
+        np.testing.assert_array_equal(A, (pairwise_distances(positions) < 3.0) & ~np.eye(100, dtype=bool))
+        assert _is_connected(A) or not connected

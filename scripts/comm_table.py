@@ -12,7 +12,7 @@ controller: successes, 95% Wilson interval, median time to realize, collisions p
 The link setting of an episode is read from its record (``settings``), not from the task name.
 
 Usage: ``python scripts/comm_table.py [--jobs 2] [--out out/comm] [--limit K]
-[--controllers discovery+law,discovery+planner]``
+[--controllers discovery+law,discovery+planner] [--allow-mixed]``
 """
 
 from __future__ import annotations
@@ -115,6 +115,8 @@ def main() -> int:
     parser.add_argument("--out", default="out/comm")
     parser.add_argument("--limit", type=int, help="only the first K starts of every task (quick checks)")
     parser.add_argument("--controllers", default="discovery+law,discovery+planner")
+    parser.add_argument("--allow-mixed", action="store_true", help="passed to minik bench: resume episodes of "
+                        "another git commit (only where the commits between change nothing an episode does)")
     args = parser.parse_args()
     out = Path(args.out)
     (out / "suites").mkdir(parents=True, exist_ok=True)
@@ -128,6 +130,8 @@ def main() -> int:
                    "--trajectories", "0"]
         if args.limit:
             command += ["--limit", str(args.limit)]
+        if args.allow_mixed:
+            command.append("--allow-mixed")
         code = minik(command)
         if code:
             return code

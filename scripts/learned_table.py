@@ -8,8 +8,8 @@ learning curves of the models (``OUT/learning_curves.png``, from each model's ``
 the models themselves (how each was trained, from its ``config.json``).
 
 Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
-seed-turtlesim] [--limit K]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the 3-robot suites,
-``models/ppo5-*`` on the 5-robot ones.
+seed-turtlesim] [--limit K] [--allow-mixed]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the
+3-robot suites, ``models/ppo5-{scratch,dagger,residual,guided}`` on the 5-robot ones.
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ from evaluation.metrics import summarize
 from evaluation.runner import load_results
 from minik_cli import main as minik
 
-#: The policies per N: from scratch, warm-started by DAgger from the planner, and the residual over the law.
-MODELS = {n: tuple(f"models/ppo{n}-{kind}" for kind in ("scratch", "dagger", "residual")) for n in (3, 5)}
+#: The policies per N: from scratch, warm-started by DAgger from the planner, the residual over the law, and (5
+#: robots) the policy guided by the planner's targets.
+MODELS = {3: tuple(f"models/ppo3-{kind}" for kind in ("scratch", "dagger", "residual")),
+          5: tuple(f"models/ppo5-{kind}" for kind in ("scratch", "dagger", "residual", "guided"))}
 SUITES = {"random-3": 3, "seed-turtlesim": 3, "random-5": 5, "reference": 5}
 NOISE = 0.05
 
@@ -60,8 +62,11 @@ def models_table(model_dirs: list[Path]) -> str:
         config = json.loads((folder / "config.json").read_text())
         training = config["training"]
         settings = training["config"]
-        kind = (f"residual over `{config['policy']['base']}`" if config.get("policy", {}).get("base") else
-                f"DAgger from `{settings['init_from']}` + PPO" if settings.get("init_from") else "PPO from scratch")
+        policy = config.get("policy", {})
+        kind = ("PPO from scratch" if not settings.get("init_from") else f"DAgger from `{settings['init_from']}` + PPO")
+        if policy.get("base"):
+            kind = (f"guided by `{policy['base']}`'s targets, {kind}" if policy.get("base_mode") == "target" else
+                    f"residual over `{policy['base']}`")
         validation = training.get("validation", {})
         lines.append(f"| `{folder}` | {', '.join(map(str, config['observation']['robots']))} | {kind} | "
                      f"{training['total_timesteps']:,} | {training['total_env_steps']:,} | "
@@ -101,6 +106,8 @@ def main() -> int:
     parser.add_argument("--out", default="out/learned")
     parser.add_argument("--suites", default=",".join(SUITES))
     parser.add_argument("--limit", type=int, help="first K starts of every task only (quick check)")
+    parser.add_argument("--allow-mixed", action="store_true", help="passed to minik bench: resume episodes of "
+                        "another git commit (only where the commits between change nothing an episode does)")
     args = parser.parse_args()
     out = Path(args.out)
     rows_by_suite = {}
@@ -109,13 +116,14 @@ def main() -> int:
         command = ["bench", "--suite", suite, "--sensor", "onboard", "--noise", str(NOISE), "--controllers",
                    ",".join(specs), "--jobs", str(args.jobs), "--out", str(out / suite), "--quiet"]
         command += ["--limit", str(args.limit)] if args.limit else []
+        command += ["--allow-mixed"] if args.allow_mixed else []
         code = minik(command)
         if code:
             return code
         episodes = load_results(out / suite / "results.json")["episodes"]
         rows = summarize(episodes, pool_tasks=True)
         rows_by_suite[suite] = sorted(rows, key=lambda r: specs.index(r.controller))
-    model_dirs = [Path(m) for group in MODELS.values() for m in group]
+    model_dirs = [Path(m) for n in sorted({SUITES[s] for s in rows_by_suite}) for m in MODELS[n]]
     text = table(rows_by_suite) + "\n" + models_table(model_dirs)
     (out / "learned_table.md").write_text(text)
     plot_learning_curves(model_dirs, out / "learning_curves.png")

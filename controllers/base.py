@@ -103,15 +103,17 @@ class Team:
     actions in, and each robot's messages to and from its own instance. ``members``: ``{agent: controller}`` of the
     current episode's robots."""
 
-    def __init__(self, spec: str) -> None:
+    def __init__(self, spec: str | Callable[[], Controller]) -> None:
+        """spec: a controller spec, or a function that builds one robot's controller (a model in memory)."""
         self.spec = spec
+        self._build = spec if callable(spec) else functools.partial(build_controller, spec)
         self.members: dict[str, Controller] = {}
         self._built: dict[str, Controller] = {}
 
     def reset(self, spec: TeamSpec) -> None:
         for agent in spec.agents:
             if agent not in self._built:
-                self._built[agent] = build_controller(self.spec)
+                self._built[agent] = self._build()
         self.members = {agent: self._built[agent] for agent in spec.agents}
         for member in self.members.values():
             member.reset(spec)

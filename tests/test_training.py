@@ -293,3 +293,20 @@ def test_a_guided_policy_reads_the_planners_target_and_drives_itself(tmp_path):
                                               "policy": {"base": "planner", "base_mode": "target"}})
     with pytest.raises(ValueError, match=r"base planner \(target\)\) gives " + str(dist.feature_size + 4)):
         load_model(tmp_path / "guided")
+
+
+def test_a_guided_smoke_run_validates_and_loads(tmp_path):
+    # the planner runs inside the policy, one instance per robot, in training, in validation and through ppo:PATH
+    out = tmp_path / "guided"
+    config = TrainConfig(out=str(out), distribution=TaskDistribution(robots=(3,), observation="oracle",
+                                                                      episode_s=15.0),
+                         timesteps=600, copies=1, n_steps=128, batch_size=128, n_epochs=1, eval_every=1000,
+                         eval_episodes=1, init_from="planner", base="planner", base_mode="target", bc_episodes=1,
+                         bc_rounds=1, bc_epochs=2, critic_warmup=0)
+    train(config, command="test", log=lambda message: None)
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["policy"] == {"base": "planner", "base_mode": "target", "residual_scale": 1.0}
+    assert saved["training"]["warm_start"]["teacher"] == "planner" and saved["training"]["warm_start"]["samples"] > 0
+    env = minik_env.parallel_env(tasks.complete(3), 3.0, observation="oracle", max_steps=30)
+    record, _ = run_episode(env, make_controller(f"ppo:{out}"), seed=0)
+    assert record.steps == 30 and max(record.path_length) > 0

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.base import Team
 from controllers.discovery import Discovery
 from controllers.ppo import BASE_MODES, LoadedModel, PolicyNetwork, PPOController, save_model
 from training.vec_env import Base, EpisodeCopy, MinikVecEnv, TaskDistribution
@@ -199,9 +200,11 @@ def evaluate(network: PolicyNetwork, config: TrainConfig, model_info: dict) -> d
         env = minik_env.parallel_env(train_env.task.A, train_env.task.rho, train_env.task.collision_distance,
                                      **{k: getattr(train_env.config, k) for k in
                                         ("radius", "observation", "max_steps", "noise_level", "oracle_noise")})
-        controller = PPOController.from_model(model)
-        spec = Discovery(controller) if dist.observation == "onboard" else controller
-        record, _ = run_episode(env, spec, seed=int(rng.integers(2**31)))
+        def robot_controller():  # one per robot, as ppo:PATH runs
+            controller = PPOController.from_model(model)
+            return Discovery(controller) if dist.observation == "onboard" else controller
+
+        record, _ = run_episode(env, Team(robot_controller), seed=int(rng.integers(2**31)))
         outcomes.append(record)
     success = [r.realized for r in outcomes]
     times = [r.time_to_realize for r in outcomes if r.realized]

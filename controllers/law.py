@@ -40,8 +40,9 @@ class RealizationLaw:
     observation only, through ``minik_env.observation.unpack`` (positions of all robots in its ego body frame, own
     heading 0 there, and the known flags).
 
-    Keeps, per robot: its own slack matrix (``eta``, (N, N), integrated from its own view only) and the number of
-    consecutive calls at which its estimate was realized (``realized_steps``).
+    Keeps, per robot: its own slack matrix (``eta[i]``, (N, N), integrated from its own view only, made at the
+    robot's first call) and the number of consecutive calls at which its estimate was realized
+    (``realized_steps``).
 
     Per call, for every agent present: if some other robot is unknown in its observation the robot outputs zero,
     its slacks are frozen and its hold counter restarts (discovery is another component's job); otherwise it
@@ -80,7 +81,9 @@ class RealizationLaw:
         self._omega = self._env_omega_max if self.omega_max is None else float(self.omega_max)
         self._eta_dt = spec.dt if self.eta_dt is None else float(self.eta_dt)
         self._hold_steps = int(round(self.hold_s / spec.dt))
-        self.eta = np.tile(initial_slacks(self._A, self._rho, self._rho_ij), (self._n, 1, 1))  # (N, N, N)
+        self._initial_eta = initial_slacks(self._A, self._rho, self._rho_ij)  # (N, N)
+        # robot -> its (N, N) slacks, made at its first call: a team runs one instance per robot, so each holds one
+        self.eta: dict[int, np.ndarray] = {}
         self.realized_steps = np.zeros(self._n, dtype=int)  # (N,)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -90,11 +93,13 @@ class RealizationLaw:
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         sees_all = batch.known.all(axis=1)  # (M,)
 
-        nav = navigation_gradient(rel, self.eta[idx], self._A, self._rho, self._rho_ij, self.k)
+        eta = np.stack([self.eta.setdefault(int(i), self._initial_eta.copy()) for i in idx])  # (M, N, N)
+        nav = navigation_gradient(rel, eta, self._A, self._rho, self._rho_ij, self.k)
         own = nav.direction[np.arange(idx.size), idx]  # (M, 2) own row of unit(-grad phi), ego frame
 
-        active = idx[sees_all]
-        self.eta[active] = slack_step(self.eta[active], nav.grad_eta[sees_all], self._eta_dt)
+        stepped = slack_step(eta[sees_all], nav.grad_eta[sees_all], self._eta_dt)  # (K, N, N)
+        for i, new in zip(idx[sees_all], stepped):
+            self.eta[int(i)] = new
         realized = realized_from_pair_d2(nav.pair_d2, self._A, self._rho) & sees_all  # (M,) on its own estimate
         self.realized_steps[idx] = np.where(realized, self.realized_steps[idx] + 1, 0)
         holding = self.stop_when_realized & (self.realized_steps[idx] > self._hold_steps)  # (M,)

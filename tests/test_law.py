@@ -12,6 +12,7 @@ import pytest
 from controllers import Controller, RandomController, RealizationLaw, available, make_controller
 from controllers.base import Team, build_controller
 from controllers.mapping import heading_error_mapping, near_identity_mapping
+from controllers.navigation import initial_slacks
 from minik_env.geometry import relative_positions, wrap_angle
 from minik_env.observation import Estimates, build_observations, obs_size
 from minik_env.spec import TeamSpec
@@ -194,12 +195,12 @@ def test_unknown_robot_means_no_motion_and_frozen_slacks() -> None:
     law.reset(fake_env(A))
     known = np.ones((5, 5), dtype=bool)
     known[2, 4] = False
-    eta_before = law.eta.copy()
+    initial = initial_slacks(A, 3.0, 0.5)
     actions = law(oracle_observations(reference_poses("pos2"), A, known=known))
     np.testing.assert_array_equal(actions["robot_2"], [0.0, 0.0])
     assert np.any(actions["robot_0"] != 0)
-    np.testing.assert_array_equal(law.eta[2], eta_before[2])
-    assert not np.array_equal(law.eta[0], eta_before[0])
+    np.testing.assert_array_equal(law.eta[2], initial)
+    assert not np.array_equal(law.eta[0], initial)
     np.testing.assert_array_equal(law.eta[0], law.eta[0].T)
 
 

@@ -140,33 +140,23 @@ class Team:
 
     @property
     def infeasible(self) -> bool:
-        return self.gave_up is not None
+        return self.infeasible_reason is not None
 
     @property
     def infeasible_reason(self) -> str | None:
-        return self.gave_up
+        """Why a robot's controller gave up, if one did (the planner's "no configuration found")."""
+        return next(filter(None, (gave_up(member) for member in self.members.values())), None)
 
-    @property
-    def gave_up(self) -> str | None:
-        """Why a robot's controller (or the one its wrapper runs) gave up, if one did (the planner's "no
-        configuration found")."""
-        for member in self.members.values():
-            for _ in range(8):  # wrappers nest a few deep at most
-                if getattr(member, "infeasible", False):
-                    return str(getattr(member, "infeasible_reason", None) or "gave up")
-                member = getattr(member, "controller", None)
-                if member is None:
-                    break
-        return None
 
-    def find(self, agent: str, cls: type):
-        """The ``cls`` instance that drives ``agent`` (its controller or one its wrappers run), or None."""
-        member = self.members.get(agent)
-        for _ in range(8):
-            if member is None or isinstance(member, cls):
-                return member
-            member = getattr(member, "controller", None) or getattr(member, "base", None)
-        return None
+def gave_up(controller) -> str | None:
+    """Why ``controller`` (or one it wraps: ``discovery+``, a team's members) gave up, if it did."""
+    for _ in range(8):  # wrappers nest a few deep at most
+        if getattr(controller, "infeasible", False):
+            return str(getattr(controller, "infeasible_reason", None) or "gave up")
+        controller = getattr(controller, "controller", None)
+        if controller is None:
+            return None
+    return None
 
 
 def send_messages(controller, comm) -> None:

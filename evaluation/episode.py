@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from controllers.base import receive_messages, send_messages
+from controllers.base import gave_up, receive_messages, send_messages
 from minik_env.env import MinikParallelEnv
 
 
@@ -113,22 +113,11 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     infeasible = env.task.infeasibility()
     if infeasible is not None:
         record.extra["infeasible"] = infeasible  # the goal cannot be realized (minik_env.task.infeasibility)
-    gave_up = _gave_up(controller)
-    if gave_up is not None:
-        record.extra["gave_up"] = gave_up  # the controller stopped: "no configuration found" (the planner)
+    reason = gave_up(controller)
+    if reason is not None:
+        record.extra["gave_up"] = reason  # the controller stopped: "no configuration found" (the planner)
     times = np.arange(len(trajectory)) * env.config.dt
     return record, EpisodeTrace(trajectory, times, np.array(errors), frames)
-
-
-def _gave_up(controller) -> str | None:
-    """The reason a controller (or the one a wrapper such as ``discovery+`` runs) gave up, if it did."""
-    for _ in range(8):  # wrappers nest a few deep at most
-        if getattr(controller, "infeasible", False):
-            return str(getattr(controller, "infeasible_reason", None) or "gave up")
-        controller = getattr(controller, "controller", None)
-        if controller is None:
-            return None
-    return None
 
 
 def _median_error(env: MinikParallelEnv) -> float:

@@ -54,7 +54,7 @@ def table(rows_by_suite: dict[str, list]) -> str:
 
 def models_table(model_dirs: list[Path]) -> str:
     """The shipped models: how each was trained (from its config.json) and what its kept weights scored."""
-    lines = ["| model | N | kind | timesteps (robot-steps) | env-steps | wall-clock | kept weights: validation success "
+    lines = ["| model | N | kind | timesteps (robot-steps) | env-steps | wall-clock (warm start + PPO) | kept weights: validation success "
              "(at timesteps) | command |", "|---|---|---|---|---|---|---|---|"]
     for folder in model_dirs:
         if not (folder / "config.json").is_file():
@@ -70,7 +70,8 @@ def models_table(model_dirs: list[Path]) -> str:
         validation = training.get("validation", {})
         lines.append(f"| `{folder}` | {', '.join(map(str, config['observation']['robots']))} | {kind} | "
                      f"{training['total_timesteps']:,} | {training['total_env_steps']:,} | "
-                     f"{training['total_wall_s'] / 60:.0f} min | {validation.get('success', 0):.2f} "
+                     f"{(training['total_wall_s'] + (training.get('warm_start') or {}).get('wall_s', 0)) / 60:.0f} min | "
+                     f"{validation.get('success', 0):.2f} "
                      f"({validation.get('timesteps', 0):,}) | `{training['command']}` |")
     return "\n".join(lines) + "\n"
 

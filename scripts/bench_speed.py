@@ -2,7 +2,8 @@
 
 Usage: ``python scripts/bench_speed.py [--steps 600] [--repeats 5]``. Every repetition resets tree5 at reference
 layout pos2 (seed 0) and runs ``--steps`` steps; the table gives the median over repetitions of the mean time per
-step, for the env step alone (controller outside the timing) and for one controller call for all 5 robots.
+step, for the env step alone (controller outside the timing) and for one controller call for all 5 robots (one
+instance per robot; the planner's messages routed through ``env.comm`` count as the controller's).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 
 import minik_env
 from controllers import make_controller
+from controllers.base import receive_messages, send_messages
 from minik_env import tasks
 
 SETTINGS = {"oracle": {"observation": "oracle"}, "onboard (marker, lsq)": {"observation": "onboard"},
@@ -36,10 +38,13 @@ def time_episode(config: dict, spec: str, steps: int) -> tuple[float, float]:
             controller.reset(env.team_spec())
         start = time.perf_counter()
         actions = controller(obs)
+        send_messages(controller, env.comm)
         middle = time.perf_counter()
-        obs, *_ = env.step(actions)
-        env_s += time.perf_counter() - middle
-        ctrl_s += middle - start
+        obs, _, _, _, infos = env.step(actions)
+        end = time.perf_counter()
+        receive_messages(controller, infos)
+        env_s += end - middle
+        ctrl_s += middle - start + time.perf_counter() - end
     return env_s / steps, ctrl_s / steps
 
 
@@ -53,7 +58,8 @@ def main() -> int:
     print("| sensing | controller | env step [ms] | controller call, 5 robots [ms] |")
     print("|---|---|---|---|")
     for name, config in SETTINGS.items():
-        spec_list = ["law", "planner"] if config["observation"] == "oracle" else ["discovery+law"]
+        spec_list = ["law", "planner"] if config["observation"] == "oracle" else ["discovery+law", "discovery+planner"]
+        spec_list = spec_list if config.get("sensor") != "aruco_image" else ["discovery+law"]
         for spec in spec_list:
             steps = args.steps if config.get("sensor") != "aruco_image" else max(args.steps // 10, 10)
             runs = np.array([time_episode(config, spec, steps) for _ in range(args.repeats)])

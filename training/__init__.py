@@ -4,8 +4,9 @@
   :class:`MinikVecEnv`, the parameter-sharing adapter (every robot of every env copy is one slot of one SB3
   ``VecEnv``; correct ``terminal_observation`` / ``TimeLimit.truncated``, seeding, in-process or subprocesses).
 - :mod:`training.train`: :class:`TrainConfig` and :func:`train`, one path from a config to a model folder that
-  ``ppo:PATH`` loads (optional DAgger warm start from a teacher controller, or a residual policy over a base
-  controller; validation with the best model kept; checkpoints and resume).
+  ``ppo:PATH`` loads (optional DAgger warm start from a teacher controller; a base controller the policy runs:
+  ``residual`` over its action, or ``target``, guided by the planner's targets; validation with the best model
+  kept; checkpoints and resume).
 - :mod:`training.cli`: ``minik train``.
 
 The names below load on first use, so that ``minik`` (which registers ``minik train``) works without the ``rl``

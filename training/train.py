@@ -5,15 +5,19 @@ by behaviour cloning (DAgger) from a teacher controller.
 
 1. build :class:`training.vec_env.MinikVecEnv` (every robot of ``copies`` env copies is one slot) wrapped in SB3's
    ``VecNormalize`` (observation and reward normalisation);
-2. with ``init_from`` (a teacher spec such as ``planner``): collect ``bc_episodes`` teacher episodes, then
+2. with ``base`` (a controller spec), every robot also runs its own instance of that controller: ``base_mode``
+   ``residual`` feeds the network its action and sends ``clip(base + scale * action)``; ``target`` feeds it the
+   planner's intent (its target for the robot) and sends the network's action (a guided policy, whose teacher,
+   when ``init_from`` names the same spec, is the base itself);
+3. with ``init_from`` (a teacher spec such as ``planner``): collect ``bc_episodes`` teacher episodes, then
    ``bc_rounds - 1`` DAgger rounds in which the learner drives with probability ``1 - beta`` per step while the
    teacher labels every step (beta halves each round), fitting the actor's mean action to the teacher's actions by
    mean squared error after each round; the observation normaliser starts from the collected data;
-3. PPO for ``timesteps`` robot-steps (SB3 counts one step of one slot as one timestep; env-steps = timesteps /
+4. PPO for ``timesteps`` robot-steps (SB3 counts one step of one slot as one timestep; env-steps = timesteps /
    slots); with a warm start, the actor is frozen for the first ``critic_warmup`` rollouts so that the value function
    learns the teacher's returns before the policy gradient moves the actor;
-4. with a curriculum (``distribution.curriculum_timesteps``), the adapter's progress is set at every rollout;
-5. every ``eval_every`` timesteps: the deterministic policy runs the fixed validation episodes (``eval_episodes``
+5. with a curriculum (``distribution.curriculum_timesteps``), the adapter's progress is set at every rollout;
+6. every ``eval_every`` timesteps: the deterministic policy runs the fixed validation episodes (``eval_episodes``
    goals and starts drawn from the task distribution with ``eval_seed``, never the benchmark suites) through the
    benchmark's own episode runner as ``discovery+ppo``; the best validation success (ties: lower mean time) is
    written as the model (``config.json`` + ``policy.safetensors``, what ``ppo:OUT`` loads), the curve goes to

@@ -103,3 +103,23 @@ def test_robots_share_no_state_but_messages(spec):
     plain, copied = run(None), run(150)
     assert len(plain) == len(copied) and all(np.array_equal(a, b) for a, b in zip(plain, copied))
     assert np.abs(np.stack(plain[150:])).max() > 0  # the robots were moving when their controllers were copied
+
+
+def test_the_team_converges_when_the_planning_robot_is_never_heard():
+    # robot 0 (the leader by default) drives and listens, but none of its broadcasts reaches anyone: after
+    # silence_s robot 1 leads, robot 0 hears robot 1's plan and follows it, and the goal is realized
+    from controllers.base import receive_messages
+
+    env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=3000)
+    ctrl = make_controller("planner")
+    obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
+    ctrl.reset(env.team_spec())
+    while env.agents:
+        actions = ctrl(obs)
+        for agent, payload in ctrl.outbox().items():
+            if agent != "robot_0":
+                env.comm.send(agent, payload)
+        obs, _, _, _, infos = env.step(actions)
+        receive_messages(ctrl, infos)
+    assert env.realized and not env.contacts().any()
+    assert all(m.leader == 1 and m.follow[0] == 1 for m in ctrl.members.values())

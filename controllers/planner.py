@@ -519,7 +519,7 @@ class RelabelPlanner:
         self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans))
 
     def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int]) -> None:
-        """Drive to ``displacement`` (ego frame) from here: stored in F^i(0), so that it stays put as the robot moves."""
+        """Drive to ``displacement`` (ego frame) from here, stored in F^i(0) so that it stays put as the robot moves."""
         self.target = rotate(odometry[2], displacement) + odometry[:2]
         self.follow = key
         self.best_distance = math.inf

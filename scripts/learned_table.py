@@ -54,8 +54,8 @@ def table(rows_by_suite: dict[str, list]) -> str:
 
 def models_table(model_dirs: list[Path]) -> str:
     """The shipped models: how each was trained (from its config.json) and what its kept weights scored."""
-    lines = ["| model | N | kind | timesteps (robot-steps) | env-steps | wall-clock (warm start + PPO) | kept weights: validation success "
-             "(at timesteps) | command |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| model | N | kind | timesteps (robot-steps) | env-steps | wall-clock (warm start + PPO) | kept weights: "
+             "validation success (at timesteps) | command |", "|---|---|---|---|---|---|---|---|"]
     for folder in model_dirs:
         if not (folder / "config.json").is_file():
             continue
@@ -68,9 +68,10 @@ def models_table(model_dirs: list[Path]) -> str:
             kind = (f"guided by `{policy['base']}`'s targets, {kind}" if policy.get("base_mode") == "target" else
                     f"residual over `{policy['base']}`")
         validation = training.get("validation", {})
+        warm_s = (training.get("warm_start") or {}).get("wall_s", 0)
         lines.append(f"| `{folder}` | {', '.join(map(str, config['observation']['robots']))} | {kind} | "
                      f"{training['total_timesteps']:,} | {training['total_env_steps']:,} | "
-                     f"{(training['total_wall_s'] + (training.get('warm_start') or {}).get('wall_s', 0)) / 60:.0f} min | "
+                     f"{(training['total_wall_s'] + warm_s) / 60:.0f} min | "
                      f"{validation.get('success', 0):.2f} "
                      f"({validation.get('timesteps', 0):,}) | `{training['command']}` |")
     return "\n".join(lines) + "\n"

@@ -76,7 +76,8 @@ def reference_faces(poses: np.ndarray, cfg: SensorConfig) -> np.ndarray:
         dist = math.hypot(depth, lateral)
         cos_view = (math.cos(normal) * (cam[0] - px) + math.sin(normal) * (cam[1] - py)) / dist
         pixels = CAM.fx * CAM.marker_side * cos_view / depth if depth > 0 else 0.0
-        out[i, j, f] = (in_fov and dist <= cfg.max_range and math.acos(max(-1.0, min(1.0, cos_view))) <= cfg.max_view_angle
+        view_angle = math.acos(max(-1.0, min(1.0, cos_view)))
+        out[i, j, f] = (in_fov and dist <= cfg.max_range and view_angle <= cfg.max_view_angle
                         and pixels >= cfg.min_pixel_size and not hidden(poses, i, j, f, cfg.occlusion_radius))
     return out
 

@@ -119,6 +119,10 @@ class Team:
             member.reset(spec)
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        unknown = sorted(set(observations) - set(self.members))
+        if unknown:  # before reset, or an agent the team spec did not name
+            raise ValueError(f"no controller for {unknown}: call reset(env.team_spec()) first; the team drives "
+                             f"{sorted(self.members)}")
         actions = {}
         for agent, obs in observations.items():
             actions.update(self.members[agent]({agent: obs}))

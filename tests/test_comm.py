@@ -123,3 +123,9 @@ def test_the_team_converges_when_the_planning_robot_is_never_heard():
         receive_messages(ctrl, infos)
     assert env.realized and not env.contacts().any()
     assert all(m.leader == 1 and m.follow[0] == 1 for m in ctrl.members.values())
+
+
+def test_a_team_refuses_agents_it_was_not_reset_for():
+    ctrl = make_controller("law")
+    with pytest.raises(ValueError, match=r"no controller for \['robot_0'\]: call reset"):
+        ctrl({"robot_0": np.zeros(11, dtype=np.float32)})

@@ -93,7 +93,10 @@ class RealizationLaw:
         names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
         sees_all = batch.known.all(axis=1)  # (M,)
 
-        eta = np.stack([self.eta.setdefault(int(i), self._initial_eta.copy()) for i in idx])  # (M, N, N)
+        for i in idx:  # a robot's slacks start at the initial ones at its first call (copied once, not per call)
+            if int(i) not in self.eta:
+                self.eta[int(i)] = self._initial_eta.copy()
+        eta = np.stack([self.eta[int(i)] for i in idx])  # (M, N, N)
         nav = navigation_gradient(rel, eta, self._A, self._rho, self._rho_ij, self.k)
         own = nav.direction[np.arange(idx.size), idx]  # (M, 2) own row of unit(-grad phi), ego frame
 

@@ -26,6 +26,7 @@ from evaluation.metrics import summarize
 from evaluation.runner import load_results
 from evaluation.suite import reference_env
 from minik_cli import main as minik
+from minik_env import tasks
 
 DROPS = (0.1, 0.3, 0.5, 0.9)
 DELAYS = (5, 20, 50)
@@ -40,9 +41,8 @@ def settings() -> list[tuple[str, dict]]:
 
 def suites() -> dict[str, dict]:
     """The two suites, every task once per link setting."""
-    goals = ("cycle5", "path5", "edge_plus_path3", "tree5")
     reference = [{"reference": g, "name": f"{g}-{label}", **({"env": env} if env else {})}
-                 for label, env in settings() for g in goals]
+                 for label, env in settings() for g in tasks.REFERENCE_GOALS]
     random5 = [{"name": f"random5-{label}", "random_feasible": {"n": 5, "count": 5, "seed": 0}, "rho": 3.0,
                 "collision_distance": 0.5, **({"env": env} if env else {})} for label, env in settings()]
     return {

@@ -125,6 +125,8 @@ class EnvConfig:
     progress_weight: float = 1.0
     collision_penalty: float = 1.0
     success_bonus: float = 10.0
+    proximity_penalty: float = 0.0  # weight of the closeness term (minik_env.reward); 0: off
+    proximity_margin: float = 0.1  # m of clearance where the closeness term starts
     # rendering
     render_mode: str | None = None
     render_size: int = 640
@@ -138,10 +140,11 @@ class EnvConfig:
         _check_choice("odometry", self.odometry, ODOMETRY_SOURCES)
         if self.render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {self.render_mode!r}")
-        for name in ("radius", "v_max", "omega_max", "dt", "window_s", "max_range", "max_view_angle"):
+        for name in ("radius", "v_max", "omega_max", "dt", "window_s", "max_range", "max_view_angle",
+                     "proximity_margin"):
             _check_number(name, getattr(self, name), low=0.0, strict=True)
         for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise", "progress_weight",
-                     "collision_penalty", "success_bonus", "outlier_scale", "min_pixel_size"):
+                     "collision_penalty", "success_bonus", "outlier_scale", "min_pixel_size", "proximity_penalty"):
             _check_number(name, getattr(self, name), low=None if name in REWARD_WEIGHTS else 0.0)
         for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
             _check_number(name, getattr(self, name), low=0.0)
@@ -226,7 +229,7 @@ class EnvConfig:
 
 #: EnvConfig fields that gate the fast marker sensor's detections (SensorConfig's, under the same names).
 SENSOR_GATES = ("max_range", "max_view_angle", "min_pixel_size")
-REWARD_WEIGHTS = ("progress_weight", "collision_penalty", "success_bonus")  # any finite sign
+REWARD_WEIGHTS = ("progress_weight", "collision_penalty", "success_bonus", "proximity_penalty")  # any finite sign
 #: Inclusive bounds of the integer fields: beyond them a suite could exhaust the machine (comm_delay_steps=1e9 takes
 #: gigabytes, substeps=1e7 takes minutes per step).
 INT_BOUNDS: dict[str, tuple[int, int]] = {

@@ -86,7 +86,8 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers
   per message; see :mod:`minik_env.comm`).
-- ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``: reward weights.
+- ``progress_weight=1``, ``collision_penalty=1``, ``success_bonus=10``, ``proximity_penalty=0`` (the closeness
+  term, for training policies that keep clear), ``proximity_margin=0.1`` (m): reward weights.
 - ``render_mode=None | "rgb_array" | "human"``; ``render_size=640`` (at most 4096); ``show_rho=False``.
 
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` (N x 2 or N x 3, headings 0 when omitted) gives
@@ -131,7 +132,7 @@ from minik_env.observation import (
 )
 from minik_env.odometry import Odometry
 from minik_env.rendering import View, render_frame
-from minik_env.reward import team_reward
+from minik_env.reward import closeness, team_reward
 from minik_env.spec import TeamSpec
 from minik_env.task import Task
 from minik_env.world import World
@@ -160,6 +161,7 @@ class MinikParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._upper = np.triu_indices(n, 1)  # the pairs i < j
         self.layout = ObservationLayout(n, self.config.goal_in_observation, self.config.max_robots)
         obs_space = self.layout.space()
         act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -219,7 +221,7 @@ class MinikParallelEnv(ParallelEnv):
         self.hold = 0
         self.time_first_realized: float | None = None
         self.path_length = np.zeros(self.task.n)
-        self.min_separation = self._min_separation(poses)
+        self.min_separation = float(pairwise_distances(poses[:, :2])[self._upper].min())
         self._margins = self.task.pair_margins(poses[:, :2])
         self._realized = bool(self.task.satisfied_margins(self._margins).all())
         self._errors = self._compute_estimate_errors()
@@ -243,7 +245,8 @@ class MinikParallelEnv(ParallelEnv):
         self.time = self.step_count * self.config.dt
         self.provider.update(poses, self.odometry.poses, self.time)
         self.path_length += np.hypot(*(poses[:, :2] - before[:, :2]).T)
-        self.min_separation = min(self.min_separation, self._min_separation(poses))
+        pair_d = pairwise_distances(poses[:, :2])[self._upper]  # (P,) true centre distances, for the reward too
+        self.min_separation = min(self.min_separation, float(pair_d.min()))
 
         prev_margins, self._margins = self._margins, self.task.pair_margins(poses[:, :2])
         realized = self._realized = bool(self.task.satisfied_margins(self._margins).all())
@@ -255,7 +258,9 @@ class MinikParallelEnv(ParallelEnv):
         truncate = self.step_count >= self.config.max_steps and not success
         reward = team_reward(prev_margins, self._margins, self.task.rho, int(np.triu(new_contacts, 1).sum()),
                              success, self.config.progress_weight, self.config.collision_penalty,
-                             self.config.success_bonus)
+                             self.config.success_bonus, self.config.proximity_penalty,
+                             closeness(pair_d, 2.0 * self.config.radius, self.config.proximity_margin)
+                             if self.config.proximity_penalty else 0.0)
         agents = self.agents
         # once per step: observations, infos and the read-only accessors share it
         estimates = self._estimates = self.provider.estimates()
@@ -459,11 +464,6 @@ class MinikParallelEnv(ParallelEnv):
         raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
                            f"(start_extent {self.config.start_extent}, arena {self.config.arena}); raise start_extent "
                            f"or enlarge the arena")
-
-    @staticmethod
-    def _min_separation(poses: np.ndarray) -> float:
-        n = len(poses)
-        return float(pairwise_distances(poses[:, :2])[np.triu_indices(n, 1)].min())
 
 
 def check_initial_poses(poses, n: int, config: EnvConfig, name: str = "initial_poses") -> np.ndarray:

@@ -186,6 +186,19 @@ def test_collisions_are_counted_and_penalised():
     assert env.min_separation >= 2 * env.config.radius - 0.02
 
 
+def test_proximity_penalty_charges_closeness_every_step():
+    # a pair 0.45 m apart (bodies touch at 0.42): closeness (0.42 + 0.1 - 0.45) / 0.1 = 0.7 per step, standing still
+    poses = [[0.0, 0.0, 0.0], [0.45, 0.0, 0.0]]
+    rewards = {}
+    for weight in (0.0, 2.0):
+        env = minik_env.parallel_env([[0, 0], [0, 0]], 3.0, observation="oracle", arena=None, proximity_penalty=weight)
+        env.reset(options={"initial_poses": poses})
+        rewards[weight] = [env.step({a: np.zeros(2) for a in env.agents})[1]["robot_0"] for _ in range(3)]
+    np.testing.assert_allclose(np.subtract(rewards[2.0], rewards[0.0]), -2.0 * 0.7, atol=1e-9)
+    with pytest.raises(ValueError, match="proximity_margin must be a finite number > 0"):
+        minik_env.parallel_env([[0, 0], [0, 0]], 3.0, proximity_margin=0.0)
+
+
 def test_image_pipeline_sensor_in_the_environment():
     env = make(observation="onboard", sensor="aruco_image", max_steps=20)
     obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})

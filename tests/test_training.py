@@ -310,3 +310,22 @@ def test_a_guided_smoke_run_validates_and_loads(tmp_path):
     env = minik_env.parallel_env(tasks.complete(3), 3.0, observation="oracle", max_steps=30)
     record, _ = run_episode(env, make_controller(f"ppo:{out}"), seed=0)
     assert record.steps == 30 and max(record.path_length) > 0
+
+
+def test_fine_tuning_starts_from_a_models_weights_and_refuses_another_architecture(smoke_model, tmp_path):
+    dist = TaskDistribution(robots=(3,), observation="oracle", episode_s=15.0, proximity_penalty=0.5)
+    with pytest.raises(ValueError, match=r"init_weights .*is \(21, \(128, 128\), .*this run trains \(21, \(16, 16\)"):
+        TrainConfig(out=str(tmp_path / "x"), distribution=dist, init_weights=str(smoke_model), hidden=(16, 16))
+    with pytest.raises(ValueError, match="give one"):
+        TrainConfig(out=str(tmp_path / "x"), distribution=dist, init_weights=str(smoke_model), init_from="planner")
+    out = tmp_path / "tuned"
+    # no PPO update before the first validation: the model kept at step 0 is the one it started from
+    config = TrainConfig(out=str(out), distribution=dist, init_weights=str(smoke_model), timesteps=200,
+                         copies=1, n_steps=64, batch_size=64, n_epochs=1, eval_every=10_000, eval_episodes=1)
+    train(config, command="test", log=lambda message: None)
+    start, tuned = load_model(smoke_model).network, load_model(out).network
+    for (w0, b0), (w1, b1) in zip(start.layers, tuned.layers, strict=True):
+        np.testing.assert_array_equal(w0, w1)
+        np.testing.assert_array_equal(b0, b1)
+    np.testing.assert_allclose(start.obs_mean, tuned.obs_mean, atol=1e-4)  # the first reset moves it slightly
+    assert json.loads((out / "config.json").read_text())["training"]["warm_start"] == {"weights": str(smoke_model)}

@@ -45,10 +45,12 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"minik train needs the rl extra (pip install -e '.[rl]'): {exc}") from None
     distribution = TaskDistribution(robots=args.robots, max_robots=args.max_robots, rho=args.rho, bodies=args.bodies,
                                     observation=args.sensor, noise=args.noise, episode_s=args.episode_s,
-                                    curriculum_timesteps=args.curriculum)
+                                    curriculum_timesteps=args.curriculum,
+                                    proximity_penalty=args.proximity_penalty)
     config = TrainConfig(out=args.out, distribution=distribution, timesteps=args.timesteps, seed=args.seed,
                          copies=args.copies, subprocess=args.subprocess, workers=args.workers,
-                         init_from=args.init_from, n_steps=args.n_steps, batch_size=args.batch_size,
+                         init_from=args.init_from, init_weights=args.init_weights, n_steps=args.n_steps,
+                         batch_size=args.batch_size,
                          learning_rate=args.learning_rate, hidden=args.hidden, bc_episodes=args.bc_episodes,
                          bc_rounds=args.bc_rounds, eval_every=args.eval_every, eval_episodes=args.eval_episodes,
                          ent_coef=args.ent_coef, log_std_init=args.log_std_init, base=args.base,
@@ -76,6 +78,12 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="model folder (models/NAME); ppo:models/NAME loads it")
     p.add_argument("--init-from", help="warm start by DAgger from this teacher controller spec (e.g. planner)")
+    p.add_argument("--init-weights", metavar="MODEL",
+                   help="start the actor and the normaliser from this model folder (fine-tuning; same --hidden and "
+                        "--base); not with --init-from")
+    p.add_argument("--proximity-penalty", type=float, default=0.0,
+                   help="reward weight of the closeness term (minik_env.reward: 0 at 0.1 m of clearance, 1 per pair "
+                        "in contact, every step); default 0")
     p.add_argument("--base", help="a base controller the policy runs (e.g. law, planner); see --base-mode")
     p.add_argument("--base-mode", choices=["residual", "target"], default="residual",
                    help="residual: the network corrects the base's action; target: it reads the planner's target for "

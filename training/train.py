@@ -12,16 +12,19 @@ by behaviour cloning (DAgger) from a teacher controller.
 3. with ``init_from`` (a teacher spec such as ``planner``): collect ``bc_episodes`` teacher episodes, then
    ``bc_rounds - 1`` DAgger rounds in which the learner drives with probability ``1 - beta`` per step while the
    teacher labels every step (beta halves each round), fitting the actor's mean action to the teacher's actions by
-   mean squared error after each round; the observation normaliser starts from the collected data;
+   mean squared error after each round; the observation normaliser starts from the collected data; or, with
+   ``init_weights`` (a model folder of the same architecture and base), start the actor and the normaliser from that
+   model (fine-tuning, e.g. with another reward such as ``distribution.proximity_penalty``);
 4. PPO for ``timesteps`` robot-steps (SB3 counts one step of one slot as one timestep; env-steps = timesteps /
    slots); with a warm start, the actor is frozen for the first ``critic_warmup`` rollouts so that the value function
    learns the teacher's returns before the policy gradient moves the actor;
 5. with a curriculum (``distribution.curriculum_timesteps``), the adapter's progress is set at every rollout;
 6. every ``eval_every`` timesteps: the deterministic policy runs the fixed validation episodes (``eval_episodes``
    goals and starts drawn from the task distribution with ``eval_seed``, never the benchmark suites) through the
-   benchmark's own episode runner as ``discovery+ppo``; the best validation success (ties: lower mean time) is
-   written as the model (``config.json`` + ``policy.safetensors``, what ``ppo:OUT`` loads), the curve goes to
-   ``progress.csv`` and TensorBoard (``OUT/tb``), and ``checkpoints/`` gets the SB3 state for ``--resume``.
+   benchmark's own episode runner as ``discovery+ppo``; the best validation success (ties: fewer contacts per
+   episode, then lower mean time) is written as the model (``config.json`` + ``policy.safetensors``, what
+   ``ppo:OUT`` loads), the curve goes to ``progress.csv`` and TensorBoard (``OUT/tb``), and ``checkpoints/`` gets
+   the SB3 state for ``--resume``.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ import numpy as np
 
 from controllers.base import Team
 from controllers.discovery import Discovery
-from controllers.ppo import BASE_MODES, LoadedModel, PolicyNetwork, PPOController, save_model
+from controllers.ppo import BASE_MODES, LoadedModel, PolicyNetwork, PPOController, load_model, save_model
 from training.vec_env import Base, EpisodeCopy, MinikVecEnv, TaskDistribution
 
 CHECKPOINTS = "checkpoints"
@@ -82,6 +85,7 @@ class TrainConfig:
     residual_scale: float = 1.0
     # warm start
     init_from: str | None = None  # teacher controller spec (planner, law, ...)
+    init_weights: str | None = None  # a model folder whose actor and normaliser the run starts from (fine-tuning)
     bc_episodes: int = 40
     bc_rounds: int = 3
     bc_epochs: int = 40
@@ -119,10 +123,31 @@ class TrainConfig:
             from controllers import make_controller
 
             make_controller(self.init_from)  # a bad teacher spec fails here, before anything runs
+        if self.init_weights is not None:
+            self.check_init_weights()
         if self.base is not None:
             if self.init_from is not None and self.base_mode == "residual":
                 raise ValueError("a residual policy (base) starts at its base's behaviour: init_from does not apply")
             Base(self.base, self.base_mode, self.residual_scale)  # checks the spec, the mode and the scale
+
+    def check_init_weights(self) -> LoadedModel:
+        """The ``init_weights`` model, refused unless its network and base are what this run trains."""
+        if self.init_from is not None:
+            raise ValueError("init_weights and init_from both start the actor: give one")
+        model = load_model(self.init_weights)
+        network = model.network
+        hidden = tuple(len(bias) for _, bias in network.layers[:-1])
+        found = (len(network.obs_mean), hidden, network.activation, model.base, model.base_mode)
+        wanted = (self.feature_size, self.hidden, self.activation, self.base, self.base_mode)
+        if found != wanted:
+            raise ValueError(f"init_weights {self.init_weights!r}: (input size, hidden, activation, base, base mode) "
+                             f"is {found}, this run trains {wanted}")
+        return model
+
+    @property
+    def warm(self) -> bool:
+        """The actor starts from a teacher or from a model (the critic warm-up applies)."""
+        return self.init_from is not None or self.init_weights is not None
 
     @property
     def base_policy(self) -> Base | None:
@@ -158,6 +183,23 @@ def export_network(model, normalizer, activation: str) -> PolicyNetwork:
     rms = normalizer.obs_rms
     return PolicyNetwork(np.array(rms.mean, dtype=np.float64), np.array(rms.var, dtype=np.float64), weights,
                          activation, float(normalizer.clip_obs), float(normalizer.epsilon))
+
+
+def import_network(model, normalizer, network: PolicyNetwork, log_std: float) -> None:
+    """The inverse of :func:`export_network`: the actor's layers and the normaliser's statistics from ``network``
+    (the statistics keep moving with training, from a large count so that they move slowly)."""
+    import torch
+
+    layers = [m for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    layers.append(model.policy.action_net)
+    with torch.no_grad():
+        for layer, (weight, bias) in zip(layers, network.layers, strict=True):
+            layer.weight.copy_(torch.as_tensor(weight))
+            layer.bias.copy_(torch.as_tensor(bias))
+        model.policy.log_std.fill_(log_std)
+    normalizer.obs_rms.mean = network.obs_mean.copy()
+    normalizer.obs_rms.var = network.obs_var.copy()
+    normalizer.obs_rms.count = 1e6
 
 
 def model_config(config: TrainConfig, extra: dict) -> dict:
@@ -365,6 +407,9 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
                     tensorboard_log=str(out / "tb"), seed=config.seed, device="cpu", verbose=0)
         if config.init_from is not None:
             state["warm_start"] = warm_start(model, normalizer, config, log)
+        if config.init_weights is not None:
+            import_network(model, normalizer, config.check_init_weights().network, config.bc_log_std)
+            state["warm_start"] = {"weights": config.init_weights}
     started = time.perf_counter()
     wall_before = state["wall_s"]
     progress_path = out / "progress.csv"
@@ -379,9 +424,11 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     def run_validation() -> None:
         network = export_network(model, normalizer, config.activation)
         result = evaluate(network, config, model_config(config, {}))
-        score = (result["success"], -(result["mean_time_s"] or 1e9))
+        def score(row: dict) -> tuple:  # success first, then fewer contacts, then a shorter time
+            return row["success"], -row["collisions_per_episode"], -(row["mean_time_s"] or 1e9)
+
         best = state["best"]
-        improved = best is None or score > (best["success"], -(best["mean_time_s"] or 1e9))
+        improved = best is None or score(result) > score(best)
         row = {"timesteps": model.num_timesteps, "env_steps": model.num_timesteps // slots,
                "wall_s": round(wall_before + time.perf_counter() - started, 1), **result, "best": improved}
         if improved:
@@ -418,7 +465,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
                             desc=out.name, file=sys.stderr, mininterval=5)
             self.next_eval = (self.model.num_timesteps // config.eval_every + 1) * config.eval_every
             self.rollouts = 0
-            self.frozen = config.init_from is not None and not resume and config.critic_warmup > 0
+            self.frozen = config.warm and not resume and config.critic_warmup > 0
             self._set_actor_frozen(self.frozen)
             self._curriculum()
             if self.model.num_timesteps == 0:
@@ -454,7 +501,8 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
 
     remaining = config.timesteps - model.num_timesteps
     log(f"training {out}: {slots} slots ({config.copies} copies of N = {list(config.distribution.robots)}), "
-        f"{remaining} timesteps to go" + (f", warm start from {config.init_from}" if config.init_from else ""))
+        f"{remaining} timesteps to go" + (f", warm start from {config.init_from}" if config.init_from else "")
+        + (f", from the weights of {config.init_weights}" if config.init_weights else ""))
     previous = signal.signal(signal.SIGTERM, _interrupt)  # kill (TERM) stops like Ctrl-C: checkpoint kept
     try:
         if remaining > 0:

@@ -70,7 +70,8 @@ class TaskDistribution:
     (on-board); warmup_max_s: give up a draw whose team is not connected by then. curriculum_timesteps: 0 (off) or
     K: the square of random starts grows linearly from half the env's default side to the full side over the first
     K training timesteps (closer starts: the team connects sooner and the goal is nearer), as set by
-    :meth:`MinikVecEnv.set_progress`; validation always draws from the full distribution.
+    :meth:`MinikVecEnv.set_progress`; validation always draws from the full distribution. proximity_penalty: the
+    env's ``proximity_penalty`` reward weight (0: off; the closeness term of :mod:`minik_env.reward`, 0.1 m margin).
     """
 
     robots: tuple[int, ...] = (3,)
@@ -84,6 +85,7 @@ class TaskDistribution:
     warmup: bool = True
     warmup_max_s: float = 120.0
     curriculum_timesteps: int = 0
+    proximity_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.robots or not all(type(n) is int and 2 <= n <= 100 for n in self.robots):
@@ -105,6 +107,8 @@ class TaskDistribution:
             raise ValueError("episode_s and warmup_max_s must be > 0")
         if not (type(self.curriculum_timesteps) is int and 0 <= self.curriculum_timesteps <= 10**10):
             raise ValueError(f"curriculum_timesteps must be an integer in [0, 1e10], got {self.curriculum_timesteps!r}")
+        if not (isinstance(self.proximity_penalty, (int, float)) and 0 <= self.proximity_penalty < math.inf):
+            raise ValueError(f"proximity_penalty must be a finite number >= 0, got {self.proximity_penalty!r}")
 
     @property
     def slots(self) -> int:
@@ -129,7 +133,8 @@ class TaskDistribution:
             extent = (rho * math.sqrt(n) + 2.0) * (0.5 + 0.5 * max(progress, 0.0))  # default side: rho sqrt(N) + 2
         return minik_env.parallel_env(A, rho, collision, radius=radius, observation=self.observation,
                                       max_steps=max(1, round(self.episode_s / dt)), goal_in_observation=True,
-                                      max_robots=self.slots, start_extent=extent, **noise)
+                                      max_robots=self.slots, start_extent=extent,
+                                      proximity_penalty=float(self.proximity_penalty), **noise)
 
 
 @dataclass(frozen=True)

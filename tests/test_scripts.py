@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-SCRIPTS = sorted((Path(__file__).resolve().parents[1] / "scripts").glob("*.py"))
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPTS = sorted([*(ROOT / "scripts").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")])
 
 
 def argparse_defaults(path: Path) -> dict[str, str]:
@@ -78,3 +79,20 @@ def test_faults_table_reads_the_fault_from_the_record():
                     "| message drop | 0.9 | law | 1/1 | 1/1 | 2/2 | 0.00 | 0.010 |"]  # the task names say nothing
     with pytest.raises(ValueError, match="several faults"):
         faults_table.fault_of(episode("tree5-z", "law", True, comm_drop_rate=0.5, dropout_rate=0.3))
+
+
+def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
+    out = tmp_path / "speed.json"
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--steps", "20", "--repeats", "1",
+                    "--sizes", "3,4", "--skip", "peers,sampler,image", "--json", str(out)], check=True,
+                   capture_output=True, text=True, timeout=300)
+    rows = json.loads(out.read_text())["scaling"]
+    assert [r["n"] for r in rows] == [3, 4]
+    for r in rows:
+        parts = [r[f"{p}_ms"] for p in ("physics", "sensing", "estimation", "observations")]
+        assert all(p > 0 for p in parts) and r["discovery+law_ms_per_robot"] > 0
+        # medians per part need not add up exactly to the median total, but they must be of its size
+        assert 0.5 * r["total_ms"] < sum(parts) + r["rest of step_ms"] < 1.5 * r["total_ms"]
+    bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--skip", "peer"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "unknown --skip parts ['peer']" in bad.stderr

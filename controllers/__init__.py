@@ -10,6 +10,7 @@ from controllers.law import RealizationLaw
 from controllers.planner import RelabelPlanner
 from controllers.ppo import PPOController
 from controllers.random_policy import RandomController, StopController
+from controllers.safety import SafetyFilter
 
 __all__ = ["Controller", "Discovery", "PPOController", "RandomController", "RealizationLaw", "RelabelPlanner",
-           "StopController", "available", "make_controller", "register", "with_discovery"]
+           "SafetyFilter", "StopController", "available", "make_controller", "register", "with_discovery"]

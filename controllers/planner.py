@@ -41,7 +41,8 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    the robot moves. A robot that hears nobody at all leads itself and plans from its own view (the plan is
    rotation/translation-equivariant, so on agreeing views the plans agree).
 3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
-   ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter caps the velocity component
+   ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter
+   (:func:`controllers.safety.barrier_filter`) caps the velocity component
    towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
    stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the velocity
    component to the right of that robot at ``>= bias v_max`` -- the same rule for everyone, so that head-on pairs
@@ -73,6 +74,7 @@ import numpy as np
 
 from controllers.base import check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
+from controllers.safety import barrier_filter
 from minik_env.geometry import rotate
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
@@ -256,23 +258,10 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
 
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index.
     """
-    m = np.arange(len(own))
     distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
     u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
 
-    others = rel.copy()
-    others[m, own] = np.inf  # no barrier against itself
-    d = np.linalg.norm(others, axis=2)  # (M, N)
-    normal = np.where(np.isfinite(d)[..., None], others / np.where(np.isfinite(d), d, 1.0)[..., None], 0.0)
-    allowed = config.v_max * (d - config.stop_distance) / (config.safety_distance - config.stop_distance)
-    for j in np.argsort(d, axis=1).T:  # nearest robot first, (M,) per round
-        n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
-        excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
-        blocking = (d_j < config.safety_distance) & (excess > 0.0)
-        right = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # n_j turned by -90 deg
-        # keep right of a blocking robot at >= bias v_max: a wish to pass on its left cannot cancel the push
-        push = np.maximum(config.bias * config.v_max - (u * right).sum(axis=1), 0.0)  # (M,)
-        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * right
+    u, _ = barrier_filter(u, rel, own, config.v_max, config.safety_distance, config.stop_distance, config.bias)
     speed = np.linalg.norm(u, axis=1)
     u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
 

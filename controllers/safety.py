@@ -1,0 +1,117 @@
+"""A collision barrier on velocities, and the safety layer that puts it on any controller's action: ``safe+SPEC``.
+
+Card
+----
+:func:`barrier_filter` (a pure function, the planner's drive uses it too): caps the velocity component of a robot
+towards every other robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
+stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the component to the
+right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking). Nearest robot first.
+
+``SafetyFilter(controller, safety_distance=1.0, stop_distance=0.7, bias=0.5, look_ahead=0.1)``, registered as
+``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per
+robot and from its own observation only, the wrapped controller's action ``(v, omega)`` is read as the velocity of
+the point ``look_ahead`` ahead of the robot, ``u = (v, look_ahead omega)`` in its body frame (the inverse of
+:func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against the robot's own
+estimates of the others (only those it knows), and mapped back; an action that the barrier does not block is sent
+unchanged. Messages pass through (a guided policy's planner keeps talking). A safety layer of this kind is how
+learned policies are usually deployed beside a certified filter; the benchmark names it in the controller spec, so
+a filtered policy is never reported as the bare one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.base import Controller, build_controller, check_number, register, to_action
+from controllers.mapping import near_identity_mapping
+from minik_env.observation import unpack
+from minik_env.spec import TeamSpec
+
+
+def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
+                   stop_distance: float, bias: float, known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Velocities ``(M, 2)`` after the barrier (see the module card) and whether it blocked anything ``(M,)``.
+
+    u: ``(M, 2)`` desired velocities in each robot's ego frame; rel: ``(M, N, 2)`` every robot's position in that
+    frame; own: ``(M,)`` own index; known: ``(M, N)`` which robots the barrier may use (None: all).
+    """
+    m = np.arange(len(own))
+    others = np.array(rel, dtype=float)
+    others[m, own] = np.inf  # no barrier against itself
+    if known is not None:
+        others[~known] = np.inf
+    d = np.linalg.norm(others, axis=2)  # (M, N)
+    finite = np.isfinite(d)
+    normal = np.where(finite[..., None], others / np.where(finite, d, 1.0)[..., None], 0.0)
+    allowed = v_max * (d - stop_distance) / (safety_distance - stop_distance)
+    u = np.array(u, dtype=float)
+    blocked = np.zeros(len(own), dtype=bool)
+    for j in np.argsort(d, axis=1).T:  # nearest robot first, (M,) per round
+        n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
+        excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
+        blocking = (d_j < safety_distance) & (excess > 0.0)
+        right = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # n_j turned by -90 deg
+        # keep right of a blocking robot at >= bias v_max: a wish to pass on its left cannot cancel the push
+        push = np.maximum(bias * v_max - (u * right).sum(axis=1), 0.0)  # (M,)
+        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * right
+        blocked |= blocking
+    return u, blocked
+
+
+@register("safe")
+class SafetyFilter:
+    """The collision barrier on the wrapped controller's actions (see the module card).
+
+    controller: the wrapped controller or its spec; safety_distance, stop_distance: the barrier acts on robots
+    nearer than ``safety_distance`` (centre to centre, m, as estimated) and allows no approach at ``stop_distance``
+    (``0 < stop_distance < safety_distance``); bias: the sideways push, a fraction of v_max; look_ahead (m): the
+    point whose velocity the action is read as. Defaults: the planner's. Reads at ``reset(spec)``: the agents, the
+    observation layout, v_max and omega_max; at each call, each robot's own observation.
+    """
+
+    def __init__(self, controller: Controller | str = "law", safety_distance: float = 1.0, stop_distance: float = 0.7,
+                 bias: float = 0.5, look_ahead: float = 0.1) -> None:
+        check_number("stop_distance", stop_distance, low=0.0, strict=True)
+        if check_number("safety_distance", safety_distance) <= stop_distance:
+            raise ValueError(f"safety_distance must exceed stop_distance ({stop_distance}), got {safety_distance!r}")
+        check_number("bias", bias, low=0.0)
+        check_number("look_ahead", look_ahead, low=0.0, strict=True)
+        self.controller = build_controller(controller) if isinstance(controller, str) else controller
+        self.safety_distance, self.stop_distance = float(safety_distance), float(stop_distance)
+        self.bias, self.look_ahead = float(bias), float(look_ahead)
+        self.blocked_steps = 0  # robot-steps the barrier changed an action (since reset)
+
+    def reset(self, spec: TeamSpec) -> None:
+        self.controller.reset(spec)
+        self._index, self._layout = spec.index, spec.layout
+        self._v_max, self._omega_max = spec.v_max, spec.omega_max
+        self.blocked_steps = 0
+
+    def outbox(self) -> dict[str, np.ndarray]:
+        return getattr(self.controller, "outbox", dict)()
+
+    def inbox(self, messages: dict[str, list]) -> None:
+        if hasattr(self.controller, "inbox"):
+            self.controller.inbox(messages)
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        actions = self.controller(observations)
+        if not actions:
+            return actions
+        names = list(actions)
+        own = np.array([self._index[name] for name in names])
+        views = [unpack(observations[name], self._layout, i) for name, i in zip(names, own)]
+        action = np.stack([np.asarray(actions[name], dtype=float) for name in names])  # (M, 2) normalised
+        v, omega = action[:, 0] * self._v_max, action[:, 1] * self._omega_max
+        u = np.stack([v, self.look_ahead * omega], axis=1)  # (M, 2) velocity of the look-ahead point
+        filtered, blocked = barrier_filter(u, np.stack([view.rel for view in views]), own, self._v_max,
+                                           self.safety_distance, self.stop_distance, self.bias,
+                                           np.stack([view.known for view in views]))
+        if blocked.any():
+            self.blocked_steps += int(blocked.sum())
+            speed = np.linalg.norm(filtered, axis=1)
+            filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
+            v_safe, omega_safe = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
+            safe = to_action(v_safe, omega_safe, self._v_max, self._omega_max)
+            action = np.where(blocked[:, None], safe, action)
+        return {name: action[k].astype(np.float32) for k, name in enumerate(names)}

@@ -1,0 +1,64 @@
+"""The collision barrier (controllers.safety.barrier_filter) and the safety layer ``safe+SPEC``."""
+
+import numpy as np
+import pytest
+
+import minik_env
+from controllers import make_controller
+from controllers.base import Team
+from controllers.safety import SafetyFilter, barrier_filter
+from evaluation.episode import run_episode
+
+V_MAX, SAFETY, STOP, BIAS = 0.2, 1.0, 0.7, 0.5
+
+
+def one_other(position):
+    """The ego robot 0 at the origin and robot 1 at ``position``: rel ``(1, 2, 2)``."""
+    return np.array([[[0.0, 0.0], position]])
+
+
+def test_the_barrier_caps_the_approach_and_pushes_right():
+    towards = np.array([[V_MAX, 0.0]])
+    for distance in (0.8, 0.6):  # inside the safety distance: capped; inside the stop distance: backs away
+        u, blocked = barrier_filter(towards, one_other([distance, 0.0]), np.array([0]), V_MAX, SAFETY, STOP, BIAS)
+        cap = V_MAX * (distance - STOP) / (SAFETY - STOP)
+        assert blocked[0] and u[0, 0] == pytest.approx(cap)
+        assert u[0, 1] == pytest.approx(-BIAS * V_MAX)  # to the right of the robot ahead (x ahead, y left)
+    for position, velocity in (([1.2, 0.0], towards), ([0.8, 0.0], -towards), ([0.0, 0.8], towards)):
+        u, blocked = barrier_filter(velocity, one_other(position), np.array([0]), V_MAX, SAFETY, STOP, BIAS)
+        assert not blocked[0] and np.array_equal(u, velocity)  # far, moving away, or passing: unchanged
+    u, blocked = barrier_filter(towards, one_other([0.8, 0.0]), np.array([0]), V_MAX, SAFETY, STOP, BIAS,
+                                known=np.array([[True, False]]))
+    assert not blocked[0] and np.array_equal(u, towards)  # a robot it does not know is not a barrier
+
+
+class Forward:
+    """Every robot drives straight ahead at full speed."""
+
+    def reset(self, spec):
+        pass
+
+    def __call__(self, observations):
+        return {name: np.array([1.0, 0.0], dtype=np.float32) for name in observations}
+
+
+def test_the_safety_layer_stops_a_head_on_collision_and_passes_free_actions():
+    def episode(team):
+        env = minik_env.parallel_env([[0, 0], [0, 0]], 3.0, observation="oracle", arena=None, max_steps=150)
+        record, trace = run_episode(env, team, seed=0, initial_poses=[[0.0, 0.0, 0.0], [3.0, 0.0, np.pi]])
+        return record, trace
+
+    bare, _ = episode(Team(Forward))
+    assert bare.collisions >= 1
+    safe, trace = episode(Team(lambda: SafetyFilter(Forward())))
+    assert safe.collisions == 0
+    gaps = np.linalg.norm(trace.trajectory[:, 0, :2] - trace.trajectory[:, 1, :2], axis=1)
+    assert gaps.min() > 0.6  # held near the stop distance (0.7 m, centre to centre), bodies touch at 0.42
+    assert gaps[10] == pytest.approx(3.0 - 2 * 10 * 0.1 * 0.2, abs=1e-6)  # far apart: full speed, unchanged
+
+
+def test_safe_specs_compose_and_refuse_bad_parameters():
+    controller = make_controller("discovery+safe:safety_distance=1.2+law")
+    assert controller.spec == "discovery+safe:safety_distance=1.2+law"
+    with pytest.raises(ValueError, match="safety_distance must exceed stop_distance"):
+        make_controller("safe:safety_distance=0.5+law")

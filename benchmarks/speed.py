@@ -15,8 +15,8 @@ Four parts, in one process and one sitting:
    Actions are drawn before the timing.
 2. **scaling** (on-board, random actions on ``tasks.path(N)`` from the env's random starts): the median per env step
    of its parts -- physics (``World.step``), sensing (the camera model), estimation (message bus, frame estimators
-   and the positions they give, whoever asks first), observations (estimates placed in the body frames and the observation vectors) and the rest of
-   ``step`` (reward, infos, odometry) -- and the median per robot of one controller call of the law and of the
+   and the positions they give, whoever asks first), observations (estimates placed in the body frames and the
+   observation vectors) and the rest of ``step`` (reward, infos, odometry) -- and the median per robot of one controller call of the law and of the
    planner (one instance per robot, its radio included; the median leaves out the planner's rare planning steps).
 3. **sampler**: robot-steps/s of the SB3 adapter (:class:`training.vec_env.MinikVecEnv`, N = 5 on-board, random
    actions, after a reset; the discovery warm-up of a reset is not timed) with 1, 4 and 16 env copies, in-process
@@ -117,7 +117,7 @@ def bench_peers(steps: int, repeats: int) -> list[dict]:
         except ImportError as exc:
             rows.append({"name": name, "missing": f"not installed ({exc.name}): pip install -e '.[bench]'"})
     times: dict[str, list[float]] = {name: [] for name in runners}
-    for name, (run, _, _) in runners.items():
+    for run, _, _ in runners.values():
         run()  # warm-up (imports, caches, first resets)
     for _ in range(repeats):
         for name, (run, _, _) in runners.items():
@@ -264,8 +264,8 @@ def bench_image(steps: int) -> float:
 def machine() -> str:
     import torch
 
-    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
-            f"torch {torch.__version__}")
+    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}, torch {torch.__version__}")
 
 
 def print_peers(rows: list[dict]) -> None:
@@ -302,7 +302,7 @@ def plot_scaling(rows: list[dict], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
     for part in ("physics", "sensing", "estimation", "observations", "rest of step", "total"):
         ax.loglog(n, [r.get(part + "_ms", np.nan) for r in rows], "o-", label=part, lw=2.5 if part == "total" else 1)
-    ax.loglog(n, rows[0]["total_ms"] * (n / n[0]) ** 2, "k:", label="O(N^2) from N = %d" % n[0])
+    ax.loglog(n, rows[0]["total_ms"] * (n / n[0]) ** 2, "k:", label=f"O(N^2) from N = {n[0]}")
     ax.set_xlabel("robots N")
     ax.set_ylabel("median ms per env step (on-board)")
     ax.legend(fontsize=8)

@@ -16,8 +16,9 @@ Four parts, in one process and one sitting:
 2. **scaling** (on-board, random actions on ``tasks.path(N)`` from the env's random starts): the median per env step
    of its parts -- physics (``World.step``), sensing (the camera model), estimation (message bus, frame estimators
    and the positions they give, whoever asks first), observations (estimates placed in the body frames and the
-   observation vectors) and the rest of ``step`` (reward, infos, odometry) -- and the median per robot of one controller call of the law and of the
-   planner (one instance per robot, its radio included; the median leaves out the planner's rare planning steps).
+   observation vectors) and the rest of ``step`` (reward, infos, odometry) -- and the median per robot of one
+   controller call of the law and of the planner (one instance per robot, its radio included; the median leaves out
+   the planner's rare planning steps).
 3. **sampler**: robot-steps/s of the SB3 adapter (:class:`training.vec_env.MinikVecEnv`, N = 5 on-board, random
    actions, after a reset; the discovery warm-up of a reset is not timed) with 1, 4 and 16 env copies, in-process
    and in 2 worker processes.

@@ -24,7 +24,7 @@ Methods (``EstimatorConfig.method``)
 - ``"lsq"``: every correspondence of a pair in the window enters a weighted closed-form 2-D rigid alignment
   (weights 1/sigma(r)^2, sigma growing with the detection range r), measured headings add rotation constraints,
   outliers are rejected and the fit repeated; each pair keeps an uncertainty, and chains follow the most certain path
-  (Dijkstra on the summed variances).
+  (Dijkstra on the summed variances, vectorised over the roots).
 
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
 with new correspondences (unknown pairs at once, known ones at most every ``resolve_interval``), all such pairs in
@@ -188,14 +188,15 @@ class FrameEstimator:
     """
 
     def __init__(self, index: int, n: int, config: EstimatorConfig, weighting: Weighting | None = None,
-                 resolve_interval: float = 0.5) -> None:
+                 resolve_interval: float = 0.5, all_roots: bool = False) -> None:
         """weighting: noise model of the least-squares fit (default ``Weighting()``); resolve_interval (s): a known
-        pair with new data is re-fit at most this often (lsq; 0: every update)."""
+        pair with new data is re-fit at most this often (lsq; 0: every update); all_roots: the estimator serves every
+        robot (``transforms(root)`` for each), so the lsq chains are computed for all roots at once."""
         if config.method not in ESTIMATORS:
             raise ValueError(f"method must be one of {list(ESTIMATORS)}, got {config.method!r}")
         self.index, self.n, self.config = index, n, config
         self._solver = _SeedSolver(n, config) if config.method == "seed" else (
-            _LsqSolver(n, config, weighting or Weighting(), resolve_interval))
+            _LsqSolver(n, config, weighting or Weighting(), resolve_interval, all_roots))
         self._t = 0.0
         self._odometry: list[dict[int, np.ndarray]] = [{} for _ in range(n)]  # per sender: time key -> (3,) pose
         self._latest = np.zeros((n, 3))  # latest received odometry of every robot
@@ -359,8 +360,10 @@ class _SeedSolver:
 class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
 
-    def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting, resolve_interval: float) -> None:
+    def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting, resolve_interval: float,
+                 all_roots: bool = False) -> None:
         self.n, self.config, self.weighting, self.resolve_interval = n, config, weighting, resolve_interval
+        self.all_roots = all_roots  # chains for every root at once (an estimator that serves every robot)
         a, b = np.triu_indices(n, 1)
         self.pair_a, self.pair_b = a, b  # (P,) pair p = (a, b), a < b, estimates T_ab
         self.pair_id = np.full((n, n), -1)
@@ -384,7 +387,7 @@ class _LsqSolver:
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
         self.fitted = np.full(npairs, -np.inf)  # time of the pair's last fit
         self.solved = -np.inf  # time of the last solve
-        self._graph: list | None = None  # directed edges of the known pairs, built on demand after a solve
+        self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
 
     def update(self, t: float, corr: _Correspondences | None) -> None:
@@ -398,7 +401,7 @@ class _LsqSolver:
         due = self.dirty & (~self.known | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
         if due.any():
             self._solve(t, due)
-            self._graph = None
+            self._edges = None
             self._chains.clear()
 
     def _append(self, corr: _Correspondences) -> None:
@@ -462,57 +465,71 @@ class _LsqSolver:
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if root not in self._chains:
-            if self._graph is None:
-                self._graph = self._directed_edges()
-            self._chains[root] = _dijkstra(self._graph, root)
+            if self._edges is None:
+                self._edges = self._directed_edges()
+            roots = np.arange(self.n) if self.all_roots else np.array([root])
+            for k, chains in zip(roots.tolist(), zip(*_chains(*self._edges, roots)), strict=True):
+                self._chains[k] = chains
         return tuple(x.copy() for x in self._chains[root])
 
-    def _directed_edges(self) -> list[list[tuple[int, float, float, float, float, float]]]:
-        """Per robot u: ``(v, cost, theta_uv, d_uv x, d_uv y, updated)`` for every known pair, both directions.
+    def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Dense directed edges of the known pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
+        ``(N, N)``, d_uv ``(N, N, 2)`` and the time of the newest data ``(N, N)``.
 
         cost: the pair's variance grown with its age at the last solve (``drift_rate``).
         """
-        p = np.flatnonzero(self.known)
+        n, p = self.n, np.flatnonzero(self.known)
+        a, b = self.pair_a[p], self.pair_b[p]
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
-        cost = self.var[p] + self.weighting.drift_rate * (self.solved - self.updated[p])
-        rows = zip(self.pair_a[p].tolist(), self.pair_b[p].tolist(), cost.tolist(), self.theta[p].tolist(),
-                   self.d[p].tolist(), inv_theta.tolist(), inv_d.tolist(), self.updated[p].tolist())
-        graph: list[list[tuple]] = [[] for _ in range(self.n)]
-        for a, b, c, th, (dx, dy), ith, (idx, idy), upd in rows:
-            graph[a].append((b, c, th, dx, dy, upd))
-            graph[b].append((a, c, ith, idx, idy, upd))
-        return graph
+        cost = np.full((n, n), np.inf)
+        theta, d, updated = np.zeros((n, n)), np.zeros((n, n, 2)), np.full((n, n), -np.inf)
+        cost[a, b] = cost[b, a] = self.var[p] + self.weighting.drift_rate * (self.solved - self.updated[p])
+        theta[a, b], theta[b, a] = self.theta[p], inv_theta
+        d[a, b], d[b, a] = self.d[p], inv_d
+        updated[a, b] = updated[b, a] = self.updated[p]
+        return cost, theta, d, updated
 
 
-def _dijkstra(graph: list[list[tuple[int, float, float, float, float, float]]],
-              root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Most certain path from root to every robot (least summed cost); compose along it (eq. 22-23).
+def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndarray,
+            roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Most certain path from each root to every robot (least summed cost, Dijkstra); compose along it (eq. 22-23).
 
-    Returns T_root,v for every v: theta ``(N,)``, d ``(N, 2)``, reached ``(N,)``, updated ``(N,)`` (stalest link).
-    Plain Python: N is small and this runs once per root and solve.
+    Edges as :meth:`_LsqSolver._directed_edges` gives them; roots ``(R,)``. Returns T_root,v for every root and v:
+    theta ``(R, N)``, d ``(R, N, 2)``, reached ``(R, N)`` and updated ``(R, N)`` (the stalest link; inf at the root).
+    Vectorised over the roots: round k finishes the k-th nearest robot of every root (ties: the lowest index), so
+    there are at most N rounds of ``(R, N)`` array operations instead of N Python Dijkstras.
     """
-    n = len(graph)
-    cost, done = [math.inf] * n, [False] * n
-    theta, dx, dy, updated = [0.0] * n, [0.0] * n, [0.0] * n, [-math.inf] * n
-    cost[root], updated[root] = 0.0, math.inf
-    via: list[tuple | None] = [None] * n  # (parent, edge) of the best path found so far
-    while True:
-        frontier = [(cost[v], v) for v in range(n) if not done[v]]
-        if not frontier or math.isinf(min(frontier)[0]):
+    n, rows = cost.shape[0], np.arange(len(roots))
+    best = np.full((len(roots), n), np.inf)  # (R, N) least summed cost found so far
+    best[rows, roots] = 0.0
+    done = np.zeros((len(roots), n), dtype=bool)
+    parent = np.full((len(roots), n), -1)
+    out_theta, out_x, out_y = np.zeros((len(roots), n)), np.zeros((len(roots), n)), np.zeros((len(roots), n))
+    out_updated = np.full((len(roots), n), -np.inf)
+    out_updated[rows, roots] = np.inf
+    for _ in range(n):
+        frontier = np.where(done, np.inf, best)
+        u = np.argmin(frontier, axis=1)  # (R,) the first index among equal costs
+        active = np.isfinite(frontier[rows, u])
+        if not active.any():
             break
-        u = min(frontier)[1]
-        done[u] = True
-        if via[u] is not None:
-            p, (_, _, th, ex, ey, upd) = via[u]
-            c, s = math.cos(theta[p]), math.sin(theta[p])
-            theta[u] = float(wrap_angle(theta[p] + th))
-            dx[u], dy[u] = dx[p] + c * ex - s * ey, dy[p] + s * ex + c * ey
-            updated[u] = min(updated[p], upd)
-        for edge in graph[u]:
-            v, c = edge[0], cost[u] + edge[1]
-            if not done[v] and c < cost[v]:
-                cost[v], via[v] = c, (u, edge)
-    return np.array(theta), np.column_stack([dx, dy]), np.array(done), np.array(updated)
+        r, u = rows[active], u[active]
+        done[r, u] = True
+        p = parent[r, u]
+        chained = p >= 0  # every finished robot but the root: compose T_root,p o T_p,u
+        rc, uc, pc = r[chained], u[chained], p[chained]
+        th = out_theta[rc, pc]
+        c, s = np.cos(th), np.sin(th)
+        ex, ey = d[pc, uc, 0], d[pc, uc, 1]
+        out_theta[rc, uc] = wrap_angle(th + theta[pc, uc])
+        out_x[rc, uc] = out_x[rc, pc] + c * ex - s * ey
+        out_y[rc, uc] = out_y[rc, pc] + s * ex + c * ey
+        out_updated[rc, uc] = np.minimum(out_updated[rc, pc], updated[pc, uc])
+        through = best[r, u][:, None] + cost[u]  # (A, N) the cost through u
+        better = ~done[r] & (through < best[r])
+        best[r] = np.where(better, through, best[r])
+        parent[r] = np.where(better, u[:, None], parent[r])
+    return out_theta, np.stack([out_x, out_y], axis=-1), done, out_updated
 
 
 def _weighted_mean(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:

@@ -59,7 +59,7 @@ class OnboardProvider(ObservationProvider):
         self._rng = sensor_rng
         self._bus = MessageBus(self.n, cfg.comm_delay_steps, cfg.comm_drop_rate, bus_rng)
         count = 1 if self._share and self._bus.perfect else self.n
-        self._estimators = [FrameEstimator(i, self.n, cfg, self.weighting) for i in range(count)]
+        self._estimators = [FrameEstimator(i, self.n, cfg, self.weighting, all_roots=count == 1) for i in range(count)]
         if self._detector is None:
             self._detector = detect_all if self.sensor == "marker" else _detect_image_all
         self._estimates = None

@@ -300,3 +300,59 @@ def test_positions_apply_eq25():
     odo = odometry(traj[0], traj[-1])
     np.testing.assert_allclose(est.positions(odo)[0], apply((theta, d), odo[:, :2]))
     np.testing.assert_allclose(est.positions(odo)[0][2], odo[2, :2])
+
+
+def reference_chains(graph: list[list[tuple]], root: int) -> tuple[np.ndarray, ...]:
+    """The straightforward Dijkstra that ``_chains`` vectorises (one root, Python lists, lowest index on ties):
+    graph[u] lists ``(v, cost, theta_uv, d_uv x, d_uv y, updated)``."""
+    n = len(graph)
+    cost, done = [math.inf] * n, [False] * n
+    theta, dx, dy, updated = [0.0] * n, [0.0] * n, [0.0] * n, [-math.inf] * n
+    cost[root], updated[root] = 0.0, math.inf
+    via: list[tuple | None] = [None] * n
+    while True:
+        frontier = [(cost[v], v) for v in range(n) if not done[v]]
+        if not frontier or math.isinf(min(frontier)[0]):
+            break
+        u = min(frontier)[1]
+        done[u] = True
+        if via[u] is not None:
+            p, (_, _, th, ex, ey, upd) = via[u]
+            c, s = math.cos(theta[p]), math.sin(theta[p])
+            theta[u] = float(wrap_angle(theta[p] + th))
+            dx[u], dy[u] = dx[p] + c * ex - s * ey, dy[p] + s * ex + c * ey
+            updated[u] = min(updated[p], upd)
+        for edge in graph[u]:
+            v, c = edge[0], cost[u] + edge[1]
+            if not done[v] and c < cost[v]:
+                cost[v], via[v] = c, (u, edge)
+    return np.array(theta), np.column_stack([dx, dy]), np.array(done), np.array(updated)
+
+
+def test_chains_for_every_root_equal_the_reference_dijkstra():
+    from minik_env.estimation import _chains
+
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        n = int(rng.integers(2, 12))
+        cost, theta = np.full((n, n), np.inf), np.zeros((n, n))
+        d, updated = np.zeros((n, n, 2)), np.full((n, n), -np.inf)
+        graph: list[list[tuple]] = [[] for _ in range(n)]
+        for a in range(n):
+            for b in range(a + 1, n):
+                if rng.random() < 0.35:  # sparse graphs: some robots unreachable; equal costs: ties
+                    c, th = float(rng.choice([0.5, 1.0, rng.random()])), float(rng.uniform(-3, 3))
+                    d_ab, when = rng.normal(size=2), float(rng.uniform(0, 10))
+                    th_ba = float(wrap_angle(-th))
+                    d_ba = -np.array([math.cos(th_ba) * d_ab[0] - math.sin(th_ba) * d_ab[1],
+                                      math.sin(th_ba) * d_ab[0] + math.cos(th_ba) * d_ab[1]])
+                    cost[a, b] = cost[b, a] = c
+                    theta[a, b], theta[b, a], d[a, b], d[b, a] = th, th_ba, d_ab, d_ba
+                    updated[a, b] = updated[b, a] = when
+                    graph[a].append((b, c, th, *d_ab, when))
+                    graph[b].append((a, c, th_ba, *d_ba, when))
+        roots = rng.permutation(n)[: int(rng.integers(1, n + 1))]
+        got = _chains(cost, theta, d, updated, roots)
+        for k, root in enumerate(roots):
+            for expected, actual in zip(reference_chains(graph, int(root)), (x[k] for x in got), strict=True):
+                np.testing.assert_array_equal(actual, expected)  # bit for bit: the same sums in the same order

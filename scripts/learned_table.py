@@ -9,7 +9,8 @@ the models themselves (how each was trained, from its ``config.json``).
 
 Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
 seed-turtlesim] [--limit K] [--allow-mixed]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the
-3-robot suites, ``models/ppo5-{scratch,dagger,residual,guided}`` on the 5-robot ones.
+3-robot suites, ``models/ppo5-{scratch,dagger,residual,guided,guided-clear}`` on the 5-robot ones, and on those the
+law and the guided policy also behind the safety layer (``safe+``).
 """
 
 from __future__ import annotations
@@ -26,14 +27,17 @@ from minik_cli import main as minik
 #: The policies per N: from scratch, warm-started by DAgger from the planner, the residual over the law, and (5
 #: robots) the policy guided by the planner's targets.
 MODELS = {3: tuple(f"models/ppo3-{kind}" for kind in ("scratch", "dagger", "residual")),
-          5: tuple(f"models/ppo5-{kind}" for kind in ("scratch", "dagger", "residual", "guided"))}
+          5: tuple(f"models/ppo5-{kind}" for kind in ("scratch", "dagger", "residual", "guided", "guided-clear"))}
+#: Controllers also run behind the safety layer (``safe+``, the planner's collision barrier on the action), per N.
+SAFE = {3: (), 5: ("law", "ppo:models/ppo5-guided")}
 SUITES = {"random-3": 3, "seed-turtlesim": 3, "random-5": 5, "reference": 5}
 NOISE = 0.05
 
 
 def controllers(n: int) -> list[str]:
     models = [f"ppo:{m}" for m in MODELS[n]]
-    return [f"discovery+{spec}" for spec in ("law", "planner", *models, "random:seed=0")]
+    safe = [f"safe+{spec}" for spec in SAFE[n]]
+    return [f"discovery+{spec}" for spec in ("law", "planner", *models, *safe, "random:seed=0")]
 
 
 def fmt(value, pattern: str) -> str:
@@ -64,6 +68,11 @@ def models_table(model_dirs: list[Path]) -> str:
         settings = training["config"]
         policy = config.get("policy", {})
         kind = ("PPO from scratch" if not settings.get("init_from") else f"DAgger from `{settings['init_from']}` + PPO")
+        if settings.get("init_weights"):
+            kind = f"PPO from the weights of `{settings['init_weights']}`"
+        penalty = settings["distribution"].get("proximity_penalty", 0.0)
+        if penalty:
+            kind += f", closeness penalty {penalty:g}"
         if policy.get("base"):
             kind = (f"guided by `{policy['base']}`'s targets, {kind}" if policy.get("base_mode") == "target" else
                     f"residual over `{policy['base']}`")
@@ -90,7 +99,7 @@ def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
         ax.plot([int(r["env_steps"]) for r in rows], [float(r["success"]) for r in rows], marker="o", ms=3,
                 label=folder.name)
     ax.set_xlabel("environment steps (one step moves every robot of one env copy)")
-    ax.set_ylabel("validation success (12 episodes)")
+    ax.set_ylabel("validation success (12 or 24 episodes)")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()

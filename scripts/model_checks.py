@@ -27,7 +27,7 @@ def main() -> int:
     parser.add_argument("results")
     args = parser.parse_args()
     data = load_results(args.results)
-    episodes = [e for e in data["episodes"] if e["controller"].endswith(f"ppo:{args.model}")]
+    episodes = [e for e in data["episodes"] if e["controller"].removeprefix("discovery+") == f"ppo:{args.model}"]
     if not episodes:
         raise SystemExit(f"no episode of ppo:{args.model} in {args.results}")
     realized = [e for e in episodes if e["realized"]]

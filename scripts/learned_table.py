@@ -87,26 +87,33 @@ def models_table(model_dirs: list[Path]) -> str:
 
 
 def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
+    """Validation success and contacts per episode against environment steps, one line per model."""
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax, ax_contacts) = plt.subplots(1, 2, figsize=(12, 4.2))
     for folder in model_dirs:
         progress = folder / "progress.csv"
         if not progress.is_file():
             continue
         with progress.open() as handle:
             rows = list(csv.DictReader(handle))
-        ax.plot([int(r["env_steps"]) for r in rows], [float(r["success"]) for r in rows], marker="o", ms=3,
-                label=folder.name)
-    ax.set_xlabel("environment steps (one step moves every robot of one env copy)")
+        steps = [int(r["env_steps"]) for r in rows]
+        ax.plot(steps, [float(r["success"]) for r in rows], marker="o", ms=3, label=folder.name)
+        ax_contacts.plot(steps, [float(r["collisions_per_episode"]) for r in rows], marker="o", ms=3,
+                         label=folder.name)
+    for axis in (ax, ax_contacts):
+        axis.set_xlabel("environment steps (one step moves every robot of one env copy)")
+        axis.grid(alpha=0.3)
     ax.set_ylabel("validation success (12 or 24 episodes)")
     ax.set_ylim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title("PPO learning curves: validation success vs environment steps")
+    ax.legend(fontsize=8)
+    ax.set_title("validation success")
+    ax_contacts.set_ylabel("contact begins per validation episode")
+    ax_contacts.set_title("validation contacts")
+    fig.suptitle("PPO learning curves against environment steps")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 

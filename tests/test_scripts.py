@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,3 +97,20 @@ def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--skip", "peer"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "unknown --skip parts ['peer']" in bad.stderr
+
+
+def test_estimates_stay_right_while_a_small_team_sees_itself():
+    # issue target on a small case: while the team is connected by sight within window_s, the median
+    # completed-position error stays under 0.1 m at every step (random-3's first goal, the planner, noise 0.05)
+    health = load_script("estimate_health")
+    assert health.connected(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=bool)) is False
+    assert health.connected(np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)) is True
+    result = health.episode(3, "discovery+planner", 0, 900)
+    assert result["realized"] and result["connected_steps"] > 100
+    assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
+
+
+def test_discovery_table_times_a_team_that_starts_in_sight():
+    discovery = load_script("discovery_table")
+    spread, seconds, known = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m
+    assert spread < 4.0 and seconds is not None and seconds < 15.0 and known == 1.0

@@ -460,6 +460,20 @@ class MinikParallelEnv(ParallelEnv):
             if pairwise_distances(xy)[np.triu_indices(n, 1)].min() >= min_gap:
                 theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
                 return np.concatenate([xy, theta], axis=1)
+        # large teams: whole draws almost never clear every pair, so place the robots one at a time (a draw that
+        # succeeded above is kept as it was: the same starts for every N that had them)
+        placed = np.zeros((0, 2))
+        for _ in range(n):
+            for _ in range(1000):
+                candidate = self._rng.uniform(lo, hi)
+                if placed.size == 0 or np.hypot(*(placed - candidate).T).min() >= min_gap:
+                    placed = np.vstack([placed, candidate])
+                    break
+            else:
+                break
+        if len(placed) == n:
+            theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
+            return np.concatenate([placed, theta], axis=1)
         w, h = hi - lo
         raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
                            f"(start_extent {self.config.start_extent}, arena {self.config.arena}); raise start_extent "

@@ -7,7 +7,7 @@ from pettingzoo.utils.wrappers import FrameSkipParallelV1
 import minik_env
 from minik_env import tasks
 from minik_env.env import check_initial_poses
-from minik_env.geometry import world_to_body
+from minik_env.geometry import pairwise_distances, world_to_body
 from minik_env.observation import obs_size, unpack
 
 TREE5 = tasks.reference_goal("tree5")
@@ -377,3 +377,12 @@ def test_check_initial_poses_is_the_rule_of_reset():
         check_initial_poses([[0.0, 0.0], [0.1, 0.0]], 2, config, name="layout 3")
     with pytest.raises(ValueError, match=r"initial_poses: robots \[1\] are outside the arena"):
         check_initial_poses([[0.0, 0.0], [5.9, 0.0]], 2, config)
+
+
+def test_random_starts_of_a_large_team_are_placed_one_robot_at_a_time():
+    # 100 robots in the default start square: whole random draws never clear every pair, sequential placement does
+    env = minik_env.parallel_env(tasks.path(100), 3.0, observation="oracle")
+    env.reset(seed=0)
+    poses = env.world.poses
+    gap = pairwise_distances(poses[:, :2])[np.triu_indices(100, 1)].min()
+    assert gap >= 0.6 and np.all(np.abs(poses[:, :2] - poses[:, :2].mean(axis=0)) < 10.0)

@@ -23,6 +23,10 @@ Four parts, in one process and one sitting:
    actions, after a reset; the discovery warm-up of a reset is not timed) with 1, 4 and 16 env copies, in-process
    and in 2 worker processes.
 4. **image**: frames per second of the image pipeline (render + ArUco detection + pose) per robot camera at N = 5.
+5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
+   N = 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)`` (seed s),
+   s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``: every
+   neighbour descended in full), and the travel of each plan.
 
 Figures depend on the machine and its load: they are printed with the machine they came from.
 """
@@ -261,6 +265,26 @@ def bench_image(steps: int) -> float:
     return steps * PEER_N / timer.parts["sensing"]
 
 
+# --- 5. planning ---------------------------------------------------------------------------------------------------
+def bench_planning(sizes=(10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
+    from controllers.planner import PlanConfig, plan_targets
+
+    rows = []
+    for n in sizes:
+        for seed in seeds:
+            A, _ = tasks.random_feasible(n, 3.0, seed)
+            start = np.random.default_rng(seed).uniform(0.0, 3.0 * np.sqrt(n), (n, 2))
+            row = {"n": n, "seed": seed}
+            for name, config in (("screened", PlanConfig()), ("full", PlanConfig(screen_keep=None))):
+                began = time.perf_counter()
+                plan = plan_targets(A, start, 3.0, 0.5, config)
+                row[name] = {"s": time.perf_counter() - began, "travel": plan.travel, "violation": plan.violation}
+            rows.append(row)
+            print(f"  plan N = {n}, seed {seed}: {row['screened']['s']:.2f} s screened, {row['full']['s']:.2f} s "
+                  f"full", file=sys.stderr, flush=True)
+    return rows
+
+
 # --- report -------------------------------------------------------------------------------------------------------
 def machine() -> str:
     import torch
@@ -318,12 +342,13 @@ def main() -> int:
     parser.add_argument("--steps", type=int, default=500, help="env steps per repetition (default 500)")
     parser.add_argument("--repeats", type=int, default=5, help="repetitions; the median is reported (default 5)")
     parser.add_argument("--sizes", default="5,10,20,50,100", help="N of the scaling table (default 5,10,20,50,100)")
-    parser.add_argument("--skip", default="", help="comma-separated parts to skip: peers,scaling,sampler,image")
+    parser.add_argument("--skip", default="",
+                        help="parts to skip, comma-separated: peers,scaling,sampler,image,planning")
     parser.add_argument("--json", type=Path, help="write every figure to this JSON file")
     parser.add_argument("--plot", type=Path, help="write the scaling plot to this PNG")
     args = parser.parse_args()
     skip = {s for s in args.skip.split(",") if s}
-    unknown = skip - {"peers", "scaling", "sampler", "image"}
+    unknown = skip - {"peers", "scaling", "sampler", "image", "planning"}
     if unknown or args.steps < 1 or args.repeats < 1:
         parser.error(f"unknown --skip parts {sorted(unknown)}" if unknown else "--steps and --repeats must be >= 1")
     try:
@@ -351,6 +376,14 @@ def main() -> int:
     if "image" not in skip:
         result["image_fps_per_camera"] = bench_image(max(20, args.steps // 10))
         print(f"image pipeline: {result['image_fps_per_camera']:.1f} frames/s per robot camera (N = 5)")
+    if "planning" not in skip:
+        result["planning"] = bench_planning()
+        print("| N | seed | plan, screened [s] | plan, every neighbour in full [s] | travel screened / full [m^2] | "
+              "violation screened / full [m] |\n|---|---|---|---|---|---|")
+        for r in result["planning"]:
+            a, b = r["screened"], r["full"]
+            print(f"| {r['n']} | {r['seed']} | {a['s']:.2f} | {b['s']:.2f} | {a['travel']:.1f} / {b['travel']:.1f} | "
+                  f"{a['violation']:.4f} / {b['violation']:.4f} |")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

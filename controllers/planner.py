@@ -17,7 +17,9 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    current place of robot pi(r), ``y0 = b[pi]`` -- equivalently the descent of the relabelled goal P A P^T from the
    current configuration, whose slots are then handed back to the robots A names, so that the final configuration
    satisfies A itself. Every permutation is tried for ``N <= exhaustive_max`` (120 for 5 robots, one batched
-   descent), a swap-neighbourhood local search beyond. A small chiral bend of the start, ``perturbation *
+   descent), a swap-neighbourhood local search beyond (each round screens every transposition of the current
+   relabelling with a descent of a sixth of the iterations and descends the 16 most promising in full). A small
+   chiral bend of the start, ``perturbation *
    R(90 deg)(b_r - c) |b_r - c| / s`` (c the centroid, s the RMS radius), breaks the symmetry of collinear starts
    (gradients cannot leave a line, and no cycle of 5 is realizable on one) while keeping the plan
    rotation/translation-equivariant. Deterministic: fixed iterations, ties on travel broken by the lowest
@@ -66,6 +68,7 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -83,6 +86,7 @@ from minik_env.task import infeasibility, satisfied_pairs
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
+SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4
 # the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
@@ -94,7 +98,9 @@ STATUS = 8
 class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
     start, ``exhaustive_max`` (largest N for which every permutation is tried), ``perturbation`` of the chiral bend,
-    and ``slack`` (m) added to the margin during the descent, so that the weak pull cannot leave a pair short of it."""
+    and ``slack`` (m) added to the margin during the descent, so that the weak pull cannot leave a pair short of it;
+    ``screen_keep``: neighbours per local-search round that get the full descent after the screening one (None:
+    every neighbour, no screening)."""
 
     margin: float = 0.4
     iterations: int = 600
@@ -103,6 +109,7 @@ class PlanConfig:
     exhaustive_max: int = 6
     perturbation: float = 0.05
     slack: float = 0.1
+    screen_keep: int | None = 16
 
 
 @dataclass(frozen=True)
@@ -190,7 +197,9 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
     """The least-travel target configuration realizing A (robot indices) with the margin, from ``positions`` (N, 2).
 
     Every permutation is a start for ``N <= config.exhaustive_max``; beyond, a local search moves from the identity
-    to the best of its transposition neighbours until none improves (at most N rounds). Without a feasible
+    to the best of its transposition neighbours until none improves (at most N rounds); each round ranks all
+    neighbours after a short descent (``iterations / SCREEN_FRACTION`` steps: lexicographically by violation, then
+    travel) and descends the ``config.screen_keep`` best (the current one among them) in full. Without a feasible
     candidate, the least-violating one is returned (``Plan.feasible`` is False).
     """
     A = np.asarray(A, dtype=int)
@@ -215,6 +224,9 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         k = best(violation, travel)
         return Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms))
 
+    # local search: every round screens all transposition neighbours with a short descent and descends the most
+    # promising screen_keep in full (the current permutation always among them)
+    short = dataclasses.replace(config, iterations=max(1, config.iterations // SCREEN_FRACTION))
     current = np.arange(n)
     swaps = list(itertools.combinations(range(n), 2))
     count = 0
@@ -222,13 +234,19 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         perms = np.tile(current, (len(swaps) + 1, 1))  # (S + 1, N), the current permutation first
         for row, (p, q) in enumerate(swaps, start=1):
             perms[row, [p, q]] = perms[row, [q, p]]
-        y, violation, travel = evaluate(perms)
+        keep = np.arange(len(perms))  # (K,) rows of perms that get the full descent
+        if config.screen_keep is not None and config.screen_keep < len(perms):
+            y_short = descend(bent[perms], b, A, rho, collision_distance, short)  # (S + 1, N, 2)
+            rank = np.lexsort((((y_short - b) ** 2).sum(axis=(1, 2)),
+                               np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
+            keep = np.concatenate([[0], rank[rank != 0][:config.screen_keep - 1]])  # the current one always
+        y, violation, travel = evaluate(perms[keep])
         count += len(perms)
         k = best(violation, travel)
-        if k == 0:
+        if keep[k] == 0:
             break
-        current = perms[k]
-    return Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), count)
+        current = perms[keep[k]]
+    return Plan(current, b, y[k], float(travel[k]), float(violation[k]), count)
 
 
 def kabsch_angle(source: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -85,7 +85,7 @@ def test_faults_table_reads_the_fault_from_the_record():
 def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     out = tmp_path / "speed.json"
     subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--steps", "20", "--repeats", "1",
-                    "--sizes", "3,4", "--skip", "peers,sampler,image", "--json", str(out)], check=True,
+                    "--sizes", "3,4", "--skip", "peers,sampler,image,planning", "--json", str(out)], check=True,
                    capture_output=True, text=True, timeout=300)
     rows = json.loads(out.read_text())["scaling"]
     assert [r["n"] for r in rows] == [3, 4]

@@ -18,7 +18,7 @@ Four parts, in one process and one sitting:
    and the positions they give, whoever asks first), observations (estimates placed in the body frames and the
    observation vectors) and the rest of ``step`` (reward, infos, odometry) -- and the median per robot of one
    controller call of the law and of the planner (one instance per robot, its radio included; the median leaves out
-   the planner's rare planning steps).
+   the planner's rare planning steps; the planner up to N = 20 only: beyond, one plan takes minutes).
 3. **sampler**: robot-steps/s of the SB3 adapter (:class:`training.vec_env.MinikVecEnv`, N = 5 on-board, random
    actions, after a reset; the discovery warm-up of a reset is not timed) with 1, 4 and 16 env copies, in-process
    and in 2 worker processes.
@@ -52,6 +52,7 @@ from controllers.base import receive_messages, send_messages  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
 PEER_N = 5
+PLANNER_MAX_N = 20  # the scaling table times the planner up to this N
 
 
 # --- 1. peers -----------------------------------------------------------------------------------------------------
@@ -217,6 +218,9 @@ def bench_scaling(sizes: list[int], steps: int) -> list[dict]:
         parts = step_parts(n, steps)
         row = {"n": n, **{f"{k}_ms": 1e3 * v for k, v in parts.items()}}
         for spec in ("discovery+law", "discovery+planner"):
+            if spec.endswith("planner") and n > PLANNER_MAX_N:  # one plan of its local search takes minutes there
+                row[f"{spec}_ms_per_robot"] = None
+                continue
             row[f"{spec}_ms_per_robot"] = 1e3 * controller_cost(spec, n, min(steps, 300))
         rows.append(row)
         print(f"  N = {n}: {row['total_ms']:.2f} ms per step", file=sys.stderr, flush=True)
@@ -313,8 +317,9 @@ def print_scaling(rows: list[dict]) -> None:
     print("|---" * (len(parts) + 3) + "|")
     for r in rows:
         cells = [f"{r.get(p + '_ms', 0.0):.3f}" for p in parts]
+        planner = r["discovery+planner_ms_per_robot"]
         print(f"| {r['n']} | " + " | ".join(cells) + f" | {r['discovery+law_ms_per_robot']:.3f} | "
-              f"{r['discovery+planner_ms_per_robot']:.3f} |")
+              f"{'-' if planner is None else format(planner, '.3f')} |")
 
 
 def plot_scaling(rows: list[dict], path: Path) -> None:

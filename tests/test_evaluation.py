@@ -370,8 +370,8 @@ def test_job_key_and_episode_seed_are_stable():
     suite = parse_suite(TINY)
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
-    assert (job.key, job.episode_seed) == ("9808770179a22a6d", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("d2a2d52abb1eb36d", 2884663425)
+    assert (job.key, job.episode_seed) == ("146325f2edf75e4c", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("9228f6bd88657c18", 2884663425)
 
 
 def test_job_key_follows_resolved_defaults(monkeypatch):

@@ -1,0 +1,105 @@
+"""Where the time to realize goes: discovery, travel and the hold, per controller, on the reference suite.
+
+Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board sensing at noise 0.05 of
+``gaussian_relative``, behind the discovery motion), run step by step as the benchmark runs it, records:
+
+- *known*: the first time every robot knows every other (``env.known_matrix()``);
+- *discovery*: the first time every robot has left the discovery motion (its ``Discovery.phases`` entry is
+  ``"task"``): at least one full turn (12 s), longer where the team must explore;
+- *travel*: from there to the first time the true positions realize the goal;
+- *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
+- for the planner, the *travel lower bound*: the largest displacement of the leader's last plan (its view at
+  planning time) divided by v_max.
+
+Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K]
+[--out out/time_split.md]``. Medians are over the realized episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from controllers import make_controller  # noqa: E402
+from controllers.base import receive_messages, send_messages  # noqa: E402
+from controllers.discovery import Discovery  # noqa: E402
+from evaluation.runner import make_job  # noqa: E402
+from evaluation.suite import load_suite  # noqa: E402
+from minik_env import parallel_env  # noqa: E402
+
+
+def split(job, spec: str) -> dict:
+    env = parallel_env(np.array(job.A), job.rho, job.collision_distance, **job.env)
+    obs, _ = env.reset(seed=job.episode_seed, options={"initial_poses": np.array(job.initial_poses)})
+    team = make_controller(spec)
+    team.reset(env.team_spec())
+    known = discovery = None
+    while env.agents:
+        actions = team(obs)
+        send_messages(team, env.comm)
+        obs, _, terms, _, infos = env.step(actions)
+        receive_messages(team, infos)
+        if known is None and env.known_matrix().all():
+            known = env.time
+        if discovery is None and all(isinstance(m, Discovery) and m.phases.get(a) == "task"
+                                     for a, m in team.members.items()):
+            discovery = env.time
+    row = {"realized": any(terms.values()), "known": known, "discovery": discovery,
+           "first": env.time_first_realized, "done": env.time if any(terms.values()) else None, "bound": None}
+    plans = [m.controller.plan for m in team.members.values() if getattr(m.controller, "plan", None) is not None]
+    if plans:  # the leader's last plan: the largest planned displacement at full speed
+        plan = plans[0]
+        row["bound"] = float(np.max(np.linalg.norm(plan.targets - plan.start, axis=1)) / env.config.v_max)
+    return row
+
+
+def median(rows: list[dict], key) -> float | None:
+    values = [key(r) for r in rows]
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
+
+
+def fmt(value) -> str:
+    return "-" if value is None else f"{value:.1f}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--controllers", default="discovery+law,discovery+planner")
+    parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
+    parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
+    args = parser.parse_args()
+    specs = [s for s in args.controllers.split(",") if s]
+    for spec in specs:
+        make_controller(spec)  # a bad spec fails before any episode runs
+    if args.limit is not None and args.limit < 1:
+        parser.error("--limit must be >= 1")
+    suite = load_suite("reference")
+    lines = ["| controller | realized | all known [s] | discovery [s] | travel [s] | hold [s] | time to realize [s] | "
+             "travel lower bound [s] |", "|---" * 8 + "|"]
+    for spec in specs:
+        rows = []
+        for task in suite.tasks:
+            for layout in range(1, len(task.layouts) + 1)[: args.limit]:
+                job = make_job(suite, task, spec, layout=layout, seed=0, sensor="onboard", noise=0.05)
+                rows.append(split(job, spec))
+        done = [r for r in rows if r["realized"]]
+        lines.append(f"| `{spec}` | {len(done)}/{len(rows)} | {fmt(median(done, lambda r: r['known']))} | "
+                     f"{fmt(median(done, lambda r: r['discovery']))} | "
+                     f"{fmt(median(done, lambda r: r['first'] - r['discovery'] if r['discovery'] else None))} | "
+                     f"{fmt(median(done, lambda r: r['done'] - r['first']))} | "
+                     f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
+        print(lines[-1], flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -9,7 +9,8 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
 - for the planner, the *travel lower bound*: the largest displacement of the leader's last plan (its view at
-  planning time) divided by v_max.
+  planning time) divided by v_max: the time its farthest robot needs to reach its target. The goal can be realized
+  before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
 Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K]
 [--out out/time_split.md]``. Medians are over the realized episodes.

@@ -114,3 +114,18 @@ def test_discovery_table_times_a_team_that_starts_in_sight():
     discovery = load_script("discovery_table")
     spread, seconds, known = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m
     assert spread < 4.0 and seconds is not None and seconds < 15.0 and known == 1.0
+
+
+def test_time_split_adds_up_to_the_time_to_realize():
+    from evaluation.runner import make_job
+    from evaluation.suite import load_suite
+
+    time_split = load_script("time_split")
+    suite = load_suite("reference")
+    task = next(t for t in suite.tasks if t.name == "tree5")
+    job = make_job(suite, task, "discovery+planner", layout=2, seed=0, sensor="onboard", noise=0.05)
+    row = time_split.split(job, "discovery+planner")
+    assert row["realized"] and row["known"] <= row["discovery"] < row["first"] < row["done"]
+    assert row["discovery"] >= 12.0 - 1e-9  # at least one full turn at pi/6 rad/s
+    assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
+    assert 0.0 < row["bound"] < 60.0  # metres of planned displacement at 0.2 m/s

@@ -31,7 +31,7 @@ at most 1000 tasks after ``random_feasible`` expansion (``count <= 1000``), at m
 ``env``. A goal that ``minik_env.task.infeasibility`` proves unrealizable (a star with 6 or more leaves) is accepted
 with a warning, and its episodes record the reason in ``extra["infeasible"]``.
 
-Besides the files, ``random-N`` (N = 3..10) names a generated suite: 5 random feasible goals of N robots x 5 seeds
+Besides the files, ``random-N`` (N = 3..20) names a generated suite: 5 random feasible goals of N robots x 5 seeds
 of random starts, with the reference's parameters.
 """
 
@@ -56,7 +56,7 @@ TASK_KEYS = {"name", "A", "goal", "reference", "random_feasible", "rho", "collis
 GOAL_KEYS = ("A", "goal", "reference", "random_feasible")
 RANDOM_KEYS = {"n", "count", "seed"}
 RANDOM_SUITE = re.compile(r"random-(\d+)")
-RANDOM_SIZES = range(3, 11)
+RANDOM_SIZES = range(3, 21)
 #: Suite and task names: they become folder and file names, so no separators, no leading dot, at most 64 characters.
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
 MAX_FILE_BYTES = 10_000_000

@@ -107,8 +107,8 @@ def test_random_suites_are_deterministic_feasible_goals():
     assert [t.task for t in first.tasks] == [t.task for t in again.tasks]
     assert len(first.tasks) == 5 and all(t.layouts is None and t.task.n == 6 for t in first.tasks)
     assert len({t.task for t in first.tasks}) == 5
-    with pytest.raises(ValueError, match="N = 3..10"):
-        load_suite("random-11")
+    with pytest.raises(ValueError, match="N = 3..20"):
+        load_suite("random-21")
 
 
 @pytest.mark.parametrize("change, message", [

@@ -56,24 +56,30 @@ PLANNER_MAX_N = 20  # the scaling table times the planner up to this N
 
 
 # --- 1. peers -----------------------------------------------------------------------------------------------------
+def parallel_runner(env, actions: list[dict]):
+    """A callable that steps the PettingZoo ParallelEnv ``env`` through ``actions`` (one dict per step, resetting
+    where an episode ends) and returns the seconds taken."""
+    def run() -> float:
+        start = time.perf_counter()
+        for step_actions in actions:
+            if not env.agents:
+                env.reset()
+            env.step(step_actions)
+        return time.perf_counter() - start
+    return run
+
+
 def minik_runner(observation: str, steps: int):
-    """A callable that runs ``steps`` random-action env steps of minik (N = 5) and returns the seconds taken."""
+    """minik (N = 5, ``tasks.path(5)``, random starts) under random actions: (run, agents, envs)."""
     env = minik_env.parallel_env(tasks.path(PEER_N), 3.0, observation=observation, max_steps=10**7)
     rng = np.random.default_rng(0)
     actions = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(steps)]
     env.reset(seed=0)
-
-    def run() -> float:
-        start = time.perf_counter()
-        for step in range(steps):
-            if not env.agents:
-                env.reset()
-            env.step(actions[step])
-        return time.perf_counter() - start
-    return run, PEER_N, 1
+    return parallel_runner(env, actions), PEER_N, 1
 
 
 def mpe2_runner(steps: int):
+    """``mpe2`` ``simple_spread_v4`` (N = 5, continuous actions) under random actions: (run, agents, envs)."""
     from mpe2 import simple_spread_v4
 
     env = simple_spread_v4.parallel_env(N=PEER_N, continuous_actions=True, max_cycles=10**7)
@@ -81,15 +87,7 @@ def mpe2_runner(steps: int):
     rng = np.random.default_rng(0)
     shape = env.action_space(env.possible_agents[0]).shape
     actions = [{a: rng.uniform(0, 1, shape).astype(np.float32) for a in env.possible_agents} for _ in range(steps)]
-
-    def run() -> float:
-        start = time.perf_counter()
-        for step in range(steps):
-            if not env.agents:
-                env.reset()
-            env.step(actions[step])
-        return time.perf_counter() - start
-    return run, PEER_N, 1
+    return parallel_runner(env, actions), PEER_N, 1
 
 
 def vmas_runner(num_envs: int, steps: int):

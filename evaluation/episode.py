@@ -22,8 +22,9 @@ class EpisodeRecord:
     """Metrics of one episode (the per-episode schema of ``results.json``; later versions only add fields).
 
     ``extra`` holds ``truncated``, and only where they apply ``infeasible`` (why the goal cannot be realized, from
-    ``Task.infeasibility()``) and ``gave_up`` (why the controller stopped, e.g. the planner's "no configuration
-    found").
+    ``Task.infeasibility()``), ``gave_up`` (why the controller stopped, e.g. the planner's "no configuration
+    found") and ``unconnected`` (an episode that was not realized while some robot still did not know some other:
+    how much of the team was known at the end).
     """
 
     realized: bool  # terminated by success: realized at the true positions and held for hold_steps
@@ -113,6 +114,9 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     infeasible = env.task.infeasibility()
     if infeasible is not None:
         record.extra["infeasible"] = infeasible  # the goal cannot be realized (minik_env.task.infeasibility)
+    if not terminated and record.known_fraction is not None and record.known_fraction < 1.0:
+        record.extra["unconnected"] = (f"the team never connected: {record.known_fraction:.0%} of the robot pairs "
+                                       f"known after {env.time:.0f} s")
     reason = gave_up(controller)
     if reason is not None:
         record.extra["gave_up"] = reason  # the controller stopped: "no configuration found" (the planner)

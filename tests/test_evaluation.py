@@ -721,3 +721,20 @@ def test_run_episode_needs_only_the_public_env_api(observation, spec):
     assert wrapped.to_dict() == bare.to_dict()
     np.testing.assert_array_equal(wrapped_trace.trajectory, bare_trace.trajectory)
     np.testing.assert_array_equal(wrapped_trace.estimate_error, bare_trace.estimate_error)
+
+
+def test_a_team_that_never_connects_says_so_in_the_record():
+    import minik_env
+    from controllers import make_controller
+    from evaluation.episode import run_episode
+
+    # two groups 12 m apart, beyond the 4 m camera range, and a discovery that only turns in place
+    env = minik_env.parallel_env([[0, 1, 0], [1, 0, 1], [0, 1, 0]], 3.0, max_steps=100)
+    record, _ = run_episode(env, make_controller("discovery:explore=False+stop"), seed=0,
+                            initial_poses=[[-12.0, 0.0, 0.0], [-11.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert not record.realized and record.known_fraction < 1.0
+    assert record.extra["unconnected"] == (f"the team never connected: {record.known_fraction:.0%} of the robot "
+                                           f"pairs known after 10 s")
+    connected, _ = run_episode(minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=30),
+                               make_controller("discovery+stop"), seed=0, initial_poses=[[0.0, 0.0], [1.5, 0.0]])
+    assert "unconnected" not in connected.extra

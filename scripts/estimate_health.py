@@ -9,7 +9,8 @@ For each N and controller, one episode of ``random-N``'s goal K from ``reset(see
   robot i's initial frame against the truth) on those steps: its largest value, and the share of those steps on
   which it exceeds 0.1 m;
 - the estimates off by more than 0.3 m (robot-pair-steps, connected or not) and how many of them were *fresh*
-  (``age <= window_s`` in the observation): a wrong estimate should be stale, not confident.
+  (``age <= window_s`` in the observation): a wrong estimate should be stale, not confident; and the last time a
+  fresh one was wrong.
 
 Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers discovery+law,discovery+planner,
 discovery+random:seed=0] [--goal 0] [--steps 1500] [--out out/estimate_health.md]``.
@@ -61,7 +62,7 @@ def episode(n: int, spec: str, goal: int, steps: int) -> dict:
     controller = make_controller(spec)
     controller.reset(env.team_spec())
     window, off = env.config.window_s, ~np.eye(n, dtype=bool)
-    connected_medians, wrong_ages = [], []
+    connected_medians, wrong_ages, fresh_wrong_times = [], [], []
     while env.agents:
         actions = controller(obs)
         send_messages(controller, env.comm)
@@ -72,12 +73,15 @@ def episode(n: int, spec: str, goal: int, steps: int) -> dict:
             connected_medians.append(float(np.median(errors[off])))
         wrong = np.isfinite(errors) & (errors > WRONG)
         wrong_ages.extend(age[wrong].tolist())
+        if (age[wrong] <= window).any():
+            fresh_wrong_times.append(env.time)
     medians, ages = np.array(connected_medians), np.array(wrong_ages)
     return {"n": n, "controller": spec, "steps": env.step_count, "realized": bool(env.hold >= env.config.hold_steps),
             "connected_steps": len(medians), "max_median": float(medians.max()) if medians.size else None,
             "share_over": float((medians > TARGET).mean()) if medians.size else None,
             "wrong": int(ages.size), "wrong_fresh": int((ages <= window).sum()),
-            "wrong_median_age": float(np.median(ages)) if ages.size else None}
+            "wrong_median_age": float(np.median(ages)) if ages.size else None,
+            "last_fresh_wrong": max(fresh_wrong_times) if fresh_wrong_times else None}
 
 
 def fmt(value, pattern: str) -> str:
@@ -103,13 +107,14 @@ def main() -> int:
         parser.error("--goal in 0..4, --steps >= 1, --sizes in 3..10")
     lines = [f"| N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
              f"share of them over {TARGET} m | estimates off by > {WRONG} m (robot-pair-steps) | of them fresh "
-             f"(age <= window_s) | their median age [s] |", "|---" * 10 + "|"]
+             f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 11 + "|"]
     for n in sizes:
         for spec in specs:
             r = episode(n, spec, args.goal, args.steps)
             lines.append(f"| {n} | `{spec}` | {r['steps']} | {'yes' if r['realized'] else 'no'} | "
                          f"{r['connected_steps']} | {fmt(r['max_median'], '.3f')} | {fmt(r['share_over'], '.2f')} | "
-                         f"{r['wrong']} | {r['wrong_fresh']} | {fmt(r['wrong_median_age'], '.1f')} |")
+                         f"{r['wrong']} | {r['wrong_fresh']} | {fmt(r['wrong_median_age'], '.1f')} | "
+                         f"{fmt(r['last_fresh_wrong'], '.1f')} |")
             print(lines[-1], flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text("\n".join(lines) + "\n")

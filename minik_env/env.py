@@ -101,6 +101,9 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 - ``minik_v2``: odometry integrates the commanded speeds by default (``odometry="encoder"``; ``minik_v1``
   integrated the true body velocity, now ``odometry="exact"``): observations differ from ``minik_v1`` only after
   a contact or a wall blocks a robot.
+  Later, same observations, rewards and dynamics by default: the optional closeness term of the reward
+  (``proximity_penalty``, ``proximity_margin``); random starts placed robot by robot where whole draws fail (large
+  teams, e.g. N = 100, which raised before; every draw that succeeded before is unchanged).
 - ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
   observation layout is unchanged. Later, same observations and dynamics: the read-only state methods and
   ``np_random``; ``estimate_error`` is None (was NaN) for a robot that knows nobody; an action dict that omits a

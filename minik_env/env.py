@@ -164,7 +164,6 @@ class MinikParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._upper = np.triu_indices(n, 1)  # the pairs i < j
         self.layout = ObservationLayout(n, self.config.goal_in_observation, self.config.max_robots)
         obs_space = self.layout.space()
         act_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -224,8 +223,9 @@ class MinikParallelEnv(ParallelEnv):
         self.hold = 0
         self.time_first_realized: float | None = None
         self.path_length = np.zeros(self.task.n)
-        self.min_separation = float(pairwise_distances(poses[:, :2])[self._upper].min())
-        self._margins = self.task.pair_margins(poses[:, :2])
+        pair_d = self.task.pair_distances(poses[:, :2])  # (P,) true centre distances
+        self.min_separation = float(pair_d.min())
+        self._margins = self.task.margins_from_distances(pair_d)
         self._realized = bool(self.task.satisfied_margins(self._margins).all())
         self._errors = self._compute_estimate_errors()
         self._view = None
@@ -248,10 +248,10 @@ class MinikParallelEnv(ParallelEnv):
         self.time = self.step_count * self.config.dt
         self.provider.update(poses, self.odometry.poses, self.time)
         self.path_length += np.hypot(*(poses[:, :2] - before[:, :2]).T)
-        pair_d = pairwise_distances(poses[:, :2])[self._upper]  # (P,) true centre distances, for the reward too
+        pair_d = self.task.pair_distances(poses[:, :2])  # (P,) true centre distances: margins, separation, reward
         self.min_separation = min(self.min_separation, float(pair_d.min()))
 
-        prev_margins, self._margins = self._margins, self.task.pair_margins(poses[:, :2])
+        prev_margins, self._margins = self._margins, self.task.margins_from_distances(pair_d)
         realized = self._realized = bool(self.task.satisfied_margins(self._margins).all())
         self._errors = self._compute_estimate_errors()
         self.hold = self.hold + 1 if realized else 0

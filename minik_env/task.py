@@ -87,9 +87,17 @@ class Task:
         positions ``(N, 2)`` -> ``(N (N - 1) / 2,)`` in ``np.triu_indices(N, 1)`` order. A non-adjacent pair at
         exactly rho has margin 0 and counts as satisfied (see :meth:`is_realized`).
         """
+        return self.margins_from_distances(self.pair_distances(positions))
+
+    def pair_distances(self, positions) -> np.ndarray:
+        """Centre distance of every pair i < j, ``(N, 2)`` -> ``(N (N - 1) / 2,)`` in ``np.triu_indices`` order."""
         positions = self._check_positions(positions)
         i, j = self._upper
-        d = np.hypot(*(positions[i] - positions[j]).T)
+        return np.hypot(*(positions[i] - positions[j]).T)
+
+    def margins_from_distances(self, d: np.ndarray) -> np.ndarray:
+        """:meth:`pair_margins` from the pair distances ``(P,)`` of :meth:`pair_distances`."""
+        i, j = self._upper
         return np.where(self.A[i, j] == 1, self.rho - d, d - self.rho)
 
     def satisfied(self, positions) -> np.ndarray:

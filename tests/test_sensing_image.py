@@ -96,3 +96,11 @@ def test_pixel_centre_convention(supersample):
     corners, ids, _ = detector.detectMarkers(image)
     assert ids.ravel().tolist() == [1]
     np.testing.assert_allclose(corners[0].reshape(4, 2).mean(axis=0), [CAMERA.cx, CAMERA.cy], atol=0.05)
+
+
+def test_nearly_frontal_marker_is_posed():
+    # IPPE_SQUARE returns NaN (and success) for this render; the iterative fallback poses it
+    target = np.array([[2.21897098, -0.58468718, 2.8661764021434237]])
+    (detection,) = detect_image(ORIGIN, target)
+    assert np.hypot(detection.x - target[0, 0], detection.y - target[0, 1]) < 0.06
+    assert abs(wrap_angle(detection.heading - target[0, 2])) < 0.4

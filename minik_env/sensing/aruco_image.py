@@ -170,8 +170,11 @@ def detect_markers(image: np.ndarray, camera: CameraConfig) -> tuple[np.ndarray,
     k = _intrinsics(camera)
     centres, normals = np.zeros((len(ids), 3)), np.zeros((len(ids), 3))
     for i, c in enumerate(corners):
-        _, rvec, tvec = cv2.solvePnP(object_points, c.reshape(4, 2).astype(np.float64), k, None,
-                                     flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        image_points = c.reshape(4, 2).astype(np.float64)
+        _, rvec, tvec = cv2.solvePnP(object_points, image_points, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
+            # IPPE returns NaN (and success) for an exactly fronto-parallel square; the iterative solver does not
+            _, rvec, tvec = cv2.solvePnP(object_points, image_points, k, None, flags=cv2.SOLVEPNP_ITERATIVE)
         centres[i] = tvec.ravel()
         normals[i] = cv2.Rodrigues(rvec)[0][:, 2]  # marker z axis points out of the face, towards the camera
     # camera (x right, y down, z forward) -> body (x forward, y left), camera forward_offset ahead of the centre

@@ -287,8 +287,9 @@ def add_commands(subparsers) -> None:
 
     for parser in (run, bench):
         parser.add_argument("--sensor", choices=list(SENSOR_SETTINGS),
-                            help="onboard (fast marker model), oracle (complete information) or aruco_image "
-                                 "(default: onboard; a suite's env may say otherwise)")
+                            help="onboard (fast marker model), oracle (complete information), aruco_image "
+                                 "(rendered images) or matched (the fast model matched to the images) (default: "
+                                 "onboard; a suite's env may say otherwise)")
         parser.add_argument("--noise-model", choices=list(NOISE_MODELS), help="detection noise model")
         parser.add_argument("--max-steps", type=positive_int, help="episode limit in steps (default: the suite's)")
         parser.add_argument("--no-discovery", dest="discovery", action="store_false",

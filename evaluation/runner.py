@@ -54,6 +54,7 @@ SENSOR_SETTINGS: dict[str, dict[str, str]] = {
     "onboard": {"observation": "onboard", "sensor": "marker"},
     "oracle": {"observation": "oracle"},
     "aruco_image": {"observation": "onboard", "sensor": "aruco_image"},
+    "matched": {"observation": "onboard", "sensor": "marker_matched"},
 }
 TRAJECTORY_EVERY = 10  # steps between the poses kept for trajectory plots (1 s at 10 Hz)
 
@@ -67,7 +68,7 @@ class Job:
     seed: int  # the suite seed
     controller: str  # the spec that is run, exactly (the CLI adds ``discovery+`` for on-board sensing, see
     # controllers.with_discovery; the runner never does)
-    sensor: str  # onboard | oracle | aruco_image
+    sensor: str  # onboard | oracle | aruco_image | matched
     noise_model: str
     noise: float
     A: tuple[tuple[int, ...], ...]
@@ -120,14 +121,14 @@ def sensor_label(config: EnvConfig) -> str:
     """The ``--sensor`` name of an environment config."""
     if config.observation == "oracle":
         return "oracle"
-    return "onboard" if config.sensor == "marker" else "aruco_image"
+    return {"marker": "onboard", "aruco_image": "aruco_image", "marker_matched": "matched"}[config.sensor]
 
 
 def noise_label(config: EnvConfig) -> str:
     """The noise model an episode ran with: the fast camera model's, ``image`` for the rendered-image pipeline (its
     errors come from the images, not from a noise model), ``gaussian_absolute`` for noisy oracles."""
     if config.observation == "onboard":
-        return "image" if config.sensor == "aruco_image" else config.noise_model
+        return {"marker": config.noise_model, "aruco_image": "image", "marker_matched": "matched"}[config.sensor]
     return "gaussian_absolute" if config.oracle_noise > 0 else "none"
 
 
@@ -135,7 +136,7 @@ def noise_level(config: EnvConfig) -> float:
     """The level that goes with :func:`noise_label` (0 for the image pipeline)."""
     if config.observation == "oracle":
         return config.oracle_noise
-    return 0.0 if config.sensor == "aruco_image" else config.sensor_config().noise_level
+    return config.sensor_config().noise_level if config.sensor == "marker" else 0.0
 
 
 def episode_settings(config: EnvConfig) -> dict[str, Any]:
@@ -348,7 +349,7 @@ def run_suite(suite: Suite | str | Path, controllers: str | Sequence[str], *, se
         controllers: one spec (``"law"``, ``"discovery+law"``, ``"law:k=3"``) or several; each is built with
             ``controllers.make_controller`` once up front (:func:`check_controllers`: a bad spec fails before any
             episode) and again inside the worker for every episode.
-        sensor: ``onboard`` | ``oracle`` | ``aruco_image`` (None: the suite's env).
+        sensor: ``onboard`` | ``oracle`` | ``aruco_image`` | ``matched`` (None: the suite's env).
         noise_model, noise_levels: override the suite's noise model and noise axis.
         jobs: worker processes (1: in this process), or the CPUs of a local Ray. Results do not depend on it.
         results_path: ``results.json`` (or ``.jsonl``) to resume from: every finished episode is appended to

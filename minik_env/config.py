@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 OBSERVATIONS = ("onboard", "oracle")
-SENSORS = ("marker", "aruco_image")
+SENSORS = ("marker", "aruco_image", "marker_matched")
 NOISE_MODELS = ("none", "gaussian_relative", "uniform", "stereo")
 ESTIMATORS = ("seed", "lsq")
 ODOMETRY_SOURCES = ("encoder", "exact")
@@ -63,6 +63,11 @@ class SensorConfig:
     dropout_rate: float = 0.0  # probability a true detection is lost
     outlier_rate: float = 0.0  # probability a detection is replaced by a gross outlier
     outlier_scale: float = 2.0  # m, spread of outliers
+    # terms of the image-matched model (minik_env.sensing.fast.IMAGE_MATCHED); their defaults switch them off
+    range_bias_px: float = 0.0  # the marker looks this much narrower: ranges grow by range_bias_px * d / (fx side)
+    detection_softness_px: float = 0.0  # > 0: faces decode with probability logistic((w - min_pixel_size) / this)
+    flip_cue_px: float = 0.0  # > 0: normals flip with probability 0.5 logistic((this - cue) / flip_softness_px)
+    flip_softness_px: float = 1.0  # cue = w0^2 |sin(view angle)| / fx, w0 = fx side / d (minik_env.sensing.noise)
 
 
 #: Noise level used when a noise model is chosen without a level. ``gaussian_relative``: sigma = s * distance,
@@ -170,12 +175,15 @@ class EnvConfig:
             # the image pipeline's errors come from the rendered images; a noise model would be silently unused
             raise ValueError("noise_level, dropout_rate and outlier_rate apply to the fast marker sensor only, "
                              "not to sensor='aruco_image' (its errors come from the rendered images)")
+        if self.sensor == "marker_matched" and self.noise_level is not None:
+            raise ValueError("noise_level applies to sensor='marker' only, not to sensor='marker_matched' (its noise "
+                             "is the image-matched calibration, minik_env.sensing.fast.IMAGE_MATCHED)")
         if not self.max_view_angle <= math.pi:
             raise ValueError(f"max_view_angle must be in (0, pi] rad, got {self.max_view_angle!r}")
         gates = [name for name in SENSOR_GATES if getattr(self, name) != getattr(SensorConfig, name)]
-        if self.sensor == "aruco_image" and gates:  # the image pipeline detects what its images show: unused
-            raise ValueError(f"{', '.join(gates)} apply to the fast marker sensor only, not to sensor='aruco_image' "
-                             f"(its detections come from the rendered images)")
+        if self.sensor != "marker" and gates:  # the images, or their calibration, decide what is detected: unused
+            raise ValueError(f"{', '.join(gates)} apply to sensor='marker' only, not to sensor={self.sensor!r} "
+                             f"(its detections come from the rendered images or their calibration)")
         if self.arena is not None:
             if len(self.arena) != 4 or not all(_is_real(v) and math.isfinite(v) for v in self.arena):
                 raise ValueError(f"arena must be (xmin, xmax, ymin, ymax) or None, got {self.arena!r}")

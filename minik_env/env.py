@@ -67,7 +67,9 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
 - ``max_steps=3000`` (at most 10_000_000), ``hold_steps=100``; ``start_extent=None``: side of the square of random
   starts (m); one too small for N robots is refused at a reset with random starts.
 - ``goal_in_observation=False``, ``max_robots=None`` (N): the goal block and padding (see above).
-- ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image"``; ``oracle_noise=0``: std (m) of
+- ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image" | "marker_matched"``: the fast marker
+  model, the rendered-image pipeline, or the fast model matched to the images (range bias, soft detection, normal
+  flips; ``minik_env.sensing.fast.IMAGE_MATCHED``, docs/sensing.md); ``oracle_noise=0``: std (m) of
   gaussian noise on every position in oracle mode (measured once per step for all robots, as the reference's
   complete mode with an overhead camera).
 - ``noise_model="gaussian_relative" | "none" | "uniform" | "stereo"``; ``noise_level`` (None: the calibrated
@@ -76,7 +78,8 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
 - ``max_range=4`` (m), ``max_view_angle=70 deg`` (rad, between a marker face's normal and the line of sight),
   ``min_pixel_size=10`` (apparent marker width in pixels): the fast marker sensor's detection gates (defaults
   calibrated against the image pipeline, docs/sensing.md; ``SensorConfig``'s). Unused by (and, changed, refused
-  with) ``sensor="aruco_image"``.
+  with) ``sensor="aruco_image"`` and ``"marker_matched"``, under which ``noise_level`` is refused too and the noise
+  figures only set the estimator's weights.
 - ``odometry="encoder" | "exact"``: what each robot's odometry integrates: ``encoder`` (wheel encoders) the speeds
   it commanded, so that a robot pushed by another or blocked by a wall drifts, as a real one does; ``exact`` the
   body's true velocity (a robot always knows its own motion; for tests and ablations). The two agree in free space
@@ -103,7 +106,9 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
   a contact or a wall blocks a robot.
   Later, same observations, rewards and dynamics by default: the optional closeness term of the reward
   (``proximity_penalty``, ``proximity_margin``); random starts placed robot by robot where whole draws fail (large
-  teams, e.g. N = 100, which raised before; every draw that succeeded before is unchanged).
+  teams, e.g. N = 100, which raised before; every draw that succeeded before is unchanged); ``sensor=
+  "marker_matched"``; ``sensor="aruco_image"`` poses nearly frontal markers that OpenCV's IPPE solver returned as
+  NaN (they were lost from the estimates before).
 - ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
   observation layout is unchanged. Later, same observations and dynamics: the read-only state methods and
   ``np_random``; ``estimate_error`` is None (was NaN) for a robot that knows nobody; an action dict that omits a

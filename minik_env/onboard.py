@@ -4,8 +4,10 @@ Card
 ----
 :class:`OnboardProvider` (an :class:`~minik_env.observation.ObservationProvider`), one ``update`` per env step:
 
-1. sense: ``detect_all(poses, sensor_config, rng)`` (``sensor="marker"``) or the image pipeline
-   ``minik_env.sensing.detect_image`` per observer (``sensor="aruco_image"``);
+1. sense: ``detect_all(poses, sensor_config, rng)`` (``sensor="marker"``), the image pipeline
+   ``minik_env.sensing.detect_image`` per observer (``sensor="aruco_image"``), or the fast model matched to it,
+   ``detect_all(poses, image_matched(sensor_config), rng)`` (``sensor="marker_matched"``); under the last two the
+   config's noise figures only set the estimator's weights, so all three run the same estimator;
 2. every robot posts a :class:`~minik_env.estimation.Message` (its odometry and sightings in its own F^i(0)) on a
    :class:`~minik_env.estimation.MessageBus` (``comm_delay_steps``, ``comm_drop_rate``);
 3. every robot's :class:`~minik_env.estimation.FrameEstimator` takes its inbox.
@@ -30,6 +32,7 @@ from minik_env.estimation import FrameEstimator, Message, MessageBus, Weighting
 from minik_env.geometry import world_to_body
 from minik_env.observation import MAX_AGE, Estimates, ObservationProvider
 from minik_env.sensing import DetectionBatch, detect_all, detect_image
+from minik_env.sensing.fast import image_matched
 
 #: A camera model: true world poses ``(N, 3)``, config, rng -> the detections of every observer.
 Detector = Callable[[np.ndarray, SensorConfig, np.random.Generator], DetectionBatch]
@@ -61,7 +64,7 @@ class OnboardProvider(ObservationProvider):
         count = 1 if self._share and self._bus.perfect else self.n
         self._estimators = [FrameEstimator(i, self.n, cfg, self.weighting, all_roots=count == 1) for i in range(count)]
         if self._detector is None:
-            self._detector = detect_all if self.sensor == "marker" else _detect_image_all
+            self._detector = _DETECTORS[self.sensor]
         self._estimates = None
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
@@ -98,6 +101,11 @@ class OnboardProvider(ObservationProvider):
         return bool(self._positions()[1].all())
 
 
+def _detect_matched_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Generator) -> DetectionBatch:
+    """The image-matched fast model; the config's own noise figures only set the estimator's weights."""
+    return detect_all(poses, image_matched(config), rng)
+
+
 def _detect_image_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Generator) -> DetectionBatch:
     """The image pipeline, one rendered camera image per observer, assembled into a batch."""
     n = poses.shape[0]
@@ -112,3 +120,7 @@ def _detect_image_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Ge
             heading[i, j] = det.heading
             faces[i, j, [s - 1 for s in det.faces]] = True
     return DetectionBatch(seen, rel, heading, faces)
+
+
+_DETECTORS: dict[str, Detector] = {"marker": detect_all, "aruco_image": _detect_image_all,
+                                   "marker_matched": _detect_matched_all}

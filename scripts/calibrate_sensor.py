@@ -64,12 +64,16 @@ def sample(camera: CameraConfig, distance: float, bearing: float, view_angle: fl
     depth = distance * np.cos(bearing)
     row = {"distance": distance, "bearing": bearing, "view_angle": abs(view_angle),
            "pixels": camera.fx * camera.marker_side * np.cos(view_angle) / depth, "detected": bool(np.any(ids == 1)),
-           "error_x": np.nan, "error_y": np.nan, "error_normal": np.nan, "error_centre": np.nan}
+           "error_x": np.nan, "error_y": np.nan, "error_normal": np.nan, "error_centre": np.nan,
+           "error_radial": np.nan, "flipped": False}
     if row["detected"]:
         k = int(np.flatnonzero(ids == 1)[0])
         measured = xy[k]  # body frame; the camera frame is the same axes shifted by forward_offset
         row["error_x"], row["error_y"] = measured - face
         row["error_normal"] = float(wrap_angle(normals[k] - normal))
+        row["error_radial"] = float(np.hypot(*(measured - cam_xy)) / distance - 1.0)  # relative range error
+        # IPPE's other solution mirrors the normal about the line of sight: normal - 2 * view_angle
+        row["flipped"] = bool(abs(wrap_angle(normals[k] - normal + 2 * view_angle)) < abs(row["error_normal"]))
         robot = measured - camera.marker_offset * np.array([np.cos(normals[k]), np.sin(normals[k])])
         row["error_centre"] = float(np.hypot(*(robot - centre)))
     return row
@@ -112,6 +116,71 @@ def fit_gates(data: dict, camera: CameraConfig) -> dict:
             "samples": int(len(detected)), "head_on_range_of_min_pixel_size": camera.fx * camera.marker_side / p,
             "pixels_90_percent": float(_reliable_width(data, 0.9)),
             "pixels_50_percent": float(_reliable_width(data, 0.5))}
+
+
+def _logistic(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # 1 / (1 + exp(-x)) without overflow
+
+
+def _bernoulli_loglik(p: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """Log-likelihood of the outcomes ``hit (S,)`` under probabilities ``p (..., S)``, summed over S."""
+    p = np.clip(p, 1e-4, 1.0 - 1e-4)
+    return np.sum(np.where(hit, np.log(p), np.log1p(-p)), axis=-1)
+
+
+def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
+    """The image-matched fast model (``sensor="marker_matched"``, :mod:`minik_env.sensing.fast`), by maximum
+    likelihood / least squares over the samples:
+
+    - detection: inside ``max_range`` and ``max_view_angle`` a face decodes with probability
+      ``logistic((w - min_pixel_size) / detection_softness_px)`` of its apparent width w (grid search, most likely);
+    - range bias: the relative range error is ``range_bias_px * d / (fx side)`` (least squares): the marker looks
+      ``range_bias_px`` pixels narrower than it is;
+    - normal flips: with probability ``0.5 * logistic((flip_cue_px - q) / flip_softness_px)`` of the perspective cue
+      ``q = w0^2 |sin a| / fx`` (``w0 = fx side / d``) the normal is mirrored about the line of sight (most likely,
+      over |view angle| >= 15 deg, where the two solutions are 30 deg or more apart);
+    - the zero-mean rest: noise_level, RMS over both axes of (marker error - bias) / d, and heading_noise, RMS normal
+      error of the detections that did not flip, both over the detections inside the gates.
+    """
+    side_px = camera.fx * camera.marker_side
+    detected, distance = data["detected"], data["distance"]
+    view_deg = np.degrees(data["view_angle"])
+    widths = np.arange(4.0, 16.0 + 1e-9, 0.25)
+    softness = np.arange(0.25, 5.0 + 1e-9, 0.25)
+    steep = (data["pixels"][None, None, :] - widths[:, None, None]) / softness[None, :, None]  # (W, K, S)
+    soft_detect = _logistic(steep)
+    best = (-np.inf, None)
+    for r in (4.0, 4.5, 5.0, 6.0):
+        for a in np.arange(60.0, 89.0 + 1e-9, 1.0):
+            hard = (distance <= r) & (view_deg <= a)
+            loglik = _bernoulli_loglik(soft_detect * hard, detected)  # (W, K)
+            w, k = np.unravel_index(np.argmax(loglik), loglik.shape)
+            if loglik[w, k] > best[0]:
+                best = (float(loglik[w, k]), (r, float(a), float(widths[w]), float(softness[k])))
+    max_range, max_view, w50, soft = best[1]
+    gated = detected & (distance <= max_range) & (view_deg <= max_view)
+
+    scale = distance[gated] / side_px  # (G,) d / (fx side)
+    bias_px = float(np.sum(scale * data["error_radial"][gated]) / np.sum(scale ** 2))
+    bearing = data["bearing"][gated]
+    along = bias_px * scale * distance[gated]  # (G,) metres of outward bias
+    rel_x = (data["error_x"][gated] - along * np.cos(bearing)) / distance[gated]
+    rel_y = (data["error_y"][gated] - along * np.sin(bearing)) / distance[gated]
+
+    wide = detected & (view_deg >= 15.0)
+    cue = (side_px / distance[wide]) ** 2 * np.sin(data["view_angle"][wide]) / camera.fx  # (F,)
+    centres = np.arange(0.05, 3.0 + 1e-9, 0.05)
+    spreads = np.arange(0.02, 1.0 + 1e-9, 0.02)
+    p_flip = 0.5 * _logistic((centres[:, None, None] - cue[None, None, :]) / spreads[None, :, None])  # (C, K, F)
+    loglik = _bernoulli_loglik(p_flip, data["flipped"][wide])
+    c, k = np.unravel_index(np.argmax(loglik), loglik.shape)
+    steady = gated & ~data["flipped"]
+    return {"max_range": max_range, "max_view_angle_deg": max_view, "min_pixel_size": w50,
+            "detection_softness_px": soft, "detection_loglik": best[0], "range_bias_px": bias_px,
+            "flip_cue_px": float(centres[c]), "flip_softness_px": float(spreads[k]),
+            "flip_rate_observed": float(data["flipped"][wide].mean()), "flip_samples": int(wide.sum()),
+            "noise_level": float(np.sqrt(np.mean(np.concatenate([rel_x, rel_y]) ** 2))),
+            "heading_noise_rad": float(np.sqrt(np.mean(data["error_normal"][steady] ** 2)))}
 
 
 def _reliable_width(data: dict, rate: float) -> float:
@@ -258,6 +327,7 @@ def main() -> None:
         "view_angle_sweep": {f"{d:.0f}m": {f"{a:.0f}": statistics(data, angle & (data["distance"] == d)
                                                                   & (data["grid"] == a)) for a in VIEW_ANGLES}
                              for d in ANGLE_SWEEP_DISTANCES},
+        "image_matched": fit_image_matched(data, config.camera),
         "gazebo_table": gazebo_table(config),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -268,6 +338,7 @@ def main() -> None:
     print(f"max_range {g['max_range']:.2f} m, max_view_angle {g['max_view_angle_deg']:.0f} deg, "
           f"min_pixel_size {g['min_pixel_size']:g} px ({g['disagreements']}/{g['samples']} disagreements), "
           f"noise_level {noise_level:.4f}, heading_noise {heading_noise:.4f} rad -> {args.json}, {args.png}")
+    print("image-matched: " + ", ".join(f"{k} {v:.4g}" for k, v in result["image_matched"].items()))
 
 
 if __name__ == "__main__":

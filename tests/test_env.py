@@ -211,6 +211,28 @@ def test_image_pipeline_sensor_in_the_environment():
     assert np.nanmedian(errors) < 0.3
 
 
+def test_image_matched_sensor_in_the_environment():
+    """sensor="marker_matched" runs the fast model with the image-matched terms, and the estimator's weights of the
+    nominal sensor (the same as under sensor="marker" and "aruco_image")."""
+    runs = {}
+    for sensor in ("marker", "marker_matched"):
+        env = make(observation="onboard", sensor=sensor, max_steps=40)
+        env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
+        for _ in range(40):
+            env.step({a: np.array([0.0, 0.5], np.float32) for a in env.agents})
+        runs[sensor] = env
+    plain, matched = runs["marker"].unwrapped.provider, runs["marker_matched"].unwrapped.provider
+    assert plain.weighting == matched.weighting
+    assert matched.sensor_config.range_bias_px == 0.0  # the env's config stays nominal; the detector matches it
+    assert np.nanmedian(runs["marker_matched"].estimate_errors()) < 0.3
+    assert not np.allclose(runs["marker"].estimate_errors(), runs["marker_matched"].estimate_errors(),
+                           equal_nan=True)
+    for bad, match in (({"noise_level": 0.05}, "not to sensor='marker_matched'"),
+                       ({"min_pixel_size": 12.0}, "min_pixel_size apply to sensor='marker' only")):
+        with pytest.raises(ValueError, match=match):
+            make(sensor="marker_matched", **bad)
+
+
 def test_oracle_noise_perturbs_positions_reproducibly():
     layout = tasks.reference_layout(1)
     views = []

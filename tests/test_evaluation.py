@@ -738,3 +738,14 @@ def test_a_team_that_never_connects_says_so_in_the_record():
     connected, _ = run_episode(minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=30),
                                make_controller("discovery+stop"), seed=0, initial_poses=[[0.0, 0.0], [1.5, 0.0]])
     assert "unconnected" not in connected.extra
+
+
+def test_sensor_and_noise_labels_of_every_sensor():
+    from evaluation.runner import SENSOR_SETTINGS, noise_label, noise_level, sensor_label
+
+    labels = {name: EnvConfig(**settings) for name, settings in SENSOR_SETTINGS.items()}
+    assert {name: sensor_label(config) for name, config in labels.items()} == {name: name for name in labels}
+    assert [noise_label(labels[name]) for name in ("onboard", "oracle", "aruco_image", "matched")] == [
+        "gaussian_relative", "none", "image", "matched"]
+    assert noise_level(labels["onboard"]) == EnvConfig().sensor_config().noise_level
+    assert noise_level(labels["matched"]) == noise_level(labels["aruco_image"]) == 0.0

@@ -302,6 +302,55 @@ def test_heading_noise_std():
     assert abs(head_err.std() / 0.05 - 1) < 0.1
 
 
+def test_range_bias_pushes_markers_outwards():
+    (d,) = single([0.0, 0.0, 0.0], [2.0, 0.0, math.pi], config(range_bias_px=0.4))
+    marker = 1.7 * (1 + 0.4 * 1.7 / (CAM.fx * CAM.marker_side))  # camera-to-marker 1.7 m, stretched along its ray
+    assert d.x == pytest.approx(CAM.forward_offset + marker + CAM.marker_offset) and d.y == pytest.approx(0.0)
+    oblique = np.array([[0.0, 0.0, 0.0], [2.0, 1.0, math.pi + 0.3]])
+    batch = detect_all(oblique, config(range_bias_px=0.4))
+    heading = batch.heading[0, 1]  # exact: the bias moves the marker along its ray and leaves the normal alone
+    assert heading == pytest.approx(math.pi + 0.3 - 2 * math.pi)
+    measured = batch.rel[0, 1] - [CAM.forward_offset, 0.0] + CAM.marker_offset * np.array([math.cos(heading),
+                                                                                         math.sin(heading)])
+    true = single_marker(oblique)
+    scale = 1 + 0.4 * np.hypot(*true) / (CAM.fx * CAM.marker_side)
+    assert measured == pytest.approx(true * scale, abs=1e-12)
+
+
+def test_soft_pixel_gate_decodes_at_the_logistic_rate():
+    rng = np.random.default_rng(4)
+    for width, softness in ((10.0, 1.5), (12.0, 1.5), (10.0, 4.0)):
+        # a marker of exactly `width` px head-on: 10 px at fx side / 10 = 4.17 m from the camera
+        poses = np.array([[0.0, 0.0, 0.0], [CAM.fx * CAM.marker_side / width + 0.3, 0.0, math.pi]])
+        cfg = config(max_range=6.0, min_pixel_size=10.0, detection_softness_px=softness)
+        rate = np.mean([detect_all(poses, cfg, rng).seen[0, 1] for _ in range(4000)])
+        assert rate == pytest.approx(1.0 / (1.0 + math.exp(-(width - 10.0) / softness)), abs=0.025)
+    assert visible_faces(poses, cfg)[0, 1, 0]  # without noise: the 50 % point is the gate
+
+
+def test_normal_flips_mirror_about_the_line_of_sight():
+    rng = np.random.default_rng(5)
+    for distance, cue_50 in ((3.0, 0.5), (3.0, 0.1), (1.0, 0.5)):
+        poses = np.array([[0.0, 0.0, 0.0], [distance + 0.3, 0.0, math.pi + math.radians(35.0)]])
+        # only the front face (35 deg from the line of sight; the left face is at 55 deg)
+        cfg = config(max_range=6.0, max_view_angle=math.radians(45.0), flip_cue_px=cue_50, flip_softness_px=0.1)
+        head = np.array([detect_all(poses, cfg, rng).heading[0, 1] for _ in range(3000)])
+        marker = single_marker(poses)
+        sight = math.atan2(-marker[1], -marker[0])  # marker -> camera
+        view = poses[1, 2] - sight  # the view angle, signed
+        error = wrap_angle(head - poses[1, 2])
+        flipped = np.isclose(error, wrap_angle(-2 * view))
+        assert np.all(flipped | np.isclose(error, 0.0, atol=1e-9))  # the mirror solution or the true one
+        cue = (CAM.fx * CAM.marker_side / np.hypot(*marker)) ** 2 * abs(math.sin(view)) / CAM.fx
+        assert flipped.mean() == pytest.approx(0.5 / (1.0 + math.exp(-(cue_50 - cue) / 0.1)), abs=0.03)
+
+
+def single_marker(poses: np.ndarray) -> np.ndarray:
+    """Camera-frame centre of robot 1's front face seen from robot 0 at the origin facing +x."""
+    face = poses[1, :2] + CAM.marker_offset * np.array([math.cos(poses[1, 2]), math.sin(poses[1, 2])])
+    return face - [CAM.forward_offset, 0.0]
+
+
 def test_dropout_rate_is_honoured():
     rng = np.random.default_rng(3)
     cfg = config(dropout_rate=0.3)
@@ -369,5 +418,5 @@ def test_env_config_sets_the_sensor_gates_and_outlier_scale():
     for bad in ({"max_range": 0.0}, {"max_view_angle": 4.0}, {"min_pixel_size": -1.0}, {"outlier_scale": -0.1}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             EnvConfig(**bad)
-    with pytest.raises(ValueError, match="max_range apply to the fast marker sensor only"):
+    with pytest.raises(ValueError, match="max_range apply to sensor=.marker. only"):
         EnvConfig(sensor="aruco_image", max_range=3.0)

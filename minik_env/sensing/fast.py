@@ -33,7 +33,15 @@ heading_noise             0.19 rad          std of the measured marker normal (c
 dropout_rate              0.0               probability a true detection is lost
 outlier_rate              0.0               probability a detection is replaced by a gross outlier
 outlier_scale             2.0 m             half-width of the outlier box around the true centre
+range_bias_px             0 px              the marker looks this much narrower, so farther (:mod:`.noise`)
+detection_softness_px     0 px              > 0: the pixel gate is soft, a face decodes with probability
+                                            ``logistic((w - min_pixel_size) / detection_softness_px)``
+flip_cue_px               0 px              > 0: the measured normal flips to IPPE's mirror solution at a rate
+flip_softness_px          1 px              set by the perspective cue (:mod:`.noise`)
 ========================= ================= ==========================================================================
+
+The last four are off by default. :data:`IMAGE_MATCHED` switches them on with the values fitted to the image
+pipeline (``sensor="marker_matched"`` in the environment; docs/sensing.md, "The image-matched fast model").
 
 The vertical field of view is not modelled: the camera is at the height of the marker centres and a marker fits in
 the 480 px image height down to a depth of ``fy * side / (2 cy) = 0.087 m``, closer than two robots can be.
@@ -44,6 +52,7 @@ frame (same axes as the body frame), noise is added (:mod:`.noise`), the robot c
 side's normal angle), and the camera offset ``(forward_offset, 0)`` moves it into the body frame. When several faces
 of one robot are seen (at most two with ``max_view_angle < 90 deg``) the detection is their merge as in the seed:
 mean of the centre estimates and circular mean of the headings. Then dropout and outliers apply per detection.
+The range bias applies before the position noise and the normal flips before the heading noise.
 
 Randomness: with ``rng=None`` a config with ``noise_model="none"`` and zero ``heading_noise``, ``dropout_rate`` and
 ``outlier_rate`` is deterministic; any random term draws from a fresh ``np.random.default_rng()``. Pass a seeded
@@ -51,6 +60,8 @@ generator for reproducible runs.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -62,13 +73,27 @@ from minik_env.sensing.types import Detection, DetectionBatch
 
 _SIDES = np.array(SIDES)  # (4,)
 
+#: The image-matched model (``sensor="marker_matched"``): what the image pipeline does as the env runs it (noiseless
+#: renders), fitted by ``scripts/calibrate_sensor.py --seed 0 --blur 0 --pixel-noise 0`` (docs/sensing.md, key
+#: ``image_matched`` of docs/data/sensor_calibration_noiseless.json): soft detection, range bias, normal flips and
+#: the zero-mean rest.
+IMAGE_MATCHED = {"max_range": 5.0, "max_view_angle": float(np.radians(80.0)), "min_pixel_size": 11.5,
+                 "detection_softness_px": 2.25, "range_bias_px": 0.368, "flip_cue_px": 0.35, "flip_softness_px": 0.12,
+                 "noise_model": "gaussian_relative", "noise_level": 0.00725, "heading_noise": 0.0614}
 
-def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorConfig,
-                   observer_index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+
+def image_matched(config: SensorConfig) -> SensorConfig:
+    """``config`` with the image-matched gates and noise (:data:`IMAGE_MATCHED`); its dropout and outliers stay."""
+    return replace(config, **IMAGE_MATCHED)
+
+
+def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorConfig, observer_index: np.ndarray,
+                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Visibility gates of every (observer, target, face) triple.
 
     observers ``(A, 3)``, targets ``(B, 3)`` world poses; ``observer_index`` ``(A,)``: the index of each observer in
-    ``targets`` (it neither detects nor occludes itself), or -1 when it is not among them.
+    ``targets`` (it neither detects nor occludes itself), or -1 when it is not among them; ``rng`` draws the soft
+    pixel gate (``detection_softness_px > 0``; None: the hard gate).
     Returns ``visible (A, B, 4)`` bool, marker centres ``(A, B, 4, 2)``, marker normal angles ``(A, B, 4)`` and the
     target poses ``(A, B, 3)``, all in the observers' camera frames.
     """
@@ -93,8 +118,8 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
     cos_view = -(np.cos(normals) * centres[..., 0] + np.sin(normals) * centres[..., 1]) / np.maximum(dist, 1e-12)
     pixels = cam.fx * cam.marker_side * cos_view / np.where(depth > 0, depth, np.inf)  # (A, B, 4)
     k = np.arange(n_targets)
-    visible = (in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle))
-               & (pixels >= config.min_pixel_size)
+    decodes = pixels >= config.min_pixel_size if rng is None else noise.decoded(pixels, config, rng)
+    visible = (in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle)) & decodes
                & (k[None, :] != observer_index[:, None])[..., None])  # (A, B, 4); an observer does not see itself
 
     # Occlusion, only for the F faces that passed so far: closest point of the segment camera -> face centre to the
@@ -115,11 +140,11 @@ def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | N
     """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)``; shapes of the batch are ``(A, B, ...)``."""
     config = config if config is not None else SensorConfig()
     rng = noise.resolve_rng(config, rng)
-    visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index)
+    visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index, rng)
     offset = np.array([config.camera.forward_offset, 0.0])  # camera frame -> body frame
 
-    markers = noise.noisy_marker_positions(centres, config, rng)  # (A, B, 4, 2)
-    measured_normals = noise.noisy_normals(normals, config, rng)  # (A, B, 4)
+    markers = noise.noisy_marker_positions(noise.biased_ranges(centres, config), config, rng)  # (A, B, 4, 2)
+    measured_normals = noise.noisy_normals(noise.flipped_normals(centres, normals, config, rng), config, rng)
     face_rel, face_heading = centre_from_marker(markers, measured_normals, _SIDES, config.camera.marker_offset)
 
     weight = visible.astype(float)  # (A, B, 4)

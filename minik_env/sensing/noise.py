@@ -22,6 +22,20 @@ The other noise terms are independent of ``noise_model``:
 - outliers: a surviving detection is replaced with probability ``outlier_rate`` by a gross outlier: centre uniform in
   ``true centre + U(-outlier_scale, outlier_scale)`` per body axis, heading uniform in [-pi, pi).
 
+Three more terms reproduce what the image pipeline does (``docs/sensing.md``; all off by default, on in the
+image-matched model :data:`minik_env.sensing.fast.IMAGE_MATCHED`). With ``w0 = fx * marker_side / d`` the head-on
+apparent width of a marker at distance d (px) and ``w`` its apparent width at its view angle:
+
+- range bias: sub-pixel corners land inside the true ones, so the marker looks ``range_bias_px`` narrower and
+  farther: ``p' = p (1 + range_bias_px / w0)`` before the position noise (deterministic);
+- soft detection: with ``detection_softness_px > 0`` a face decodes with probability
+  ``logistic((w - min_pixel_size) / detection_softness_px)`` instead of the hard ``w >= min_pixel_size`` gate;
+- normal flips: with probability ``0.5 logistic((flip_cue_px - q) / flip_softness_px)`` (``flip_cue_px > 0``) the
+  measured normal is IPPE's other solution, the true one mirrored about the line of sight, before heading noise.
+  ``q = w0^2 |sin a| / fx`` (px, a the view angle) is the perspective cue that tells the two solutions apart: how
+  much nearer the camera one vertical edge of the marker is than the other, in pixels of image height; a small or
+  frontal marker is ambiguous, a near or turned one is not.
+
 Random numbers: every term that is active draws one full-shape array per call, whether or not a marker is seen, so a
 seeded generator gives the same stream for the same config and number of robots. :func:`resolve_rng` returns
 ``None`` when nothing is random (``noise_model="none"`` and ``heading_noise = dropout_rate = outlier_rate = 0``);
@@ -39,7 +53,7 @@ def is_random(config: SensorConfig) -> bool:
     """Whether the config asks for any random term (position, heading, dropout or outliers)."""
     check_noise_model(config)
     return (config.noise_model != "none" or config.heading_noise > 0 or config.dropout_rate > 0
-            or config.outlier_rate > 0)
+            or config.outlier_rate > 0 or config.detection_softness_px > 0 or config.flip_cue_px > 0)
 
 
 def check_noise_model(config: SensorConfig) -> None:
@@ -52,6 +66,39 @@ def resolve_rng(config: SensorConfig, rng: np.random.Generator | None) -> np.ran
     if not is_random(config):
         return None
     return rng if rng is not None else np.random.default_rng()
+
+
+def _logistic(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))  # 1 / (1 + exp(-x)) without overflow
+
+
+def decoded(pixels: np.ndarray, config: SensorConfig, rng: np.random.Generator | None) -> np.ndarray:
+    """Which faces of apparent width ``pixels`` (px, any shape) decode: the hard gate, or the soft one."""
+    if config.detection_softness_px == 0:
+        return pixels >= config.min_pixel_size
+    chance = _logistic((pixels - config.min_pixel_size) / config.detection_softness_px)
+    return rng.random(pixels.shape) < chance
+
+
+def biased_ranges(markers: np.ndarray, config: SensorConfig) -> np.ndarray:
+    """Push marker centres ``(..., 2)`` (camera frames) outwards by the range bias."""
+    if config.range_bias_px == 0:
+        return markers
+    head_on = config.camera.fx * config.camera.marker_side  # px at 1 m
+    return markers * (1.0 + config.range_bias_px * np.linalg.norm(markers, axis=-1, keepdims=True) / head_on)
+
+
+def flipped_normals(markers: np.ndarray, normals: np.ndarray, config: SensorConfig,
+                    rng: np.random.Generator | None) -> np.ndarray:
+    """Mirror normal angles ``(...)`` of markers at ``(..., 2)`` about their lines of sight, at the flip rate."""
+    if config.flip_cue_px == 0:
+        return normals
+    fx = config.camera.fx
+    head_on = fx * config.camera.marker_side / np.maximum(np.linalg.norm(markers, axis=-1), 1e-9)  # (...) w0
+    sight = np.arctan2(-markers[..., 1], -markers[..., 0])  # direction marker -> camera
+    cue = head_on ** 2 * np.abs(np.sin(normals - sight)) / fx
+    chance = 0.5 * _logistic((config.flip_cue_px - cue) / config.flip_softness_px)
+    return np.where(rng.random(normals.shape) < chance, 2.0 * sight - normals, normals)
 
 
 def noisy_marker_positions(markers: np.ndarray, config: SensorConfig, rng: np.random.Generator | None) -> np.ndarray:

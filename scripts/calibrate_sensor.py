@@ -17,6 +17,9 @@ derived   max_range, max_view_angle, min_pixel_size: the hard gates (grid search
           pipeline's detections over all samples (fewest disagreements; ties: smallest max_range);
           noise_level s of ``gaussian_relative``: RMS over both axes of (marker centre error / d), detected samples
           inside the gates; heading_noise: RMS normal-angle error there.
+matched   the image-matched model of ``sensor="marker_matched"`` (:func:`fit_image_matched`, JSON key
+          ``image_matched``): soft pixel gate, range bias, normal flips, zero-mean rest. The env renders without
+          blur or pixel noise, so ``minik_env.sensing.fast.IMAGE_MATCHED`` comes from ``--blur 0 --pixel-noise 0``.
 outputs   ``--png`` (default out/figures/img/sensor_calibration.png), ``--json`` (default
           out/figures/data/sensor_calibration.json: all numbers, plus the Gazebo table), and sensor_camera_view.png
           next to the ``--png`` file (an example camera view with the decoded markers).
@@ -24,7 +27,9 @@ outputs   ``--png`` (default out/figures/img/sensor_calibration.png), ``--json``
 Run: ``python scripts/calibrate_sensor.py --seed 0`` (about 1.5 min on 2 cores; writes under out/figures/).
 Regenerate the figures and data of docs/sensing.md on purpose with
 ``python scripts/calibrate_sensor.py --seed 0 --png docs/img/sensor_calibration.png --json
-docs/data/sensor_calibration.json``.
+docs/data/sensor_calibration.json`` and, for the image-matched model, ``python scripts/calibrate_sensor.py --seed 0
+--blur 0 --pixel-noise 0 --png docs/img/sensor_calibration_noiseless.png --json
+docs/data/sensor_calibration_noiseless.json``.
 """
 
 from __future__ import annotations
@@ -245,7 +250,7 @@ def example_view(config: SensorConfig, path: Path) -> None:
     fig.savefig(path, dpi=100)
 
 
-def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
+def plot(data: dict, gates: dict, noise_level: float, matched: dict, path: Path) -> None:
     fig = new_figure(figsize=(15, 8.5))
     ax = fig.subplots(2, 3)
     dist = data["sweep"] == 0
@@ -282,6 +287,10 @@ def plot(data: dict, gates: dict, noise_level: float, path: Path) -> None:
     ax[1, 2].plot(edges[:-1] + 0.5, rate, "o-", label="all samples")
     ax[1, 2].axvline(gates["min_pixel_size"], color="k", ls="--",
                      label=f"min_pixel_size {gates['min_pixel_size']:g} px")
+    width = np.linspace(edges[0], edges[-1], 200)
+    ax[1, 2].plot(width, _logistic((width - matched["min_pixel_size"]) / matched["detection_softness_px"]), "r-",
+                  label=f"image-matched: logistic((w - {matched['min_pixel_size']:g}) / "
+                        f"{matched['detection_softness_px']:g})")
     ax[1, 2].set(xlabel="apparent width fx side cos(a) / depth (px)", ylabel="detection rate",
                  title="detection vs apparent marker width")
     for a in ax.ravel():
@@ -332,7 +341,7 @@ def main() -> None:
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1, allow_nan=True) + "\n")
-    plot(data, gates, noise_level, args.png)
+    plot(data, gates, noise_level, result["image_matched"], args.png)
     example_view(config, args.png.with_name("sensor_camera_view.png"))
     g = result["derived"]
     print(f"max_range {g['max_range']:.2f} m, max_view_angle {g['max_view_angle_deg']:.0f} deg, "

@@ -24,7 +24,7 @@ class EpisodeRecord:
     ``extra`` holds ``truncated``, and only where they apply ``infeasible`` (why the goal cannot be realized, from
     ``Task.infeasibility()``), ``gave_up`` (why the controller stopped, e.g. the planner's "no configuration
     found") and ``unconnected`` (an episode that was not realized while some robot still did not know some other:
-    how much of the team was known at the end).
+    how much of the team was known at the end, and whether ``connect_limit_s`` ended it).
     """
 
     realized: bool  # terminated by success: realized at the true positions and held for hold_steps
@@ -77,6 +77,7 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     errors = [_median_error(env)]
     frames = [env.render_frame()] if record_frames else []
     terminated = truncated = False
+    infos: dict[str, dict] = {}
     while env.agents:
         actions = controller(observations)
         send_messages(controller, env.comm)  # what the robots broadcast goes through the env's link
@@ -115,8 +116,10 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
     if infeasible is not None:
         record.extra["infeasible"] = infeasible  # the goal cannot be realized (minik_env.task.infeasibility)
     if not terminated and record.known_fraction is not None and record.known_fraction < 1.0:
+        ended = (" (ended by connect_limit_s)" if any(i.get("end_reason") == "unconnected" for i in infos.values())
+                 else "")
         record.extra["unconnected"] = (f"the team never connected: {record.known_fraction:.0%} of the robot pairs "
-                                       f"known after {env.time:.0f} s")
+                                       f"known after {env.time:.0f} s{ended}")
     reason = gave_up(controller)
     if reason is not None:
         record.extra["gave_up"] = reason  # the controller stopped: "no configuration found" (the planner)

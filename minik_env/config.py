@@ -101,6 +101,7 @@ class EnvConfig:
     # episode
     max_steps: int = 3000
     hold_steps: int = 100
+    connect_limit_s: float | None = None  # s: end (truncate) an episode whose robots do not all know each other then
     start_extent: float | None = None  # m, side of the square of random starts; None: rho * sqrt(N) + 2
     # observation
     observation: str = "onboard"
@@ -169,6 +170,8 @@ class EnvConfig:
             raise ValueError(f"max_robots must be None or an integer in [2, 1000], got {self.max_robots!r}")
         if self.start_extent is not None:
             _check_number("start_extent", self.start_extent, low=0.0, strict=True)
+        if self.connect_limit_s is not None:
+            _check_number("connect_limit_s", self.connect_limit_s, low=0.0, strict=True)
         if self.noise_level is not None:
             _check_number("noise_level", self.noise_level, low=0.0)
         if self.sensor == "aruco_image" and (self.noise_level is not None or self.dropout_rate or self.outlier_rate):

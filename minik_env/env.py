@@ -35,7 +35,10 @@ can serve several N; controllers get the same facts at ``reset`` as ``env.team_s
 robot-robot contact, and a success bonus; see ``minik_env.reward``.
 
 **Termination**: the goal is realized at the *true* positions and stays realized for ``hold_steps`` consecutive
-steps (default 100 = 10 s, as the reference). **Truncation**: after ``max_steps`` steps (default 3000 = 300 s).
+steps (default 100 = 10 s, as the reference). **Truncation**: after ``max_steps`` steps (default 3000 = 300 s), or,
+with ``connect_limit_s`` set, at that time if some robot still does not know some other (the team never connected
+by sight: a robot walled off or out of every camera's reach). The last step's infos say why: ``end_reason`` is
+``"realized"``, ``"max_steps"`` or ``"unconnected"``.
 
 **Infos** (per agent): ``collisions`` (contact begins of this robot with other robots so far), ``wall_contacts``,
 ``realized`` (bool, true positions), ``hold`` (consecutive realized steps), ``margins`` (per pair i<j, positive =
@@ -65,7 +68,9 @@ where unknown; None with oracle observations). Attributes: ``realized``, ``step_
 - ``arena=(-14, 6, -10, 10)``: walls (xmin, xmax, ymin, ymax), room to spare around the reference layouts;
   ``None`` for an open plane.
 - ``max_steps=3000`` (at most 10_000_000), ``hold_steps=100``; ``start_extent=None``: side of the square of random
-  starts (m); one too small for N robots is refused at a reset with random starts.
+  starts (m); one too small for N robots is refused at a reset with random starts; ``connect_limit_s=None`` (s):
+  truncate an episode whose team is not connected by then (see Truncation; docs/benchmark.md measures how long
+  discovery takes by the spread of the starts).
 - ``goal_in_observation=False``, ``max_robots=None`` (N): the goal block and padding (see above).
 - ``observation="onboard" | "oracle"``; ``sensor="marker" | "aruco_image" | "marker_matched"``: the fast marker
   model, the rendered-image pipeline, or the fast model matched to the images (range bias, soft detection, normal
@@ -107,7 +112,8 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
   Later, same observations, rewards and dynamics by default: the optional closeness term of the reward
   (``proximity_penalty``, ``proximity_margin``); random starts placed robot by robot where whole draws fail (large
   teams, e.g. N = 100, which raised before; every draw that succeeded before is unchanged); ``sensor=
-  "marker_matched"``; ``sensor="aruco_image"`` poses nearly frontal markers that OpenCV's IPPE solver returned as
+  "marker_matched"``; ``connect_limit_s`` and the ``end_reason`` info of the last step; ``sensor="aruco_image"``
+  poses nearly frontal markers that OpenCV's IPPE solver returned as
   NaN (they were lost from the estimates before).
 - ``minik_v1``: ``goal_in_observation`` and ``max_robots`` (the goal block, padding); ``team_spec()``. The default
   observation layout is unchanged. Later, same observations and dynamics: the read-only state methods and
@@ -263,7 +269,6 @@ class MinikParallelEnv(ParallelEnv):
         if realized and self.time_first_realized is None:
             self.time_first_realized = self.time
         success = self.hold >= self.config.hold_steps
-        truncate = self.step_count >= self.config.max_steps and not success
         reward = team_reward(prev_margins, self._margins, self.task.rho, int(np.triu(new_contacts, 1).sum()),
                              success, self.config.progress_weight, self.config.collision_penalty,
                              self.config.success_bonus, self.config.proximity_penalty,
@@ -272,12 +277,19 @@ class MinikParallelEnv(ParallelEnv):
         agents = self.agents
         # once per step: observations, infos and the read-only accessors share it
         estimates = self._estimates = self.provider.estimates()
+        limit = self.config.connect_limit_s
+        unconnected = (limit is not None and self.time >= limit - 0.5 * self.config.dt
+                       and not (estimates.known | np.eye(self.task.n, dtype=bool)).all())
+        truncate = (self.step_count >= self.config.max_steps or unconnected) and not success
         observations = self._observations(estimates)
         infos = self._infos(estimates, self.comm.deliver())
         rewards = {a: reward for a in agents}
         terminations = {a: success for a in agents}
         truncations = {a: truncate for a in agents}
         if success or truncate:
+            reason = "realized" if success else "unconnected" if unconnected else "max_steps"
+            for info in infos.values():
+                info["end_reason"] = reason
             self.agents = []
         return observations, rewards, terminations, truncations, infos
 

@@ -370,8 +370,8 @@ def test_job_key_and_episode_seed_are_stable():
     suite = parse_suite(TINY)
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
-    assert (job.key, job.episode_seed) == ("146325f2edf75e4c", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("9228f6bd88657c18", 2884663425)
+    assert (job.key, job.episode_seed) == ("00bed165dcecaae2", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("3cb978b7c63eaf5a", 2884663425)
 
 
 def test_job_key_follows_resolved_defaults(monkeypatch):
@@ -738,6 +738,36 @@ def test_a_team_that_never_connects_says_so_in_the_record():
     connected, _ = run_episode(minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=30),
                                make_controller("discovery+stop"), seed=0, initial_poses=[[0.0, 0.0], [1.5, 0.0]])
     assert "unconnected" not in connected.extra
+    # with connect_limit_s the episode ends there, says why, and a connected team is not cut short
+    limited = minik_env.parallel_env([[0, 1, 0], [1, 0, 1], [0, 1, 0]], 3.0, max_steps=1000, connect_limit_s=5.0)
+    record, _ = run_episode(limited, make_controller("discovery:explore=False+stop"), seed=0,
+                            initial_poses=[[-12.0, 0.0, 0.0], [-11.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert record.steps == 50 and record.extra["truncated"]
+    assert record.extra["unconnected"].endswith("known after 5 s (ended by connect_limit_s)")
+    together = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=80, connect_limit_s=2.0)
+    record, _ = run_episode(together, make_controller("discovery+stop"), seed=0,
+                            initial_poses=[[0.0, 0.0], [1.5, 0.0]])
+    assert record.steps == 80 and "unconnected" not in record.extra
+
+
+def test_last_step_infos_say_why_the_episode_ended():
+    import minik_env
+
+    for limits, reason in (({"max_steps": 3}, "max_steps"), ({"max_steps": 50, "connect_limit_s": 0.2},
+                                                              "unconnected")):
+        env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, **limits)
+        env.reset(seed=0, options={"initial_poses": [[-12.0, 0.0, 0.0], [0.0, 0.0, 0.0]]})
+        steps = []
+        while env.agents:
+            _, _, _, truncations, infos = env.step({a: np.zeros(2, np.float32) for a in env.agents})
+            steps.append(infos["robot_0"].get("end_reason"))
+        assert steps[-1] == reason and all(r is None for r in steps[:-1]) and all(truncations.values())
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="oracle", hold_steps=2)
+    env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]})
+    infos = [env.step({a: np.zeros(2, np.float32) for a in env.agents})[4] for _ in range(2)]
+    assert infos[-1]["robot_1"]["end_reason"] == "realized" and not env.agents
+    with pytest.raises(ValueError, match="connect_limit_s must be a finite number > 0"):
+        minik_env.parallel_env([[0, 1], [1, 0]], 3.0, connect_limit_s=0.0)
 
 
 def test_sensor_and_noise_labels_of_every_sensor():

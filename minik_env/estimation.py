@@ -277,6 +277,15 @@ class FrameEstimator:
         positions[~known] = np.nan
         return positions, known, age
 
+    def positions_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`positions` with the latest received odometry for several roots at once, ``(R,)`` ->
+        positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)`` (the same numbers, in one array pass)."""
+        theta, d, known, age = (np.stack(x) for x in zip(*(self.transforms(int(r)) for r in roots)))
+        age = np.maximum(age, self._t - self._latest_time)
+        positions = apply((theta, d), self._latest[None, :, :2])  # (R, N, 2)
+        positions[~known] = np.nan
+        return positions, known, age
+
 
 class _SeedSolver:
     """The seed's pos_calculator on one robot's data: Method 1, Method 2, completion (one table for all roots)."""

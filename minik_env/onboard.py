@@ -82,8 +82,11 @@ class OnboardProvider(ObservationProvider):
     def _positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per robot i: positions of j in F^i(0) ``(N, N, 2)`` (NaN if unknown), known ``(N, N)``, age ``(N, N)``."""
         if self._estimates is None:
-            rows = [self._estimator(i).positions(root=i) for i in range(self.n)]
-            self._estimates = tuple(np.stack(x) for x in zip(*rows))
+            if len(self._estimators) == 1:  # one estimator serves every root: all of them in one pass
+                self._estimates = self._estimators[0].positions_of_roots(np.arange(self.n))
+            else:
+                rows = [self._estimator(i).positions(root=i) for i in range(self.n)]
+                self._estimates = tuple(np.stack(x) for x in zip(*rows))
         return self._estimates
 
     def estimates(self) -> Estimates:

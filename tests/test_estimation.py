@@ -302,6 +302,16 @@ def test_positions_apply_eq25():
     np.testing.assert_allclose(est.positions(odo)[0][2], odo[2, :2])
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_positions_of_roots_equal_positions_root_by_root(method):
+    traj = driving(THREE, 60, seed=6)
+    est = run(traj, ALL_SEEN, EstimatorConfig(method=method), noise=0.3, seed=9)[0]
+    together = est.positions_of_roots(np.arange(3))
+    for root in range(3):
+        for a, b in zip(together, est.positions(root=root)):
+            np.testing.assert_array_equal(a[root], b)
+
+
 def reference_chains(graph: list[list[tuple]], root: int) -> tuple[np.ndarray, ...]:
     """The straightforward Dijkstra that ``_chains`` vectorises (one root, Python lists, lowest index on ties):
     graph[u] lists ``(v, cost, theta_uv, d_uv x, d_uv y, updated)``."""

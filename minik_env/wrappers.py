@@ -10,6 +10,7 @@ fixed shape, as TorchRL's ``PettingZooWrapper`` needs (it builds its info spec f
   None because PettingZoo's seed test compares infos with ``==``, and NaN != NaN);
 - ``messages`` (the radio's deliveries, a list of a length that changes) is dropped: a client that routes
   messages, as the planner's team does, uses the env itself (``env.unwrapped.comm`` and its infos);
+- ``end_reason`` (a string on the last step only) is dropped too: the terminations and truncations carry the end;
 - arrays are copied (the env shares one read-only ``margins`` array between agents).
 
 Use::
@@ -31,8 +32,9 @@ import math
 import numpy as np
 from pettingzoo.utils import BaseParallelWrapper
 
-#: Info keys that ``NumericInfos`` drops (their values change length from step to step).
-VARIABLE_INFOS = ("messages",)
+#: Info keys that ``NumericInfos`` drops: ``messages`` changes length from step to step, ``end_reason`` (a string)
+#: appears on the last step only (the ends themselves are the terminations and truncations).
+VARIABLE_INFOS = ("messages", "end_reason")
 
 
 def numeric_info(info: dict) -> dict:

@@ -250,7 +250,7 @@ def example_view(config: SensorConfig, path: Path) -> None:
     fig.savefig(path, dpi=100)
 
 
-def plot(data: dict, gates: dict, noise_level: float, matched: dict, path: Path) -> None:
+def plot(data: dict, gates: dict, noise_level: float, matched: dict, rendering: str, path: Path) -> None:
     fig = new_figure(figsize=(15, 8.5))
     ax = fig.subplots(2, 3)
     dist = data["sweep"] == 0
@@ -296,7 +296,7 @@ def plot(data: dict, gates: dict, noise_level: float, matched: dict, path: Path)
     for a in ax.ravel():
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
-    fig.suptitle("Image ArUco pipeline vs distance and view angle (blur + pixel noise); fitted fast-model gates")
+    fig.suptitle(f"Image ArUco pipeline vs distance and view angle ({rendering}); fitted fast-model gates")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -341,7 +341,9 @@ def main() -> None:
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=1, allow_nan=True) + "\n")
-    plot(data, gates, noise_level, result["image_matched"], args.png)
+    rendering = (f"blur {args.blur:g} px, pixel noise {args.pixel_noise:g}" if args.blur or args.pixel_noise
+                 else "noiseless renders")
+    plot(data, gates, noise_level, result["image_matched"], rendering, args.png)
     example_view(config, args.png.with_name("sensor_camera_view.png"))
     g = result["derived"]
     print(f"max_range {g['max_range']:.2f} m, max_view_angle {g['max_view_angle_deg']:.0f} deg, "

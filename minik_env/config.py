@@ -8,7 +8,9 @@ Defaults come from the reference implementation (``minik_env/data/reference_scen
 Bounds (a ValueError names the field): ``substeps`` 1..1000, ``max_steps`` and ``hold_steps`` 1..10_000_000,
 ``comm_delay_steps`` 0..10_000, ``render_size`` 1..4096, ``max_robots`` 2..1000; ``max_range > 0``,
 ``0 < max_view_angle <= pi``, ``min_pixel_size >= 0``, ``outlier_scale >= 0`` (the gates are refused with
-``sensor="aruco_image"`` unless left at their defaults: the image pipeline does not use them);
+``sensor="aruco_image"`` and ``"marker_matched"`` unless left at their defaults: neither uses them; so is
+``noise_level``), ``connect_limit_s > 0`` or None; ``SensorConfig``'s ``range_bias_px``, ``detection_softness_px``
+and ``flip_cue_px >= 0``, ``flip_softness_px > 0``;
 ``dt * v_max / substeps <= radius``
 (a body must not move further than its radius per physics substep, or it passes through walls and other robots).
 ``hold_steps <= max_steps`` is checked by :meth:`EnvConfig.check_success_possible`, which the benchmark harness calls
@@ -68,6 +70,11 @@ class SensorConfig:
     detection_softness_px: float = 0.0  # > 0: faces decode with probability logistic((w - min_pixel_size) / this)
     flip_cue_px: float = 0.0  # > 0: normals flip with probability 0.5 logistic((this - cue) / flip_softness_px)
     flip_softness_px: float = 1.0  # cue = w0^2 |sin(view angle)| / fx, w0 = fx side / d (minik_env.sensing.noise)
+
+    def __post_init__(self) -> None:
+        for name in ("range_bias_px", "detection_softness_px", "flip_cue_px"):
+            _check_number(name, getattr(self, name), low=0.0)
+        _check_number("flip_softness_px", self.flip_softness_px, low=0.0, strict=True)
 
 
 #: Noise level used when a noise model is chosen without a level. ``gaussian_relative``: sigma = s * distance,

@@ -44,7 +44,9 @@ by sight: a robot walled off or out of every camera's reach). The last step's in
 ``realized`` (bool, true positions), ``hold`` (consecutive realized steps), ``margins`` (per pair i<j, positive =
 satisfied; one read-only array per step, the same object in every agent's info, so that a step costs O(N^2) memory,
 not O(N^3): copy it before changing it; a new array every step, so one kept from an earlier step stays as it was),
-``time`` (s), ``known`` (how many robots it knows), and with on-board sensing ``estimate_error``
+``time`` (s), ``known`` (how many robots it knows), on the last step ``end_reason`` (``"realized"``,
+``"max_steps"`` or ``"unconnected"``; ``"unconnected"`` wins when both limits fall on one step), and with on-board
+sensing ``estimate_error``
 (mean error of this robot's completed positions of the robots it knows, m; ``None`` while it knows nobody, so that
 infos compare equal across identically seeded runs, which NaN never does).
 
@@ -278,7 +280,7 @@ class MinikParallelEnv(ParallelEnv):
         # once per step: observations, infos and the read-only accessors share it
         estimates = self._estimates = self.provider.estimates()
         limit = self.config.connect_limit_s
-        unconnected = (limit is not None and self.time >= limit - 0.5 * self.config.dt
+        unconnected = (limit is not None and self.time >= limit - 1e-9  # step_count * dt may round below it
                        and not (estimates.known | np.eye(self.task.n, dtype=bool)).all())
         truncate = (self.step_count >= self.config.max_steps or unconnected) and not success
         observations = self._observations(estimates)

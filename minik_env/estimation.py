@@ -279,7 +279,8 @@ class FrameEstimator:
 
     def positions_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`positions` with the latest received odometry for several roots at once, ``(R,)`` ->
-        positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)`` (the same numbers, in one array pass)."""
+        positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)``: the same numbers, with one transform of all
+        roots' odometry instead of one per root (the transforms themselves are still looked up per root)."""
         theta, d, known, age = (np.stack(x) for x in zip(*(self.transforms(int(r)) for r in roots)))
         age = np.maximum(age, self._t - self._latest_time)
         positions = apply((theta, d), self._latest[None, :, :2])  # (R, N, 2)

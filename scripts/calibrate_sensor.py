@@ -47,6 +47,7 @@ from minik_env.config import CameraConfig, SensorConfig
 from minik_env.geometry import wrap_angle
 from minik_env.rendering import new_figure
 from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view
+from minik_env.sensing.noise import logistic, perspective_cue
 
 ROOT = Path(__file__).resolve().parents[1]
 DISTANCES = np.arange(0.5, 6.0 + 1e-9, 0.25)
@@ -123,17 +124,13 @@ def fit_gates(data: dict, camera: CameraConfig) -> dict:
             "pixels_50_percent": float(_reliable_width(data, 0.5))}
 
 
-def _logistic(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))  # 1 / (1 + exp(-x)) without overflow
-
-
 def _bernoulli_loglik(p: np.ndarray, hit: np.ndarray) -> np.ndarray:
     """Log-likelihood of the outcomes ``hit (S,)`` under probabilities ``p (..., S)``, summed over S."""
     p = np.clip(p, 1e-4, 1.0 - 1e-4)
     return np.sum(np.where(hit, np.log(p), np.log1p(-p)), axis=-1)
 
 
-def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
+def fit_image_matched(data: dict, camera: CameraConfig, gates: dict) -> dict:
     """The image-matched fast model (``sensor="marker_matched"``, :mod:`minik_env.sensing.fast`), by maximum
     likelihood / least squares over the samples:
 
@@ -146,6 +143,9 @@ def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
       over |view angle| >= 15 deg, where the two solutions are 30 deg or more apart);
     - the zero-mean rest: noise_level, RMS over both axes of (marker error - bias) / d, and heading_noise, RMS normal
       error of the detections that did not flip, both over the detections inside the gates.
+
+    Also how well the soft gate and the hard ``gates`` (:func:`fit_gates`) predict the detections: the expected
+    number of detections under each, and the RMS difference of the detection rate in 1 px bins of apparent width.
     """
     side_px = camera.fx * camera.marker_side
     detected, distance = data["detected"], data["distance"]
@@ -153,7 +153,7 @@ def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
     widths = np.arange(4.0, 16.0 + 1e-9, 0.25)
     softness = np.arange(0.25, 5.0 + 1e-9, 0.25)
     steep = (data["pixels"][None, None, :] - widths[:, None, None]) / softness[None, :, None]  # (W, K, S)
-    soft_detect = _logistic(steep)
+    soft_detect = logistic(steep)
     best = (-np.inf, None)
     for r in (4.0, 4.5, 5.0, 6.0):
         for a in np.arange(60.0, 89.0 + 1e-9, 1.0):
@@ -162,7 +162,7 @@ def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
             w, k = np.unravel_index(np.argmax(loglik), loglik.shape)
             if loglik[w, k] > best[0]:
                 best = (float(loglik[w, k]), (r, float(a), float(widths[w]), float(softness[k])))
-    max_range, max_view, w50, soft = best[1]
+    max_range, max_view, w50, soft_scale = best[1]
     gated = detected & (distance <= max_range) & (view_deg <= max_view)
 
     scale = distance[gated] / side_px  # (G,) d / (fx side)
@@ -173,19 +173,30 @@ def fit_image_matched(data: dict, camera: CameraConfig) -> dict:
     rel_y = (data["error_y"][gated] - along * np.sin(bearing)) / distance[gated]
 
     wide = detected & (view_deg >= 15.0)
-    cue = (side_px / distance[wide]) ** 2 * np.sin(data["view_angle"][wide]) / camera.fx  # (F,)
+    cue = perspective_cue(side_px / distance[wide], np.sin(data["view_angle"][wide]), camera.fx)  # (F,)
     centres = np.arange(0.05, 3.0 + 1e-9, 0.05)
     spreads = np.arange(0.02, 1.0 + 1e-9, 0.02)
-    p_flip = 0.5 * _logistic((centres[:, None, None] - cue[None, None, :]) / spreads[None, :, None])  # (C, K, F)
+    p_flip = 0.5 * logistic((centres[:, None, None] - cue[None, None, :]) / spreads[None, :, None])  # (C, K, F)
     loglik = _bernoulli_loglik(p_flip, data["flipped"][wide])
     c, k = np.unravel_index(np.argmax(loglik), loglik.shape)
     steady = gated & ~data["flipped"]
+    soft = logistic((data["pixels"] - w50) / soft_scale) * (distance <= max_range) * (view_deg <= max_view)  # (S,)
+    hard = ((distance <= gates["max_range"]) & (view_deg <= gates["max_view_angle_deg"])
+            & (data["pixels"] >= gates["min_pixel_size"]))
+    which = np.digitize(data["pixels"], np.arange(0.0, 60.0 + 1e-9, 1.0))
+    bins = [k for k in np.unique(which) if np.sum(which == k) >= 20]
+    rate = lambda x: np.array([np.mean(x[which == k]) for k in bins])  # noqa: E731
+    count = np.array([np.sum(which == k) for k in bins])
+    binned_rms = lambda x: float(np.sqrt(np.average((rate(detected) - rate(x)) ** 2, weights=count)))  # noqa: E731
     return {"max_range": max_range, "max_view_angle_deg": max_view, "min_pixel_size": w50,
-            "detection_softness_px": soft, "detection_loglik": best[0], "range_bias_px": bias_px,
+            "detection_softness_px": soft_scale, "detection_loglik": best[0], "range_bias_px": bias_px,
             "flip_cue_px": float(centres[c]), "flip_softness_px": float(spreads[k]),
             "flip_rate_observed": float(data["flipped"][wide].mean()), "flip_samples": int(wide.sum()),
             "noise_level": float(np.sqrt(np.mean(np.concatenate([rel_x, rel_y]) ** 2))),
-            "heading_noise_rad": float(np.sqrt(np.mean(data["error_normal"][steady] ** 2)))}
+            "heading_noise_rad": float(np.sqrt(np.mean(data["error_normal"][steady] ** 2))),
+            "detections": int(detected.sum()), "expected_detections_soft": float(soft.sum()),
+            "expected_detections_hard": int(hard.sum()), "binned_rate_rms_soft": binned_rms(soft),
+            "binned_rate_rms_hard": binned_rms(hard.astype(float))}
 
 
 def _reliable_width(data: dict, rate: float) -> float:
@@ -288,7 +299,7 @@ def plot(data: dict, gates: dict, noise_level: float, matched: dict, rendering: 
     ax[1, 2].axvline(gates["min_pixel_size"], color="k", ls="--",
                      label=f"min_pixel_size {gates['min_pixel_size']:g} px")
     width = np.linspace(edges[0], edges[-1], 200)
-    ax[1, 2].plot(width, _logistic((width - matched["min_pixel_size"]) / matched["detection_softness_px"]), "r-",
+    ax[1, 2].plot(width, logistic((width - matched["min_pixel_size"]) / matched["detection_softness_px"]), "r-",
                   label=f"image-matched: logistic((w - {matched['min_pixel_size']:g}) / "
                         f"{matched['detection_softness_px']:g})")
     ax[1, 2].set(xlabel="apparent width fx side cos(a) / depth (px)", ylabel="detection rate",
@@ -336,7 +347,7 @@ def main() -> None:
         "view_angle_sweep": {f"{d:.0f}m": {f"{a:.0f}": statistics(data, angle & (data["distance"] == d)
                                                                   & (data["grid"] == a)) for a in VIEW_ANGLES}
                              for d in ANGLE_SWEEP_DISTANCES},
-        "image_matched": fit_image_matched(data, config.camera),
+        "image_matched": fit_image_matched(data, config.camera, gates),
         "gazebo_table": gazebo_table(config),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)

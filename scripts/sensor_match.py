@@ -6,8 +6,9 @@ discovery motion, as ``minik bench`` runs it, under ``--sensor aruco_image`` (re
 (the default fast model), into ``OUT/<sensor>/results.json`` (resumable: a rerun computes only missing episodes).
 Then it tabulates, per controller and sensor: successes, the median over episodes of the final median
 completed-position error (the benchmark's ``estimate_error``), contacts per episode and the median time to realize;
-and, per controller, the two prediction targets of the fast model: its error within 25 % of the image pipeline's,
-its success count within one episode.
+per controller, the two prediction targets of the fast model (its error within 25 % of the image pipeline's, its
+success count within one episode) and in how many episodes the two sensors end the same way; and the env's time per
+step under each sensor (N = 5, reference layout pos1, random actions, median of 3 runs of 100 steps).
 
 Usage: ``python scripts/sensor_match.py [--out out/sensor_match] [--jobs 2] [--limit K] [--table PATH]
 [--allow-mixed]``
@@ -17,26 +18,49 @@ Usage: ``python scripts/sensor_match.py [--out out/sensor_match] [--jobs 2] [--l
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from evaluation.runner import run_suite  # noqa: E402
+import minik_env  # noqa: E402
+from evaluation.runner import SENSOR_SETTINGS, run_suite  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
-SENSORS = ("aruco_image", "matched", "onboard")
+SENSOR_LABELS = ("aruco_image", "matched", "onboard")  # --sensor names (evaluation.runner.SENSOR_SETTINGS)
 CONTROLLERS = ("discovery+law", "discovery+planner")
+ERROR_TOLERANCE = 0.25  # the matched model's median error within 25 % of the image pipeline's
+SUCCESS_TOLERANCE = 1  # its successes within one episode
 
 
 def summary(episodes: list[dict]) -> dict:
+    """Successes, median final estimate error, contacts per episode and median time to realize of some episodes."""
     errors = [e["estimate_error"] for e in episodes if e["estimate_error"] is not None]
     times = [e["time_to_realize"] for e in episodes if e["realized"]]
     return {"success": sum(e["realized"] for e in episodes), "episodes": len(episodes),
             "error": float(np.median(errors)) if errors else float("nan"),
             "contacts": float(np.mean([e["collisions"] for e in episodes])),
             "time": float(np.median(times)) if times else float("nan")}
+
+
+def step_ms(sensor: str, steps: int = 100, repeats: int = 3) -> float:
+    """Median over ``repeats`` of the mean env step (ms) under ``--sensor`` ``sensor``: N = 5, pos1, random actions."""
+    env = minik_env.parallel_env(tasks.reference_goal("tree5"), 3.0, max_steps=10 * steps,
+                                 **SENSOR_SETTINGS[sensor])
+    rng = np.random.default_rng(0)
+    actions = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(steps)]
+    times = []
+    for _ in range(repeats):
+        env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
+        start = time.perf_counter()
+        for action in actions:
+            env.step(action)
+        times.append((time.perf_counter() - start) / steps * 1e3)
+    return statistics.median(times)
 
 
 def main() -> int:
@@ -50,27 +74,34 @@ def main() -> int:
     args = parser.parse_args()
     if args.jobs < 1 or (args.limit is not None and args.limit < 1):
         parser.error("--jobs and --limit must be >= 1")
-    rows = {}
-    for sensor in SENSORS:
+    rows: dict[tuple[str, str], dict] = {}
+    outcomes: dict[str, dict[tuple, bool]] = {}
+    for sensor in SENSOR_LABELS:
         results = run_suite("reference", list(CONTROLLERS), sensor=sensor, jobs=args.jobs, limit=args.limit,
                             results_path=args.out / sensor / "results.json", progress=True,
                             allow_mixed=args.allow_mixed)
         for controller in CONTROLLERS:
             rows[controller, sensor] = summary([e for e in results.episodes if e["controller"] == controller])
+        outcomes[sensor] = {(e["controller"], e["task"], e["layout"]): e["realized"] for e in results.episodes}
     lines = ["| controller | sensor | success | median est. error [m] | contacts / ep. | median time [s] |",
              "|---|---|---|---|---|---|"]
-    verdicts = ["", "| controller | matched / image error | matched - image successes | targets (25 %, 1 episode) |",
-                "|---|---|---|---|"]
+    verdicts = ["", "| controller | matched / image error | matched - image successes | same outcome | "
+                    f"targets ({ERROR_TOLERANCE:.0%}, {SUCCESS_TOLERANCE} episode) |", "|---|---|---|---|---|"]
     for controller in CONTROLLERS:
-        for sensor in SENSORS:
+        for sensor in SENSOR_LABELS:
             r = rows[controller, sensor]
             lines.append(f"| {controller} | {sensor} | {r['success']}/{r['episodes']} | {r['error']:.3f} | "
                          f"{r['contacts']:.2f} | {r['time']:.1f} |")
         image, matched = rows[controller, "aruco_image"], rows[controller, "matched"]
-        ratio, gap = matched["error"] / image["error"], matched["success"] - image["success"]
-        met = "met" if abs(ratio - 1.0) <= 0.25 and abs(gap) <= 1 else "not met"
-        verdicts.append(f"| {controller} | {ratio:.2f} | {gap:+d} | {met} |")
-    text = "\n".join(lines + verdicts) + "\n"
+        ratio = matched["error"] / image["error"] if image["error"] > 0 else float("inf")
+        gap = matched["success"] - image["success"]
+        met = "met" if abs(ratio - 1.0) <= ERROR_TOLERANCE and abs(gap) <= SUCCESS_TOLERANCE else "not met"
+        keys = [k for k in outcomes["aruco_image"] if k[0] == controller and k in outcomes["matched"]]
+        same = sum(outcomes["aruco_image"][k] == outcomes["matched"][k] for k in keys)
+        verdicts.append(f"| {controller} | {ratio:.2f} | {gap:+d} | {same}/{len(keys)} | {met} |")
+    timing = ["", "| sensor | env step, N = 5 [ms] |", "|---|---|"]
+    timing += [f"| {sensor} | {step_ms(sensor):.2f} |" for sensor in SENSOR_LABELS]
+    text = "\n".join(lines + verdicts + timing) + "\n"
     print(text)
     table = args.table or args.out / "table.md"
     table.parent.mkdir(parents=True, exist_ok=True)

@@ -212,6 +212,8 @@ def test_image_pipeline_sensor_in_the_environment():
 
 
 def test_image_matched_sensor_in_the_environment():
+    import minik_env.onboard as onboard_module
+
     """sensor="marker_matched" runs the fast model with the image-matched terms, and the estimator's weights of the
     nominal sensor (the same as under sensor="marker" and "aruco_image")."""
     runs = {}
@@ -224,6 +226,7 @@ def test_image_matched_sensor_in_the_environment():
     plain, matched = runs["marker"].unwrapped.provider, runs["marker_matched"].unwrapped.provider
     assert plain.weighting == matched.weighting
     assert matched.sensor_config.range_bias_px == 0.0  # the env's config stays nominal; the detector matches it
+    assert matched._detector is onboard_module._detect_matched_all and plain._detector is onboard_module.detect_all
     assert np.nanmedian(runs["marker_matched"].estimate_errors()) < 0.3
     assert not np.allclose(runs["marker"].estimate_errors(), runs["marker_matched"].estimate_errors(),
                            equal_nan=True)

@@ -325,7 +325,28 @@ def test_soft_pixel_gate_decodes_at_the_logistic_rate():
         cfg = config(max_range=6.0, min_pixel_size=10.0, detection_softness_px=softness)
         rate = np.mean([detect_all(poses, cfg, rng).seen[0, 1] for _ in range(4000)])
         assert rate == pytest.approx(1.0 / (1.0 + math.exp(-(width - 10.0) / softness)), abs=0.025)
-    assert visible_faces(poses, cfg)[0, 1, 0]  # without noise: the 50 % point is the gate
+    near = np.array([[0.0, 0.0, 0.0], [CAM.fx * CAM.marker_side / 10.5 + 0.3, 0.0, math.pi]])  # 10.5 px
+    far = np.array([[0.0, 0.0, 0.0], [CAM.fx * CAM.marker_side / 9.5 + 0.3, 0.0, math.pi]])  # 9.5 px
+    assert visible_faces(near, cfg)[0, 1, 0] and not visible_faces(far, cfg)[0, 1, 0]  # noise-free: the 50 % gate
+
+
+def test_image_matched_terms_are_validated_and_match_the_calibration():
+    import json
+    from pathlib import Path
+
+    from minik_env.sensing.fast import IMAGE_MATCHED
+
+    for bad in ({"range_bias_px": -0.1}, {"detection_softness_px": -1.0}, {"flip_cue_px": -0.5},
+                {"flip_softness_px": 0.0}, {"flip_softness_px": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            config(**bad)
+    fit = json.loads((Path(__file__).resolve().parents[1] / "docs/data/sensor_calibration_noiseless.json")
+                     .read_text())["image_matched"]
+    fitted = {**{k: fit[k] for k in ("max_range", "min_pixel_size", "detection_softness_px", "range_bias_px",
+                                     "flip_cue_px", "flip_softness_px", "noise_level")},
+              "max_view_angle": math.radians(fit["max_view_angle_deg"]), "heading_noise": fit["heading_noise_rad"]}
+    for name, value in fitted.items():  # the shipped constants are the fit, to 3 significant digits
+        assert IMAGE_MATCHED[name] == pytest.approx(value, rel=2e-3), name
 
 
 def test_normal_flips_mirror_about_the_line_of_sight():

@@ -6,7 +6,7 @@ import pytest
 
 from minik_env.config import CameraConfig
 from minik_env.geometry import world_to_body, wrap_angle
-from minik_env.sensing.aruco_image import BACKGROUND, detect_image, render_camera_view
+from minik_env.sensing.aruco_image import BACKGROUND, detect_image, detect_markers, render_camera_view
 
 CAMERA = CameraConfig()
 ORIGIN = np.zeros(3)
@@ -99,8 +99,29 @@ def test_pixel_centre_convention(supersample):
 
 
 def test_nearly_frontal_marker_is_posed():
-    # IPPE_SQUARE returns NaN (and success) for this render; the iterative fallback poses it
+    # with OpenCV 5.1 IPPE_SQUARE returns NaN (and success) for this render; the iterative fallback poses it
     target = np.array([[2.21897098, -0.58468718, 2.8661764021434237]])
     (detection,) = detect_image(ORIGIN, target)
     assert np.hypot(detection.x - target[0, 0], detection.y - target[0, 1]) < 0.06
     assert abs(wrap_angle(detection.heading - target[0, 2])) < 0.4
+
+
+def test_a_marker_no_solver_poses_is_dropped_and_ippe_nan_falls_back(monkeypatch):
+    import minik_env.sensing.aruco_image as aruco
+
+    image = render_camera_view(ORIGIN, np.array([[2.0, 0.3, np.pi]]), CAMERA)
+    expected = detect_markers(image, CAMERA)
+    solve = cv2.solvePnP
+
+    def failing(*args, flags, fail=(cv2.SOLVEPNP_IPPE_SQUARE,)):
+        ok, rvec, tvec = solve(*args, flags=flags)
+        return (True, rvec * np.nan, tvec * np.nan) if flags in fail else (ok, rvec, tvec)
+
+    monkeypatch.setattr(aruco.cv2, "solvePnP", failing)
+    ids, xy, normal = detect_markers(image, CAMERA)  # IPPE "fails": the iterative solver poses the marker
+    assert list(ids) == list(expected[0]) and np.allclose(xy, expected[1], atol=0.02)
+    monkeypatch.setattr(aruco.cv2, "solvePnP",
+                        lambda *a, flags: failing(*a, flags=flags,
+                                                  fail=(cv2.SOLVEPNP_IPPE_SQUARE, cv2.SOLVEPNP_ITERATIVE)))
+    ids, xy, normal = detect_markers(image, CAMERA)
+    assert ids.size == 0 and xy.shape == (0, 2) and normal.shape == (0,)

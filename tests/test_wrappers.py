@@ -24,6 +24,7 @@ def test_numeric_infos_have_fixed_shapes_from_reset_on():
             assert {k: np.shape(v) for k, v in info.items()} == shapes[agent]
             assert all(np.issubdtype(np.asarray(v).dtype, np.number) or np.asarray(v).dtype == bool
                        for v in info.values())
+    assert "end_reason" not in infos["robot_0"]  # the raw last step has it (a string); the ends say it anyway
     assert env.team_spec().n == 5  # attributes pass through
 
 

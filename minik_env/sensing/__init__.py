@@ -1,8 +1,9 @@
-"""On-board camera sensing: the fast marker model (default) and the image ArUco pipeline.
+"""On-board camera sensing: the fast marker model (default), its image-matched variant and the image ArUco pipeline.
 
 ``detect_all(poses, config, rng)`` is the environment's hot path; ``detect(observer_pose, target_poses, config, rng)``
 is the same model for one observer; ``detect_image(observer_pose, target_poses, config, rng)`` renders the camera
-image and detects its markers with OpenCV (``sensor="aruco_image"``). All return ``Detection`` records.
+image and detects its markers with OpenCV (``sensor="aruco_image"``); ``fast.image_matched(config)`` is the fast
+model with the terms fitted to that pipeline (``sensor="marker_matched"``). All return ``Detection`` records.
 """
 
 from minik_env.sensing.aruco_image import detect_image, render_camera_view

@@ -169,17 +169,21 @@ def detect_markers(image: np.ndarray, camera: CameraConfig) -> tuple[np.ndarray,
     object_points = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     k = _intrinsics(camera)
     centres, normals = np.zeros((len(ids), 3)), np.zeros((len(ids), 3))
+    posed = np.zeros(len(ids), dtype=bool)
     for i, c in enumerate(corners):
         image_points = c.reshape(4, 2).astype(np.float64)
-        _, rvec, tvec = cv2.solvePnP(object_points, image_points, k, None, flags=cv2.SOLVEPNP_IPPE_SQUARE)
-        if not (np.isfinite(rvec).all() and np.isfinite(tvec).all()):
-            # IPPE returns NaN (and success) for an exactly fronto-parallel square; the iterative solver does not
-            _, rvec, tvec = cv2.solvePnP(object_points, image_points, k, None, flags=cv2.SOLVEPNP_ITERATIVE)
-        centres[i] = tvec.ravel()
-        normals[i] = cv2.Rodrigues(rvec)[0][:, 2]  # marker z axis points out of the face, towards the camera
+        for flags in (cv2.SOLVEPNP_IPPE_SQUARE, cv2.SOLVEPNP_ITERATIVE):
+            # IPPE returns NaN, and success, for some nearly frontal squares; the iterative solver poses them
+            ok, rvec, tvec = cv2.solvePnP(object_points, image_points, k, None, flags=flags)
+            if ok and np.isfinite(rvec).all() and np.isfinite(tvec).all():
+                centres[i] = tvec.ravel()
+                normals[i] = cv2.Rodrigues(rvec)[0][:, 2]  # marker z axis points out of the face, towards the camera
+                posed[i] = True
+                break
     # camera (x right, y down, z forward) -> body (x forward, y left), camera forward_offset ahead of the centre
     xy = np.stack([centres[:, 2] + camera.forward_offset, -centres[:, 0]], axis=-1)
-    return ids.ravel().astype(int), xy, np.arctan2(-normals[:, 0], normals[:, 2])
+    ids = ids.ravel().astype(int)
+    return ids[posed], xy[posed], np.arctan2(-normals[posed, 0], normals[posed, 2])  # a marker no solver posed is lost
 
 
 def detect_image(observer_pose: np.ndarray, target_poses: np.ndarray, config: SensorConfig | None = None,

@@ -54,14 +54,16 @@ of one robot are seen (at most two with ``max_view_angle < 90 deg``) the detecti
 mean of the centre estimates and circular mean of the headings. Then dropout and outliers apply per detection.
 The range bias applies before the position noise and the normal flips before the heading noise.
 
-Randomness: with ``rng=None`` a config with ``noise_model="none"`` and zero ``heading_noise``, ``dropout_rate`` and
-``outlier_rate`` is deterministic; any random term draws from a fresh ``np.random.default_rng()``. Pass a seeded
-generator for reproducible runs.
+Randomness: with ``rng=None`` a config with ``noise_model="none"``, zero ``heading_noise``, ``dropout_rate`` and
+``outlier_rate``, and neither soft gate nor flips, is deterministic; any random term draws from a fresh
+``np.random.default_rng()``. Pass a seeded generator for reproducible runs.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import replace
+from types import MappingProxyType
 
 import numpy as np
 
@@ -77,11 +79,13 @@ _SIDES = np.array(SIDES)  # (4,)
 #: renders), fitted by ``scripts/calibrate_sensor.py --seed 0 --blur 0 --pixel-noise 0`` (docs/sensing.md, key
 #: ``image_matched`` of docs/data/sensor_calibration_noiseless.json): soft detection, range bias, normal flips and
 #: the zero-mean rest.
-IMAGE_MATCHED = {"max_range": 5.0, "max_view_angle": float(np.radians(80.0)), "min_pixel_size": 11.5,
-                 "detection_softness_px": 2.25, "range_bias_px": 0.368, "flip_cue_px": 0.35, "flip_softness_px": 0.12,
-                 "noise_model": "gaussian_relative", "noise_level": 0.00725, "heading_noise": 0.0614}
+IMAGE_MATCHED = MappingProxyType({
+    "max_range": 5.0, "max_view_angle": float(np.radians(80.0)), "min_pixel_size": 11.5, "detection_softness_px": 2.25,
+    "range_bias_px": 0.368, "flip_cue_px": 0.35, "flip_softness_px": 0.12,
+    "noise_model": "gaussian_relative", "noise_level": 0.00725, "heading_noise": 0.0614})
 
 
+@functools.lru_cache(maxsize=16)  # the env asks once per step with the same config
 def image_matched(config: SensorConfig) -> SensorConfig:
     """``config`` with the image-matched gates and noise (:data:`IMAGE_MATCHED`); its dropout and outliers stay."""
     return replace(config, **IMAGE_MATCHED)

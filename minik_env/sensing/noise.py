@@ -37,8 +37,11 @@ apparent width of a marker at distance d (px) and ``w`` its apparent width at it
   frontal marker is ambiguous, a near or turned one is not.
 
 Random numbers: every term that is active draws one full-shape array per call, whether or not a marker is seen, so a
-seeded generator gives the same stream for the same config and number of robots. :func:`resolve_rng` returns
-``None`` when nothing is random (``noise_model="none"`` and ``heading_noise = dropout_rate = outlier_rate = 0``);
+seeded generator gives the same stream for the same config and number of robots. The order: the soft gate, the
+position noise, the flips, the heading noise, dropout, outliers; a term that is off draws nothing, so the default
+config's stream is what it was before the image-matched terms existed. :func:`resolve_rng` returns
+``None`` when nothing is random (``noise_model="none"``, ``heading_noise = dropout_rate = outlier_rate = 0`` and no
+soft gate or flips);
 otherwise it returns the given generator, or a fresh ``np.random.default_rng()`` when none is given.
 """
 
@@ -68,15 +71,27 @@ def resolve_rng(config: SensorConfig, rng: np.random.Generator | None) -> np.ran
     return rng if rng is not None else np.random.default_rng()
 
 
-def _logistic(x: np.ndarray) -> np.ndarray:
-    return 0.5 * (1.0 + np.tanh(0.5 * x))  # 1 / (1 + exp(-x)) without overflow
+def logistic(x: np.ndarray) -> np.ndarray:
+    """``1 / (1 + exp(-x))``, without overflow."""
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+def perspective_cue(head_on: np.ndarray, sin_view: np.ndarray, fx: float) -> np.ndarray:
+    """The cue ``q = w0^2 |sin a| / fx`` (px) that tells IPPE's two solutions apart, from the head-on width ``w0``
+    (px) and ``|sin a|`` of the view angle."""
+    return head_on ** 2 * sin_view / fx
+
+
+def flip_chance(cue: np.ndarray, config: SensorConfig) -> np.ndarray:
+    """Probability that a marker of perspective cue ``cue`` (px) is posed as its mirror image."""
+    return 0.5 * logistic((config.flip_cue_px - cue) / config.flip_softness_px)
 
 
 def decoded(pixels: np.ndarray, config: SensorConfig, rng: np.random.Generator | None) -> np.ndarray:
     """Which faces of apparent width ``pixels`` (px, any shape) decode: the hard gate, or the soft one."""
     if config.detection_softness_px == 0:
         return pixels >= config.min_pixel_size
-    chance = _logistic((pixels - config.min_pixel_size) / config.detection_softness_px)
+    chance = logistic((pixels - config.min_pixel_size) / config.detection_softness_px)
     return rng.random(pixels.shape) < chance
 
 
@@ -96,8 +111,7 @@ def flipped_normals(markers: np.ndarray, normals: np.ndarray, config: SensorConf
     fx = config.camera.fx
     head_on = fx * config.camera.marker_side / np.maximum(np.linalg.norm(markers, axis=-1), 1e-9)  # (...) w0
     sight = np.arctan2(-markers[..., 1], -markers[..., 0])  # direction marker -> camera
-    cue = head_on ** 2 * np.abs(np.sin(normals - sight)) / fx
-    chance = 0.5 * _logistic((config.flip_cue_px - cue) / config.flip_softness_px)
+    chance = flip_chance(perspective_cue(head_on, np.abs(np.sin(normals - sight)), fx), config)
     return np.where(rng.random(normals.shape) < chance, 2.0 * sight - normals, normals)
 
 

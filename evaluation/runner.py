@@ -133,7 +133,8 @@ def noise_label(config: EnvConfig) -> str:
 
 
 def noise_level(config: EnvConfig) -> float:
-    """The level that goes with :func:`noise_label` (0 for the image pipeline)."""
+    """The level that goes with :func:`noise_label` (0 for the image pipeline and the image-matched model, whose
+    noise is not one level)."""
     if config.observation == "oracle":
         return config.oracle_noise
     return config.sensor_config().noise_level if config.sensor == "marker" else 0.0
@@ -143,7 +144,9 @@ def episode_settings(config: EnvConfig) -> dict[str, Any]:
     """The sensing, noise and fault settings of an episode, resolved (the calibrated noise level where none was
     given): the ``settings`` field of its record, so that a dropout or message-drop run is told apart by its record,
     not by a task name. The camera model's settings (``noise_model`` .. ``outlier_rate``) act under on-board marker
-    sensing only, ``oracle_noise`` under oracle observations only; they are recorded whatever the sensing."""
+    sensing only, ``oracle_noise`` under oracle observations only; they are recorded whatever the sensing (under
+    ``aruco_image`` and ``marker_matched`` the noise figures are the estimator's weights; the matched model's own
+    terms are ``minik_env.sensing.fast.IMAGE_MATCHED``)."""
     camera = config.sensor_config()
     return {"observation": config.observation, "sensor": config.sensor, "noise_model": camera.noise_model,
             "noise_level": camera.noise_level, "heading_noise": camera.heading_noise,

@@ -8,10 +8,13 @@ Then it tabulates, per controller and sensor: successes, the median over episode
 completed-position error (the benchmark's ``estimate_error``), contacts per episode and the median time to realize;
 per controller, the two prediction targets of the fast model (its error within 25 % of the image pipeline's, its
 success count within one episode) and in how many episodes the two sensors end the same way; and the env's time per
-step under each sensor (N = 5, reference layout pos1, random actions, median of 3 runs of 100 steps).
+step under each sensor (N = 5, reference layout pos1, random actions, median of 3 runs of 100 steps). The plot
+(``--plot``, default ``OUT/sensor_match.png``) shows one episode's median completed-position error over time under
+each sensor (the planner on tree5 from pos1, as the suite runs it) and the distribution of the final errors of all
+episodes.
 
 Usage: ``python scripts/sensor_match.py [--out out/sensor_match] [--jobs 2] [--limit K] [--table PATH]
-[--allow-mixed]``
+[--plot PATH] [--allow-mixed]``
 (about 45 min on 2 cores, nearly all of it the image pipeline).
 """
 
@@ -28,8 +31,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
-from evaluation.runner import SENSOR_SETTINGS, run_suite  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from evaluation.episode import run_episode  # noqa: E402
+from evaluation.runner import SENSOR_SETTINGS, make_job, run_suite  # noqa: E402
+from evaluation.suite import load_suite  # noqa: E402
 from minik_env import tasks  # noqa: E402
+from minik_env.rendering import new_figure  # noqa: E402
 
 SENSOR_LABELS = ("aruco_image", "matched", "onboard")  # --sensor names (evaluation.runner.SENSOR_SETTINGS)
 CONTROLLERS = ("discovery+law", "discovery+planner")
@@ -63,12 +70,46 @@ def step_ms(sensor: str, steps: int = 100, repeats: int = 3) -> float:
     return statistics.median(times)
 
 
+def error_trace(sensor: str, controller: str = "discovery+planner", task: str = "tree5",
+                layout: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Times (s) and the median completed-position error (m) at every step of one suite episode under ``sensor``."""
+    suite = load_suite("reference")
+    job = make_job(suite, next(t for t in suite.tasks if t.name == task), controller, layout=layout, seed=0,
+                   sensor=sensor)
+    env = minik_env.parallel_env(np.array(job.A), job.rho, job.collision_distance, **job.env)
+    _, trace = run_episode(env, make_controller(controller), seed=job.episode_seed,
+                           initial_poses=np.array(job.initial_poses))
+    return trace.times, trace.estimate_error
+
+
+def plot(finals: dict[str, list[float]], path: Path) -> None:
+    """One episode's error over time per sensor, and the sorted final errors of every episode per sensor."""
+    fig = new_figure(figsize=(12, 4.2))
+    over_time, spread = fig.subplots(1, 2)
+    for sensor in SENSOR_LABELS:
+        times, errors = error_trace(sensor)
+        over_time.plot(times, errors, label=sensor)
+        values = np.sort(finals[sensor])
+        spread.plot(values, np.arange(1, len(values) + 1) / len(values), label=f"{sensor} ({len(values)} episodes)")
+    over_time.set(xlabel="time (s)", ylabel="median completed-position error (m)", yscale="log",
+                  title="discovery+planner, tree5 from pos1")
+    spread.set(xlabel="final median completed-position error (m)", ylabel="share of episodes", xscale="log",
+               title="reference suite, law and planner")
+    for ax in (over_time, spread):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("out/sensor_match"))
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--limit", type=int, default=None, help="only the first K layouts of every goal")
     parser.add_argument("--table", type=Path, default=None, help="markdown table (default: OUT/table.md)")
+    parser.add_argument("--plot", type=Path, default=None, help="figure (default: OUT/sensor_match.png)")
     parser.add_argument("--allow-mixed", action="store_true",
                         help="on resume, reuse episodes run by another package version or git commit")
     args = parser.parse_args()
@@ -76,6 +117,7 @@ def main() -> int:
         parser.error("--jobs and --limit must be >= 1")
     rows: dict[tuple[str, str], dict] = {}
     outcomes: dict[str, dict[tuple, bool]] = {}
+    finals: dict[str, list[float]] = {}
     for sensor in SENSOR_LABELS:
         results = run_suite("reference", list(CONTROLLERS), sensor=sensor, jobs=args.jobs, limit=args.limit,
                             results_path=args.out / sensor / "results.json", progress=True,
@@ -83,6 +125,7 @@ def main() -> int:
         for controller in CONTROLLERS:
             rows[controller, sensor] = summary([e for e in results.episodes if e["controller"] == controller])
         outcomes[sensor] = {(e["controller"], e["task"], e["layout"]): e["realized"] for e in results.episodes}
+        finals[sensor] = [e["estimate_error"] for e in results.episodes if e["estimate_error"] is not None]
     lines = ["| controller | sensor | success | median est. error [m] | contacts / ep. | median time [s] |",
              "|---|---|---|---|---|---|"]
     verdicts = ["", "| controller | matched / image error | matched - image successes | same outcome | "
@@ -106,6 +149,7 @@ def main() -> int:
     table = args.table or args.out / "table.md"
     table.parent.mkdir(parents=True, exist_ok=True)
     table.write_text(text)
+    plot(finals, args.plot or args.out / "sensor_match.png")
     return 0
 
 

@@ -73,14 +73,26 @@ class Message:
         odometry ``(3,)`` in F^s(0); seen ``(N,)`` bool; rel ``(N, 2)`` centres in the sender's body frame;
         heading ``(N,)`` headings relative to the sender's, or None if not measured.
         """
-        odometry = np.array(odometry, dtype=float)
-        idx = np.flatnonzero(seen)
-        positions = apply((odometry[2], odometry[:2]), np.asarray(rel, dtype=float)[idx])  # (K, 2), seed eq. 2
-        if heading is None:
-            headings = np.full(idx.size, np.nan)
-        else:
-            headings = wrap_angle(odometry[2] + np.asarray(heading, dtype=float)[idx])
-        return cls(int(sender), float(time), odometry, idx, positions, headings)
+        (message,) = cls.from_batch(time, np.asarray(odometry)[None], np.asarray(seen)[None], np.asarray(rel)[None],
+                                    None if heading is None else np.asarray(heading)[None], senders=[sender])
+        return message
+
+    @classmethod
+    def from_batch(cls, time: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
+                   heading: np.ndarray | None = None, senders: list[int] | None = None) -> list[Message]:
+        """:meth:`from_detections` for S observers at once: odometry ``(S, 3)``, seen ``(S, N)``, rel ``(S, N, 2)``,
+        heading ``(S, N)`` or None; senders: their indices (default 0..S-1). One array pass for all of them."""
+        odometry = np.array(odometry, dtype=float)  # (S, 3)
+        positions = apply((odometry[:, 2, None], odometry[:, None, :2]), np.asarray(rel, dtype=float))  # seed eq. 2
+        headings = (np.full(np.shape(seen), np.nan) if heading is None
+                    else wrap_angle(odometry[:, 2, None] + np.asarray(heading, dtype=float)))  # (S, N)
+        senders = range(len(odometry)) if senders is None else senders
+        messages = []
+        for row, sender in enumerate(senders):
+            idx = np.flatnonzero(seen[row])
+            messages.append(cls(int(sender), float(time), odometry[row], idx, positions[row, idx],
+                                headings[row, idx]))
+        return messages
 
 
 class MessageBus:
@@ -101,6 +113,7 @@ class MessageBus:
             raise ValueError("a lossy MessageBus needs an rng")
         self.n, self.delay_steps, self.drop_rate, self._rng = n, delay_steps, drop_rate, rng
         self._own: list[list[Message]] = [[] for _ in range(n)]
+        self._posted: list[Message] = []  # perfect bus: this step's messages, in posting order
         # _queue[k][r]: messages for receiver r due at the k-th next delivery
         self._queue: deque[list[list[Message]]] = deque([[] for _ in range(n)] for _ in range(delay_steps + 1))
 
@@ -110,18 +123,24 @@ class MessageBus:
         return self.delay_steps == 0 and self.drop_rate == 0.0
 
     def post(self, msg: Message) -> None:
+        self._own[msg.sender].append(msg)
+        if self.perfect:  # everyone gets it at the next delivery: one list, split per receiver there
+            self._posted.append(msg)
+            return
         latest = self._queue[-1]
         for r in range(self.n):
-            if r == msg.sender:
-                self._own[r].append(msg)
-            elif self.drop_rate == 0.0 or self._rng.random() >= self.drop_rate:
+            if r != msg.sender and (self.drop_rate == 0.0 or self._rng.random() >= self.drop_rate):
                 latest[r].append(msg)
 
     def deliver(self) -> list[list[Message]]:
         """Per receiver, the messages it gets now: its own first, then the others' in posting order."""
-        due = self._queue.popleft()
-        self._queue.append([[] for _ in range(self.n)])
-        inboxes = [own + others for own, others in zip(self._own, due)]
+        if self.perfect:
+            posted, self._posted = self._posted, []
+            inboxes = [own + [m for m in posted if m.sender != r] for r, own in enumerate(self._own)]
+        else:
+            due = self._queue.popleft()
+            self._queue.append([[] for _ in range(self.n)])
+            inboxes = [own + others for own, others in zip(self._own, due)]
         self._own = [[] for _ in range(self.n)]
         return inboxes
 
@@ -280,8 +299,10 @@ class FrameEstimator:
     def positions_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`positions` with the latest received odometry for several roots at once, ``(R,)`` ->
         positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)``: the same numbers, with one transform of all
-        roots' odometry instead of one per root (the transforms themselves are still looked up per root)."""
-        theta, d, known, age = (np.stack(x) for x in zip(*(self.transforms(int(r)) for r in roots)))
+        roots' odometry instead of one per root."""
+        theta, d, known, updated = self._solver.transforms_of_roots(roots)
+        age = np.where(known, self._t - updated, np.inf)
+        age[np.arange(len(roots)), roots] = 0.0
         age = np.maximum(age, self._t - self._latest_time)
         positions = apply((theta, d), self._latest[None, :, :2])  # (R, N, 2)
         positions[~known] = np.nan
@@ -366,6 +387,9 @@ class _SeedSolver:
         return (self.theta[root].copy(), self.d[root].copy(), self.connected[root].copy(),
                 self.updated[root].copy())
 
+    def transforms_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.theta[roots], self.d[roots], self.connected[roots], self.updated[roots]  # fancy: copies
+
 
 class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
@@ -399,6 +423,7 @@ class _LsqSolver:
         self.solved = -np.inf  # time of the last solve
         self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
+        self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
 
     def update(self, t: float, corr: _Correspondences | None) -> None:
         if corr is not None:
@@ -413,6 +438,7 @@ class _LsqSolver:
             self._solve(t, due)
             self._edges = None
             self._chains.clear()
+            self._all_chains = None
 
     def _append(self, corr: _Correspondences) -> None:
         """Log correspondences in the canonical orientation (a < b): when b sees a, P^a is a's odometry."""
@@ -474,13 +500,27 @@ class _LsqSolver:
         self.solved = t
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if self.all_roots:
+            return tuple(x[root].copy() for x in self._every_root())
         if root not in self._chains:
             if self._edges is None:
                 self._edges = self._directed_edges()
-            roots = np.arange(self.n) if self.all_roots else np.array([root])
-            for k, chains in zip(roots.tolist(), zip(*_chains(*self._edges, roots)), strict=True):
-                self._chains[k] = chains
+            self._chains[root] = tuple(x[0] for x in _chains(*self._edges, np.array([root])))
         return tuple(x.copy() for x in self._chains[root])
+
+    def transforms_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`transforms` of several roots, stacked: ``(R, N)``, ``(R, N, 2)``, ``(R, N)``, ``(R, N)``."""
+        if self.all_roots:
+            return tuple(x[roots] for x in self._every_root())
+        return tuple(np.stack(x) for x in zip(*(self.transforms(int(r)) for r in roots)))
+
+    def _every_root(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The chains of every root at once (an estimator that serves every robot), until the next solve."""
+        if self._all_chains is None:
+            if self._edges is None:
+                self._edges = self._directed_edges()
+            self._all_chains = _chains(*self._edges, np.arange(self.n))
+        return self._all_chains
 
     def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Dense directed edges of the known pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
@@ -510,24 +550,29 @@ def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndar
     there are at most N rounds of ``(R, N)`` array operations instead of N Python Dijkstras.
     """
     n, rows = cost.shape[0], np.arange(len(roots))
-    best = np.full((len(roots), n), np.inf)  # (R, N) least summed cost found so far
-    best[rows, roots] = 0.0
+    # least summed cost found so far of the robots not finished yet (inf once finished): the frontier itself
+    frontier = np.full((len(roots), n), np.inf)  # (R, N)
+    frontier[rows, roots] = 0.0
     done = np.zeros((len(roots), n), dtype=bool)
     parent = np.full((len(roots), n), -1)
     out_theta, out_x, out_y = np.zeros((len(roots), n)), np.zeros((len(roots), n)), np.zeros((len(roots), n))
     out_updated = np.full((len(roots), n), -np.inf)
     out_updated[rows, roots] = np.inf
     for _ in range(n):
-        frontier = np.where(done, np.inf, best)
         u = np.argmin(frontier, axis=1)  # (R,) the first index among equal costs
-        active = np.isfinite(frontier[rows, u])
-        if not active.any():
+        reached = frontier[rows, u]  # (R,)
+        active = np.isfinite(reached)
+        if active.all():  # usually: every root still finishes a robot this round (no fancy selection needed)
+            r = rows
+        elif active.any():
+            r, u, reached = rows[active], u[active], reached[active]
+        else:
             break
-        r, u = rows[active], u[active]
         done[r, u] = True
+        frontier[r, u] = np.inf
         p = parent[r, u]
         chained = p >= 0  # every finished robot but the root: compose T_root,p o T_p,u
-        rc, uc, pc = r[chained], u[chained], p[chained]
+        rc, uc, pc = (r, u, p) if chained.all() else (r[chained], u[chained], p[chained])
         th = out_theta[rc, pc]
         c, s = np.cos(th), np.sin(th)
         ex, ey = d[pc, uc, 0], d[pc, uc, 1]
@@ -535,10 +580,16 @@ def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndar
         out_x[rc, uc] = out_x[rc, pc] + c * ex - s * ey
         out_y[rc, uc] = out_y[rc, pc] + s * ex + c * ey
         out_updated[rc, uc] = np.minimum(out_updated[rc, pc], updated[pc, uc])
-        through = best[r, u][:, None] + cost[u]  # (A, N) the cost through u
-        better = ~done[r] & (through < best[r])
-        best[r] = np.where(better, through, best[r])
-        parent[r] = np.where(better, u[:, None], parent[r])
+        through = reached[:, None] + cost[u]  # (A, N) the cost through u
+        if r is rows:
+            better = through < frontier  # a finished robot's frontier is inf: through < inf only where it is not
+            better &= ~done
+            np.copyto(frontier, through, where=better)
+            np.copyto(parent, u[:, None], where=better)
+        else:
+            better = ~done[r] & (through < frontier[r])
+            frontier[r] = np.where(better, through, frontier[r])
+            parent[r] = np.where(better, u[:, None], parent[r])
     return out_theta, np.stack([out_x, out_y], axis=-1), done, out_updated
 
 

@@ -69,8 +69,8 @@ class OnboardProvider(ObservationProvider):
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
         batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
-        for s in range(self.n):
-            self._bus.post(Message.from_detections(s, t, odometry[s], batch.seen[s], batch.rel[s], batch.heading[s]))
+        for message in Message.from_batch(t, odometry, batch.seen, batch.rel, batch.heading):
+            self._bus.post(message)
         inboxes = self._bus.deliver()
         for estimator in self._estimators:
             estimator.update(t, inboxes[estimator.index])

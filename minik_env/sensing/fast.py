@@ -108,9 +108,11 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
     local = np.concatenate([world_to_body(cams[:, None, :], targets[None, :, :2]),
                             (targets[None, :, 2] - cams[:, None, 2])[..., None]], axis=-1)  # (A, B, 3)
     flat = local.reshape(-1, 3)  # (A B, 3)
-    centres = face_centres(flat, cam.marker_offset).reshape(n_obs, n_targets, 4, 2)
-    normals = face_normals(flat).reshape(n_obs, n_targets, 4)
-    edges = face_edges(flat, cam.marker_offset, cam.marker_side).reshape(n_obs, n_targets, 4, 2, 2)
+    flat_centres, flat_normals = face_centres(flat, cam.marker_offset), face_normals(flat)  # (A B, 4, 2), (A B, 4)
+    edges = face_edges(flat, cam.marker_offset, cam.marker_side, flat_centres, flat_normals).reshape(
+        n_obs, n_targets, 4, 2, 2)
+    centres = flat_centres.reshape(n_obs, n_targets, 4, 2)
+    normals = flat_normals.reshape(n_obs, n_targets, 4)
 
     depth = centres[..., 0]  # (A, B, 4)
     dist2 = np.einsum("...k,...k->...", centres, centres)  # (A, B, 4)

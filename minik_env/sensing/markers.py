@@ -37,14 +37,16 @@ def face_normals(poses: np.ndarray) -> np.ndarray:
     return poses[:, None, 2] + SIDE_NORMAL_ANGLES[None, :]
 
 
-def face_edges(poses: np.ndarray, offset: float, side_length: float) -> np.ndarray:
+def face_edges(poses: np.ndarray, offset: float, side_length: float, centres: np.ndarray | None = None,
+               normals: np.ndarray | None = None) -> np.ndarray:
     """World positions of the two vertical edges of each face, ``(N, 4, 2, 2)``.
 
     Edge 0 is the marker's left edge as seen from in front of the face (looking against the normal), edge 1 its
-    right edge; the marker's top-left image corner lies on edge 0.
+    right edge; the marker's top-left image corner lies on edge 0. ``centres`` and ``normals``: the
+    :func:`face_centres` and :func:`face_normals` of the same poses, when the caller has them already.
     """
-    centres = face_centres(poses, offset)
-    normals = face_normals(poses)
+    centres = face_centres(poses, offset) if centres is None else centres
+    normals = face_normals(poses) if normals is None else normals
     # Looking at the face from outside, the viewer's left is the face normal rotated by -90 degrees.
     half = 0.5 * side_length
     left_dir = np.stack([np.cos(normals - np.pi / 2), np.sin(normals - np.pi / 2)], axis=-1)

@@ -129,3 +129,36 @@ def test_time_split_adds_up_to_the_time_to_realize():
     assert row["discovery"] >= 12.0 - 1e-9  # at least one full turn at pi/6 rad/s
     assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
     assert 0.0 < row["bound"] < 60.0  # metres of planned displacement at 0.2 m/s
+
+
+def test_image_matched_fit_recovers_the_parameters_it_was_given():
+    """fit_image_matched on synthetic samples drawn from the image-matched model's own formulas (not from renders)."""
+    from minik_env.config import CameraConfig
+    from minik_env.sensing.noise import logistic, perspective_cue
+
+    calibrate = load_script("calibrate_sensor")
+    camera, rng, n = CameraConfig(), np.random.default_rng(0), 3000
+    side_px = camera.fx * camera.marker_side
+    truth = {"min_pixel_size": 11.0, "detection_softness_px": 2.0, "range_bias_px": 0.4, "flip_cue_px": 0.4,
+             "flip_softness_px": 0.1, "noise_level": 0.008, "heading_noise_rad": 0.05}
+    distance, bearing = rng.uniform(0.5, 5.5, n), np.radians(rng.uniform(-30.0, 30.0, n))
+    view = np.radians(rng.uniform(0.0, 85.0, n))
+    pixels = side_px * np.cos(view) / (distance * np.cos(bearing))
+    chance = logistic((pixels - truth["min_pixel_size"]) / truth["detection_softness_px"])
+    detected = (rng.random(n) < chance) & (distance <= 5.0) & (view <= np.radians(80.0))
+    along = truth["range_bias_px"] * distance ** 2 / side_px  # (n,) m of outward bias
+    noise = rng.normal(size=(n, 2)) * truth["noise_level"] * distance[:, None]
+    cue = perspective_cue(side_px / distance, np.sin(view), camera.fx)
+    flipped = rng.random(n) < 0.5 * logistic((truth["flip_cue_px"] - cue) / truth["flip_softness_px"])
+    data = {"distance": distance, "bearing": bearing, "view_angle": view, "pixels": pixels, "detected": detected,
+            "error_x": along * np.cos(bearing) + noise[:, 0], "error_y": along * np.sin(bearing) + noise[:, 1],
+            "error_radial": along / distance + rng.normal(scale=0.002, size=n), "flipped": flipped & detected,
+            "error_normal": np.where(flipped, -2 * view, 0.0) + rng.normal(scale=truth["heading_noise_rad"], size=n)}
+    fit = calibrate.fit_image_matched(data, camera, calibrate.fit_gates(data, camera))
+    assert (fit["max_range"], fit["max_view_angle_deg"]) == (5.0, 80.0)
+    assert abs(fit["min_pixel_size"] - 11.0) <= 0.5 and abs(fit["detection_softness_px"] - 2.0) <= 0.5
+    assert fit["range_bias_px"] == pytest.approx(0.4, rel=0.1)
+    assert abs(fit["flip_cue_px"] - 0.4) <= 0.1 and fit["flip_softness_px"] <= 0.3
+    assert fit["noise_level"] == pytest.approx(0.008, rel=0.1)
+    assert fit["heading_noise_rad"] == pytest.approx(0.05, rel=0.15)
+    assert fit["binned_rate_rms_soft"] < fit["binned_rate_rms_hard"]

@@ -115,6 +115,15 @@ def write_csv(rows: Sequence[SummaryRow], path: str | Path) -> Path:
     return path
 
 
+def write_lines(lines: Sequence[str], path: str | Path) -> Path:
+    """Write a table's (or any text's) lines to ``path``, one per line, making its folder; says where."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    print(f"wrote {path}")
+    return path
+
+
 def _fmt(value: float | None, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 

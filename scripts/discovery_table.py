@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
+from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
 
@@ -65,9 +66,7 @@ def main() -> int:
         missed = [f"{k:.2f} ({s:.1f} m)" for s, t, k in runs if t is None]
         lines.append(f"| {n} | {len(done)}/{len(runs)} | {', '.join(done) or '-'} | {', '.join(missed) or '-'} |")
         print(lines[-1], flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    write_lines(lines, args.out)
     return 0
 
 

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
+from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 
 WRONG = 0.3  # m: an estimate this far off is wrong
@@ -116,9 +117,7 @@ def main() -> int:
                          f"{r['wrong']} | {r['wrong_fresh']} | {fmt(r['wrong_median_age'], '.1f')} | "
                          f"{fmt(r['last_fresh_wrong'], '.1f')} |")
             print(lines[-1], flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    write_lines(lines, args.out)
     return 0
 
 

@@ -33,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from evaluation.episode import run_episode  # noqa: E402
+from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import SENSOR_SETTINGS, make_job, run_suite  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 from minik_env import tasks  # noqa: E402
@@ -146,9 +147,7 @@ def main() -> int:
     timing += [f"| {sensor} | {step_ms(sensor):.2f} |" for sensor in SENSOR_LABELS]
     text = "\n".join(lines + verdicts + timing) + "\n"
     print(text)
-    table = args.table or args.out / "table.md"
-    table.parent.mkdir(parents=True, exist_ok=True)
-    table.write_text(text)
+    write_lines(text.splitlines(), args.table or args.out / "table.md")
     plot(finals, args.plot or args.out / "sensor_match.png")
     return 0
 

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
 from controllers.discovery import Discovery  # noqa: E402
+from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 from minik_env import parallel_env  # noqa: E402
@@ -96,9 +97,7 @@ def main() -> int:
                      f"{fmt(median(done, lambda r: r['done'] - r['first']))} | "
                      f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
         print(lines[-1], flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    write_lines(lines, args.out)
     return 0
 
 

@@ -2,7 +2,7 @@
 
 Card
 ----
-``Discovery(controller="law", omega=pi/6, min_time=None, max_time=None, explore=True, leg_length=1.0)``,
+``Discovery(controller="law", omega=pi/6, min_time=None, max_time=None, explore=True, spacing=5.0)``,
 registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
 
 Phases, per robot and from its own observation only:
@@ -12,22 +12,31 @@ Phases, per robot and from its own observation only:
   the least-squares fit) finds the transforms and chains complete the rest (the seed's discovery).
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
-  and pos10, whose robots form two groups more than 4 m apart. So a robot that has turned a full circle and still
-  does not know everyone drives a leg, then turns a full circle again, and so on. Leg k of robot i ends at the k-th
-  point of a sunflower (Fermat) spiral around its start: radius ``leg_length * sqrt(k)``, angle ``(i + k) * 137.5
-  deg`` (the golden angle) in its initial frame. The points cover a growing disc evenly, and the directions differ
-  between robots, because identical motions of all robots would change no distance between them. A leg ends early
-  when a known robot is within 1 m ahead (no driving into others) or after three times its nominal duration
-  plus one full turn.
+  and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index
+  0, the *anchor*): the anchor, and every robot that knows it, keeps turning in place (a beacon that sees all
+  around it every ``2 pi / omega`` seconds); a robot that has turned a full circle and does not know the anchor
+  *searches*: it drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi``
+  from its initial heading in its initial frame, so that every point of a growing disc comes within ``spacing /
+  2`` of its path. A searcher passing a beacon within about 3.5 m is seen during one of the beacon's turns, and
+  then knows the anchor through the shared transforms and stops. Searchers close in on still beacons, so the time
+  to connect is bounded by the search of a disc (see :func:`connect_time_bound`); spirals around every robot's own
+  start (the earlier search) had moving robots look for moving robots and left some teams split for good.
+  A searcher skips ahead along its spiral while a known robot is within 1 m ahead (no driving into others).
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
   direction before anyone moves), or once ``max_time`` seconds have passed (None: never by time, as in the seed).
-  The switch is latched for the episode (the estimators never un-know a robot).
+  The switch is latched for the episode (the estimators never un-know a robot). A robot the search finds hands
+  over at once: the task's own motion brings it closer, where its first estimates (single sightings at up to 4 m)
+  are refined faster than by turning 4 m away.
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
+
+Version history: the anchored spiral search (``spacing``, December 2026) replaced legs to the points of a
+sunflower spiral around each robot's start, with a full turn after each (``leg_length``), which connected 28 of the
+30 teams of ``scripts/discovery_table.py`` within 300 s.
 """
 
 from __future__ import annotations
@@ -42,31 +51,44 @@ from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
 
 PHASES = ("turn", "explore", "task")
-GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))  # 137.5 deg: successive legs never repeat a direction
-CLEARANCE = 1.0  # m: a leg stops when a known robot is this close ahead
+ANCHOR = 0  # index of the robot the search is anchored on
+CLEARANCE = 1.0  # m: a searcher skips ahead along its spiral while a known robot is this close ahead
+LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
+
+
+def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float) -> float:
+    """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon is seen by it: the
+    first full turn, the spiral's path to radius ``r = distance - spacing / 2`` (about ``pi r^2 / spacing`` metres)
+    at ``v_max``, and one more full turn for the beacon's camera to sweep past the searcher. ``distance`` is at
+    most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread. A bound of the search's
+    geometry, not a proof: contacts, walls and odometry drift bend the spiral (``scripts/discovery_table.py``
+    measures it)."""
+    radius = max(distance - spacing / 2, 0.0)
+    return 2 * full_turn + math.pi * radius**2 / (spacing * v_max)
 
 
 @register("discovery")
 class Discovery:
-    """Turn in place (and explore) until every other robot is known, then hand over to ``controller``."""
+    """Turn in place (and search) until every other robot is known, then hand over to ``controller``."""
 
     def __init__(self, controller: Controller | str = "law", omega: float = math.pi / 6, min_time: float | None = None,
-                 max_time: float | None = None, explore: bool = True, leg_length: float = 1.0) -> None:
+                 max_time: float | None = None, explore: bool = True, spacing: float = 5.0) -> None:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`;
         omega: turning rate in rad/s (sign = direction, not 0); min_time: stay in discovery at least this long
-        (None: one full turn); max_time: hand over after this many seconds regardless; explore: drive legs when a
-        full turn did not find everyone; leg_length: metres per leg (> 0). Numbers must be finite, not bools."""
+        (None: one full turn); max_time: hand over after this many seconds regardless; explore: search when a full
+        turn did not find the anchor; spacing: metres between the turns of a searcher's spiral (> 0). Numbers must
+        be finite, not bools."""
         if check_number("omega", omega) == 0:
             raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
         full_turn = 2 * math.pi / abs(omega)
         min_time = full_turn if min_time is None else check_number("min_time", min_time, low=0.0, none=True)
         if max_time is not None and check_number("max_time", max_time, none=True) < min_time:
             raise ValueError(f"max_time must be None or >= min_time ({min_time}), got {max_time!r}")
-        check_number("leg_length", leg_length, low=0.0, strict=True)
+        check_number("spacing", spacing, low=0.0, strict=True)
         explore = check_bool("explore", explore)
         self.controller = build_controller(controller) if isinstance(controller, str) else controller
         self.omega, self.min_time, self.max_time = float(omega), float(min_time), max_time
-        self.explore, self.leg_length, self.full_turn = explore, float(leg_length), full_turn
+        self.explore, self.spacing, self.full_turn = explore, float(spacing), full_turn
         self.phases: dict[str, str] = {}
 
     def reset(self, spec: TeamSpec) -> None:
@@ -75,13 +97,9 @@ class Discovery:
         self._n = spec.n
         self._layout = spec.layout
         self._dt = spec.dt
-        self._v_max = spec.v_max
-        self._leg_budget: dict[str, float] = {}  # s allowed for the current leg (then it is abandoned)
         self._turn = np.array([0.0, np.clip(self.omega / spec.omega_max, -1.0, 1.0)], dtype=np.float32)
         self.phases = {agent: PHASES[0] for agent in spec.agents}
-        self._since = {agent: 0.0 for agent in spec.agents}  # s, start of the current phase
-        self._legs = {agent: 0 for agent in spec.agents}
-        self._leg_goal: dict[str, np.ndarray] = {}  # end of the current leg in the robot's F^i(0)
+        self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
         self._calls = 0
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -97,15 +115,9 @@ class Discovery:
             if timed_out or (elapsed >= self.min_time and view.known.all()):
                 self.phases[agent] = "task"
                 continue
-            if self.phases[agent] == "turn" and self.explore and elapsed - self._since[agent] >= self.full_turn:
-                self._start_leg(agent, i, view.odometry, elapsed)
-            if self.phases[agent] == "explore":
-                action = self._drive_leg(agent, view, elapsed)
-                if action is not None:
-                    actions[agent] = action
-                    continue
-                self.phases[agent], self._since[agent] = "turn", elapsed
-            actions[agent] = self._turn.copy()
+            searching = self.explore and elapsed >= self.full_turn and not view.known[ANCHOR]
+            self.phases[agent] = "explore" if searching else "turn"
+            actions[agent] = self._search(agent, view) if searching else self._turn.copy()
         return actions
 
     def outbox(self) -> dict[str, np.ndarray]:
@@ -116,26 +128,25 @@ class Discovery:
         if hasattr(self.controller, "inbox"):
             self.controller.inbox(messages)
 
-    def _start_leg(self, agent: str, i: int, odometry: np.ndarray, now: float) -> None:
-        # Leg k ends at the k-th point of a sunflower (Fermat) spiral around the robot's start, the origin of its
-        # F^i(0): radius leg_length sqrt(k), angle (i + k) golden angles. The points cover a growing disc evenly, so
-        # a team split in groups searches ever wider until the groups see each other.
-        k = self._legs[agent] = self._legs[agent] + 1
-        angle = (i + k) * GOLDEN_ANGLE
-        self._leg_goal[agent] = self.leg_length * math.sqrt(k) * np.array([math.cos(angle), math.sin(angle)])
-        self._leg_budget[agent] = 3 * np.hypot(*(self._leg_goal[agent] - odometry[:2])) / self._v_max + self.full_turn
-        self.phases[agent], self._since[agent] = "explore", now
+    def _spiral_point(self, angle: float) -> np.ndarray:
+        """The point of the spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""
+        return self.spacing * angle / (2 * math.pi) * np.array([math.cos(angle), math.sin(angle)])
 
-    def _drive_leg(self, agent: str, view, now: float) -> np.ndarray | None:
-        """The action towards the end of the leg, or None when the leg is over."""
+    def _search(self, agent: str, view) -> np.ndarray:
+        """The action that drives ``agent`` along its spiral."""
         x, y, theta = view.odometry
-        to_goal = rotate(-theta, self._leg_goal[agent] - np.array([x, y]))  # ego frame
-        if np.hypot(*to_goal) < 0.05 or now - self._since[agent] > self._leg_budget[agent]:
-            return None
+        here = np.array([x, y])
         others = np.delete(np.arange(self._n), self._index[agent])
-        ahead = view.rel[others][view.known[others]]
-        if np.any((np.hypot(ahead[:, 0], ahead[:, 1]) < CLEARANCE) & (ahead[:, 0] > 0)):
-            return None
-        delta = float(wrap_angle(math.atan2(to_goal[1], to_goal[0])))
+        near = view.rel[others][view.known[others]]  # (K, 2) known robots in the ego frame
+        blocked = bool(np.any((np.hypot(near[:, 0], near[:, 1]) < CLEARANCE) & (near[:, 0] > 0)))
+        angle = self._spiral_angle[agent]
+        # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc; while blocked it moves one step
+        # per call, faster than the robot drives, so the searcher turns off to a later stretch of its path
+        while blocked or np.hypot(*(self._spiral_point(angle) - here)) < LOOKAHEAD:
+            angle += 0.1 / max(self.spacing * angle / (2 * math.pi), 0.1)
+            blocked = False
+        self._spiral_angle[agent] = angle
+        to_carrot = rotate(-theta, self._spiral_point(angle) - here)  # ego frame
+        delta = float(wrap_angle(math.atan2(to_carrot[1], to_carrot[0])))
         forward = max(math.cos(delta), 0.0) if abs(delta) < math.pi / 4 else 0.0  # turn first, then drive
         return np.array([forward, float(np.clip(2.0 * math.sin(delta), -1.0, 1.0))], dtype=np.float32)

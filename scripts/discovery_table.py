@@ -1,17 +1,24 @@
-"""How long the discovery motion takes to connect a team, by N and by the spread of the starts.
+"""How long the discovery motion takes to connect a team, by N and by the spread of the starts, against its bound.
 
 For each N and seed s: the goal ``random_feasible(N, 3.0, s)``, the env's random starts from ``reset(seed=s)``
-(on-board, calibrated noise), and ``discovery+stop`` (the bare discovery motion: turn, then explore legs) until every
-robot knows every other (``env.known_matrix()`` all True) or ``--limit-s`` passes (success never ends these
-episodes: ``hold_steps`` is set beyond the limit).
+(on-board, calibrated noise; ``--start-extent`` widens the square of starts), and ``discovery+stop`` (the bare
+discovery motion: turn, then the anchored spiral search) until every robot knows every other
+(``env.known_matrix()`` all True) or ``--limit-s`` passes (success never ends these episodes: ``hold_steps`` is set
+beyond the limit).
 
-Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 5] [--limit-s 300]
-[--out out/discovery_table.md]``.
+Columns: teams connected; the median and the slowest time to connect (with the spread of its starts, the larger
+side of their bounding box); the largest ratio of a team's time to its bound,
+``controllers.discovery.connect_time_bound(sqrt(2) * spread, ...)`` (at most 1: every team within its bound); the
+teams not connected, with the share of known robot pairs at the limit.
+
+Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s 300]
+[--start-extent M] [--out out/discovery_table.md]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -22,34 +29,53 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
+from controllers.discovery import connect_time_bound  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
 
-def connect(n: int, seed: int, limit_s: float) -> tuple[float, float | None, float]:
-    """(spread of the starts [m], time to connect [s] or None, share of known pairs at the end)."""
+def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None) -> dict:
+    """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``), its bound [s], and
+    the share of known pairs at the end."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
     steps = max(1, round(limit_s / minik_env.EnvConfig.dt))
-    env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1)
+    env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
     obs, _ = env.reset(seed=seed)
     spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
     controller = make_controller("discovery+stop")
     controller.reset(env.team_spec())
+    search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
+    bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
+    time = None
     while env.agents:
         if env.known_matrix().all():
-            return spread, env.time, 1.0
+            time = env.time
+            break
         actions = controller(obs)
         send_messages(controller, env.comm)
         obs, _, _, _, infos = env.step(actions)
         receive_messages(controller, infos)
-    return spread, None, float(env.known_matrix().mean())
+    return {"spread": spread, "time": time, "bound": bound, "known": float(env.known_matrix().mean())}
+
+
+def row(n: int, runs: list[dict]) -> str:
+    done = [r for r in runs if r["time"] is not None]
+    missed = ", ".join(f"{r['known']:.2f} ({r['spread']:.1f} m)" for r in runs if r["time"] is None) or "-"
+    if not done:
+        return f"| {n} | 0/{len(runs)} | - | - | - | {missed} |"
+    slowest = max(done, key=lambda r: r["time"])
+    ratio = max(r["time"] / r["bound"] for r in done)
+    median = float(np.median([r["time"] for r in done]))
+    return (f"| {n} | {len(done)}/{len(runs)} | {median:.1f} | {slowest['time']:.1f} ({slowest['spread']:.1f} m) "
+            f"| {ratio:.2f} | {missed} |")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="3,5,7,10,15,20")
-    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--seeds", type=int, default=25)
     parser.add_argument("--limit-s", type=float, default=300.0)
+    parser.add_argument("--start-extent", type=float, default=None, help="side of the square of starts [m]")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
     args = parser.parse_args()
     try:
@@ -58,13 +84,13 @@ def main() -> int:
         parser.error(f"--sizes must be comma-separated integers, got {args.sizes!r}")
     if args.seeds < 1 or not args.limit_s > 0 or min(sizes) < 2:
         parser.error("--seeds >= 1, --limit-s > 0, --sizes >= 2")
-    lines = ["| N | connected | time to connect, per seed [s] (spread of the starts [m]) | not connected: share of "
-             "known pairs at the limit |", "|---|---|---|---|"]
+    if args.start_extent is not None and not args.start_extent > 0:
+        parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
+    lines = ["| N | connected | median time to connect [s] | slowest [s] (spread of its starts) | largest time / "
+             "bound | not connected: share of known pairs at the limit (spread) |", "|---|---|---|---|---|---|"]
     for n in sizes:
-        runs = [connect(n, seed, args.limit_s) for seed in range(args.seeds)]
-        done = [f"{t:.1f} ({s:.1f})" for s, t, _ in runs if t is not None]
-        missed = [f"{k:.2f} ({s:.1f} m)" for s, t, k in runs if t is None]
-        lines.append(f"| {n} | {len(done)}/{len(runs)} | {', '.join(done) or '-'} | {', '.join(missed) or '-'} |")
+        runs = [connect(n, seed, args.limit_s, args.start_extent) for seed in range(args.seeds)]
+        lines.append(row(n, runs))
         print(lines[-1], flush=True)
     write_lines(lines, args.out)
     return 0

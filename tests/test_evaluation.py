@@ -371,7 +371,7 @@ def test_job_key_and_episode_seed_are_stable():
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
     assert (job.key, job.episode_seed) == ("00bed165dcecaae2", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("3cb978b7c63eaf5a", 2884663425)
+    assert (onboard.key, onboard.episode_seed) == ("62603201965275a6", 2884663425)
 
 
 def test_job_key_follows_resolved_defaults(monkeypatch):

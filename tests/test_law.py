@@ -129,7 +129,7 @@ def test_make_controller_parses_specs() -> None:
     ("law:stop_when_realized=1", "stop_when_realized must be true or false, got 1"),
     ("discovery:omega=inf+law", "controller spec 'discovery:omega=inf': omega must be a finite number"),
     ("discovery:omega=0+law", "omega must be a finite non-zero turning rate"),
-    ("discovery:leg_length=0+law", "leg_length must be a finite number > 0"),
+    ("discovery:spacing=0+law", "spacing must be a finite number > 0"),
     ("discovery:min_time=-1+law", "min_time must be a finite number >= 0"),
     ("discovery:max_time=inf+law", "max_time must be a finite number"),
     ("discovery:explore=2+law", "explore must be true or false, got 2"),

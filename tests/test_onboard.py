@@ -200,6 +200,52 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
         Discovery(_Forward(), min_time=2.0, max_time=1.0)
 
 
+def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int) -> np.ndarray:
+    from minik_env.observation import Estimates
+
+    n = known.shape[0]
+    est = Estimates(np.zeros((n, n, 2)), known | np.eye(n, dtype=bool), np.zeros((n, n)))
+    return build_observations(odometry, est, np.ones((n, n)), 3.0)[i]
+
+
+def test_discovery_searches_only_robots_that_do_not_know_the_anchor_and_its_spiral_covers_a_disc():
+    n = 3
+    spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
+                              EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
+    ctrl = Discovery(_Forward(), spacing=2.0)
+    ctrl.reset(spec)
+    known = np.zeros((n, n), dtype=bool)
+    known[1, 0] = True  # robot_1 knows the anchor (robot_0); robot_2 knows nobody
+    pose = np.zeros(3)  # robot_2's true pose = its odometry (its start is the origin of F^2(0))
+    path = []
+    for step in range(3000):
+        odo = np.zeros((n, 3))
+        odo[2] = pose
+        act = ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+        if step < 120:  # the first full turn (12 s at pi/6 rad/s): everyone turns in place
+            assert set(ctrl.phases.values()) == {"turn"}
+        else:
+            assert ctrl.phases == {"robot_0": "turn", "robot_1": "turn", "robot_2": "explore"}
+            np.testing.assert_allclose(act["robot_0"], [0.0, 0.5])  # the anchor and a robot that knows it: beacons
+            np.testing.assert_allclose(act["robot_1"], [0.0, 0.5])
+        v, w = float(act["robot_2"][0]) * 0.2, float(act["robot_2"][1]) * math.pi / 3
+        pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
+        path.append(pose[:2].copy())
+    path = np.array(path)
+    # 288 s of search at 0.2 m/s, 2 m between the spiral's turns: its radius after L metres is about
+    # sqrt(L spacing / pi) = 6 m (connect_time_bound's model), and every point of the disc it has swept (5 m) lies
+    # within spacing / 2 of the path
+    assert 5.5 < np.hypot(*path[-1]) < 6.5
+    grid = np.stack(np.meshgrid(np.linspace(-5, 5, 41), np.linspace(-5, 5, 41)), axis=-1).reshape(-1, 2)
+    grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= 5.0]
+    gap = np.min(np.linalg.norm(grid[:, None, :] - path[None, ::5, :], axis=-1), axis=1)
+    assert gap.max() < 1.0 + 0.05, gap.max()
+    known[2, 0] = True  # once robot_2 knows the anchor it stops searching and turns
+    odo = np.zeros((n, 3))
+    ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+    assert ctrl.phases["robot_2"] == "turn"
+
+
 @pytest.mark.parametrize("estimator", ["seed", "lsq"])
 def test_discovery_in_the_env_completes_every_transform(estimator):
     env = minik_env.parallel_env(tasks.reference_goal("tree5"), 3.0, observation="onboard", noise_model="none",

@@ -110,10 +110,14 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
     assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
 
 
-def test_discovery_table_times_a_team_that_starts_in_sight():
+def test_discovery_table_times_teams_within_their_bound():
     discovery = load_script("discovery_table")
-    spread, seconds, known = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m
-    assert spread < 4.0 and seconds is not None and seconds < 15.0 and known == 1.0
+    in_sight = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m, connected by the first turn
+    assert in_sight["spread"] < 4.0 and in_sight["time"] < 15.0 and in_sight["known"] == 1.0
+    # random-3 seed 3: one robot 5 m from the other two; the search before the anchored one never connected it
+    split = discovery.connect(3, 3, 120.0)
+    assert split["time"] is not None and 12.0 < split["time"] <= split["bound"] and split["known"] == 1.0
+    assert "| 3 | 2/2 |" in discovery.row(3, [in_sight, split])
 
 
 def test_time_split_adds_up_to_the_time_to_realize():

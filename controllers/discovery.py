@@ -14,14 +14,16 @@ Phases, per robot and from its own observation only:
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index
   0, the *anchor*): the anchor, and every robot that knows it, keeps turning in place (a beacon that sees all
-  around it every ``2 pi / omega`` seconds); a robot that has turned a full circle and does not know the anchor
-  *searches*: it drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi``
-  from its initial heading in its initial frame, so that every point of a growing disc comes within ``spacing /
-  2`` of its path. A searcher passing a beacon within about 3.5 m is seen during one of the beacon's turns, and
-  then knows the anchor through the shared transforms and stops. Searchers close in on still beacons, so the time
-  to connect is bounded by the search of a disc (see :func:`connect_time_bound`); spirals around every robot's own
-  start (the earlier search) had moving robots look for moving robots and left some teams split for good.
-  A searcher skips ahead along its spiral while a known robot is within 1 m ahead (no driving into others).
+  around it every ``2 pi / omega`` seconds). A robot that has turned two full circles and does not know the
+  anchor *searches*. Two turns, because a robot 4 m away is seen during the first one, but its pair is trusted
+  only once the estimator has averaged enough sightings (``minik_env.estimation.Weighting.trust_sightings``).
+  A searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi`` from
+  its initial heading in its initial frame, so that every point of a growing disc comes within ``spacing / 2`` of
+  its path. A beacon sees it pass, and once the pair is trusted the searcher knows the anchor through the shared
+  transforms and turns too. Searchers close in on still beacons, so the time to connect is bounded by the search
+  of a disc (see :func:`connect_time_bound`); spirals around every robot's own start (the earlier search) had
+  moving robots look for moving robots and left some teams split for good. A searcher skips ahead along its
+  spiral while a known robot is within 1 m ahead (no driving into others).
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
@@ -52,19 +54,20 @@ from minik_env.spec import TeamSpec
 
 PHASES = ("turn", "explore", "task")
 ANCHOR = 0  # index of the robot the search is anchored on
+SEARCH_AFTER_TURNS = 2  # full turns before a robot that does not know the anchor searches
 CLEARANCE = 1.0  # m: a searcher skips ahead along its spiral while a known robot is this close ahead
 LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
 
 
 def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float) -> float:
     """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon is seen by it: the
-    first full turn, the spiral's path to radius ``r = distance - spacing / 2`` (about ``pi r^2 / spacing`` metres)
+    first two full turns, the spiral's path to radius ``r = distance - spacing / 2`` (about ``pi r^2 / spacing`` metres)
     at ``v_max``, and one more full turn for the beacon's camera to sweep past the searcher. ``distance`` is at
     most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread. A bound of the search's
     geometry, not a proof: contacts, walls and odometry drift bend the spiral (``scripts/discovery_table.py``
     measures it)."""
     radius = max(distance - spacing / 2, 0.0)
-    return 2 * full_turn + math.pi * radius**2 / (spacing * v_max)
+    return (SEARCH_AFTER_TURNS + 1) * full_turn + math.pi * radius**2 / (spacing * v_max)
 
 
 @register("discovery")
@@ -76,7 +79,7 @@ class Discovery:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`;
         omega: turning rate in rad/s (sign = direction, not 0); min_time: stay in discovery at least this long
         (None: one full turn); max_time: hand over after this many seconds regardless; explore: search when a full
-        turn did not find the anchor; spacing: metres between the turns of a searcher's spiral (> 0). Numbers must
+        turns did not find the anchor; spacing: metres between the turns of a searcher's spiral (> 0). Numbers must
         be finite, not bools."""
         if check_number("omega", omega) == 0:
             raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
@@ -115,7 +118,7 @@ class Discovery:
             if timed_out or (elapsed >= self.min_time and view.known.all()):
                 self.phases[agent] = "task"
                 continue
-            searching = self.explore and elapsed >= self.full_turn and not view.known[ANCHOR]
+            searching = self.explore and elapsed >= SEARCH_AFTER_TURNS * self.full_turn and not view.known[ANCHOR]
             self.phases[agent] = "explore" if searching else "turn"
             actions[agent] = self._search(agent, view) if searching else self._turn.copy()
         return actions

@@ -24,10 +24,11 @@ Methods (``EstimatorConfig.method``)
 - ``"lsq"``: every correspondence of a pair in the window enters a weighted closed-form 2-D rigid alignment
   (weights 1/sigma(r)^2, sigma growing with the detection range r), measured headings add rotation constraints,
   outliers are rejected and the fit repeated; each pair keeps an uncertainty, and chains follow the most certain path
-  (Dijkstra on the summed variances, vectorised over the roots).
+  (Dijkstra on the summed variances, vectorised over the roots) through the *trusted* pairs: those whose variance
+  has once been at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge).
 
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
-with new correspondences (unknown pairs at once, known ones at most every ``resolve_interval``), all such pairs in
+with new correspondences (untrusted pairs at once, trusted ones at most every ``resolve_interval``), all such pairs in
 one vectorised pass (``np.bincount`` over pair ids); chains are recomputed only after a fit. Measured figures are in
 docs/estimation.md.
 """
@@ -48,6 +49,10 @@ _RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))  # median of |r| / sigma for a
 _NORMAL_MAD = 0.6744897501960817  # median of |e| / sigma for a 1-D gaussian residual
 _OUTLIER_SCALE = 3.0  # a residual is an outlier past 3 robust scales ...
 _OUTLIER_FLOOR = 3.0  # ... and past 3 nominal sigmas
+# m: the trusted variance is never below (7 cm)^2. A quiet sensor's heading noise (0.19 rad, calibrated) would
+# otherwise keep its pairs untrusted for a turn or more; with 7 cm the median completed-position error of
+# scripts/estimate_health.py stays under 0.1 m on every step the team sees itself
+_TRUST_FLOOR = 0.07
 
 
 def _time_key(t: float) -> int:
@@ -154,6 +159,12 @@ class Weighting:
     uncertainty into a position variance (of a point that far from the data); ``drift_rate`` (m^2/s) is how fast an
     estimate's variance grows with its age (odometry drift). A pair's new fit replaces its estimate only if its
     variance is at most the old one's grown with age, and chains minimise the sum of the grown variances.
+
+    ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance is
+    at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 / trust_sightings``, or
+    ``(0.07 m)^2`` if that is larger (:meth:`trusted_variance`): a first sighting at 4 m, off by tenths of a
+    metre, is not reported as knowledge, and the gate scales with the noise model. None trusts every fit (the
+    behaviour before December 2026), as does a weighting without headings.
     """
 
     sigma0: float = 0.01
@@ -162,6 +173,22 @@ class Weighting:
     heading_sigma: float | None = 0.05
     lever_arm: float = 3.0
     drift_rate: float = 1e-5
+    trust_sightings: float | None = 2.0
+
+    def __post_init__(self) -> None:
+        if self.trust_sightings is not None and (isinstance(self.trust_sightings, bool) or not isinstance(
+                self.trust_sightings, (int, float)) or not math.isfinite(self.trust_sightings)
+                or self.trust_sightings <= 0):
+            raise ValueError(f"trust_sightings must be None or a finite number > 0, got {self.trust_sightings!r}")
+
+    def trusted_variance(self) -> float:
+        """Variance (m^2) at or below which a pair's fit is trusted: ``sigma(1 m)^2 / trust_sightings``, at least
+        ``(0.07 m)^2``; inf (no
+        gate) when ``trust_sightings`` is None, or without headings (``heading_sigma=None``: a fit from positions
+        alone is only made once its points spread by ``min_displacement``, its own gate)."""
+        if self.trust_sightings is None or self.heading_sigma is None:
+            return math.inf
+        return max(float(self.position_sigma(1.0)) ** 2 / self.trust_sightings, _TRUST_FLOOR**2)
 
     @classmethod
     def from_sensor(cls, config: SensorConfig, use_headings: bool = True) -> Weighting:
@@ -415,7 +442,8 @@ class _LsqSolver:
         self.theta = np.zeros(npairs)
         self.d = np.zeros((npairs, 2))
         self.var = np.full(npairs, np.inf)  # m^2, ranks chains
-        self.known = np.zeros(npairs, dtype=bool)
+        self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
+        self.trusted_variance = weighting.trusted_variance()
         self.updated = np.full(npairs, -np.inf)
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
@@ -432,8 +460,8 @@ class _LsqSolver:
         if not keep.all():
             for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
                 setattr(self, name, getattr(self, name)[keep])
-        # a pair with new data is re-fit at once while unknown, then at most every resolve_interval seconds
-        due = self.dirty & (~self.known | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
+        # a pair with new data is re-fit at once until trusted, then at most every resolve_interval seconds
+        due = self.dirty & (~self.trusted | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
         if due.any():
             self._solve(t, due)
             self._edges = None
@@ -493,7 +521,7 @@ class _LsqSolver:
         aged_var = self.var + self.weighting.drift_rate * (t - self.updated)  # inf where never estimated
         good = due & (weight > 0) & pinned & (var <= aged_var)
         self.theta[good], self.d[good], self.var[good] = theta[good], d[good], var[good]
-        self.known |= good
+        self.trusted |= good & (var <= self.trusted_variance)
         self.updated[good] = self.newest[good]
         self.dirty &= ~due
         self.fitted[due] = t
@@ -523,12 +551,12 @@ class _LsqSolver:
         return self._all_chains
 
     def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Dense directed edges of the known pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
+        """Dense directed edges of the trusted pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
         ``(N, N)``, d_uv ``(N, N, 2)`` and the time of the newest data ``(N, N)``.
 
         cost: the pair's variance grown with its age at the last solve (``drift_rate``).
         """
-        n, p = self.n, np.flatnonzero(self.known)
+        n, p = self.n, np.flatnonzero(self.trusted)
         a, b = self.pair_a[p], self.pair_b[p]
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
         cost = np.full((n, n), np.inf)

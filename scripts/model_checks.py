@@ -6,7 +6,8 @@ controller spec) with their outcome. ``tests/test_shipped_models.py`` reruns eve
 same outcome, so a change that alters what a shipped policy does is caught.
 
 Usage: ``python scripts/model_checks.py MODEL RESULTS_JSON`` (e.g. ``models/ppo3-dagger
-out/learned/random-3/results.json``).
+out/learned/random-3/results.json``), or ``python scripts/model_checks.py MODEL --rerun``: rerun the episodes of
+``MODEL/checks.json`` on today's code and record their outcomes (after a documented change of behaviour).
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import argparse
 import json
 from pathlib import Path
 
-from evaluation.runner import load_results
+from evaluation.runner import execute, load_results, make_job
+from evaluation.suite import load_suite
 
 KEYS = ("task", "layout", "seed", "sensor", "noise_model", "noise", "controller")
 OUTCOME = ("realized", "time_to_realize", "collisions", "steps")
@@ -24,8 +26,22 @@ OUTCOME = ("realized", "time_to_realize", "collisions", "steps")
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("model")
-    parser.add_argument("results")
+    parser.add_argument("results", nargs="?", help="a minik bench results.json (or --rerun)")
+    parser.add_argument("--rerun", action="store_true", help="rerun the episodes of MODEL/checks.json")
     args = parser.parse_args()
+    path = Path(args.model) / "checks.json"
+    if args.rerun == (args.results is not None):
+        parser.error("give either RESULTS_JSON or --rerun")
+    if args.rerun:
+        checks = json.loads(path.read_text())
+        for check in checks:
+            suite = load_suite(check["suite"])
+            job = make_job(suite, suite.task(check["task"]), check["controller"], layout=check["layout"],
+                           seed=check["seed"], sensor=check["sensor"], noise_model=check["noise_model"],
+                           noise=check["noise"], max_steps=check["max_steps"])
+            episode, _ = execute(job)
+            check["expected"] = {k: episode[k] for k in OUTCOME}
+        return write(path, checks)
     data = load_results(args.results)
     episodes = [e for e in data["episodes"] if e["controller"].removeprefix("discovery+") == f"ppo:{args.model}"]
     if not episodes:
@@ -35,7 +51,10 @@ def main() -> int:
     chosen = (realized[:1] + failed[:1]) if failed and realized else (realized or failed)[:2]
     checks = [{"suite": data["suite"], **{k: e[k] for k in KEYS}, "max_steps": e["max_steps"],
                "expected": {k: e[k] for k in OUTCOME}} for e in chosen]
-    path = Path(args.model) / "checks.json"
+    return write(path, checks)
+
+
+def write(path: Path, checks: list[dict]) -> int:
     path.write_text(json.dumps(checks, indent=2) + "\n")
     print(f"wrote {path}: " + "; ".join(f"{c['task']} seed {c['seed']} -> realized {c['expected']['realized']}"
                                         for c in checks))

@@ -46,8 +46,12 @@ def test_estimate_error_info_is_none_for_a_robot_that_knows_nobody():
     env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="onboard", arena=None)
     _, infos = env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [10.0, 0.0, np.pi]]})
     assert [(info["known"], info["estimate_error"]) for info in infos.values()] == [(0, None), (0, None)]
-    # face to face 2 m apart: both know each other at once and get a finite error
+    # face to face 2 m apart: the first sighting is not yet trusted (Weighting.trust_sightings); within a second
+    # of sightings at 10 Hz (1.5 s here) both know each other and get a finite error
     _, infos = env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [2.0, 0.0, np.pi]]})
+    assert [info["known"] for info in infos.values()] == [0, 0]
+    for _ in range(20):
+        _, _, _, _, infos = env.step({agent: np.zeros(2, dtype=np.float32) for agent in env.agents})
     for info in infos.values():
         assert info["known"] == 1 and isinstance(info["estimate_error"], float)
         assert 0 <= info["estimate_error"] < 0.5
@@ -200,9 +204,9 @@ def test_proximity_penalty_charges_closeness_every_step():
 
 
 def test_image_pipeline_sensor_in_the_environment():
-    env = make(observation="onboard", sensor="aruco_image", max_steps=20)
+    env = make(observation="onboard", sensor="aruco_image", max_steps=100)
     obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
-    for _ in range(20):
+    for _ in range(100):  # pairs are known once their fits are trusted, within a turn
         obs, _, _, _, infos = env.step({a: np.array([0.0, 0.5], np.float32) for a in env.agents})
     assert all(env.observation_space(a).contains(o) for a, o in obs.items())
     known = sum(info["known"] for info in infos.values())
@@ -218,9 +222,9 @@ def test_image_matched_sensor_in_the_environment():
     nominal sensor (the same as under sensor="marker" and "aruco_image")."""
     runs = {}
     for sensor in ("marker", "marker_matched"):
-        env = make(observation="onboard", sensor=sensor, max_steps=40)
+        env = make(observation="onboard", sensor=sensor, max_steps=100)
         env.reset(seed=0, options={"initial_poses": tasks.reference_layout(2)})
-        for _ in range(40):
+        for _ in range(100):
             env.step({a: np.array([0.0, 0.5], np.float32) for a in env.agents})
         runs[sensor] = env
     plain, matched = runs["marker"].unwrapped.provider, runs["marker_matched"].unwrapped.provider

@@ -366,3 +366,28 @@ def test_chains_for_every_root_equal_the_reference_dijkstra():
         for k, root in enumerate(roots):
             for expected, actual in zip(reference_chains(graph, int(root)), (x[k] for x in got), strict=True):
                 np.testing.assert_array_equal(actual, expected)  # bit for bit: the same sums in the same order
+
+
+def test_a_far_first_sighting_is_not_trusted_until_the_fit_is_certain():
+    # robot 1 sees robot 0 4 m away, with heading noise: the first fits are tenths of a metre off and are not
+    # reported (trust_sightings); after enough sightings the pair is known and right. Without the gate the first
+    # sighting is reported at once.
+    poses0 = np.array([[0.0, 0.0, 0.0], [4.0, 0.0, np.pi]])
+    traj = turning(poses0, 80, rate=0.3)
+    seen = np.zeros((2, 2), dtype=bool)
+    seen[1, 0] = True
+    weighting = Weighting(0.02, 0.05, heading_sigma=0.19)
+    assert weighting.trusted_variance() == pytest.approx(max(0.07**2 / 2, 0.07**2))
+    assert Weighting(0.3, 0.0).trusted_variance() == pytest.approx(0.09 / 2)  # scales with the noise model
+    assert Weighting(trust_sightings=None).trusted_variance() == math.inf
+    assert Weighting(heading_sigma=None).trusted_variance() == math.inf
+    gated = run(traj[:1], seen, EstimatorConfig(method="lsq"), weighting, noise=0.2, seed=3)
+    assert not gated[1].transforms()[2][0]
+    ungated = run(traj[:1], seen, EstimatorConfig(method="lsq"), Weighting(0.02, 0.05, heading_sigma=0.19,
+                                                                             trust_sightings=None), noise=0.2, seed=3)
+    assert ungated[1].transforms()[2][0]
+    gated = run(traj, seen, EstimatorConfig(method="lsq"), weighting, noise=0.2, seed=3)
+    assert gated[1].transforms()[2][0] and max_error(gated[1:], traj) < 0.15
+    for bad in (0, -1.0, math.inf, True, "2"):
+        with pytest.raises(ValueError, match="trust_sightings"):
+            Weighting(trust_sightings=bad)

@@ -735,7 +735,7 @@ def test_a_team_that_never_connects_says_so_in_the_record():
     assert not record.realized and record.known_fraction < 1.0
     assert record.extra["unconnected"] == (f"the team never connected: {record.known_fraction:.0%} of the robot "
                                            f"pairs known after 10 s")
-    connected, _ = run_episode(minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=30),
+    connected, _ = run_episode(minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=100),
                                make_controller("discovery+stop"), seed=0, initial_poses=[[0.0, 0.0], [1.5, 0.0]])
     assert "unconnected" not in connected.extra
     # with connect_limit_s the episode ends there, says why, and a connected team is not cut short
@@ -744,10 +744,10 @@ def test_a_team_that_never_connects_says_so_in_the_record():
                             initial_poses=[[-12.0, 0.0, 0.0], [-11.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
     assert record.steps == 50 and record.extra["truncated"]
     assert record.extra["unconnected"].endswith("known after 5 s (ended by connect_limit_s)")
-    together = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=80, connect_limit_s=2.0)
+    together = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, max_steps=150, connect_limit_s=8.0)
     record, _ = run_episode(together, make_controller("discovery+stop"), seed=0,
-                            initial_poses=[[0.0, 0.0], [1.5, 0.0]])
-    assert record.steps == 80 and "unconnected" not in record.extra
+                            initial_poses=[[0.0, 0.0], [1.5, 0.0]])  # they know each other at 5 s
+    assert record.steps > 80 and "unconnected" not in record.extra  # it ran past the 8 s limit
 
 
 def test_last_step_infos_say_why_the_episode_ended():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import math
 from pathlib import Path
@@ -218,11 +219,11 @@ def test_discovery_searches_only_robots_that_do_not_know_the_anchor_and_its_spir
     known[1, 0] = True  # robot_1 knows the anchor (robot_0); robot_2 knows nobody
     pose = np.zeros(3)  # robot_2's true pose = its odometry (its start is the origin of F^2(0))
     path = []
-    for step in range(3000):
+    for step in range(3120):
         odo = np.zeros((n, 3))
         odo[2] = pose
         act = ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
-        if step < 120:  # the first full turn (12 s at pi/6 rad/s): everyone turns in place
+        if step < 240:  # the first two full turns (12 s each at pi/6 rad/s): everyone turns in place
             assert set(ctrl.phases.values()) == {"turn"}
         else:
             assert ctrl.phases == {"robot_0": "turn", "robot_1": "turn", "robot_2": "explore"}
@@ -264,9 +265,15 @@ def test_discovery_in_the_env_completes_every_transform(estimator):
 
 def test_image_pipeline_sensor_feeds_the_estimators():
     poses = np.array([[0.0, 0.0, 0.0], [1.5, 0.3, np.pi], [1.0, -1.2, 2.0]])
-    provider = OnboardProvider(3, SensorConfig(), EstimatorConfig(), sensor="aruco_image")
+    # one frame's detections: trusted at once (trust_sightings=None; the default waits for more sightings)
+    weighting = dataclasses.replace(Weighting.from_sensor(SensorConfig()), trust_sightings=None)
+    provider = OnboardProvider(3, SensorConfig(), EstimatorConfig(), sensor="aruco_image", weighting=weighting)
     provider.reset(poses, np.random.default_rng(0))
     provider.update(poses, np.zeros((3, 3)), 0.0)
     est = provider.estimates()
     truth = world_to_body(poses[:, None, :], poses[None, :, :2])
     assert est.known.all() and np.abs(est.rel - truth).max() < 0.2
+    default = OnboardProvider(3, SensorConfig(), EstimatorConfig(), sensor="aruco_image")
+    default.reset(poses, np.random.default_rng(0))
+    default.update(poses, np.zeros((3, 3)), 0.0)
+    assert not default.estimates().known[~np.eye(3, dtype=bool)].any()

@@ -14,9 +14,12 @@ Phases, per robot and from its own observation only:
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index
   0, the *anchor*): the anchor, and every robot that knows it, keeps turning in place (a beacon that sees all
-  around it every ``2 pi / omega`` seconds). A robot that has turned two full circles and does not know the
-  anchor *searches*. Two turns, because a robot 4 m away is seen during the first one, but its pair is trusted
-  only once the estimator has averaged enough sightings (``minik_env.estimation.Weighting.trust_sightings``).
+  around it every ``2 pi / omega`` seconds). After two full turns, a robot that knows no robot of lower index
+  (so not the anchor) *searches*: one searcher per group of robots that know each other, the lowest-indexed; the
+  rest of its group keeps turning, and is joined to the anchor through it (several searchers of one group would
+  cross each other's spirals and collide). Two turns, because a robot 4 m away is seen during the first one, but
+  its pair is trusted only once the estimator has averaged enough sightings
+  (``minik_env.estimation.Weighting.trust_sightings``).
   A searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi`` from
   its initial heading in its initial frame, so that every point of a growing disc comes within ``spacing / 2`` of
   its path. A beacon sees it pass, and once the pair is trusted the searcher knows the anchor through the shared
@@ -118,7 +121,9 @@ class Discovery:
             if timed_out or (elapsed >= self.min_time and view.known.all()):
                 self.phases[agent] = "task"
                 continue
-            searching = self.explore and elapsed >= SEARCH_AFTER_TURNS * self.full_turn and not view.known[ANCHOR]
+            # the lowest-indexed robot of each group that has not found the anchor searches; the rest wait turning
+            searching = (self.explore and elapsed >= SEARCH_AFTER_TURNS * self.full_turn and i != ANCHOR
+                         and not view.known[:i].any())
             self.phases[agent] = "explore" if searching else "turn"
             actions[agent] = self._search(agent, view) if searching else self._turn.copy()
         return actions

@@ -209,14 +209,15 @@ def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int) -> np.ndarray:
     return build_observations(odometry, est, np.ones((n, n)), 3.0)[i]
 
 
-def test_discovery_searches_only_robots_that_do_not_know_the_anchor_and_its_spiral_covers_a_disc():
-    n = 3
+def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anchor_and_its_spiral_covers_a_disc():
+    n = 4
     spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
                               EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
     ctrl = Discovery(_Forward(), spacing=2.0)
     ctrl.reset(spec)
     known = np.zeros((n, n), dtype=bool)
-    known[1, 0] = True  # robot_1 knows the anchor (robot_0); robot_2 knows nobody
+    known[1, 0] = True  # robot_1 knows the anchor (robot_0)
+    known[2, 3] = known[3, 2] = True  # robots 2 and 3 know each other only: robot_2 (the lower index) searches
     pose = np.zeros(3)  # robot_2's true pose = its odometry (its start is the origin of F^2(0))
     path = []
     for step in range(3120):
@@ -226,9 +227,9 @@ def test_discovery_searches_only_robots_that_do_not_know_the_anchor_and_its_spir
         if step < 240:  # the first two full turns (12 s each at pi/6 rad/s): everyone turns in place
             assert set(ctrl.phases.values()) == {"turn"}
         else:
-            assert ctrl.phases == {"robot_0": "turn", "robot_1": "turn", "robot_2": "explore"}
-            np.testing.assert_allclose(act["robot_0"], [0.0, 0.5])  # the anchor and a robot that knows it: beacons
-            np.testing.assert_allclose(act["robot_1"], [0.0, 0.5])
+            assert ctrl.phases == {"robot_0": "turn", "robot_1": "turn", "robot_2": "explore", "robot_3": "turn"}
+            for beacon in ("robot_0", "robot_1", "robot_3"):  # the anchor, a robot that knows it, robot_2's partner
+                np.testing.assert_allclose(act[beacon], [0.0, 0.5])
         v, w = float(act["robot_2"][0]) * 0.2, float(act["robot_2"][1]) * math.pi / 3
         pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
         path.append(pose[:2].copy())

@@ -24,7 +24,9 @@ position in i's current body frame, distance / rho, a "known" flag, the age of t
 ``observation="onboard"`` (default): the robots have no overhead camera; each sees the others through its own
 camera and their ArUco marker cubes (fast marker model, or the rendered-image ArUco pipeline with
 ``sensor="aruco_image"``), knows its own motion by odometry, and estimates the transforms between the robots'
-initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``).
+initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``); j is
+"known" once a chain of trusted pair estimates joins i to j (a pair is trusted once its fit is certain enough,
+``Weighting.trust_sightings``: a second or more of sightings, not the first one).
 ``observation="oracle"``: complete information from the true poses (the reference's overhead-camera mode).
 ``goal_in_observation=True`` appends what the robot is told before the start (the goal A relabelled to its own
 order, its one-hot index, N / M, the collision distance), padded to ``max_robots = M`` robot slots, so one network
@@ -108,6 +110,9 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v3``: on-board, a robot is known only through trusted pair estimates (``Weighting.trust_sightings``):
+  the known flags come on a few seconds later, and a first far sighting is no longer reported as knowledge.
+  Dynamics, rewards and the observation layout are unchanged.
 - ``minik_v2``: odometry integrates the commanded speeds by default (``odometry="encoder"``; ``minik_v1``
   integrated the true body velocity, now ``odometry="exact"``): observations differ from ``minik_v1`` only after
   a contact or a wall blocks a robot.
@@ -160,7 +165,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v2",
+        "name": "minik_v3",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

@@ -26,7 +26,9 @@ Phases, per robot and from its own observation only:
   transforms and turns too. Searchers close in on still beacons, so the time to connect is bounded by the search
   of a disc (see :func:`connect_time_bound`); spirals around every robot's own start (the earlier search) had
   moving robots look for moving robots and left some teams split for good. A searcher skips ahead along its
-  spiral while a known robot is within 1 m ahead (no driving into others).
+  spiral while a known robot is within 1 m ahead (no driving into others). A searcher that is being seen (an
+  unknown robot's slot shows the age of a fresh, not yet trusted estimate) stops and turns, for up to two turns,
+  until the pair is trusted: driving on would lose the sightings.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
@@ -58,19 +60,23 @@ from minik_env.spec import TeamSpec
 PHASES = ("turn", "explore", "task")
 ANCHOR = 0  # index of the robot the search is anchored on
 SEARCH_AFTER_TURNS = 2  # full turns before a robot that does not know the anchor searches
+FORMING_S = 1.0  # s: an unknown robot's estimate this fresh is forming (the searcher is being seen)
+PAUSE_TURNS = 2  # full turns a searcher stops for a forming estimate
 CLEARANCE = 1.0  # m: a searcher skips ahead along its spiral while a known robot is this close ahead
 LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
 
 
 def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float) -> float:
-    """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon is seen by it: the
-    first two full turns, the spiral's path to radius ``r = distance - spacing / 2`` (about ``pi r^2 / spacing`` metres)
-    at ``v_max``, and one more full turn for the beacon's camera to sweep past the searcher. ``distance`` is at
-    most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread. A bound of the search's
-    geometry, not a proof: contacts, walls and odometry drift bend the spiral (``scripts/discovery_table.py``
-    measures it)."""
-    radius = max(distance - spacing / 2, 0.0)
-    return (SEARCH_AFTER_TURNS + 1) * full_turn + math.pi * radius**2 / (spacing * v_max)
+    """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon passes within
+    ``spacing / 2`` of it: the turns before the search, the spiral's path to radius ``r = distance + spacing / 2``
+    (about ``pi r^2 / spacing`` metres; a point at ``distance`` lies between two turns of the spiral, and the outer
+    one may be the nearer), at ``v_max``, and the stops of PAUSE_TURNS full turns for a forming estimate, one for
+    the beacon. ``distance`` is at most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread.
+    A bound of the search's geometry, not a proof: contacts, walls and odometry drift bend the spiral, and a
+    beacon at the edge of the camera's range may see a searcher too rarely to trust it
+    (``scripts/discovery_table.py`` measures it)."""
+    radius = distance + spacing / 2
+    return (SEARCH_AFTER_TURNS + PAUSE_TURNS) * full_turn + math.pi * radius**2 / (spacing * v_max)
 
 
 @register("discovery")
@@ -106,6 +112,8 @@ class Discovery:
         self._turn = np.array([0.0, np.clip(self.omega / spec.omega_max, -1.0, 1.0)], dtype=np.float32)
         self.phases = {agent: PHASES[0] for agent in spec.agents}
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
+        self._paused_at: dict[str, float] = {}  # s, when a searcher stopped for an estimate forming
+        self._drive_until = {agent: 0.0 for agent in spec.agents}  # s, a searcher ignores forming estimates until
         self._calls = 0
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -125,7 +133,8 @@ class Discovery:
             searching = (self.explore and elapsed >= SEARCH_AFTER_TURNS * self.full_turn and i != ANCHOR
                          and not view.known[:i].any())
             self.phases[agent] = "explore" if searching else "turn"
-            actions[agent] = self._search(agent, view) if searching else self._turn.copy()
+            moving = searching and not self._pause(agent, view, elapsed)
+            actions[agent] = self._search(agent, view) if moving else self._turn.copy()
         return actions
 
     def outbox(self) -> dict[str, np.ndarray]:
@@ -135,6 +144,23 @@ class Discovery:
     def inbox(self, messages: dict[str, list]) -> None:
         if hasattr(self.controller, "inbox"):
             self.controller.inbox(messages)
+
+    def _pause(self, agent: str, view, elapsed: float) -> bool:
+        """Whether a searcher stops and turns. It stops when some robot it does not know has an estimate forming (a
+        fit of the pair, fresh but not yet trusted: the unknown slot's age is at most FORMING_S), so it is being
+        seen and passing on would lose the sightings before they are trusted; it stays for PAUSE_TURNS full turns
+        (the cameras sweep past each other once a turn), unless it comes to know the anchor, then drives on for
+        at least a full turn before it stops again."""
+        if agent in self._paused_at:
+            if elapsed - self._paused_at[agent] < PAUSE_TURNS * self.full_turn:
+                return True
+            del self._paused_at[agent]
+            self._drive_until[agent] = elapsed + self.full_turn
+            return False
+        if elapsed >= self._drive_until[agent] and bool(np.any(~view.known & (view.age <= FORMING_S))):
+            self._paused_at[agent] = elapsed
+            return True
+        return False
 
     def _spiral_point(self, angle: float) -> np.ndarray:
         """The point of the spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""

@@ -296,11 +296,12 @@ class FrameEstimator:
     def transforms(self, root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """T_root,j for every j: theta ``(N,)``, d ``(N, 2)`` (F^j(0) into F^root(0)), known ``(N,)``, age ``(N,)`` s.
 
-        Age: time since the newest data behind the transform (for a chain, of its stalest link); inf if unknown.
+        Age: time since the newest data behind the transform (for a chain, of its stalest link). For an unknown j,
+        the age of a direct pair fit that is not yet trusted (an estimate forming), else inf.
         """
         root = self.index if root is None else root
         theta, d, known, updated = self._solver.transforms(root)
-        age = np.where(known, self._t - updated, np.inf)
+        age = self._t - updated  # inf where updated is -inf (never estimated)
         age[root] = 0.0
         return theta, d, known, age
 
@@ -328,7 +329,7 @@ class FrameEstimator:
         positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)``: the same numbers, with one transform of all
         roots' odometry instead of one per root."""
         theta, d, known, updated = self._solver.transforms_of_roots(roots)
-        age = np.where(known, self._t - updated, np.inf)
+        age = self._t - updated  # inf where updated is -inf (never estimated)
         age[np.arange(len(roots)), roots] = 0.0
         age = np.maximum(age, self._t - self._latest_time)
         positions = apply((theta, d), self._latest[None, :, :2])  # (R, N, 2)
@@ -442,6 +443,7 @@ class _LsqSolver:
         self.theta = np.zeros(npairs)
         self.d = np.zeros((npairs, 2))
         self.var = np.full(npairs, np.inf)  # m^2, ranks chains
+        self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
         self.trusted_variance = weighting.trusted_variance()
         self.updated = np.full(npairs, -np.inf)
@@ -521,6 +523,7 @@ class _LsqSolver:
         aged_var = self.var + self.weighting.drift_rate * (t - self.updated)  # inf where never estimated
         good = due & (weight > 0) & pinned & (var <= aged_var)
         self.theta[good], self.d[good], self.var[good] = theta[good], d[good], var[good]
+        self.estimated |= good
         self.trusted |= good & (var <= self.trusted_variance)
         self.updated[good] = self.newest[good]
         self.dirty &= ~due
@@ -533,7 +536,8 @@ class _LsqSolver:
         if root not in self._chains:
             if self._edges is None:
                 self._edges = self._directed_edges()
-            self._chains[root] = tuple(x[0] for x in _chains(*self._edges, np.array([root])))
+            self._chains[root] = tuple(x[0] for x in self._forming(np.array([root]),
+                                                                   *_chains(*self._edges, np.array([root]))))
         return tuple(x.copy() for x in self._chains[root])
 
     def transforms_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -547,8 +551,18 @@ class _LsqSolver:
         if self._all_chains is None:
             if self._edges is None:
                 self._edges = self._directed_edges()
-            self._all_chains = _chains(*self._edges, np.arange(self.n))
+            self._all_chains = self._forming(np.arange(self.n), *_chains(*self._edges, np.arange(self.n)))
         return self._all_chains
+
+    def _forming(self, roots: np.ndarray, theta: np.ndarray, d: np.ndarray, reached: np.ndarray,
+                 updated: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The chains of ``roots`` ``(R,)``, with ``updated`` ``(R, N)`` of an unreached robot j set to the newest data
+        of an untrusted fit of the direct pair (root, j): its age tells the observation that an estimate is forming
+        (a robot being seen but not yet known)."""
+        pid = self.pair_id[roots]  # (R, N), -1 at the root
+        p = np.maximum(pid, 0)
+        forming = (pid >= 0) & ~reached & self.estimated[p]  # a trusted direct pair is reached
+        return theta, d, reached, np.where(forming, self.updated[p], updated)
 
     def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Dense directed edges of the trusted pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv

@@ -94,7 +94,7 @@ class OnboardProvider(ObservationProvider):
         own = np.stack([self._estimator(i).latest_odometry()[0][i] for i in range(self.n)])  # (N, 3) in F^i(0)
         rel = world_to_body(own[:, None, :], np.where(known[..., None], positions, 0.0))  # (N, N, 2)
         rel[~known] = 0.0
-        return Estimates(rel, known.copy(), np.where(known, np.minimum(age, MAX_AGE), MAX_AGE))
+        return Estimates(rel, known.copy(), np.minimum(age, MAX_AGE))  # unknown: the age of a forming estimate
 
     def initial_frame_positions(self) -> np.ndarray:
         return self._positions()[0].copy()

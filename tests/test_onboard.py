@@ -201,11 +201,13 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
         Discovery(_Forward(), min_time=2.0, max_time=1.0)
 
 
-def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int) -> np.ndarray:
+def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray | None = None) -> np.ndarray:
     from minik_env.observation import Estimates
 
     n = known.shape[0]
-    est = Estimates(np.zeros((n, n, 2)), known | np.eye(n, dtype=bool), np.zeros((n, n)))
+    known = known | np.eye(n, dtype=bool)
+    age = np.where(known, 0.0, MAX_AGE) if age is None else age  # unknown: never estimated
+    est = Estimates(np.zeros((n, n, 2)), known, age)
     return build_observations(odometry, est, np.ones((n, n)), 3.0)[i]
 
 
@@ -242,6 +244,17 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
     grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= 5.0]
     gap = np.min(np.linalg.norm(grid[:, None, :] - path[None, ::5, :], axis=-1), axis=1)
     assert gap.max() < 1.0 + 0.05, gap.max()
+    # an estimate of robot_2 and robot_0 forming (unknown, fresh age): robot_2 stops and turns for two turns
+    age = np.where(known, 0.0, MAX_AGE)
+    age[2, 0] = 0.5
+    odo = np.zeros((n, 3))
+    act = ctrl({f"robot_{i}": _view_obs(known, odo, i, age) for i in range(n)})
+    np.testing.assert_allclose(act["robot_2"], [0.0, 0.5])
+    for _ in range(239):  # the stop lasts two turns, also once the age is stale
+        act = ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+        np.testing.assert_allclose(act["robot_2"], [0.0, 0.5])
+    act = ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+    assert act["robot_2"][0] > 0 or abs(act["robot_2"][1]) > 0.5  # then it searches again
     known[2, 0] = True  # once robot_2 knows the anchor it stops searching and turns
     odo = np.zeros((n, 3))
     ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})

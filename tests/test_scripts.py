@@ -105,7 +105,7 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
     health = load_script("estimate_health")
     assert health.connected(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=bool)) is False
     assert health.connected(np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)) is True
-    result = health.episode(3, "discovery+planner", 0, 900)
+    result = health.episode(3, "discovery+planner", 0, 1500)
     assert result["realized"] and result["connected_steps"] > 100
     assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
 

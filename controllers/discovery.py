@@ -13,29 +13,32 @@ Phases, per robot and from its own observation only:
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index
-  0, the *anchor*): the anchor, and every robot that knows it, keeps turning in place (a beacon that sees all
-  around it every ``2 pi / omega`` seconds). After two full turns, a robot that knows no robot of lower index
-  (so not the anchor) *searches*: one searcher per group of robots that know each other, the lowest-indexed; the
-  rest of its group keeps turning, and is joined to the anchor through it (several searchers of one group would
-  cross each other's spirals and collide). Two turns, because a robot 4 m away is seen during the first one, but
-  its pair is trusted only once the estimator has averaged enough sightings
-  (``minik_env.estimation.Weighting.trust_sightings``).
-  A searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi`` from
-  its initial heading in its initial frame, so that every point of a growing disc comes within ``spacing / 2`` of
-  its path. A beacon sees it pass, and once the pair is trusted the searcher knows the anchor through the shared
-  transforms and turns too. Searchers close in on still beacons, so the time to connect is bounded by the search
-  of a disc (see :func:`connect_time_bound`); spirals around every robot's own start (the earlier search) had
-  moving robots look for moving robots and left some teams split for good. A searcher skips ahead along its
-  spiral while a known robot is within 1 m ahead (no driving into others). A searcher that is being seen (an
-  unknown robot's slot shows the age of a fresh, not yet trusted estimate) stops and turns, for up to two turns,
-  until the pair is trusted: driving on would lose the sightings.
+  0, the *anchor*), and runs in the robots' own frames:
+
+  - the anchor, and every robot that knows it, keeps turning in place: a beacon that looks all around every
+    ``2 pi / omega`` seconds;
+  - after two full turns, a robot that knows no robot of lower index (so not the anchor) *searches*: one
+    searcher per group of robots that know each other, its lowest-indexed member; the rest of the group keeps
+    turning and is joined to the anchor through it (searchers of one group would cross each other's spirals and
+    collide). Two turns, because a robot 4 m away is seen during the first one but its pair is trusted only once
+    the estimator has averaged enough sightings (``minik_env.estimation.Weighting.trust_sightings``);
+  - a searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi``
+    from its initial heading, so every point of a growing disc comes within ``spacing / 2`` of its path; it skips
+    ahead on the spiral while a known robot is within 1 m ahead;
+  - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
+    fit of the pair, fresh, not yet trusted) stops and turns for two turns, since driving on would lose the
+    sightings before they are trusted; once it knows the anchor it is a beacon.
+
+  Searchers close in on still beacons, so the time to connect is bounded by the search of a disc
+  (:func:`connect_time_bound`). The earlier search, spirals around every robot's own start, had moving robots
+  look for moving robots and left some teams split for good.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed (None: one full turn, ``2 pi / |omega|``, so that the first estimates are refined from every
   direction before anyone moves), or once ``max_time`` seconds have passed (None: never by time, as in the seed).
   The switch is latched for the episode (the estimators never un-know a robot). A robot the search finds hands
-  over at once: the task's own motion brings it closer, where its first estimates (single sightings at up to 4 m)
-  are refined faster than by turning 4 m away.
+  over at once: the task's own motion brings it closer, where its estimates are refined faster than by turning
+  4 m away.
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
@@ -70,11 +73,10 @@ def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn:
     """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon passes within
     ``spacing / 2`` of it: the turns before the search, the spiral's path to radius ``r = distance + spacing / 2``
     (about ``pi r^2 / spacing`` metres; a point at ``distance`` lies between two turns of the spiral, and the outer
-    one may be the nearer), at ``v_max``, and the stops of PAUSE_TURNS full turns for a forming estimate, one for
-    the beacon. ``distance`` is at most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread.
-    A bound of the search's geometry, not a proof: contacts, walls and odometry drift bend the spiral, and a
-    beacon at the edge of the camera's range may see a searcher too rarely to trust it
-    (``scripts/discovery_table.py`` measures it)."""
+    one may be the nearer) at ``v_max``, and one stop of PAUSE_TURNS full turns once it is seen. ``distance`` is
+    at most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread. A bound of the search's
+    geometry, not a proof: contacts, walls and odometry drift bend the spiral, and a beacon at the edge of the
+    camera's range may see a searcher too rarely to trust it (``scripts/discovery_table.py`` measures it)."""
     radius = distance + spacing / 2
     return (SEARCH_AFTER_TURNS + PAUSE_TURNS) * full_turn + math.pi * radius**2 / (spacing * v_max)
 

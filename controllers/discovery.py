@@ -23,8 +23,9 @@ Phases, per robot and from its own observation only:
     collide). Two turns, because a robot 4 m away is seen during the first one but its pair is trusted only once
     the estimator has averaged enough sightings (``minik_env.estimation.Weighting.trust_sightings``);
   - a searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi``
-    from its initial heading, so every point of a growing disc comes within ``spacing / 2`` of its path; it skips
-    ahead on the spiral while a known robot is within 1 m ahead;
+    from its initial heading, so every point of a growing disc comes within ``spacing / 2`` of its path; it goes
+    round the robots it knows: its carrot skips the stretches of the spiral within 1 m of one, and when one is
+    within 1 m it turns away from it while it is ahead and drives straight on once it is behind;
   - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
     fit of the pair, fresh, not yet trusted) stops and turns for two turns, since driving on would lose the
     sightings before they are trusted; once it knows the anchor it is a beacon.
@@ -65,7 +66,7 @@ ANCHOR = 0  # index of the robot the search is anchored on
 SEARCH_AFTER_TURNS = 2  # full turns before a robot that does not know the anchor searches
 FORMING_S = 1.0  # s: an unknown robot's estimate this fresh is forming (the searcher is being seen)
 PAUSE_TURNS = 2  # full turns a searcher stops for a forming estimate
-CLEARANCE = 1.0  # m: a searcher skips ahead along its spiral while a known robot is this close ahead
+CLEARANCE = 1.0  # m: a searcher keeps this far from the robots it knows, and so does its carrot
 LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
 
 
@@ -169,20 +170,31 @@ class Discovery:
         return self.spacing * angle / (2 * math.pi) * np.array([math.cos(angle), math.sin(angle)])
 
     def _search(self, agent: str, view) -> np.ndarray:
-        """The action that drives ``agent`` along its spiral."""
+        """The action that drives ``agent`` along its spiral, around the robots it knows."""
         x, y, theta = view.odometry
         here = np.array([x, y])
         others = np.delete(np.arange(self._n), self._index[agent])
         near = view.rel[others][view.known[others]]  # (K, 2) known robots in the ego frame
-        blocked = bool(np.any((np.hypot(near[:, 0], near[:, 1]) < CLEARANCE) & (near[:, 0] > 0)))
+        close = np.hypot(near[:, 0], near[:, 1]) < CLEARANCE  # (K,)
+        if close.any():
+            # get clear first: turn away from a close robot ahead, drive on while the close ones are behind
+            ahead = close & (near[:, 0] > 0)
+            if ahead.any():
+                away = -1.0 if near[ahead][np.argmin(near[ahead, 0]), 1] > 0 else 1.0
+                return np.array([0.0, away * abs(self._turn[1])], dtype=np.float32)
+            return np.array([1.0, 0.0], dtype=np.float32)
+        known_xy = here + rotate(theta, near)  # (K, 2) in F^i(0)
         angle = self._spiral_angle[agent]
-        # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc; while blocked it moves one step
-        # per call, faster than the robot drives, so the searcher turns off to a later stretch of its path
-        while blocked or np.hypot(*(self._spiral_point(angle) - here)) < LOOKAHEAD:
+        # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the spiral
+        # that come within CLEARANCE of a known robot (so the searcher goes round its own group)
+        while True:
+            carrot = self._spiral_point(angle)
+            if (np.hypot(*(carrot - here)) >= LOOKAHEAD
+                    and not np.any(np.hypot(*(known_xy - carrot).T) < CLEARANCE)):
+                break
             angle += 0.1 / max(self.spacing * angle / (2 * math.pi), 0.1)
-            blocked = False
         self._spiral_angle[agent] = angle
-        to_carrot = rotate(-theta, self._spiral_point(angle) - here)  # ego frame
+        to_carrot = rotate(-theta, carrot - here)  # ego frame
         delta = float(wrap_angle(math.atan2(to_carrot[1], to_carrot[0])))
         forward = max(math.cos(delta), 0.0) if abs(delta) < math.pi / 4 else 0.0  # turn first, then drive
         return np.array([forward, float(np.clip(2.0 * math.sin(delta), -1.0, 1.0))], dtype=np.float32)

@@ -201,17 +201,20 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
         Discovery(_Forward(), min_time=2.0, max_time=1.0)
 
 
-def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray | None = None) -> np.ndarray:
+def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray | None = None,
+              rel: np.ndarray | None = None) -> np.ndarray:
     from minik_env.observation import Estimates
 
     n = known.shape[0]
     known = known | np.eye(n, dtype=bool)
     age = np.where(known, 0.0, MAX_AGE) if age is None else age  # unknown: never estimated
-    est = Estimates(np.zeros((n, n, 2)), known, age)
+    est = Estimates(np.zeros((n, n, 2)) if rel is None else rel, known, age)
     return build_observations(odometry, est, np.ones((n, n)), 3.0)[i]
 
 
 def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anchor_and_its_spiral_covers_a_disc():
+    from minik_env.geometry import world_to_body
+
     n = 4
     spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
                               EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
@@ -221,11 +224,14 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
     known[1, 0] = True  # robot_1 knows the anchor (robot_0)
     known[2, 3] = known[3, 2] = True  # robots 2 and 3 know each other only: robot_2 (the lower index) searches
     pose = np.zeros(3)  # robot_2's true pose = its odometry (its start is the origin of F^2(0))
+    partner = np.array([0.3, 1.5])  # robot_3, still, on robot_2's spiral (in F^2(0))
     path = []
     for step in range(3120):
         odo = np.zeros((n, 3))
         odo[2] = pose
-        act = ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+        rel = np.zeros((n, n, 2))
+        rel[2, 3] = world_to_body(pose, partner)
+        act = ctrl({f"robot_{i}": _view_obs(known, odo, i, rel=rel) for i in range(n)})
         if step < 240:  # the first two full turns (12 s each at pi/6 rad/s): everyone turns in place
             assert set(ctrl.phases.values()) == {"turn"}
         else:
@@ -236,12 +242,14 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
         pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
         path.append(pose[:2].copy())
     path = np.array(path)
+    # it goes round its partner: a known robot 1 m ahead stops it (turning away), one close behind it drives off
+    assert np.min(np.hypot(*(path - partner).T)) > 0.95
     # 288 s of search at 0.2 m/s, 2 m between the spiral's turns: its radius after L metres is about
     # sqrt(L spacing / pi) = 6 m (connect_time_bound's model), and every point of the disc it has swept (5 m) lies
     # within spacing / 2 of the path
     assert 5.5 < np.hypot(*path[-1]) < 6.5
     grid = np.stack(np.meshgrid(np.linspace(-5, 5, 41), np.linspace(-5, 5, 41)), axis=-1).reshape(-1, 2)
-    grid = grid[np.hypot(grid[:, 0], grid[:, 1]) <= 5.0]
+    grid = grid[(np.hypot(grid[:, 0], grid[:, 1]) <= 5.0) & (np.hypot(*(grid - partner).T) > 2.0)]
     gap = np.min(np.linalg.norm(grid[:, None, :] - path[None, ::5, :], axis=-1), axis=1)
     assert gap.max() < 1.0 + 0.05, gap.max()
     # an estimate of robot_2 and robot_0 forming (unknown, fresh age): robot_2 stops and turns for two turns

@@ -24,8 +24,9 @@ Phases, per robot and from its own observation only:
     the estimator has averaged enough sightings (``minik_env.estimation.Weighting.trust_sightings``);
   - a searcher drives an Archimedean spiral around its start, ``r = spacing * phi / (2 pi)`` at angle ``phi``
     from its initial heading, so every point of a growing disc comes within ``spacing / 2`` of its path; it goes
-    round the robots it knows: its carrot skips the stretches of the spiral within 1 m of one, and when one is
-    within 1 m it turns away from it while it is ahead and drives straight on once it is behind;
+    round the robots it knows: its carrot skips the stretches of the spiral within 1 m of one, and while one is
+    within 1 m it turns in place until every such robot is behind it, then drives straight on (its carrot moves on
+    at ``v_max`` while it turns, so it gives up a stretch of spiral beyond a gap too narrow to pass);
   - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
     fit of the pair, fresh, not yet trusted) stops and turns for two turns, since driving on would lose the
     sightings before they are trusted; once it knows the anchor it is a beacon.
@@ -112,6 +113,7 @@ class Discovery:
         self._n = spec.n
         self._layout = spec.layout
         self._dt = spec.dt
+        self._v_max = spec.v_max
         self._turn = np.array([0.0, np.clip(self.omega / spec.omega_max, -1.0, 1.0)], dtype=np.float32)
         self.phases = {agent: PHASES[0] for agent in spec.agents}
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
@@ -169,6 +171,10 @@ class Discovery:
         """The point of the spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""
         return self.spacing * angle / (2 * math.pi) * np.array([math.cos(angle), math.sin(angle)])
 
+    def _arc_step(self, angle: float, length: float = 0.1) -> float:
+        """The angle step that moves a point of the spiral at ``angle`` about ``length`` metres along it."""
+        return length / max(self.spacing * angle / (2 * math.pi), 0.1)
+
     def _search(self, agent: str, view) -> np.ndarray:
         """The action that drives ``agent`` along its spiral, around the robots it knows."""
         x, y, theta = view.odometry
@@ -176,15 +182,16 @@ class Discovery:
         others = np.delete(np.arange(self._n), self._index[agent])
         near = view.rel[others][view.known[others]]  # (K, 2) known robots in the ego frame
         close = np.hypot(near[:, 0], near[:, 1]) < CLEARANCE  # (K,)
+        angle = self._spiral_angle[agent]
         if close.any():
-            # get clear first: turn away from a close robot ahead, drive on while the close ones are behind
-            ahead = close & (near[:, 0] > 0)
-            if ahead.any():
-                away = -1.0 if near[ahead][np.argmin(near[ahead, 0]), 1] > 0 else 1.0
-                return np.array([0.0, away * abs(self._turn[1])], dtype=np.float32)
+            # get clear first: turn (always the same way, so two close robots on either side cannot make it swing
+            # back and forth) until every close robot is behind, then drive straight on. The carrot moves on at each
+            # turning call by the arc it would have driven, so that a carrot beyond a gap too narrow to pass is given up
+            if np.any(close & (near[:, 0] > 0)):
+                self._spiral_angle[agent] = angle + self._arc_step(angle, self._v_max * self._dt)
+                return self._turn.copy()
             return np.array([1.0, 0.0], dtype=np.float32)
         known_xy = here + rotate(theta, near)  # (K, 2) in F^i(0)
-        angle = self._spiral_angle[agent]
         # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the spiral
         # that come within CLEARANCE of a known robot (so the searcher goes round its own group)
         while True:
@@ -192,7 +199,7 @@ class Discovery:
             if (np.hypot(*(carrot - here)) >= LOOKAHEAD
                     and not np.any(np.hypot(*(known_xy - carrot).T) < CLEARANCE)):
                 break
-            angle += 0.1 / max(self.spacing * angle / (2 * math.pi), 0.1)
+            angle += self._arc_step(angle)
         self._spiral_angle[agent] = angle
         to_carrot = rotate(-theta, carrot - here)  # ego frame
         delta = float(wrap_angle(math.atan2(to_carrot[1], to_carrot[0])))

@@ -212,46 +212,53 @@ def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray |
     return build_observations(odometry, est, np.ones((n, n)), 3.0)[i]
 
 
-def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anchor_and_its_spiral_covers_a_disc():
+@pytest.mark.parametrize("partners", [[[0.3, 1.5]], [[0.3, 1.5], [-1.6, 1.0]]], ids=["one", "a-narrow-gap"])
+def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anchor_and_its_spiral_covers_a_disc(
+        partners):
     from minik_env.geometry import world_to_body
 
-    n = 4
+    partners = np.array(partners)  # (P, 2) robot_2's group (robots 3, 4, ...), still, on its spiral, in F^2(0)
+    n = 3 + len(partners)
     spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
                               EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
     ctrl = Discovery(_Forward(), spacing=2.0)
     ctrl.reset(spec)
     known = np.zeros((n, n), dtype=bool)
     known[1, 0] = True  # robot_1 knows the anchor (robot_0)
-    known[2, 3] = known[3, 2] = True  # robots 2 and 3 know each other only: robot_2 (the lower index) searches
+    known[2:, 2:] = True  # robot_2 and its partners know each other only: robot_2 (the lowest index) searches
     pose = np.zeros(3)  # robot_2's true pose = its odometry (its start is the origin of F^2(0))
-    partner = np.array([0.3, 1.5])  # robot_3, still, on robot_2's spiral (in F^2(0))
     path = []
     for step in range(3120):
         odo = np.zeros((n, 3))
         odo[2] = pose
         rel = np.zeros((n, n, 2))
-        rel[2, 3] = world_to_body(pose, partner)
+        rel[2, 3:] = world_to_body(pose, partners)
         act = ctrl({f"robot_{i}": _view_obs(known, odo, i, rel=rel) for i in range(n)})
         if step < 240:  # the first two full turns (12 s each at pi/6 rad/s): everyone turns in place
             assert set(ctrl.phases.values()) == {"turn"}
         else:
-            assert ctrl.phases == {"robot_0": "turn", "robot_1": "turn", "robot_2": "explore", "robot_3": "turn"}
+            assert ctrl.phases == {f"robot_{i}": "explore" if i == 2 else "turn" for i in range(n)}
             for beacon in ("robot_0", "robot_1", "robot_3"):  # the anchor, a robot that knows it, robot_2's partner
                 np.testing.assert_allclose(act[beacon], [0.0, 0.5])
         v, w = float(act["robot_2"][0]) * 0.2, float(act["robot_2"][1]) * math.pi / 3
         pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])
         path.append(pose[:2].copy())
     path = np.array(path)
-    # it goes round its partner: a known robot 1 m ahead stops it (turning away), one close behind it drives off
-    assert np.min(np.hypot(*(path - partner).T)) > 0.95
+    # it goes round its partners (and gives up the stretch beyond a gap too narrow to pass): a known robot within
+    # 1 m ahead stops it, turning, one close behind it drives off
+    assert np.min(np.hypot(*(path[:, None] - partners[None]).transpose(2, 0, 1))) > 0.95
     # 288 s of search at 0.2 m/s, 2 m between the spiral's turns: its radius after L metres is about
     # sqrt(L spacing / pi) = 6 m (connect_time_bound's model), and every point of the disc it has swept (5 m) lies
     # within spacing / 2 of the path
     assert 5.5 < np.hypot(*path[-1]) < 6.5
     grid = np.stack(np.meshgrid(np.linspace(-5, 5, 41), np.linspace(-5, 5, 41)), axis=-1).reshape(-1, 2)
-    grid = grid[(np.hypot(grid[:, 0], grid[:, 1]) <= 5.0) & (np.hypot(*(grid - partner).T) > 2.0)]
+    # but for the points within a partner's camera range (4 m), which the partner sees as it turns: there the
+    # searcher gives up the stretches that pass near it
+    grid = grid[(np.hypot(grid[:, 0], grid[:, 1]) <= 5.0)
+                & (np.min(np.hypot(*(grid[:, None] - partners[None]).transpose(2, 0, 1)), axis=1) > 4.0)]
+    assert len(grid) > 100
     gap = np.min(np.linalg.norm(grid[:, None, :] - path[None, ::5, :], axis=-1), axis=1)
-    assert gap.max() < 1.0 + 0.05, gap.max()
+    assert gap.max() < 1.0 + 0.15, gap.max()  # spacing / 2, and the detours round the partners bend the path a bit
     # an estimate of robot_2 and robot_0 forming (unknown, fresh age): robot_2 stops and turns for two turns
     age = np.where(known, 0.0, MAX_AGE)
     age[2, 0] = 0.5

@@ -48,7 +48,9 @@ spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
 Version history: the anchored spiral search (``spacing``, December 2026) replaced legs to the points of a
 sunflower spiral around each robot's start, with a full turn after each (``leg_length``), which connected 28 of the
-30 teams of ``scripts/discovery_table.py`` within 300 s.
+30 teams of ``scripts/discovery_table.py`` within 300 s; then one searcher per group, the stop when seen and the
+way round known robots (searchers had bumped into their own group, and a carrot behind a neighbour could hold one
+in place for good).
 """
 
 from __future__ import annotations

@@ -238,7 +238,7 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
             assert set(ctrl.phases.values()) == {"turn"}
         else:
             assert ctrl.phases == {f"robot_{i}": "explore" if i == 2 else "turn" for i in range(n)}
-            for beacon in ("robot_0", "robot_1", "robot_3"):  # the anchor, a robot that knows it, robot_2's partner
+            for beacon in (f"robot_{i}" for i in range(n) if i != 2):  # the anchor, robot_1, robot_2's partners
                 np.testing.assert_allclose(act[beacon], [0.0, 0.5])
         v, w = float(act["robot_2"][0]) * 0.2, float(act["robot_2"][1]) * math.pi / 3
         pose = pose + DT * np.array([v * math.cos(pose[2]), v * math.sin(pose[2]), w])

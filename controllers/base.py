@@ -293,7 +293,11 @@ def check_bool(name: str, value: Any) -> bool:
 
 def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) -> np.ndarray:
     """Normalised, clipped float32 actions ``(..., 2)`` from velocities in m/s and rad/s."""
-    return np.clip(np.stack([v / v_max, omega / omega_max], axis=-1), -1.0, 1.0).astype(np.float32)
+    v, omega = np.broadcast_arrays(v, omega)
+    action = np.empty(v.shape + (2,))
+    action[..., 0] = v / v_max
+    action[..., 1] = omega / omega_max
+    return np.clip(action, -1.0, 1.0, out=action).astype(np.float32)
 
 
 def _parameters(cls: type) -> list[str]:

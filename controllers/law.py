@@ -90,22 +90,25 @@ class RealizationLaw:
         if not observations:
             return {}
         batch = unpack_all(observations, self._index, self._layout)
-        names, idx, rel = batch.names, batch.index, batch.rel  # rel (M, N, 2): everyone in each agent's ego frame
+        names, idx = batch.names, batch.index  # (M,) agents present and their robot indices
         sees_all = batch.known.all(axis=1)  # (M,)
-
+        self.realized_steps[idx[~sees_all]] = 0
         for i in idx:  # a robot's slacks start at the initial ones at its first call (copied once, not per call)
             if int(i) not in self.eta:
                 self.eta[int(i)] = self._initial_eta.copy()
-        eta = np.stack([self.eta[int(i)] for i in idx])  # (M, N, N)
-        nav = navigation_gradient(rel, eta, self._A, self._rho, self._rho_ij, self.k)
-        own = nav.direction[np.arange(idx.size), idx]  # (M, 2) own row of unit(-grad phi), ego frame
-
-        stepped = slack_step(eta[sees_all], nav.grad_eta[sees_all], self._eta_dt)  # (K, N, N)
-        for i, new in zip(idx[sees_all], stepped):
-            self.eta[int(i)] = new
-        realized = realized_from_pair_d2(nav.pair_d2, self._A, self._rho) & sees_all  # (M,) on its own estimate
-        self.realized_steps[idx] = np.where(realized, self.realized_steps[idx] + 1, 0)
-        holding = self.stop_when_realized & (self.realized_steps[idx] > self._hold_steps)  # (M,)
+        own = np.zeros((idx.size, 2))  # (M, 2) own row of unit(-grad phi), ego frame; zero: the robot waits
+        holding = np.zeros(idx.size, dtype=bool)  # (M,)
+        if sees_all.any():  # the rest wait (zero command, slacks frozen): no gradient is evaluated for them
+            moving_idx = idx[sees_all]  # (K,)
+            eta = np.stack([self.eta[int(i)] for i in moving_idx])  # (K, N, N)
+            # rel (K, N, 2): everyone in each agent's ego frame
+            nav = navigation_gradient(batch.rel[sees_all], eta, self._A, self._rho, self._rho_ij, self.k)
+            own[sees_all] = nav.direction[np.arange(moving_idx.size), moving_idx]
+            for i, new in zip(moving_idx, slack_step(eta, nav.grad_eta, self._eta_dt)):
+                self.eta[int(i)] = new
+            realized = realized_from_pair_d2(nav.pair_d2, self._A, self._rho)  # (K,) on its own estimate
+            self.realized_steps[moving_idx] = np.where(realized, self.realized_steps[moving_idx] + 1, 0)
+            holding[sees_all] = self.stop_when_realized & (self.realized_steps[moving_idx] > self._hold_steps)
 
         if self.mapping == "heading":
             v, omega = heading_error_mapping(own, self._v, self._omega)

@@ -72,6 +72,16 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return iu, ju, incidence, abs_t
 
 
+@lru_cache(maxsize=32)
+def _pair_signs(a_bytes: bytes, shape: tuple[int, ...], dtype: str) -> np.ndarray:
+    """(P,) +1 where a_ij = 1, -1 elsewhere, pairs i < j (cached: a team asks with the same A at every call)."""
+    A = np.frombuffer(a_bytes, dtype=dtype).reshape(shape)
+    iu, ju = np.triu_indices(shape[0], 1)
+    sigma = 2.0 * (A[iu, ju] == 1) - 1.0
+    sigma.setflags(write=False)
+    return sigma
+
+
 def initial_slacks(A: np.ndarray, rho: float, rho_ij: float) -> np.ndarray:
     """Reference initial slacks: rho - rho_ij where a_ij = 1, rho + rho_ij where a_ij = 0; zero diagonal. (N, N)."""
     A = np.asarray(A)
@@ -108,12 +118,16 @@ class NavigationGradient:
     gamma: np.ndarray  # (B) sum of squared slack equations
     log_beta: np.ndarray  # (B) log prod_p c_p (-inf in collision)
     log_phi: np.ndarray  # (B) log phi, full relative precision (0 in collision)
-    one_minus_phi: np.ndarray  # (B) 1 - phi, full relative precision
     log_scale: np.ndarray  # (B) log of the positive factor with grad phi = exp(log_scale) * h (-inf in collision)
     h_positions: np.ndarray  # (B, N, 2) rescaled position gradient (collision: minus the separating motion)
     h_eta: np.ndarray  # (B, N, N) rescaled slack gradient, symmetric, zero diagonal
     direction: np.ndarray  # (B, N, 2) unit vector of -grad_{b_i} phi per robot (zero where undefined)
     collision: np.ndarray  # (B) bool, some pair has d <= rho_ij
+
+    @property
+    def one_minus_phi(self) -> np.ndarray:
+        """(B) 1 - phi, full relative precision."""
+        return -np.expm1(self.log_phi)
 
     @property
     def phi(self) -> np.ndarray:
@@ -141,7 +155,8 @@ def navigation_gradient(positions: np.ndarray, eta: np.ndarray, A: np.ndarray, r
     positions = np.asarray(positions, dtype=float)
     n = positions.shape[-2]
     iu, ju, incidence, abs_incidence_t = _pairs(n)
-    sigma = 2.0 * (np.asarray(A)[iu, ju] == 1) - 1.0  # (P,) +1 edge, -1 non-edge
+    A = np.asarray(A)
+    sigma = _pair_signs(A.tobytes(), A.shape, A.dtype.str)  # (P,) +1 edge, -1 non-edge
     eta_p = np.asarray(eta, dtype=float)[..., iu, ju]  # (..., P)
 
     dp = positions.take(iu, axis=-2) - positions.take(ju, axis=-2)  # (..., P, 2) b_i - b_j
@@ -190,5 +205,5 @@ def navigation_gradient(positions: np.ndarray, eta: np.ndarray, A: np.ndarray, r
     direction = np.where(ok, h / -np.where(ok, norm[..., None], 1.0), 0.0)  # (..., N, 2)
 
     return NavigationGradient(pair_d2=d2, gamma=gamma, log_beta=log_beta, log_phi=log_phi,
-                              one_minus_phi=-np.expm1(log_phi), log_scale=log_scale, h_positions=h, h_eta=h_eta,
+                              log_scale=log_scale, h_positions=h, h_eta=h_eta,
                               direction=direction, collision=collision)

@@ -81,7 +81,7 @@ from controllers.safety import barrier_filter
 from minik_env.geometry import rotate
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
-from minik_env.task import infeasibility, satisfied_pairs
+from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
@@ -154,7 +154,7 @@ def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: flo
     y: ``(B, N, 2)`` -> ``(B,)``. Constraints: ``d <= rho - margin`` (a_ij = 1), ``d >= rho + margin`` (a_ij = 0),
     ``d >= collision_distance + margin`` (all pairs).
     """
-    i, j = np.triu_indices(A.shape[0], 1)
+    i, j = upper_pairs(A.shape[0])
     d = np.linalg.norm(y[:, i] - y[:, j], axis=-1)  # (B, P)
     adjacent = A[i, j] == 1  # (P,)
     topology = np.where(adjacent, d - (rho - margin), (rho + margin) - d)
@@ -266,7 +266,7 @@ def realized_with(rel: np.ndarray, A: np.ndarray, rho: float, margin: float) -> 
 
     rel: ``(M, N, 2)`` -> ``(M,)``.
     """
-    i, j = np.triu_indices(A.shape[0], 1)
+    i, j = upper_pairs(A.shape[0])
     d = np.linalg.norm(rel[:, i] - rel[:, j], axis=-1)  # (M, P)
     return satisfied_pairs(d, A, rho, margin).all(axis=1)
 

@@ -33,6 +33,8 @@ with ``b = obs_size(M)``.
 
 from __future__ import annotations
 
+import functools
+
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -183,6 +185,15 @@ def goal_block(adjacency: np.ndarray, max_robots: int, collision_distance: float
                            np.full((n, 1), collision_distance)], axis=-1)
 
 
+@functools.lru_cache(maxsize=64)
+def _others(n: int) -> np.ndarray:
+    """``(N, N - 1)``: row i lists the robots other than i in index order (the order of i's per-other slots)."""
+    others = ~np.eye(n, dtype=bool)
+    table = np.nonzero(others)[1].reshape(n, n - 1)
+    table.setflags(write=False)
+    return table
+
+
 def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> ObservationView:
     """Read agent i's observation vector back into arrays indexed by robot (``layout``: an int n is the default
     layout for n robots)."""
@@ -192,9 +203,8 @@ def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> Observat
     if obs.shape != (layout.size,):
         raise ValueError(f"observation of shape {obs.shape} does not match the layout {layout.describe()} "
                          f"({layout.size},)")
-    rho_at = obs_size(layout.slots) - 1
     per_other = obs[OWN:OWN + PER_OTHER * (n - 1)].reshape(n - 1, PER_OTHER)
-    idx = [j for j in range(n) if j != i]
+    idx = _others(n)[i]  # (N - 1,)
     rel = np.zeros((n, 2))
     known = np.ones(n, dtype=bool)
     age = np.zeros(n)
@@ -204,7 +214,8 @@ def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> Observat
     age[idx] = per_other[:, 4]
     a_row[idx] = per_other[:, 5]
     theta = float(np.arctan2(obs[3], obs[2]))
-    return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row, float(obs[rho_at]))
+    return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row,
+                           float(obs[obs_size(layout.slots) - 1]))
 
 
 @dataclass(frozen=True)
@@ -220,16 +231,27 @@ class ObservationBatch:
 
 def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int],
                layout: ObservationLayout | int) -> ObservationBatch:
-    """Unpack every agent's observation (``index`` maps agent names to robot indices) into stacked arrays."""
+    """Unpack every agent's observation (``index`` maps agent names to robot indices) into stacked arrays, the
+    same values as :func:`unpack` of each."""
     layout = ObservationLayout(layout) if isinstance(layout, int) else layout
     n = layout.n
     names = list(observations)
-    idx = np.array([index[name] for name in names], dtype=int)
-    views = [unpack(observations[name], layout, i) for name, i in zip(names, idx)]
-    if not views:
+    idx = np.array([index[name] for name in names], dtype=int)  # (M,)
+    if not names:
         return ObservationBatch(names, idx, np.zeros((0, n, 2)), np.zeros((0, n), dtype=bool), np.zeros((0, 3)))
-    return ObservationBatch(names, idx, np.stack([v.rel for v in views]), np.stack([v.known for v in views]),
-                            np.stack([v.odometry for v in views]))
+    for name in names:
+        if np.shape(observations[name]) != (layout.size,):
+            raise ValueError(f"observation of {name} of shape {np.shape(observations[name])} does not match the "
+                             f"layout {layout.describe()} ({layout.size},)")
+    obs = np.array([observations[name] for name in names], dtype=np.float64)  # (M, size)
+    per_other = obs[:, OWN:OWN + PER_OTHER * (n - 1)].reshape(-1, n - 1, PER_OTHER)  # (M, N - 1, 6)
+    rows, slots = np.arange(len(names))[:, None], _others(n)[idx]  # (M, 1), (M, N - 1)
+    rel = np.zeros((len(names), n, 2))
+    known = np.ones((len(names), n), dtype=bool)
+    rel[rows, slots] = per_other[..., 0:2]
+    known[rows, slots] = per_other[..., 3] > 0.5
+    odometry = np.stack([obs[:, 0], obs[:, 1], np.arctan2(obs[:, 3], obs[:, 2])], axis=-1)  # (M, 3)
+    return ObservationBatch(names, idx, rel, known, odometry)
 
 
 class ObservationProvider(ABC):

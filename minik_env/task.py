@@ -30,7 +30,7 @@ def satisfied_pairs(d, A, rho: float, margin: float = 0.0, *, squared: bool = Fa
     test (:meth:`Task.satisfied`, ``controllers.navigation``, ``controllers.planner``) is this function.
     """
     A = np.asarray(A)
-    i, j = _upper(A.shape[0])
+    i, j = upper_pairs(A.shape[0])
     near, far = rho - margin, rho + margin
     if squared:
         if margin != 0.0:
@@ -40,7 +40,8 @@ def satisfied_pairs(d, A, rho: float, margin: float = 0.0, *, squared: bool = Fa
 
 
 @functools.lru_cache(maxsize=64)
-def _upper(n: int) -> tuple[np.ndarray, np.ndarray]:
+def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, cached and read-only: the pairs i < j in the order every pair array uses."""
     i, j = np.triu_indices(n, k=1)
     i.setflags(write=False)
     j.setflags(write=False)

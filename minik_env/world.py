@@ -49,10 +49,11 @@ outputs, including across resets.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pymunk
+import pymunk.batch
+
 
 from minik_env.config import EnvConfig
 from minik_env.geometry import wrap_angle
@@ -67,6 +68,25 @@ MOTOR_MARGIN = 2.0  # motor effort / effort needed to reverse full speed in one 
 
 _ROBOT = 1
 _WALL = 2
+
+# Read and written for every body of the space at once (pymunk.batch), instead of one Python attribute at a time:
+# per substep, the robots' headings and yaw rates, and the control bodies' velocities.
+_FIELDS = pymunk.batch.BodyFields
+_STATE_FIELDS = _FIELDS.POSITION | _FIELDS.ANGLE | _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY
+_STATE_LAYOUT = pymunk.batch.get_body_layout(_STATE_FIELDS)
+_X = _STATE_LAYOUT[_FIELDS.POSITION][0]
+_ANGLE = _STATE_LAYOUT[_FIELDS.ANGLE][0]
+_V = _STATE_LAYOUT[_FIELDS.VELOCITY][0]
+_OMEGA = _STATE_LAYOUT[_FIELDS.ANGULAR_VELOCITY][0]
+
+
+def _as_index(rows: list[int]) -> slice | np.ndarray:
+    """Rows as a slice where they are evenly spaced (pymunk lists bodies in the order they were added: robot,
+    control, robot, ...), so that reading them is a view, not a gather; else as an index array."""
+    step = rows[1] - rows[0] if len(rows) > 1 else 1
+    if step > 0 and rows == list(range(rows[0], rows[0] + step * len(rows), step)):
+        return slice(rows[0], rows[0] + step * len(rows), step)
+    return np.array(rows)
 
 
 class _ContactLog:
@@ -166,6 +186,21 @@ class World:
         space.on_collision(_ROBOT, _ROBOT, begin=log.robot_begin, separate=log.robot_separate)
         space.on_collision(_ROBOT, _WALL, begin=log.wall_begin, separate=log.wall_separate)
         self._space, self._contacts = space, log
+        # rows of the robots and of their control bodies in the space's own body order (fixed until the next reset)
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, _FIELDS.BODY_ID, ids)
+        row = {body_id: k for k, body_id in enumerate(memoryview(ids.int_buf()).cast("P"))}
+        self._robot_rows = _as_index([row[b.id] for b in self._bodies])  # (N,) rows
+        self._control_rows = _as_index([row[c.id] for c in self._controls])  # (N,) rows
+        self._state_buffer = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, _STATE_FIELDS, self._state_buffer)
+        # A view of the buffer's array, kept: every later read refills the same number of records into it (the
+        # array only reallocates when it grows), so the view stays valid and current without re-wrapping it.
+        self._state = np.frombuffer(self._state_buffer.float_buf(), dtype=np.float64).reshape(
+            -1, _STATE_LAYOUT.float_stride)
+        self._velocity_records = np.zeros((len(row), 2))  # (bodies, 2): written in place, set every substep
+        self._velocity_buffer = pymunk.batch.Buffer()
+        self._velocity_buffer.set_float_buf(self._velocity_records.reshape(-1))
         self._velocities = np.zeros((self.n, 2))
         self._poses = self._read_poses()
 
@@ -186,14 +221,18 @@ class World:
             walls.append(wall)
         return walls
 
+    def _read_state(self) -> np.ndarray:
+        # (bodies, stride) records of every body now, _STATE_LAYOUT's columns (the kept view, refilled)
+        self._state_buffer.clear()
+        pymunk.batch.get_space_bodies(self._space, _STATE_FIELDS, self._state_buffer)
+        return self._state
+
     def _read_poses(self) -> np.ndarray:
         # Poses including the pending substep (module docstring). Unwrapped angles: step() differences them.
         h = self._h
-        return np.array(
-            [(b.position.x + h * b.velocity.x, b.position.y + h * b.velocity.y, b.angle + h * b.angular_velocity)
-             for b in self._bodies],
-            dtype=np.float64,
-        )
+        state = self._read_state()[self._robot_rows]  # (N, stride)
+        return np.stack([state[:, _X] + h * state[:, _V], state[:, _X + 1] + h * state[:, _V + 1],
+                         state[:, _ANGLE] + h * state[:, _OMEGA]], axis=1)
 
     # ------------------------------------------------------------------- step
     def step(self, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
@@ -211,21 +250,23 @@ class World:
         omega = np.clip(omega, -self.config.omega_max, self.config.omega_max)
 
         h = self._h
-        half = (0.5 * h) * omega
-        chord_speed = (v * np.sinc(half / np.pi)).tolist()  # exact arc over a substep (np.sinc is sin(pi x)/(pi x))
-        half = half.tolist()
+        half = (0.5 * h) * omega  # (N,)
+        chord_speed = v * np.sinc(half / np.pi)  # (N,) exact arc over a substep (np.sinc is sin(pi x)/(pi x))
         for control, w in zip(self._controls, omega.tolist()):
             control.angular_velocity = w
 
         log = self._contacts
         log.new[:] = 0
         start = self._poses
-        bodies, controls = self._bodies, self._controls
+        robots, controls, records = self._robot_rows, self._control_rows, self._velocity_records
         for _ in range(self.config.substeps):
-            for body, control, s, a in zip(bodies, controls, chord_speed, half):
-                # Chord direction of the substep about to be decided, from the heading after the pending one.
-                chord = body.angle + h * body.angular_velocity + a
-                control.velocity = (s * math.cos(chord), s * math.sin(chord))
+            state = self._read_state()
+            # Chord direction of the substep about to be decided, from the heading after the pending one.
+            chord = state[robots, _ANGLE] + h * state[robots, _OMEGA] + half  # (N,)
+            records[:] = state[:, _V:_V + 2]  # every body keeps its velocity but the control bodies
+            records[controls, 0] = chord_speed * np.cos(chord)
+            records[controls, 1] = chord_speed * np.sin(chord)
+            pymunk.batch.set_space_bodies(self._space, _FIELDS.VELOCITY, self._velocity_buffer)
             log.substep += 1
             self._space.step(h)
         log.total += log.new

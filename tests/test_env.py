@@ -415,3 +415,26 @@ def test_random_starts_of_a_large_team_are_placed_one_robot_at_a_time():
     poses = env.world.poses
     gap = pairwise_distances(poses[:, :2])[np.triu_indices(100, 1)].min()
     assert gap >= 0.6 and np.all(np.abs(poses[:, :2] - poses[:, :2].mean(axis=0)) < 10.0)
+
+
+@pytest.mark.parametrize("goal_in_observation", [False, True])
+def test_unpack_all_equals_unpack_of_each_agent(goal_in_observation):
+    from minik_env.observation import unpack_all
+
+    env = minik_env.parallel_env(tasks.path(6), 3.0, goal_in_observation=goal_in_observation,
+                                 max_robots=8 if goal_in_observation else None)
+    obs, _ = env.reset(seed=3)
+    for _ in range(40):  # some robots known, some not
+        obs, *_ = env.step({a: np.array([0.0, 1.0], dtype=np.float32) for a in env.agents})
+    index = {a: i for i, a in enumerate(env.possible_agents)}
+    subset = {a: obs[a] for a in ["robot_4", "robot_1", "robot_5"]}  # any order, any subset
+    batch = unpack_all(subset, index, env.layout)
+    assert batch.names == list(subset)
+    for m, agent in enumerate(subset):
+        view = unpack(obs[agent], env.layout, index[agent])
+        np.testing.assert_array_equal(batch.rel[m], view.rel)
+        np.testing.assert_array_equal(batch.known[m], view.known)
+        np.testing.assert_array_equal(batch.odometry[m], view.odometry)
+    assert batch.known.any() and not batch.known.all()
+    with pytest.raises(ValueError, match="robot_1 of shape"):
+        unpack_all({"robot_1": obs["robot_1"][:-1]}, index, env.layout)

@@ -62,3 +62,43 @@ def test_safe_specs_compose_and_refuse_bad_parameters():
     assert controller.spec == "discovery+safe:safety_distance=1.2+law"
     with pytest.raises(ValueError, match="safety_distance must exceed stop_distance"):
         make_controller("safe:safety_distance=0.5+law")
+
+
+def reference_barrier(u, rel, own, v_max, safety_distance, stop_distance, bias, known=None):
+    """:func:`barrier_filter` as first written: a round for every robot, nearest first, none skipped."""
+    m = np.arange(len(own))
+    others = np.array(rel, dtype=float)
+    others[m, own] = np.inf
+    if known is not None:
+        others[~known] = np.inf
+    d = np.linalg.norm(others, axis=2)
+    finite = np.isfinite(d)
+    normal = np.where(finite[..., None], others / np.where(finite, d, 1.0)[..., None], 0.0)
+    allowed = v_max * (d - stop_distance) / (safety_distance - stop_distance)
+    u = np.array(u, dtype=float)
+    blocked = np.zeros(len(own), dtype=bool)
+    for j in np.argsort(d, axis=1).T:
+        n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]
+        excess = (u * n_j).sum(axis=1) - cap
+        blocking = (d_j < safety_distance) & (excess > 0.0)
+        right = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)
+        push = np.maximum(bias * v_max - (u * right).sum(axis=1), 0.0)
+        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * right
+        blocked |= blocking
+    return u, blocked
+
+
+@pytest.mark.parametrize("n", [2, 5, 9])
+def test_the_barrier_equals_its_every_round_reference_on_random_scenes(n):
+    rng = np.random.default_rng(n)
+    for _ in range(200):
+        m = rng.integers(1, n + 1)
+        own = rng.choice(n, size=m, replace=False)
+        rel = rng.uniform(-1.5, 1.5, (m, n, 2))  # many robots inside the safety distance, some beyond
+        rel[np.arange(m), own] = 0.0
+        known = rng.uniform(size=(m, n)) < 0.8
+        u = rng.uniform(-V_MAX, V_MAX, (m, 2))
+        got, got_blocked = barrier_filter(u, rel, own, V_MAX, SAFETY, STOP, BIAS, known)
+        want, want_blocked = reference_barrier(u, rel, own, V_MAX, SAFETY, STOP, BIAS, known)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(got_blocked, want_blocked)

@@ -229,3 +229,68 @@ def test_bad_inputs_raise_and_leave_state_unchanged():
         np.testing.assert_array_equal(world.poses, poses)
     with pytest.raises(ValueError, match="n must be"):
         World(0, OPEN)
+
+
+class PerBodyWorld(World):
+    """The straightforward reference of :meth:`World.step`: every body read and written one Python attribute at
+    a time (the code before the batched read/write of pymunk.batch)."""
+
+    def _read_poses(self) -> np.ndarray:
+        h = self._h
+        return np.array([(b.position.x + h * b.velocity.x, b.position.y + h * b.velocity.y,
+                          b.angle + h * b.angular_velocity) for b in self._bodies])
+
+    def step(self, v: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        import math
+
+        v = np.clip(np.asarray(v, dtype=float), -self.config.v_max, self.config.v_max)
+        omega = np.clip(np.asarray(omega, dtype=float), -self.config.omega_max, self.config.omega_max)
+        h = self._h
+        half = (0.5 * h) * omega
+        chord_speed = (v * np.sinc(half / np.pi)).tolist()
+        for control, w in zip(self._controls, omega.tolist()):
+            control.angular_velocity = w
+        log = self._contacts
+        log.new[:] = 0
+        start = self._poses
+        for _ in range(self.config.substeps):
+            for body, control, s, a in zip(self._bodies, self._controls, chord_speed, half.tolist()):
+                chord = body.angle + h * body.angular_velocity + a
+                control.velocity = (s * math.cos(chord), s * math.sin(chord))
+            log.substep += 1
+            self._space.step(h)
+        log.total += log.new
+        self._poses = self._read_poses()
+        dtheta = self._poses[:, 2] - start[:, 2]
+        mid = start[:, 2] + 0.5 * dtheta
+        d = self._poses[:, :2] - start[:, :2]
+        along = d[:, 0] * np.cos(mid) + d[:, 1] * np.sin(mid)
+        self._velocities = np.stack([along / (self.config.dt * np.sinc(0.5 * dtheta / np.pi)),
+                                     dtheta / self.config.dt], axis=1)
+        return log.new.copy()
+
+
+@pytest.mark.parametrize("n", [2, 5, 12])
+def test_batched_step_is_bit_for_bit_the_per_body_reference(n):
+    # crowded random scenes in a small arena: contacts between robots and with the walls on most steps
+    config = EnvConfig(arena=(0.0, 4.0, 0.0, 4.0))
+    rng = np.random.default_rng(n)
+    starts = np.c_[np.arange(n) % 4 * 0.9 + 0.5, np.arange(n) // 4 * 0.9 + 0.5, rng.uniform(-np.pi, np.pi, n)]
+    batched, reference = World(n, config), PerBodyWorld(n, config)
+    for world in (batched, reference):
+        world.reset(starts)
+    contacts = 0
+    for step in range(200):
+        v, omega = rng.uniform(0.1, 0.3, n), rng.uniform(-1.5, 1.5, n)  # beyond the limits too: saturation
+        # everyone steers to the centroid (robot contacts), then away from it (walls)
+        to_centre = (batched.poses[:, :2].mean(axis=0) + 0.1) - batched.poses[:, :2]
+        bearing = np.arctan2(to_centre[:, 1], to_centre[:, 0]) + (0.0 if step < 100 else np.pi)
+        omega += 3.0 * wrap_angle(bearing - batched.poses[:, 2])
+        new = batched.step(v, omega)
+        np.testing.assert_array_equal(new, reference.step(v, omega))
+        np.testing.assert_array_equal(batched.poses, reference.poses)
+        np.testing.assert_array_equal(batched.body_velocities, reference.body_velocities)
+        contacts += new.sum()
+    np.testing.assert_array_equal(batched.wall_contacts, reference.wall_contacts)
+    assert contacts > 0  # the scene did test contacts
+    assert batched.wall_contacts.sum() > 0

@@ -1,0 +1,122 @@
+"""Fixed-seed episode fingerprints, to check that a speed-up changes nothing (or only what it says it changes).
+
+Usage::
+
+    python scripts/episode_hashes.py --write docs/data/episode_hashes.json   # before a change
+    python scripts/episode_hashes.py --check docs/data/episode_hashes.json   # after it: exit 1 on any difference
+
+Each case runs one fixed-seed episode (random actions from a seeded generator, or a controller) and hashes, at every
+step, every agent's observation (float32 bytes), reward, the integer and boolean infos and the estimate error, the
+true poses, the contact counts and the estimate-error matrix. Cases: on-board and oracle at N = 5, the law and the
+planner on the reference task tree5 from layout pos2 at noise 0.05, a lossy delayed link at N = 7, the law at N = 10,
+N = 20, the image pipeline, the image-matched model, and odometry noise with dropout and outliers.
+
+The hashes are bit-exact, so they depend on the machine's maths library as well as on the code: compare hashes
+made on the same machine (the stored file says which one made it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from controllers.base import receive_messages, send_messages  # noqa: E402
+from minik_env import tasks  # noqa: E402
+
+
+def episode_hash(A: np.ndarray, rho: float, steps: int, spec: str | None = None, seed: int = 0,
+                 poses: np.ndarray | None = None, **config) -> tuple[int, str]:
+    """(steps run, sha1 prefix) of one episode; ``spec`` None drives it with seeded random actions."""
+    env = minik_env.parallel_env(A, rho, max_steps=10**6, **config)
+    digest = hashlib.sha1()
+    obs, infos = env.reset(seed=seed, options=None if poses is None else {"initial_poses": poses})
+    controller = None
+    if spec is not None:
+        controller = make_controller(spec)
+        controller.reset(env.team_spec())
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        if not env.agents:
+            break
+        if controller is None:
+            actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        else:
+            receive_messages(controller, infos)
+            actions = controller(obs)
+            send_messages(controller, env.comm)
+        obs, rewards, _, _, infos = env.step(actions)
+        for agent in sorted(obs):
+            digest.update(obs[agent].tobytes())
+            digest.update(np.float64(rewards[agent]).tobytes())
+            info = infos[agent]
+            digest.update(repr((info["collisions"], info["wall_contacts"], info["realized"], info["hold"],
+                                info["known"], info.get("estimate_error"))).encode())
+        digest.update(env.true_poses().tobytes())
+        digest.update(env.contacts().tobytes())
+        errors = env.estimate_errors()
+        if errors is not None:
+            digest.update(errors.tobytes())
+    return env.step_count, digest.hexdigest()[:16]
+
+
+def cases() -> dict[str, dict]:
+    tree5 = tasks.reference_task("tree5")
+    pos2 = tasks.reference_layout(2)
+    return {
+        "random-5": dict(A=tree5.A, rho=tree5.rho, steps=600),
+        "random-5-oracle": dict(A=tree5.A, rho=tree5.rho, steps=400, observation="oracle"),
+        "law-tree5-pos2": dict(A=tree5.A, rho=tree5.rho, steps=700, spec="discovery+law", poses=pos2,
+                               noise_level=0.05),
+        "planner-tree5-pos2": dict(A=tree5.A, rho=tree5.rho, steps=900, spec="planner", poses=pos2,
+                                   noise_level=0.05),
+        "random-7-lossy": dict(A=tasks.path(7), rho=3.0, steps=500, comm_drop_rate=0.3, comm_delay_steps=3),
+        "law-10": dict(A=tasks.path(10), rho=3.0, steps=500, spec="discovery+law"),
+        "random-20": dict(A=tasks.path(20), rho=3.0, steps=200),
+        "random-5-image": dict(A=tree5.A, rho=tree5.rho, steps=40, sensor="aruco_image"),
+        "random-5-matched": dict(A=tree5.A, rho=tree5.rho, steps=300, sensor="marker_matched"),
+        "random-5-faults": dict(A=tree5.A, rho=tree5.rho, steps=300, odometry_noise=0.1, dropout_rate=0.2,
+                                outlier_rate=0.1, odometry="exact"),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--write", type=Path, help="write the hashes to this JSON file")
+    group.add_argument("--check", type=Path, help="compare with this JSON file; exit 1 on a difference")
+    args = parser.parse_args(argv)
+    if args.check is not None and not args.check.is_file():
+        parser.error(f"--check: no such file {args.check}")
+    expected = json.loads(args.check.read_text())["cases"] if args.check else None
+    result, differ = {}, []
+    for name, case in cases().items():
+        steps, digest = episode_hash(**case)
+        result[name] = {"steps": steps, "hash": digest}
+        same = "" if expected is None else ("  same" if expected.get(name) == result[name] else "  DIFFERS")
+        if same == "  DIFFERS":
+            differ.append(name)
+        print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
+    if args.write is not None:
+        machine = f"{platform.machine()}, {platform.python_version()}, numpy {np.__version__}"
+        args.write.parent.mkdir(parents=True, exist_ok=True)
+        args.write.write_text(json.dumps({"machine": machine, "cases": result}, indent=1) + "\n")
+        return 0
+    if differ:
+        print(f"differ from {args.check}: {', '.join(differ)}")
+        return 1
+    print(f"all {len(result)} cases the same as {args.check}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

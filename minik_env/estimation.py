@@ -27,6 +27,11 @@ Methods (``EstimatorConfig.method``)
   (Dijkstra on the summed variances, vectorised over the roots) through the *trusted* pairs: those whose variance
   has once been at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge).
 
+Lossy links: every message also carries the sender's trusted estimates of its own pairs (:class:`PairFits`), which a
+receiver adopts where they are more certain than its own (both grown with age); with a drop rate p a robot outside a
+pair then needs one of the pair's messages (rate 1 - p), not a sighting and the matching odometry record (rate
+(1 - p)^2). On a perfect link nothing is passed on: every robot has every message already.
+
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
 with new correspondences (untrusted pairs at once, trusted ones at most every ``resolve_interval``), all such pairs in
 one vectorised pass (``np.bincount`` over pair ids); chains are recomputed only after a fit. Measured figures are in
@@ -69,6 +74,7 @@ class Message:
     observed: np.ndarray  # (K,) int, indices of the robots seen
     positions: np.ndarray  # (K, 2) their centres in F^s(0)
     headings: np.ndarray  # (K,) their headings in F^s(0), NaN where not measured
+    fits: PairFits | None = None  # on a lossy link: the sender's trusted estimates of its own pairs
 
     @classmethod
     def from_detections(cls, sender: int, time: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
@@ -84,9 +90,11 @@ class Message:
 
     @classmethod
     def from_batch(cls, time: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
-                   heading: np.ndarray | None = None, senders: list[int] | None = None) -> list[Message]:
+                   heading: np.ndarray | None = None, senders: list[int] | None = None,
+                   fits: list[PairFits | None] | None = None) -> list[Message]:
         """:meth:`from_detections` for S observers at once: odometry ``(S, 3)``, seen ``(S, N)``, rel ``(S, N, 2)``,
-        heading ``(S, N)`` or None; senders: their indices (default 0..S-1). One array pass for all of them."""
+        heading ``(S, N)`` or None; senders: their indices (default 0..S-1); fits: each one's
+        :meth:`FrameEstimator.shared_fits`, or None. One array pass for all of them."""
         odometry = np.array(odometry, dtype=float)  # (S, 3)
         positions = apply((odometry[:, 2, None], odometry[:, None, :2]), np.asarray(rel, dtype=float))  # seed eq. 2
         headings = (np.full(np.shape(seen), np.nan) if heading is None
@@ -96,8 +104,21 @@ class Message:
         for row, sender in enumerate(senders):
             idx = np.flatnonzero(seen[row])
             messages.append(cls(int(sender), float(time), odometry[row], idx, positions[row, idx],
-                                headings[row, idx]))
+                                headings[row, idx], None if fits is None else fits[row]))
         return messages
+
+
+@dataclass(frozen=True, eq=False)
+class PairFits:
+    """Trusted pair estimates T_ab (F pairs, a < b) as a robot passes them on: ``a``, ``b`` ``(F,)`` int, theta
+    ``(F,)``, d ``(F, 2)``, their variances ``(F,)`` (m^2) and the times of their newest data ``(F,)`` (s)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    theta: np.ndarray
+    d: np.ndarray
+    var: np.ndarray
+    updated: np.ndarray
 
 
 class MessageBus:
@@ -261,6 +282,8 @@ class FrameEstimator:
             self._odometry[msg.sender][key] = msg.odometry
             if msg.time > self._latest_time[msg.sender]:
                 self._latest[msg.sender], self._latest_time[msg.sender] = msg.odometry, msg.time
+            if msg.fits is not None and msg.sender != self.index:
+                self._solver.adopt(self._t, msg.fits)
             ranges = np.hypot(*(msg.positions - msg.odometry[:2]).T).tolist()  # (K,)
             for k, observed in enumerate(msg.observed.tolist()):
                 if observed != msg.sender:
@@ -292,6 +315,11 @@ class FrameEstimator:
         odo = np.array(odo)  # (K, 3)
         return _Correspondences(np.array(time), np.array(observer), np.array(observed), np.array(seen),
                                 odo[:, :2], wrap_angle(np.array(heading) - odo[:, 2]), np.array(distance))
+
+    def shared_fits(self) -> PairFits | None:
+        """This robot's trusted estimates of the pairs it is in, to pass on over a lossy link (None: the seed
+        method, which shares nothing but sightings and odometry, as the reference)."""
+        return self._solver.member_fits(self.index)
 
     def transforms(self, root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """T_root,j for every j: theta ``(N,)``, d ``(N, 2)`` (F^j(0) into F^root(0)), known ``(N,)``, age ``(N,)`` s.
@@ -339,6 +367,12 @@ class FrameEstimator:
 
 class _SeedSolver:
     """The seed's pos_calculator on one robot's data: Method 1, Method 2, completion (one table for all roots)."""
+
+    def member_fits(self, index: int) -> None:
+        return None  # the reference shares sightings and odometry only
+
+    def adopt(self, t: float, fits: PairFits) -> None:
+        raise ValueError("the seed method takes no shared pair fits")
 
     def __init__(self, n: int, config: EstimatorConfig) -> None:
         self.n, self.config = n, config
@@ -469,6 +503,29 @@ class _LsqSolver:
             self._edges = None
             self._chains.clear()
             self._all_chains = None
+
+    def member_fits(self, index: int) -> PairFits:
+        """The trusted estimates of the pairs robot ``index`` is in."""
+        p = np.flatnonzero(self.trusted & ((self.pair_a == index) | (self.pair_b == index)))  # (F,)
+        return PairFits(self.pair_a[p], self.pair_b[p], self.theta[p], self.d[p], self.var[p], self.updated[p])
+
+    def adopt(self, t: float, fits: PairFits) -> None:
+        """Take another robot's trusted pair estimates where they are more certain than this robot's own, both
+        grown with their age (the rule by which a new fit replaces an old one); an adopted pair is trusted."""
+        p = self.pair_id[fits.a, fits.b]  # (F,)
+        drift = self.weighting.drift_rate
+        own = self.var[p] + drift * (t - self.updated[p])  # inf where never estimated
+        take = fits.var + drift * (t - fits.updated) < own  # (F,)
+        if not take.any():
+            return
+        p = p[take]
+        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[take], fits.d[take], fits.var[take],
+                                                                  fits.updated[take])
+        self.estimated[p] = self.trusted[p] = True
+        self.solved = t  # the estimates changed now: chain costs age from here, as after a fit
+        self._edges = None
+        self._chains.clear()
+        self._all_chains = None
 
     def _append(self, corr: _Correspondences) -> None:
         """Log correspondences in the canonical orientation (a < b): when b sees a, P^a is a's odometry."""

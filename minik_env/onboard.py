@@ -69,7 +69,10 @@ class OnboardProvider(ObservationProvider):
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
         batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
-        for message in Message.from_batch(t, odometry, batch.seen, batch.rel, batch.heading):
+        # on a lossy link a robot also passes on its trusted pair estimates: a robot outside a pair then needs one
+        # message of the pair's robots, not both a sighting and the matching odometry record (the square of the rate)
+        fits = None if self._bus.perfect else [estimator.shared_fits() for estimator in self._estimators]
+        for message in Message.from_batch(t, odometry, batch.seen, batch.rel, batch.heading, fits=fits):
             self._bus.post(message)
         inboxes = self._bus.deliver()
         for estimator in self._estimators:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -391,3 +392,50 @@ def test_a_far_first_sighting_is_not_trusted_until_the_fit_is_certain():
     for bad in (0, -1.0, math.inf, True, "2"):
         with pytest.raises(ValueError, match="trust_sightings"):
             Weighting(trust_sightings=bad)
+
+
+# --- pair fits passed on over a lossy link ----------------------------------------------------------------------
+
+def test_a_robot_adopts_a_more_certain_shared_pair_fit_and_trusts_it():
+    traj = driving(THREE, 60, seed=3)
+    seen = np.zeros((3, 3), dtype=bool)
+    seen[0, 1] = seen[1, 0] = True  # only robots 0 and 1 see each other
+    member = run(traj, seen, EstimatorConfig())[0]
+    fits = member.shared_fits()  # robot 0's trusted estimates of its own pairs: (0, 1)
+    assert (fits.a.tolist(), fits.b.tolist()) == ([0], [1])
+    outsider = FrameEstimator(2, 3, EstimatorConfig())
+    t = 6.0
+    outsider.update(t, [Message(0, t, np.zeros(3), np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0), fits)])
+    theta, d, known, age = outsider.transforms(root=0)  # robot 2 now knows where 1 is relative to 0, no sighting
+    want = member.transforms(root=0)
+    assert known[1] and not known[2]
+    np.testing.assert_array_equal(theta[1], want[0][1])
+    np.testing.assert_array_equal(d[1], want[1][1])
+    assert age[1] == pytest.approx(want[3][1] + t - member.time)  # the sender's data, aged to now: no fresher
+    # a less certain fit of the same pair does not replace it
+    worse = dataclasses.replace(fits, theta=fits.theta + 1.0, var=fits.var * 10)
+    outsider.update(t + 0.1, [Message(1, t, np.zeros(3), np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0),
+                                      worse)])
+    np.testing.assert_array_equal(outsider.transforms(root=0)[0][1], want[0][1])
+
+
+def test_a_team_connects_when_nine_in_ten_messages_are_lost():
+    import minik_env
+    from controllers import make_controller
+    from controllers.base import receive_messages, send_messages
+    from minik_env import tasks
+
+    task = tasks.reference_task("tree5")
+    env = minik_env.parallel_env(task.A, task.rho, comm_drop_rate=0.9, max_steps=900)
+    obs, infos = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
+    controller = make_controller("discovery+planner")
+    controller.reset(env.team_spec())
+    while env.agents and not env.known_matrix().all():
+        actions = controller(obs)
+        send_messages(controller, env.comm)
+        obs, _, _, _, infos = env.step(actions)
+        receive_messages(controller, infos)
+    # with sightings and odometry alone a robot outside a pair matched about 1 % of them: 52 % known after 600 s
+    assert env.known_matrix().all() and env.time < 60.0
+    errors = env.estimate_errors()
+    assert np.nanmedian(errors) < 0.1

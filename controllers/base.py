@@ -293,8 +293,9 @@ def check_bool(name: str, value: Any) -> bool:
 
 def to_action(v: np.ndarray, omega: np.ndarray, v_max: float, omega_max: float) -> np.ndarray:
     """Normalised, clipped float32 actions ``(..., 2)`` from velocities in m/s and rad/s."""
-    v, omega = np.broadcast_arrays(v, omega)
-    action = np.empty(v.shape + (2,))
+    if np.shape(v) != np.shape(omega):
+        raise ValueError(f"v and omega must have one shape, got {np.shape(v)} and {np.shape(omega)}")
+    action = np.empty(np.shape(v) + (2,))
     action[..., 0] = v / v_max
     action[..., 1] = omega / omega_max
     return np.clip(action, -1.0, 1.0, out=action).astype(np.float32)

@@ -73,10 +73,11 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
 
 
 @lru_cache(maxsize=32)
-def _pair_signs(a_bytes: bytes, shape: tuple[int, ...], dtype: str) -> np.ndarray:
-    """(P,) +1 where a_ij = 1, -1 elsewhere, pairs i < j (cached: a team asks with the same A at every call)."""
+def _pair_signs(a_bytes: bytes, shape: tuple[int, ...], dtype: str, n: int) -> np.ndarray:
+    """(P,) +1 where a_ij = 1, -1 elsewhere, pairs i < j of n robots (cached: a team asks with the same A at every
+    call)."""
     A = np.frombuffer(a_bytes, dtype=dtype).reshape(shape)
-    iu, ju = np.triu_indices(shape[0], 1)
+    iu, ju = np.triu_indices(n, 1)
     sigma = 2.0 * (A[iu, ju] == 1) - 1.0
     sigma.setflags(write=False)
     return sigma
@@ -156,7 +157,7 @@ def navigation_gradient(positions: np.ndarray, eta: np.ndarray, A: np.ndarray, r
     n = positions.shape[-2]
     iu, ju, incidence, abs_incidence_t = _pairs(n)
     A = np.asarray(A)
-    sigma = _pair_signs(A.tobytes(), A.shape, A.dtype.str)  # (P,) +1 edge, -1 non-edge
+    sigma = _pair_signs(A.tobytes(), A.shape, A.dtype.str, n)  # (P,) +1 edge, -1 non-edge
     eta_p = np.asarray(eta, dtype=float)[..., iu, ju]  # (..., P)
 
     dp = positions.take(iu, axis=-2) - positions.take(ju, axis=-2)  # (..., P, 2) b_i - b_j

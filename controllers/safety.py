@@ -48,7 +48,7 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
     blocked = np.zeros(len(own), dtype=bool)
     order = np.argsort(d, axis=1)  # (M, N) nearest robot first
     # a robot at or beyond safety_distance never blocks, so only the rounds up to the most robots near any one count
-    rounds = int((d < safety_distance).sum(axis=1).max())
+    rounds = int((d < safety_distance).sum(axis=1).max(initial=0))
     for j in order[:, :rounds].T:  # (M,) per round
         n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
         excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap

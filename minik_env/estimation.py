@@ -34,8 +34,8 @@ pair then needs one of the pair's messages (rate 1 - p), not a sighting and the 
 
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
 with new correspondences (untrusted pairs at once, trusted ones at most every ``resolve_interval``), all such pairs in
-one vectorised pass (``np.bincount`` over pair ids); chains are recomputed only after a fit. Measured figures are in
-docs/estimation.md.
+one vectorised pass (``np.bincount`` over pair ids); chains are recomputed only after a fit or an adoption.
+Measured figures are in docs/estimation.md.
 """
 
 from __future__ import annotations
@@ -119,6 +119,20 @@ class PairFits:
     d: np.ndarray
     var: np.ndarray
     updated: np.ndarray
+
+    def __post_init__(self) -> None:
+        a, b = np.asarray(self.a), np.asarray(self.b)
+        if a.shape != b.shape or a.ndim != 1 or np.any(a >= b) or np.any(a < 0):
+            raise ValueError(f"PairFits needs pairs a < b of non-negative indices, got a={a.tolist()}, "
+                             f"b={b.tolist()}")
+        for array in (self.a, self.b, self.theta, self.d, self.var, self.updated):
+            array.setflags(write=False)  # one message reaches many receivers: none may change it
+
+    @classmethod
+    def concatenate(cls, fits: list[PairFits]) -> PairFits:
+        """The fits of several messages as one, in message order."""
+        return cls(*(np.concatenate([getattr(f, name) for f in fits])
+                     for name in ("a", "b", "theta", "d", "var", "updated")))
 
 
 class MessageBus:
@@ -282,13 +296,14 @@ class FrameEstimator:
             self._odometry[msg.sender][key] = msg.odometry
             if msg.time > self._latest_time[msg.sender]:
                 self._latest[msg.sender], self._latest_time[msg.sender] = msg.odometry, msg.time
-            if msg.fits is not None and msg.sender != self.index:
-                self._solver.adopt(self._t, msg.fits)
             ranges = np.hypot(*(msg.positions - msg.odometry[:2]).T).tolist()  # (K,)
             for k, observed in enumerate(msg.observed.tolist()):
                 if observed != msg.sender:
                     self._pending.append((key, msg.time, msg.sender, observed, msg.positions[k],
                                           float(msg.headings[k]), ranges[k]))
+        shared = [msg.fits for msg in inbox if msg.fits is not None and msg.sender != self.index]
+        if shared:  # the others' trusted pair estimates, all of this step's at once
+            self._solver.adopt(self._t, PairFits.concatenate(shared))
         cutoff = self._t - self.config.window_s
         matched = self._match(cutoff)
         cutoff_key = _time_key(cutoff)
@@ -372,7 +387,7 @@ class _SeedSolver:
         return None  # the reference shares sightings and odometry only
 
     def adopt(self, t: float, fits: PairFits) -> None:
-        raise ValueError("the seed method takes no shared pair fits")
+        """Ignored: the seed method estimates from sightings and odometry alone, as the reference."""
 
     def __init__(self, n: int, config: EstimatorConfig) -> None:
         self.n, self.config = n, config
@@ -484,7 +499,7 @@ class _LsqSolver:
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
         self.fitted = np.full(npairs, -np.inf)  # time of the pair's last fit
-        self.solved = -np.inf  # time of the last solve
+        self.solved = -np.inf  # time of the last solve or adoption (chain costs age from it)
         self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
         self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
@@ -510,17 +525,25 @@ class _LsqSolver:
         return PairFits(self.pair_a[p], self.pair_b[p], self.theta[p], self.d[p], self.var[p], self.updated[p])
 
     def adopt(self, t: float, fits: PairFits) -> None:
-        """Take another robot's trusted pair estimates where they are more certain than this robot's own, both
-        grown with their age (the rule by which a new fit replaces an old one); an adopted pair is trusted."""
-        p = self.pair_id[fits.a, fits.b]  # (F,)
+        """Take the others' trusted pair estimates where they are more certain than this robot's own, both grown
+        with their age (the rule by which a new fit replaces an old one); an adopted pair is trusted. Of several
+        estimates of one pair the most certain counts (the first of equals), as if adopted one after another."""
+        if not fits.a.size:
+            return
+        if fits.b.max() >= self.n:
+            raise ValueError(f"pair fits name robots up to {int(fits.b.max())}, the team has {self.n}")
         drift = self.weighting.drift_rate
-        own = self.var[p] + drift * (t - self.updated[p])  # inf where never estimated
-        take = fits.var + drift * (t - fits.updated) < own  # (F,)
+        aged = fits.var + drift * (t - fits.updated)  # (F,)
+        p = self.pair_id[fits.a, fits.b]  # (F,)
+        order = np.lexsort((aged, p))  # by pair, the most certain first (stable: the first of equals)
+        first = order[np.r_[True, p[order][1:] != p[order][:-1]]]  # (G,) the best estimate of each pair
+        p = p[first]
+        take = aged[first] < self.var[p] + drift * (t - self.updated[p])  # own: inf where never estimated
         if not take.any():
             return
-        p = p[take]
-        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[take], fits.d[take], fits.var[take],
-                                                                  fits.updated[take])
+        p, best = p[take], first[take]
+        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[best], fits.d[best], fits.var[best],
+                                                                  fits.updated[best])
         self.estimated[p] = self.trusted[p] = True
         self.solved = t  # the estimates changed now: chain costs age from here, as after a fit
         self._edges = None
@@ -625,7 +648,7 @@ class _LsqSolver:
         """Dense directed edges of the trusted pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
         ``(N, N)``, d_uv ``(N, N, 2)`` and the time of the newest data ``(N, N)``.
 
-        cost: the pair's variance grown with its age at the last solve (``drift_rate``).
+        cost: the pair's variance grown with its age at the last solve or adoption (``drift_rate``).
         """
         n, p = self.n, np.flatnonzero(self.trusted)
         a, b = self.pair_a[p], self.pair_b[p]

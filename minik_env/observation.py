@@ -203,6 +203,8 @@ def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> Observat
     if obs.shape != (layout.size,):
         raise ValueError(f"observation of shape {obs.shape} does not match the layout {layout.describe()} "
                          f"({layout.size},)")
+    if not (isinstance(i, (int, np.integer)) and 0 <= i < n):
+        raise ValueError(f"robot index must be an integer in [0, {n}), got {i!r}")
     per_other = obs[OWN:OWN + PER_OTHER * (n - 1)].reshape(n - 1, PER_OTHER)
     idx = _others(n)[i]  # (N - 1,)
     rel = np.zeros((n, 2))
@@ -237,6 +239,8 @@ def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int],
     n = layout.n
     names = list(observations)
     idx = np.array([index[name] for name in names], dtype=int)  # (M,)
+    if np.any((idx < 0) | (idx >= n)):
+        raise ValueError(f"robot indices must lie in [0, {n}), got {idx.tolist()}")
     if not names:
         return ObservationBatch(names, idx, np.zeros((0, n, 2)), np.zeros((0, n), dtype=bool), np.zeros((0, 3)))
     for name in names:

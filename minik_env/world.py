@@ -49,11 +49,9 @@ outputs, including across resets.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pymunk
 import pymunk.batch
-
 
 from minik_env.config import EnvConfig
 from minik_env.geometry import wrap_angle
@@ -78,15 +76,6 @@ _X = _STATE_LAYOUT[_FIELDS.POSITION][0]
 _ANGLE = _STATE_LAYOUT[_FIELDS.ANGLE][0]
 _V = _STATE_LAYOUT[_FIELDS.VELOCITY][0]
 _OMEGA = _STATE_LAYOUT[_FIELDS.ANGULAR_VELOCITY][0]
-
-
-def _as_index(rows: list[int]) -> slice | np.ndarray:
-    """Rows as a slice where they are evenly spaced (pymunk lists bodies in the order they were added: robot,
-    control, robot, ...), so that reading them is a view, not a gather; else as an index array."""
-    step = rows[1] - rows[0] if len(rows) > 1 else 1
-    if step > 0 and rows == list(range(rows[0], rows[0] + step * len(rows), step)):
-        return slice(rows[0], rows[0] + step * len(rows), step)
-    return np.array(rows)
 
 
 class _ContactLog:
@@ -144,6 +133,43 @@ class World:
         self._contacts = _ContactLog(self.n, config.substeps)
         self._poses = np.zeros((self.n, 3))
         self._velocities = np.zeros((self.n, 2))
+        self._make_batch_buffers()
+
+    def _make_batch_buffers(self) -> None:
+        # C arrays that pymunk.batch reads into and writes from: made once per World and reused at every reset
+        # (pymunk never frees a Buffer's arrays); bound to the space of each reset by _bind_batch
+        self._state_buffer = pymunk.batch.Buffer()
+        self._velocity_buffer = pymunk.batch.Buffer()
+        self._velocity_records: np.ndarray | None = None  # (bodies, 2), the velocity buffer's storage
+
+    def _bind_batch(self) -> None:
+        """Rows of the robots and of their control bodies in the space's own body order, and the kept view of the
+        state buffer (after every reset, and after unpickling)."""
+        buffer = self._state_buffer
+        buffer.clear()
+        pymunk.batch.get_space_bodies(self._space, _STATE_FIELDS | _FIELDS.BODY_ID, buffer)
+        row = {body_id: k for k, body_id in enumerate(memoryview(buffer.int_buf()).cast("P"))}
+        self._robot_rows = np.array([row[b.id] for b in self._bodies])  # (N,)
+        self._control_rows = np.array([row[c.id] for c in self._controls])  # (N,)
+        # A view of the buffer's array, kept: every later read refills the same number of records into it (the
+        # array only reallocates when it grows; _read_poses checks it), so the view stays valid and current.
+        self._state = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, _STATE_LAYOUT.float_stride)
+        if self._velocity_records is None or len(self._velocity_records) != len(row):
+            self._velocity_records = np.zeros((len(row), 2))  # written in place and set every substep
+            self._velocity_buffer.set_float_buf(self._velocity_records.reshape(-1))
+
+    def __getstate__(self) -> dict:
+        # the batch buffers are C memory (not picklable) and the view points into them: rebuilt on unpickling
+        state = self.__dict__.copy()
+        for name in ("_state_buffer", "_velocity_buffer", "_velocity_records", "_state"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._make_batch_buffers()
+        if self._space is not None:
+            self._bind_batch()
 
     # ------------------------------------------------------------------ state
     def reset(self, poses: np.ndarray) -> None:
@@ -186,21 +212,7 @@ class World:
         space.on_collision(_ROBOT, _ROBOT, begin=log.robot_begin, separate=log.robot_separate)
         space.on_collision(_ROBOT, _WALL, begin=log.wall_begin, separate=log.wall_separate)
         self._space, self._contacts = space, log
-        # rows of the robots and of their control bodies in the space's own body order (fixed until the next reset)
-        ids = pymunk.batch.Buffer()
-        pymunk.batch.get_space_bodies(space, _FIELDS.BODY_ID, ids)
-        row = {body_id: k for k, body_id in enumerate(memoryview(ids.int_buf()).cast("P"))}
-        self._robot_rows = _as_index([row[b.id] for b in self._bodies])  # (N,) rows
-        self._control_rows = _as_index([row[c.id] for c in self._controls])  # (N,) rows
-        self._state_buffer = pymunk.batch.Buffer()
-        pymunk.batch.get_space_bodies(space, _STATE_FIELDS, self._state_buffer)
-        # A view of the buffer's array, kept: every later read refills the same number of records into it (the
-        # array only reallocates when it grows), so the view stays valid and current without re-wrapping it.
-        self._state = np.frombuffer(self._state_buffer.float_buf(), dtype=np.float64).reshape(
-            -1, _STATE_LAYOUT.float_stride)
-        self._velocity_records = np.zeros((len(row), 2))  # (bodies, 2): written in place, set every substep
-        self._velocity_buffer = pymunk.batch.Buffer()
-        self._velocity_buffer.set_float_buf(self._velocity_records.reshape(-1))
+        self._bind_batch()
         self._velocities = np.zeros((self.n, 2))
         self._poses = self._read_poses()
 
@@ -230,7 +242,10 @@ class World:
     def _read_poses(self) -> np.ndarray:
         # Poses including the pending substep (module docstring). Unwrapped angles: step() differences them.
         h = self._h
-        state = self._read_state()[self._robot_rows]  # (N, stride)
+        state = self._read_state()
+        if len(self._state_buffer.float_buf()) != state.nbytes:  # a body was added: the kept view is stale
+            raise RuntimeError("the space's bodies changed after reset(); the world cannot read them")
+        state = state[self._robot_rows]  # (N, stride)
         return np.stack([state[:, _X] + h * state[:, _V], state[:, _X + 1] + h * state[:, _V + 1],
                          state[:, _ANGLE] + h * state[:, _OMEGA]], axis=1)
 

@@ -438,3 +438,11 @@ def test_unpack_all_equals_unpack_of_each_agent(goal_in_observation):
     assert batch.known.any() and not batch.known.all()
     with pytest.raises(ValueError, match="robot_1 of shape"):
         unpack_all({"robot_1": obs["robot_1"][:-1]}, index, env.layout)
+
+
+def test_unpack_refuses_a_robot_index_outside_the_team():
+    env = minik_env.parallel_env(tasks.path(4), 3.0)
+    obs, _ = env.reset(seed=0)
+    for bad in (-1, 4):
+        with pytest.raises(ValueError, match=r"robot index must be an integer in \[0, 4\)"):
+            unpack(obs["robot_0"], env.layout, bad)

@@ -439,3 +439,27 @@ def test_a_team_connects_when_nine_in_ten_messages_are_lost():
     assert env.known_matrix().all() and env.time < 60.0
     errors = env.estimate_errors()
     assert np.nanmedian(errors) < 0.1
+
+
+def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts():
+    from minik_env.estimation import PairFits
+
+    with pytest.raises(ValueError, match="pairs a < b"):
+        PairFits(np.array([1]), np.array([1]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.zeros(1))
+
+    def fits(theta, var):
+        return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([var]),
+                        np.array([1.0]))
+
+    good, better = fits(0.1, 1e-3), fits(0.2, 1e-4)
+    with pytest.raises(ValueError, match="read-only"):
+        good.theta[0] = 1.0
+    empty = np.zeros(0, dtype=int)
+    for order in ((good, better), (better, good)):  # the more certain of the two, whatever the order
+        receiver = FrameEstimator(2, 3, EstimatorConfig())
+        receiver.update(2.0, [Message(s, 2.0, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), f)
+                              for s, f in enumerate(order)])
+        assert receiver.transforms(root=0)[0][1] == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="team has 3"):
+        receiver.update(2.1, [Message(0, 2.1, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), PairFits(
+            np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.zeros(1)))])

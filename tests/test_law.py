@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controllers import Controller, RandomController, RealizationLaw, available, make_controller
-from controllers.base import Team, build_controller
+from controllers.base import Team, build_controller, to_action
 from controllers.mapping import heading_error_mapping, near_identity_mapping
 from controllers.navigation import initial_slacks
 from minik_env.geometry import relative_positions, wrap_angle
@@ -248,3 +248,11 @@ def test_law_realizes_in_a_kinematic_loop(goal: str, layout: str) -> None:
     success, t = run_kinematic(RealizationLaw(), np.array(REF["goals"][goal]), np.array(REF["layouts"][layout]))
     assert success
     assert t < (300.0 if goal == "tree5" else 100.0)
+
+
+def test_to_action_normalises_clips_and_refuses_mismatched_shapes():
+    action = to_action(np.array([0.1, -0.5]), np.array([2.0, 0.0]), 0.2, 1.0)
+    np.testing.assert_array_equal(action, np.array([[0.5, 1.0], [-1.0, 0.0]], dtype=np.float32))
+    assert action.dtype == np.float32
+    with pytest.raises(ValueError, match="one shape"):
+        to_action(np.zeros(3), np.zeros((3, 1)), 0.2, 1.0)

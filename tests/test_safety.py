@@ -102,3 +102,9 @@ def test_the_barrier_equals_its_every_round_reference_on_random_scenes(n):
         want, want_blocked = reference_barrier(u, rel, own, V_MAX, SAFETY, STOP, BIAS, known)
         np.testing.assert_array_equal(got, want)
         np.testing.assert_array_equal(got_blocked, want_blocked)
+
+
+def test_the_barrier_takes_an_empty_batch():
+    u, blocked = barrier_filter(np.zeros((0, 2)), np.zeros((0, 3, 2)), np.zeros(0, dtype=int), V_MAX, SAFETY, STOP,
+                                BIAS)
+    assert u.shape == (0, 2) and blocked.shape == (0,)

@@ -166,3 +166,22 @@ def test_image_matched_fit_recovers_the_parameters_it_was_given():
     assert fit["noise_level"] == pytest.approx(0.008, rel=0.1)
     assert fit["heading_noise_rad"] == pytest.approx(0.05, rel=0.15)
     assert fit["binned_rate_rms_soft"] < fit["binned_rate_rms_hard"]
+
+
+def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
+    hashes = load_script("episode_hashes")
+    tree5 = hashes.tasks.reference_task("tree5")
+    first = hashes.episode_hash(tree5.A, tree5.rho, 30)
+    assert first == hashes.episode_hash(tree5.A, tree5.rho, 30)  # deterministic
+    assert first[0] == 30 and first[1] != hashes.episode_hash(tree5.A, tree5.rho, 30, seed=1)[1]
+    assert first[1] != hashes.episode_hash(tree5.A, tree5.rho, 30, noise_level=0.05)[1]  # the sensor noise shows
+    # --check exits 1 on a difference and names the case; a missing file is refused before anything runs
+    stored = tmp_path / "hashes.json"
+    stored.write_text(json.dumps({"machine": "?", "cases": {"random-5": {"steps": 600, "hash": "0" * 16}}}))
+    with pytest.raises(SystemExit) as missing:
+        hashes.main(["--check", str(tmp_path / "absent.json")])
+    assert missing.value.code == 2 and "no such file" in capsys.readouterr().err
+    cases = hashes.cases()
+    hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}}
+    assert hashes.main(["--check", str(stored)]) == 1
+    assert "differ from" in capsys.readouterr().out and "random-5" in stored.read_text()

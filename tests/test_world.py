@@ -294,3 +294,21 @@ def test_batched_step_is_bit_for_bit_the_per_body_reference(n):
     np.testing.assert_array_equal(batched.wall_contacts, reference.wall_contacts)
     assert contacts > 0  # the scene did test contacts
     assert batched.wall_contacts.sum() > 0
+
+
+def test_a_world_copied_or_pickled_mid_episode_goes_on_alike():
+    import copy
+    import pickle
+
+    config = EnvConfig()
+    world = World(4, config)
+    world.reset(np.c_[np.arange(4) * 0.6, np.zeros(4), np.zeros(4)])  # touching neighbours: contacts ahead
+    for _ in range(5):
+        world.step(np.full(4, 0.2), np.array([0.5, -0.5, 0.5, -0.5]))
+    copies = [copy.deepcopy(world), pickle.loads(pickle.dumps(world))]
+    for _ in range(30):
+        v, omega = np.full(4, 0.2), np.array([1.0, -1.0, 0.3, 0.0])
+        new = world.step(v, omega)
+        for other in copies:
+            np.testing.assert_array_equal(other.step(v, omega), new)
+            np.testing.assert_array_equal(other.poses, world.poses)

@@ -172,9 +172,12 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
     near_cap = np.where(A == 1, rho - margin, np.inf)  # (N, N) upper bound on d
     far_floor = np.where(A == 1, collision_distance + margin, rho + margin)  # (N, N) lower bound on d
     y = starts.copy()
+    diff = np.empty(y.shape[:2] + y.shape[1:])  # (B, N, N, 2) y_i - y_j, filled per component: a broadcast of the
+    dx, dy = diff[..., 0], diff[..., 1]  # (B, N, 1, 2) and (B, 1, N, 2) arrays is several times slower
     for _ in range(config.iterations):
-        diff = y[:, :, None] - y[:, None]  # (B, N, N, 2) y_i - y_j
-        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + 1e-12)  # (B, N, N)
+        np.subtract(y[:, :, None, 0], y[:, None, :, 0], out=dx)
+        np.subtract(y[:, :, None, 1], y[:, None, :, 1], out=dy)
+        d = np.sqrt(dx * dx + dy * dy + 1e-12)  # (B, N, N)
         dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off  # (B, N, N)
         grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)  # (B, N, 2); each pair pulls on both ends
         y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))

@@ -11,7 +11,7 @@ import pytest
 
 import minik_env
 from controllers import RelabelPlanner, make_controller
-from controllers.planner import DriveConfig, PlanConfig, drive, kabsch_angle, plan_targets, violations
+from controllers.planner import DriveConfig, PlanConfig, descend, drive, kabsch_angle, plan_targets, violations
 from evaluation.episode import run_episode
 from minik_env import tasks
 from minik_env.geometry import body_to_world, relative_positions, rotate
@@ -250,3 +250,31 @@ def test_a_plan_short_of_the_margin_only_is_still_driven_to(monkeypatch):
         actions = talk(ctrl, observations(tasks.reference_layout(1), A))
     assert not planning(ctrl).plan.feasible and not ctrl.infeasible
     assert any(np.abs(a).max() > 0 for a in actions.values())
+
+
+def reference_descend(starts, anchor, A, rho, collision_distance, config):
+    """:func:`controllers.planner.descend` as first written: the pair differences as one broadcast, squared
+    distances by einsum."""
+    margin = config.margin + config.slack
+    off = ~np.eye(A.shape[0], dtype=bool)
+    near_cap = np.where(A == 1, rho - margin, np.inf)
+    far_floor = np.where(A == 1, collision_distance + margin, rho + margin)
+    y = starts.copy()
+    for _ in range(config.iterations):
+        diff = y[:, :, None] - y[:, None]
+        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + 1e-12)
+        dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off
+        grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)
+        y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
+    return y
+
+
+@pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16)])
+def test_descend_is_bit_for_bit_its_reference(n, batch):
+    rng = np.random.default_rng(n)
+    A = np.triu((rng.uniform(size=(n, n)) < 0.4).astype(int), 1)
+    A = A + A.T
+    starts = rng.uniform(0.0, 3.0 * np.sqrt(n), (batch, n, 2))
+    config = PlanConfig(iterations=150)
+    np.testing.assert_array_equal(descend(starts, starts[0], A, 3.0, 0.5, config),
+                                  reference_descend(starts, starts[0], A, 3.0, 0.5, config))

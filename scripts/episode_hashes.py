@@ -9,7 +9,8 @@ Each case runs one fixed-seed episode (random actions from a seeded generator, o
 step, every agent's observation (float32 bytes), reward, the integer and boolean infos and the estimate error, the
 true poses, the contact counts and the estimate-error matrix. Cases: on-board and oracle at N = 5, the law and the
 planner on the reference task tree5 from layout pos2 at noise 0.05, a lossy delayed link at N = 7, the law at N = 10,
-N = 20, the image pipeline, the image-matched model, and odometry noise with dropout and outliers.
+N = 20 and 50, the image pipeline, the image-matched model (also at N = 20 with dropout and outliers), the stereo
+and uniform noise models at N = 20, and odometry noise with dropout and outliers.
 
 The hashes are bit-exact, so they depend on the machine's maths library as well as on the code: compare hashes
 made on the same machine (the stored file says which one made it).
@@ -86,6 +87,11 @@ def cases() -> dict[str, dict]:
         "random-5-matched": dict(A=tree5.A, rho=tree5.rho, steps=300, sensor="marker_matched"),
         "random-5-faults": dict(A=tree5.A, rho=tree5.rho, steps=300, odometry_noise=0.1, dropout_rate=0.2,
                                 outlier_rate=0.1, odometry="exact"),
+        "random-50": dict(A=tasks.path(50), rho=3.0, steps=150),
+        "random-20-matched-faults": dict(A=tasks.path(20), rho=3.0, steps=200, sensor="marker_matched",
+                                         dropout_rate=0.1, outlier_rate=0.05),
+        "random-20-stereo": dict(A=tasks.path(20), rho=3.0, steps=200, noise_model="stereo"),
+        "random-20-uniform": dict(A=tasks.path(20), rho=3.0, steps=200, noise_model="uniform"),
     }
 
 

@@ -441,3 +441,68 @@ def test_env_config_sets_the_sensor_gates_and_outlier_scale():
             EnvConfig(**bad)
     with pytest.raises(ValueError, match="max_range apply to sensor=.marker. only"):
         EnvConfig(sensor="aruco_image", max_range=3.0)
+
+
+def every_pair_detect_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Generator) -> DetectionBatch:
+    """The fast sensor as first written: geometry, gates and noise for every (observer, target, face) triple."""
+    from minik_env.geometry import world_to_body
+    from minik_env.sensing import noise
+    from minik_env.sensing.markers import SIDES, camera_poses, centre_from_marker, face_centres, face_edges, \
+        face_normals
+
+    n, cam = len(poses), config.camera
+    cams = camera_poses(poses, cam.forward_offset)
+    local = np.concatenate([world_to_body(cams[:, None, :], poses[None, :, :2]),
+                            (poses[None, :, 2] - cams[:, None, 2])[..., None]], axis=-1)  # (N, N, 3)
+    flat = local.reshape(-1, 3)
+    centres, normals = face_centres(flat, cam.marker_offset), face_normals(flat)
+    edges = face_edges(flat, cam.marker_offset, cam.marker_side, centres, normals).reshape(n, n, 4, 2, 2)
+    centres, normals = centres.reshape(n, n, 4, 2), normals.reshape(n, n, 4)
+    depth, dist2 = centres[..., 0], np.einsum("...k,...k->...", centres, centres)
+    dist = np.sqrt(dist2)
+    in_fov = np.all((edges[..., 0] > 0) & (np.abs(edges[..., 1]) <= edges[..., 0] * np.tan(0.5 * cam.horizontal_fov)),
+                    axis=-1)
+    cos_view = -(np.cos(normals) * centres[..., 0] + np.sin(normals) * centres[..., 1]) / np.maximum(dist, 1e-12)
+    pixels = cam.fx * cam.marker_side * cos_view / np.where(depth > 0, depth, np.inf)
+    k = np.arange(n)
+    visible = (in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle))
+               & noise.decoded(pixels, config, rng) & (k[None, :] != k[:, None])[..., None])
+    a, b, f = np.nonzero(visible)
+    seg = centres[a, b, f]
+    occluders = local[a, :, :2]
+    t = np.clip(np.einsum("fkc,fc->fk", occluders, seg) / dist2[a, b, f][:, None], 0.0, 1.0)
+    gap = t[..., None] * seg[:, None, :] - occluders
+    third = (k[None, :] != b[:, None]) & (k[None, :] != a[:, None])
+    visible[a, b, f] &= ~np.any((np.einsum("fkc,fkc->fk", gap, gap) < config.occlusion_radius ** 2) & third, axis=-1)
+    markers = noise.noisy_marker_positions(noise.biased_ranges(centres, config), config, rng)
+    measured = noise.noisy_normals(noise.flipped_normals(centres, normals, config, rng), config, rng)
+    face_rel, face_heading = centre_from_marker(markers, measured, np.array(SIDES), cam.marker_offset)
+    weight = visible.astype(float)
+    count = weight.sum(axis=-1)
+    rel = (np.einsum("abf,abfk->abk", weight, face_rel) / np.maximum(count, 1.0)[..., None]
+           + [cam.forward_offset, 0.0])
+    heading = np.arctan2(np.sum(weight * np.sin(face_heading), -1), np.sum(weight * np.cos(face_heading), -1))
+    seen = noise.dropout(count > 0, config, rng)
+    rel, heading = noise.outliers(rel, heading, local[..., :2] + [cam.forward_offset, 0.0], config, rng)
+    return DetectionBatch(np.asarray(seen), np.where(seen[..., None], rel, 0.0),
+                          np.where(seen, wrap_angle(heading), 0.0), visible & seen[..., None])
+
+
+@pytest.mark.parametrize("setting", ["calibrated", "matched", "stereo", "uniform", "faults"])
+def test_measuring_the_candidate_pairs_equals_measuring_every_pair(setting):
+    from minik_env.sensing.fast import IMAGE_MATCHED
+
+    config = {"calibrated": SensorConfig(), "matched": SensorConfig(**IMAGE_MATCHED),
+              "stereo": SensorConfig(noise_model="stereo", noise_level=0.5),
+              "uniform": SensorConfig(noise_model="uniform", noise_level=0.2),
+              "faults": SensorConfig(dropout_rate=0.2, outlier_rate=0.1)}[setting]
+    rng = np.random.default_rng(7)
+    for n, spread in ((2, 2.0), (6, 4.0), (30, 18.0)):  # close teams (all pairs candidates) and spread ones
+        for _ in range(5):
+            poses = np.c_[rng.uniform(0, spread, (n, 2)), rng.uniform(-np.pi, np.pi, n)]
+            seed = int(rng.integers(2**31))
+            got = detect_all(poses, config, np.random.default_rng(seed))
+            want = every_pair_detect_all(poses, config, np.random.default_rng(seed))
+            for name in ("seen", "rel", "heading", "faces"):
+                np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+    assert want.seen.any()

@@ -3,9 +3,11 @@
 Card
 ====
 Robot j is detected by observer i when at least one face f of j's marker cube passes every gate below. All gates use
-the true poses; noise only changes what is measured. Geometry and gates are vectorised over all
-(observer, observed, face) triples; occlusion is then tested for the faces that passed the other gates against
-every possible occluder at once.
+the true poses; noise only changes what is measured. Geometry and gates are vectorised over the (observer, observed,
+face) triples of the pairs that can pass the range gate (the target's centre within ``max_range + marker_offset`` of
+the camera; about a tenth of the pairs of a team spread at random at N = 50); occlusion is then tested for the faces
+that passed the other gates against every possible occluder at once. The random draws are made for every pair
+whatever the candidates, so results are those of measuring every pair, draw for draw.
 
 ========================= ================= ==========================================================================
 field                     default           role
@@ -91,80 +93,118 @@ def image_matched(config: SensorConfig) -> SensorConfig:
     return replace(config, **IMAGE_MATCHED)
 
 
+class _CandidateDraws:
+    """A generator's draws for the candidate pairs only: every draw is made at the full ``(A, B, ...)`` shape, as if
+    every pair were measured, and the candidates' entries are returned, so the stream (and each candidate's numbers)
+    are those of the computation over every pair (:mod:`.noise` draws one full-shape array per term)."""
+
+    def __init__(self, rng: np.random.Generator, pairs: tuple[int, int], index: tuple[np.ndarray, np.ndarray]):
+        self._rng, self._pairs, self._index = rng, pairs, index
+
+    def _full(self, shape: tuple[int, ...]) -> tuple[int, ...]:
+        return self._pairs + tuple(shape[1:])  # (C, ...) -> (A, B, ...)
+
+    def random(self, shape: tuple[int, ...]) -> np.ndarray:
+        return self._rng.random(self._full(shape))[self._index]
+
+    def normal(self, loc: float = 0.0, scale: float = 1.0, size: tuple[int, ...] = ()) -> np.ndarray:
+        return self._rng.normal(loc, scale, self._full(size))[self._index]
+
+    def uniform(self, low: float = 0.0, high: float = 1.0, size: tuple[int, ...] = ()) -> np.ndarray:
+        return self._rng.uniform(low, high, self._full(size))[self._index]
+
+
+def _candidates(local: np.ndarray, config: SensorConfig, observer_index: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The (observer, target) pairs ``(C,)``, ``(C,)`` that may pass the range gate: target centre within
+    ``max_range + marker_offset`` of the camera (a face centre lies ``marker_offset`` from it), the observer itself
+    excluded. local: ``(A, B, 3)`` target poses in the camera frames."""
+    reach = config.max_range + config.camera.marker_offset
+    near = local[..., 0] ** 2 + local[..., 1] ** 2 <= reach * reach  # (A, B)
+    near &= np.arange(local.shape[1])[None, :] != observer_index[:, None]
+    return np.nonzero(near)
+
+
 def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorConfig, observer_index: np.ndarray,
-                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Visibility gates of every (observer, target, face) triple.
+                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, ...]:
+    """Visibility gates of every (observer, target, face) triple, computed for the candidate pairs only.
 
     observers ``(A, 3)``, targets ``(B, 3)`` world poses; ``observer_index`` ``(A,)``: the index of each observer in
     ``targets`` (it neither detects nor occludes itself), or -1 when it is not among them; ``rng`` draws the soft
-    pixel gate (``detection_softness_px > 0``; None: the hard gate).
-    Returns ``visible (A, B, 4)`` bool, marker centres ``(A, B, 4, 2)``, marker normal angles ``(A, B, 4)`` and the
-    target poses ``(A, B, 3)``, all in the observers' camera frames.
+    pixel gate (``detection_softness_px > 0``; None: the hard gate), at the full ``(A, B, 4)`` shape.
+    Returns the candidates ``a``, ``b`` ``(C,)`` (:func:`_candidates`), their ``visible (C, 4)`` bool, marker
+    centres ``(C, 4, 2)`` and normal angles ``(C, 4)``, and the target poses ``local (A, B, 3)``, in the observers'
+    camera frames. A pair that is not a candidate has no visible face.
     """
     cam = config.camera
-    n_obs, n_targets = len(observers), len(targets)
     cams = camera_poses(observers, cam.forward_offset)  # (A, 3)
     # Target poses in each observer's camera frame, so the cube helpers give camera-frame faces directly.
     local = np.concatenate([world_to_body(cams[:, None, :], targets[None, :, :2]),
                             (targets[None, :, 2] - cams[:, None, 2])[..., None]], axis=-1)  # (A, B, 3)
-    flat = local.reshape(-1, 3)  # (A B, 3)
-    flat_centres, flat_normals = face_centres(flat, cam.marker_offset), face_normals(flat)  # (A B, 4, 2), (A B, 4)
-    edges = face_edges(flat, cam.marker_offset, cam.marker_side, flat_centres, flat_normals).reshape(
-        n_obs, n_targets, 4, 2, 2)
-    centres = flat_centres.reshape(n_obs, n_targets, 4, 2)
-    normals = flat_normals.reshape(n_obs, n_targets, 4)
+    a, b = _candidates(local, config, observer_index)  # (C,) each
+    flat = local[a, b]  # (C, 3)
+    centres, normals = face_centres(flat, cam.marker_offset), face_normals(flat)  # (C, 4, 2), (C, 4)
+    edges = face_edges(flat, cam.marker_offset, cam.marker_side, centres, normals)  # (C, 4, 2, 2)
 
-    depth = centres[..., 0]  # (A, B, 4)
-    dist2 = np.einsum("...k,...k->...", centres, centres)  # (A, B, 4)
+    depth = centres[..., 0]  # (C, 4)
+    dist2 = np.einsum("...k,...k->...", centres, centres)  # (C, 4)
     dist = np.sqrt(dist2)
-    edge_depth = edges[..., 0]  # (A, B, 4, 2)
+    edge_depth = edges[..., 0]  # (C, 4, 2)
     in_fov = np.all((edge_depth > 0) & (np.abs(edges[..., 1]) <= edge_depth * np.tan(0.5 * cam.horizontal_fov)),
-                    axis=-1)  # (A, B, 4)
+                    axis=-1)  # (C, 4)
     # cos of the angle between the outward normal and the face -> camera direction (-centres / dist).
     cos_view = -(np.cos(normals) * centres[..., 0] + np.sin(normals) * centres[..., 1]) / np.maximum(dist, 1e-12)
-    pixels = cam.fx * cam.marker_side * cos_view / np.where(depth > 0, depth, np.inf)  # (A, B, 4)
-    k = np.arange(n_targets)
-    decodes = pixels >= config.min_pixel_size if rng is None else noise.decoded(pixels, config, rng)
-    visible = (in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle)) & decodes
-               & (k[None, :] != observer_index[:, None])[..., None])  # (A, B, 4); an observer does not see itself
+    pixels = cam.fx * cam.marker_side * cos_view / np.where(depth > 0, depth, np.inf)  # (C, 4)
+    draws = None if rng is None else _CandidateDraws(rng, local.shape[:2], (a, b))
+    decodes = pixels >= config.min_pixel_size if rng is None else noise.decoded(pixels, config, draws)
+    visible = in_fov & (dist <= config.max_range) & (cos_view >= np.cos(config.max_view_angle)) & decodes
 
     # Occlusion, only for the F faces that passed so far: closest point of the segment camera -> face centre to the
     # centre of every third robot (occluders = targets other than this target and the observer).
-    a, b, f = np.nonzero(visible)  # (F,) each
-    seg = centres[a, b, f]  # (F, 2)
-    occluders = local[a, :, :2]  # (F, K, 2)
-    t = np.clip(np.einsum("fkc,fc->fk", occluders, seg) / dist2[a, b, f][:, None], 0.0, 1.0)  # (F, K)
+    c, f = np.nonzero(visible)  # (F,) each
+    seg = centres[c, f]  # (F, 2)
+    occluders = local[a[c], :, :2]  # (F, K, 2)
+    t = np.clip(np.einsum("fkc,fc->fk", occluders, seg) / dist2[c, f][:, None], 0.0, 1.0)  # (F, K)
     gap = t[..., None] * seg[:, None, :] - occluders  # (F, K, 2)
-    third = (k[None, :] != b[:, None]) & (k[None, :] != observer_index[a][:, None])  # (F, K)
+    k = np.arange(local.shape[1])
+    third = (k[None, :] != b[c][:, None]) & (k[None, :] != observer_index[a[c]][:, None])  # (F, K)
     blocked = np.any((np.einsum("fkc,fkc->fk", gap, gap) < config.occlusion_radius ** 2) & third, axis=-1)  # (F,)
-    visible[a[blocked], b[blocked], f[blocked]] = False
-    return visible, centres, normals, local
+    visible[c[blocked], f[blocked]] = False
+    return a, b, visible, centres, normals, local
 
 
 def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | None,
             rng: np.random.Generator | None, observer_index: np.ndarray) -> DetectionBatch:
-    """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)``; shapes of the batch are ``(A, B, ...)``."""
+    """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)``; shapes of the batch are ``(A, B, ...)``.
+
+    Faces are measured for the candidate pairs only (:func:`_candidates`); the random draws are those of every
+    pair (:class:`_CandidateDraws`), so a seeded generator gives what measuring every pair would give."""
     config = config if config is not None else SensorConfig()
     rng = noise.resolve_rng(config, rng)
-    visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index, rng)
+    a, b, visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index, rng)
     offset = np.array([config.camera.forward_offset, 0.0])  # camera frame -> body frame
+    draws = None if rng is None else _CandidateDraws(rng, local.shape[:2], (a, b))
 
-    markers = noise.noisy_marker_positions(noise.biased_ranges(centres, config), config, rng)  # (A, B, 4, 2)
-    measured_normals = noise.noisy_normals(noise.flipped_normals(centres, normals, config, rng), config, rng)
+    markers = noise.noisy_marker_positions(noise.biased_ranges(centres, config), config, draws)  # (C, 4, 2)
+    measured_normals = noise.noisy_normals(noise.flipped_normals(centres, normals, config, draws), config, draws)
     face_rel, face_heading = centre_from_marker(markers, measured_normals, _SIDES, config.camera.marker_offset)
 
-    weight = visible.astype(float)  # (A, B, 4)
-    count = weight.sum(axis=-1)  # (A, B)
-    seen = count > 0
-    rel_cam = np.einsum("abf,abfk->abk", weight, face_rel) / np.maximum(count, 1.0)[..., None]  # (A, B, 2)
-    rel = rel_cam + offset  # (A, B, 2) body frame
-    heading = np.arctan2(np.sum(weight * np.sin(face_heading), axis=-1),
-                         np.sum(weight * np.cos(face_heading), axis=-1))  # (A, B), 0 where unseen
+    weight = visible.astype(float)  # (C, 4)
+    count = weight.sum(axis=-1)  # (C,)
+    pairs = local.shape[:2]
+    seen = np.zeros(pairs, dtype=bool)
+    seen[a, b] = count > 0
+    rel = np.zeros(pairs + (2,))
+    rel[a, b] = np.einsum("cf,cfk->ck", weight, face_rel) / np.maximum(count, 1.0)[..., None] + offset  # body frame
+    heading = np.zeros(pairs)
+    heading[a, b] = np.arctan2(np.sum(weight * np.sin(face_heading), axis=-1),
+                               np.sum(weight * np.cos(face_heading), axis=-1))  # 0 where unseen
+    faces = np.zeros(pairs + (4,), dtype=bool)
+    faces[a, b] = visible
 
     seen = noise.dropout(seen, config, rng)
     rel, heading = noise.outliers(rel, heading, local[..., :2] + offset, config, rng)
     return DetectionBatch(seen=seen, rel=np.where(seen[..., None], rel, 0.0),
-                          heading=np.where(seen, wrap_angle(heading), 0.0), faces=visible & seen[..., None])
+                          heading=np.where(seen, wrap_angle(heading), 0.0), faces=faces & seen[..., None])
 
 
 def detect_all(poses: np.ndarray, config: SensorConfig | None = None,
@@ -193,4 +233,7 @@ def visible_faces(poses: np.ndarray, config: SensorConfig | None = None) -> np.n
     """Noise-free face visibility ``(N, N, 4)`` bool: ``[i, j, s - 1]`` = robot i's camera sees side s of robot j."""
     poses = np.asarray(poses, dtype=float)
     config = config if config is not None else SensorConfig()
-    return _face_geometry(poses, poses, config, np.arange(len(poses)))[0]
+    a, b, visible, *_ = _face_geometry(poses, poses, config, np.arange(len(poses)))
+    faces = np.zeros((len(poses), len(poses), 4), dtype=bool)
+    faces[a, b] = visible
+    return faces

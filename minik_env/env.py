@@ -115,8 +115,9 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
   Dynamics, rewards and the observation layout are unchanged.
   Later, same observations on a perfect link (the default): on a lossy link (``comm_drop_rate`` or
   ``comm_delay_steps`` > 0) every robot's messages also carry its trusted estimates of its own pairs, which the
-  others adopt where more certain than theirs (``minik_env.estimation.PairFits``): with 9 messages in 10 lost,
-  teams connect again (they did not under the trust gate).
+  others adopt where more certain than theirs (``minik_env.estimation.PairFits``), and a pair not yet trusted
+  keeps ``window_s / (1 - comm_drop_rate)`` of correspondences: with 9 messages in 10 lost, teams connect again
+  (they did not under the trust gate).
 - ``minik_v2``: odometry integrates the commanded speeds by default (``odometry="encoder"``; ``minik_v1``
   integrated the true body velocity, now ``odometry="exact"``): observations differ from ``minik_v1`` only after
   a contact or a wall blocks a robot.

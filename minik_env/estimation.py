@@ -30,7 +30,8 @@ Methods (``EstimatorConfig.method``)
 Lossy links: every message also carries the sender's trusted estimates of its own pairs (:class:`PairFits`), which a
 receiver adopts where they are more certain than its own (both grown with age); with a drop rate p a robot outside a
 pair then needs one of the pair's messages (rate 1 - p), not a sighting and the matching odometry record (rate
-(1 - p)^2). On a perfect link nothing is passed on: every robot has every message already.
+(1 - p)^2); and until a pair is trusted it keeps ``window_s / (1 - p)`` of correspondences (:func:`forming_window`),
+as many as ``window_s`` gives on a perfect link. On a perfect link nothing changes: every robot has every message.
 
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
 with new correspondences (untrusted pairs at once, trusted ones at most every ``resolve_interval``), all such pairs in
@@ -468,6 +469,24 @@ class _SeedSolver:
         return self.theta[roots], self.d[roots], self.connected[roots], self.updated[roots]  # fancy: copies
 
 
+#: The forming window is at most this many window_s.
+FORMING_WINDOW_CAP = 12.0
+
+
+def forming_window(window_s: float, drop_rate: float) -> float:
+    """Seconds of correspondences a pair keeps until its fit is trusted: ``window_s / (1 - drop_rate)``, at most
+    ``FORMING_WINDOW_CAP * window_s`` (120 s by default).
+
+    Why: a robot of the pair (a, b) gets a correspondence when the other's sighting or odometry record of that
+    moment reaches it, a share ``1 - drop_rate`` of them; the longer window gives it as many, on average, as
+    ``window_s`` gives on a perfect link, so that a lossy link delays trust rather than preventing it (robots outside
+    the pair get the trusted fit itself, :class:`PairFits`). On a perfect link it is ``window_s``: nothing changes. A
+    pair's transform is a constant (initial frames), so older correspondences are still right but for odometry
+    drift; once trusted, a pair keeps ``window_s`` only.
+    """
+    return window_s / max(1.0 - drop_rate, 1.0 / FORMING_WINDOW_CAP)
+
+
 class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
 
@@ -495,6 +514,7 @@ class _LsqSolver:
         self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
         self.trusted_variance = weighting.trusted_variance()
+        self.forming_window_s = forming_window(config.window_s, config.comm_drop_rate)
         self.updated = np.full(npairs, -np.inf)
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
@@ -507,7 +527,8 @@ class _LsqSolver:
     def update(self, t: float, corr: _Correspondences | None) -> None:
         if corr is not None:
             self._append(corr)
-        keep = self.rows_time >= t - self.config.window_s
+        # a pair keeps window_s of correspondences once trusted, and the longer forming window until then
+        keep = self.rows_time >= t - np.where(self.trusted[self.rows_pair], self.config.window_s, self.forming_window_s)
         if not keep.all():
             for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
                 setattr(self, name, getattr(self, name)[keep])

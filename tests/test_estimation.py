@@ -396,6 +396,25 @@ def test_a_far_first_sighting_is_not_trusted_until_the_fit_is_certain():
 
 # --- pair fits passed on over a lossy link ----------------------------------------------------------------------
 
+def test_a_pair_not_yet_trusted_keeps_its_correspondences_longer_on_a_lossy_link():
+    from minik_env.estimation import forming_window
+
+    assert forming_window(10.0, 0.0) == 10.0  # a perfect link: the window itself
+    assert forming_window(10.0, 0.5) == pytest.approx(20.0) and forming_window(10.0, 0.9) == pytest.approx(100.0)
+    assert forming_window(10.0, 0.99) == pytest.approx(120.0)  # capped
+    # a standing pair seen once at t = 0, then nothing: its rows outlive window_s only while it is untrusted
+    traj = driving(THREE, 5, seed=1)
+    seen = np.zeros((5, 3, 3), dtype=bool)
+    seen[0, 0, 1] = True
+    config = EstimatorConfig(comm_drop_rate=0.5, window_s=2.0)
+    (est,) = [e for e in run(traj, seen, config) if e.index == 0]
+    solver = est._solver
+    solver.update(3.0, None)
+    assert len(solver.rows_time) == 1 and not solver.trusted.any()  # 3 s old, kept for 4 s
+    solver.update(4.5, None)
+    assert len(solver.rows_time) == 0
+
+
 def test_a_robot_adopts_a_more_certain_shared_pair_fit_and_trusts_it():
     traj = driving(THREE, 60, seed=3)
     seen = np.zeros((3, 3), dtype=bool)
@@ -419,14 +438,15 @@ def test_a_robot_adopts_a_more_certain_shared_pair_fit_and_trusts_it():
     np.testing.assert_array_equal(outsider.transforms(root=0)[0][1], want[0][1])
 
 
-def test_a_team_connects_when_nine_in_ten_messages_are_lost():
+@pytest.mark.parametrize("noise_level", [None, 0.05])  # calibrated; the comm suites' noisier sensor
+def test_a_team_connects_when_nine_in_ten_messages_are_lost(noise_level):
     import minik_env
     from controllers import make_controller
     from controllers.base import receive_messages, send_messages
     from minik_env import tasks
 
     task = tasks.reference_task("tree5")
-    env = minik_env.parallel_env(task.A, task.rho, comm_drop_rate=0.9, max_steps=900)
+    env = minik_env.parallel_env(task.A, task.rho, comm_drop_rate=0.9, max_steps=900, noise_level=noise_level)
     obs, infos = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(1)})
     controller = make_controller("discovery+planner")
     controller.reset(env.team_spec())
@@ -435,7 +455,8 @@ def test_a_team_connects_when_nine_in_ten_messages_are_lost():
         send_messages(controller, env.comm)
         obs, _, _, _, infos = env.step(actions)
         receive_messages(controller, infos)
-    # with sightings and odometry alone a robot outside a pair matched about 1 % of them: 52 % known after 600 s
+    # with sightings and odometry alone a robot outside a pair matched about 1 % of them (52 % known after 600 s);
+    # with the pairs' fits passed on but a 10 s window, at noise 0.05 no pair was ever trusted, even by its robots
     assert env.known_matrix().all() and env.time < 60.0
     errors = env.estimate_errors()
     assert np.nanmedian(errors) < 0.1

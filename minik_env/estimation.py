@@ -527,8 +527,12 @@ class _LsqSolver:
     def update(self, t: float, corr: _Correspondences | None) -> None:
         if corr is not None:
             self._append(corr)
-        # a pair keeps window_s of correspondences once trusted, and the longer forming window until then
-        keep = self.rows_time >= t - np.where(self.trusted[self.rows_pair], self.config.window_s, self.forming_window_s)
+        # a pair keeps window_s of correspondences once trusted, and the longer forming window until then (the same
+        # on a perfect link, so no per-row choice there)
+        window = self.config.window_s
+        if self.forming_window_s != window:
+            window = np.where(self.trusted[self.rows_pair], window, self.forming_window_s)  # (M,)
+        keep = self.rows_time >= t - window
         if not keep.all():
             for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
                 setattr(self, name, getattr(self, name)[keep])

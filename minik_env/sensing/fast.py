@@ -133,7 +133,8 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
     pixel gate (``detection_softness_px > 0``; None: the hard gate), at the full ``(A, B, 4)`` shape.
     Returns the candidates ``a``, ``b`` ``(C,)`` (:func:`_candidates`), their ``visible (C, 4)`` bool, marker
     centres ``(C, 4, 2)`` and normal angles ``(C, 4)``, and the target poses ``local (A, B, 3)``, in the observers'
-    camera frames. A pair that is not a candidate has no visible face.
+    camera frames, and the candidates' draws from ``rng`` (None without it) for the measurement noise. A pair that
+    is not a candidate has no visible face.
     """
     cam = config.camera
     cams = camera_poses(observers, cam.forward_offset)  # (A, 3)
@@ -169,7 +170,7 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
     third = (k[None, :] != b[c][:, None]) & (k[None, :] != observer_index[a[c]][:, None])  # (F, K)
     blocked = np.any((np.einsum("fkc,fkc->fk", gap, gap) < config.occlusion_radius ** 2) & third, axis=-1)  # (F,)
     visible[c[blocked], f[blocked]] = False
-    return a, b, visible, centres, normals, local
+    return a, b, visible, centres, normals, local, draws
 
 
 def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | None,
@@ -180,9 +181,8 @@ def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | N
     pair (:class:`_CandidateDraws`), so a seeded generator gives what measuring every pair would give."""
     config = config if config is not None else SensorConfig()
     rng = noise.resolve_rng(config, rng)
-    a, b, visible, centres, normals, local = _face_geometry(observers, targets, config, observer_index, rng)
+    a, b, visible, centres, normals, local, draws = _face_geometry(observers, targets, config, observer_index, rng)
     offset = np.array([config.camera.forward_offset, 0.0])  # camera frame -> body frame
-    draws = None if rng is None else _CandidateDraws(rng, local.shape[:2], (a, b))
 
     markers = noise.noisy_marker_positions(noise.biased_ranges(centres, config), config, draws)  # (C, 4, 2)
     measured_normals = noise.noisy_normals(noise.flipped_normals(centres, normals, config, draws), config, draws)

@@ -18,12 +18,12 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    current configuration, whose slots are then handed back to the robots A names, so that the final configuration
    satisfies A itself. Every permutation is tried for ``N <= exhaustive_max`` (120 for 5 robots, one batched
    descent), a swap-neighbourhood local search beyond (each round screens every transposition of the current
-   relabelling with a descent of a sixth of the iterations and descends the 16 most promising in full). A small
-   chiral bend of the start, ``perturbation *
-   R(90 deg)(b_r - c) |b_r - c| / s`` (c the centroid, s the RMS radius), breaks the symmetry of collinear starts
-   (gradients cannot leave a line, and no cycle of 5 is realizable on one) while keeping the plan
-   rotation/translation-equivariant. Deterministic: fixed iterations, ties on travel broken by the lowest
-   permutation index.
+   relabelling with a descent of a sixth of the iterations and descends the 8 most promising in full, on from
+   their screening descents). A small chiral bend of the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s``
+   (c the centroid, s the RMS radius), breaks the symmetry of collinear starts (gradients cannot leave a line, and
+   no cycle of 5 is realizable on one) while keeping the plan rotation/translation-equivariant. Deterministic:
+   fixed iterations, ties on travel broken by the lowest permutation index; a large batch of descents is split over
+   threads, which changes no bit of it.
 2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link
    model of ``comm_delay_steps`` and ``comm_drop_rate``). Every robot broadcasts, every step, a status of
    ``STATUS`` numbers: ready (its own view knows every other robot), satisfied (its view realizes the goal with
@@ -71,6 +71,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,6 +88,12 @@ from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
+# a descent of at least this many pair entries (B N^2) is split over threads (numpy's loops release the GIL there;
+# on smaller batches the per-call overhead, which holds it, dominates); each row is computed alone, so the split
+# changes no bit of the result
+THREADED_MIN_ENTRIES = 15_000
+THREADS = min(4, os.cpu_count() or 1)
+_pool: ThreadPoolExecutor | None = None
 SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4
@@ -109,7 +117,7 @@ class PlanConfig:
     exhaustive_max: int = 6
     perturbation: float = 0.05
     slack: float = 0.1
-    screen_keep: int | None = 16
+    screen_keep: int | None = 8
 
 
 @dataclass(frozen=True)
@@ -165,8 +173,24 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
             config: PlanConfig) -> np.ndarray:
     """Gradient descent of ``sum_pairs hinge^2 + travel_weight sum_r |y_r - anchor_r|^2`` from each start.
 
-    starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)``. The hinges use ``margin + slack``.
+    starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)``. The hinges use ``margin + slack``. Every row
+    descends on its own (so ``config.iterations`` steps from ``starts`` equal k steps and then the rest from where
+    they ended); a large batch is split over ``THREADS`` threads.
     """
+    global _pool
+    chunks = min(THREADS, len(starts))
+    if chunks < 2 or starts.size // 2 * starts.shape[1] < THREADED_MIN_ENTRIES:
+        return _descend_rows(starts, anchor, A, rho, collision_distance, config)
+    if _pool is None:
+        _pool = ThreadPoolExecutor(THREADS, thread_name_prefix="minik-descend")
+    parts = _pool.map(lambda rows: _descend_rows(rows, anchor, A, rho, collision_distance, config),
+                      np.array_split(starts, chunks))
+    return np.concatenate(list(parts))
+
+
+def _descend_rows(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
+                  config: PlanConfig) -> np.ndarray:
+    """:func:`descend` in the calling thread."""
     margin = config.margin + config.slack
     off = ~np.eye(A.shape[0], dtype=bool)  # (N, N)
     near_cap = np.where(A == 1, rho - margin, np.inf)  # (N, N) upper bound on d
@@ -174,12 +198,25 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
     y = starts.copy()
     diff = np.empty(y.shape[:2] + y.shape[1:])  # (B, N, N, 2) y_i - y_j, filled per component: a broadcast of the
     dx, dy = diff[..., 0], diff[..., 1]  # (B, N, 1, 2) and (B, 1, N, 2) arrays is several times slower
+    d, weight, floor_gap = (np.empty(diff.shape[:3]) for _ in range(3))  # (B, N, N) each, reused every iteration
     for _ in range(config.iterations):
         np.subtract(y[:, :, None, 0], y[:, None, :, 0], out=dx)
         np.subtract(y[:, :, None, 1], y[:, None, :, 1], out=dy)
-        d = np.sqrt(dx * dx + dy * dy + 1e-12)  # (B, N, N)
-        dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off  # (B, N, N)
-        grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)  # (B, N, 2); each pair pulls on both ends
+        np.multiply(dx, dx, out=d)  # d = sqrt(dx^2 + dy^2 + 1e-12), in place
+        np.multiply(dy, dy, out=weight)
+        d += weight
+        d += 1e-12
+        np.sqrt(d, out=d)
+        # weight = 2 (max(d - near_cap, 0) - max(far_floor - d, 0)) off / d: d(hinge^2)/dd over d, in that order
+        np.subtract(d, near_cap, out=weight)
+        np.maximum(weight, 0.0, out=weight)
+        np.subtract(far_floor, d, out=floor_gap)
+        np.maximum(floor_gap, 0.0, out=floor_gap)
+        weight -= floor_gap
+        weight *= 2.0
+        weight *= off
+        weight /= d
+        grad = np.einsum("bij,bijk->bik", weight, diff)  # (B, N, 2); each pair pulls on both ends
         y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
     return y
 
@@ -230,25 +267,35 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
     # local search: every round screens all transposition neighbours with a short descent and descends the most
     # promising screen_keep in full (the current permutation always among them)
     short = dataclasses.replace(config, iterations=max(1, config.iterations // SCREEN_FRACTION))
+    rest = dataclasses.replace(config, iterations=config.iterations - short.iterations)
     current = np.arange(n)
     swaps = list(itertools.combinations(range(n), 2))
     count = 0
+    descended = None  # the current permutation's full descent (y, violation, travel), kept from the round it won
     for _ in range(n):
         perms = np.tile(current, (len(swaps) + 1, 1))  # (S + 1, N), the current permutation first
         for row, (p, q) in enumerate(swaps, start=1):
             perms[row, [p, q]] = perms[row, [q, p]]
-        keep = np.arange(len(perms))  # (K,) rows of perms that get the full descent
         if config.screen_keep is not None and config.screen_keep < len(perms):
-            y_short = descend(bent[perms], b, A, rho, collision_distance, short)  # (S + 1, N, 2)
+            y_short = descend(bent[perms[1:]], b, A, rho, collision_distance, short)  # (S, N, 2), the neighbours
             rank = np.lexsort((((y_short - b) ** 2).sum(axis=(1, 2)),
                                np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
-            keep = np.concatenate([[0], rank[rank != 0][:config.screen_keep - 1]])  # the current one always
-        y, violation, travel = evaluate(perms[keep])
+            keep = rank[:config.screen_keep - 1] + 1  # (K,) rows of perms that get the full descent
+            # the full descent of a kept neighbour goes on from its screening descent: the same result
+            y = descend(y_short[keep - 1], b, A, rho, collision_distance, rest)
+            kept = y, violations(y, A, rho, collision_distance, config.margin), ((y - b) ** 2).sum(axis=(1, 2))
+        else:
+            keep = np.arange(1, len(perms))
+            kept = evaluate(perms[keep])
+        # each row of a batched descent is computed alone, so the kept descent of the current one is the same
+        y, violation, travel = (np.concatenate(parts) for parts in zip(descended or evaluate(perms[:1]), kept))
+        keep = np.concatenate([[0], keep])  # the current one always first
         count += len(perms)
         k = best(violation, travel)
         if keep[k] == 0:
             break
         current = perms[keep[k]]
+        descended = y[k:k + 1], violation[k:k + 1], travel[k:k + 1]
     return Plan(current, b, y[k], float(travel[k]), float(violation[k]), count)
 
 
@@ -272,6 +319,25 @@ def realized_with(rel: np.ndarray, A: np.ndarray, rho: float, margin: float) -> 
     i, j = upper_pairs(A.shape[0])
     d = np.linalg.norm(rel[:, i] - rel[:, j], axis=-1)  # (M, P)
     return satisfied_pairs(d, A, rho, margin).all(axis=1)
+
+
+def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
+                 margin: float) -> DriveConfig:
+    """The drive to ``targets`` (N, 2): ``config`` itself when they clear every constraint by ``margin``; for a plan
+    that clears them by less (a packed goal, for which the search found none with the full margin), the stop
+    ``tolerance`` shrinks in proportion to the clearance, so that a robot stopping short cannot undo it, and the
+    barrier's band ``[stop_distance, safety_distance]`` moves in by what the closest target pair lacks of
+    ``collision_distance + margin`` (never below ``collision_distance``), so that the barrier does not hold robots
+    off targets the plan put closer (they would stall there and replan for ever)."""
+    shortfall = float(violations(targets[None], A, rho, collision_distance, margin)[0])  # m, <= 0 when feasible
+    if shortfall <= 0.0:
+        return config
+    i, j = upper_pairs(len(targets))
+    closest = float(np.linalg.norm(targets[i] - targets[j], axis=1).min())
+    shift = min(max(collision_distance + margin - closest, 0.0), max(config.stop_distance - collision_distance, 0.0))
+    return dataclasses.replace(config, tolerance=config.tolerance * max(margin - shortfall, 0.0) / margin,
+                               stop_distance=config.stop_distance - shift,
+                               safety_distance=config.safety_distance - shift)
 
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:
@@ -410,6 +476,7 @@ class RelabelPlanner:
         self.leader: int | None = None
         self.follow: tuple[int, int] | None = None  # (leader, plan number) of the plan it drives to
         self.target = np.full(2, np.nan)  # its target in its own F^i(0)
+        self._plan_drive = self._drive  # the drive to the current target (fitted_drive)
         self.best_distance = math.inf
         self._status = np.zeros((self._n, STATUS))  # the latest status heard from each robot (its own: current)
         self._status[:, FOLLOW_LEADER] = -1.0
@@ -461,11 +528,11 @@ class RelabelPlanner:
         intent = np.zeros(INTENT_SIZE, dtype=np.float32)
         if not self.infeasible and np.isfinite(self.target).all():
             target = rotate(-odometry[2], self.target - odometry[:2])  # own target, F^i(0) -> ego frame
-            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._drive)
+            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive)
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step
-            arrived = distance[0] < self.tolerance
+            arrived = distance[0] < self._plan_drive.tolerance
             status[ARRIVED_STEP] = (status[ARRIVED_STEP] if status[ARRIVED_STEP] >= 0 else self.step) if arrived \
                 else -1.0
             if not satisfied:  # hold still while its own view realizes the goal
@@ -500,7 +567,7 @@ class RelabelPlanner:
         if heard is not None and ready and self.follow != (leader, heard[0]):
             number, start, targets, _ = heard
             angle = kabsch_angle(start, rel)  # the leader's ego frame at planning -> this robot's ego frame
-            self._adopt(rotate(angle, targets[me] - start[me]), odometry, (leader, number))
+            self._adopt(rotate(angle, targets[me] - start[me]), odometry, (leader, number), targets)
 
     def _stalled(self) -> bool:
         """A deadlock or a settled team that misses the goal, from the robots' latest statuses."""
@@ -526,11 +593,15 @@ class RelabelPlanner:
                 f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
             return
         me = self._me
-        self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans))
+        self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans), self.plan.targets)
 
-    def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int]) -> None:
-        """Drive to ``displacement`` (ego frame) from here, stored in F^i(0) so that it stays put as the robot moves."""
+    def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int],
+               targets: np.ndarray) -> None:
+        """Drive to ``displacement`` (ego frame) from here, stored in F^i(0) so that it stays put as the robot moves,
+        with the drive fitted to the plan's ``targets`` (N, 2) (:func:`fitted_drive`)."""
         self.target = rotate(odometry[2], displacement) + odometry[:2]
+        self._plan_drive = fitted_drive(self._drive, targets, self._A, self._rho, self._collision,
+                                        self.plan_config.margin)
         self.follow = key
         self.best_distance = math.inf
         status = self._status[self._me]

@@ -34,7 +34,6 @@ with ``b = obs_size(M)``.
 from __future__ import annotations
 
 import functools
-
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 

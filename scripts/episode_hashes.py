@@ -95,6 +95,16 @@ def cases() -> dict[str, dict]:
     }
 
 
+def machine_line() -> str:
+    """The machine as far as the hashes depend on it: numpy picks its SIMD kernels (sin, cos, exp ...) by CPU, and
+    kernels of different widths round differently."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    simd = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    return (f"{platform.machine()}, {platform.python_version()}, numpy {np.__version__}, "
+            f"SIMD {simd[-1] if simd else 'baseline'}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group(required=True)
@@ -103,7 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.check is not None and not args.check.is_file():
         parser.error(f"--check: no such file {args.check}")
-    expected = json.loads(args.check.read_text())["cases"] if args.check else None
+    stored = json.loads(args.check.read_text()) if args.check else {}
+    expected = stored.get("cases")
+    if args.check and stored.get("machine") != machine_line():
+        print(f"note: {args.check} was made on {stored.get('machine')!r}, this is {machine_line()!r}: bit-exact "
+              f"hashes of another CPU or maths library may differ with the same code", flush=True)
     result, differ = {}, []
     for name, case in cases().items():
         steps, digest = episode_hash(**case)
@@ -113,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             differ.append(name)
         print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
     if args.write is not None:
-        machine = f"{platform.machine()}, {platform.python_version()}, numpy {np.__version__}"
+        machine = machine_line()
         args.write.parent.mkdir(parents=True, exist_ok=True)
         args.write.write_text(json.dumps({"machine": machine, "cases": result}, indent=1) + "\n")
         return 0

@@ -447,8 +447,14 @@ def every_pair_detect_all(poses: np.ndarray, config: SensorConfig, rng: np.rando
     """The fast sensor as first written: geometry, gates and noise for every (observer, target, face) triple."""
     from minik_env.geometry import world_to_body
     from minik_env.sensing import noise
-    from minik_env.sensing.markers import SIDES, camera_poses, centre_from_marker, face_centres, face_edges, \
-        face_normals
+    from minik_env.sensing.markers import (
+        SIDES,
+        camera_poses,
+        centre_from_marker,
+        face_centres,
+        face_edges,
+        face_normals,
+    )
 
     n, cam = len(poses), config.camera
     cams = camera_poses(poses, cam.forward_offset)

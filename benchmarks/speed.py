@@ -26,7 +26,8 @@ Four parts, in one process and one sitting:
 5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
    N = 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)`` (seed s),
    s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``: every
-   neighbour descended in full), and the travel of each plan.
+   neighbour descended in full), and the travel of each plan; then the default search on the goals of the
+   ``random-20`` suite from starts uniform in the whole arena (5 per goal, seeds 0-4): median and longest plan.
 
 Figures depend on the machine and its load: they are printed with the machine they came from.
 """
@@ -287,6 +288,24 @@ def bench_planning(sizes=(10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
     return rows
 
 
+def bench_suite_plans(suite: str = "random-20", starts: int = 5) -> dict:
+    """Seconds per default plan on ``suite``'s goals from ``starts`` starts uniform in the env's arena."""
+    from controllers.planner import plan_targets
+    from evaluation.suite import load_suite
+
+    xmin, xmax, ymin, ymax = minik_env.EnvConfig().arena
+    seconds, violations = [], []
+    for task in load_suite(suite).tasks:
+        for seed in range(starts):
+            start = np.random.default_rng(seed).uniform([xmin, ymin], [xmax, ymax], (task.task.n, 2))
+            began = time.perf_counter()
+            plan = plan_targets(task.task.A, start, task.task.rho, task.task.collision_distance)
+            seconds.append(time.perf_counter() - began)
+            violations.append(plan.violation)
+    return {"suite": suite, "plans": len(seconds), "median_s": statistics.median(seconds), "max_s": max(seconds),
+            "violation_min": min(violations), "violation_max": max(violations)}
+
+
 # --- report -------------------------------------------------------------------------------------------------------
 def machine() -> str:
     import torch
@@ -387,6 +406,10 @@ def main() -> int:
             a, b = r["screened"], r["full"]
             print(f"| {r['n']} | {r['seed']} | {a['s']:.2f} | {b['s']:.2f} | {a['travel']:.1f} / {b['travel']:.1f} | "
                   f"{a['violation']:.4f} / {b['violation']:.4f} |")
+        plans = result["suite_plans"] = bench_suite_plans()
+        print(f"{plans['plans']} plans on {plans['suite']}'s goals from starts uniform in the arena: median "
+              f"{plans['median_s']:.2f} s, longest {plans['max_s']:.2f} s, violation {plans['violation_min']:.3f} "
+              f"to {plans['violation_max']:.3f} m")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

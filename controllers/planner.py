@@ -51,7 +51,10 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. The
    result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
    when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the goal with
-   ``hold_margin``.
+   ``hold_margin``. A plan that clears its constraints by less than the margin (a packed goal: the search found
+   none with the full margin) is driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's
+   closest pair (:func:`fitted_drive`; every robot fits it from the broadcast targets): with the full drive the
+   barrier held such robots off their targets, and the team replanned every ``replan_s`` without end.
 4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
    current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
    ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
@@ -94,6 +97,14 @@ MAX_ITERATIONS = 100_000
 THREADED_MIN_ENTRIES = 15_000
 THREADS = min(4, os.cpu_count() or 1)
 _pool: ThreadPoolExecutor | None = None
+
+
+def _forget_pool() -> None:
+    global _pool
+    _pool = None  # a forked child has none of its parent's threads: it starts its own pool when it needs one
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4

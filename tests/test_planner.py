@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 
@@ -11,7 +12,20 @@ import pytest
 
 import minik_env
 from controllers import RelabelPlanner, make_controller
-from controllers.planner import DriveConfig, PlanConfig, descend, drive, kabsch_angle, plan_targets, violations
+from controllers.planner import (
+    SCREEN_FRACTION,
+    THREADED_MIN_ENTRIES,
+    TIE,
+    DriveConfig,
+    PlanConfig,
+    chiral_bend,
+    descend,
+    drive,
+    fitted_drive,
+    kabsch_angle,
+    plan_targets,
+    violations,
+)
 from evaluation.episode import run_episode
 from minik_env import tasks
 from minik_env.geometry import body_to_world, relative_positions, rotate
@@ -269,8 +283,9 @@ def reference_descend(starts, anchor, A, rho, collision_distance, config):
     return y
 
 
-@pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16)])
+@pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16), (20, 64)])
 def test_descend_is_bit_for_bit_its_reference(n, batch):
+    # (20, 64) is split over threads (64 * 20^2 pair entries)
     rng = np.random.default_rng(n)
     A = np.triu((rng.uniform(size=(n, n)) < 0.4).astype(int), 1)
     A = A + A.T
@@ -278,3 +293,98 @@ def test_descend_is_bit_for_bit_its_reference(n, batch):
     config = PlanConfig(iterations=150)
     np.testing.assert_array_equal(descend(starts, starts[0], A, 3.0, 0.5, config),
                                   reference_descend(starts, starts[0], A, 3.0, 0.5, config))
+
+
+def reference_local_search(A, b, rho, collision_distance, config):
+    """The local search of :func:`controllers.planner.plan_targets` as first written: every round screens the
+    current permutation with its neighbours and descends the kept ones (the current one among them) in full from
+    their starts."""
+    n = len(b)
+    bent = b + config.perturbation * chiral_bend(b)
+    short = dataclasses.replace(config, iterations=max(1, config.iterations // SCREEN_FRACTION))
+    current, swaps, count = np.arange(n), list(itertools.combinations(range(n), 2)), 0
+    for _ in range(n):
+        perms = np.tile(current, (len(swaps) + 1, 1))
+        for row, (p, q) in enumerate(swaps, start=1):
+            perms[row, [p, q]] = perms[row, [q, p]]
+        y_short = reference_descend(bent[perms], b, A, rho, collision_distance, short)
+        rank = np.lexsort((((y_short - b) ** 2).sum(axis=(1, 2)),
+                           np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
+        keep = np.concatenate([[0], rank[rank != 0][:config.screen_keep - 1]])
+        y = reference_descend(bent[perms[keep]], b, A, rho, collision_distance, config)
+        violation = violations(y, A, rho, collision_distance, config.margin)
+        travel = ((y - b) ** 2).sum(axis=(1, 2))
+        count += len(perms)
+        feasible = violation <= 0.0
+        score = np.where(feasible, travel, np.inf)
+        k = int(np.flatnonzero(score <= score.min() + TIE)[0]) if feasible.any() else int(np.argmin(violation))
+        if keep[k] == 0:
+            break
+        current = perms[keep[k]]
+    return current, y[k], float(travel[k]), float(violation[k]), count
+
+
+@pytest.mark.parametrize("n, seed", [(7, 0), (8, 4), (9, 4)])
+def test_local_search_is_bit_for_bit_its_reference(n, seed):
+    A, _ = tasks.random_feasible(n, RHO, seed)
+    start = np.random.default_rng(seed).uniform(0.0, RHO * np.sqrt(n), (n, 2))
+    config = PlanConfig(iterations=90, screen_keep=5)
+    plan = plan_targets(A, start, RHO, COLLISION, config)
+    permutation, targets, travel, violation, count = reference_local_search(A, start, RHO, COLLISION, config)
+    np.testing.assert_array_equal(plan.permutation, permutation)
+    np.testing.assert_array_equal(plan.targets, targets)
+    assert (plan.travel, plan.violation, plan.candidates) == (travel, violation, count)
+    assert count > len(list(itertools.combinations(range(n), 2))) + 1  # more than one round: the cache is used
+
+
+def test_threaded_descent_threshold_is_reached_by_the_local_search_at_n_20():
+    assert 190 * 20 ** 2 >= THREADED_MIN_ENTRIES > 8 * 20 ** 2  # the screening is split, the full descents are not
+
+
+def test_fitted_drive_leaves_full_margin_plans_alone_and_fits_packed_ones():
+    config = DriveConfig(0.2, math.pi / 3, "near_identity", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+    A = np.array([[0, 1], [1, 0]])
+    roomy = np.array([[0.0, 0.0], [2.0, 0.0]])  # adjacent at 2 m: clears 2.6 and 0.9 by 0.6 and 1.1
+    assert fitted_drive(config, roomy, A, RHO, COLLISION, MARGIN) is config
+    packed = np.array([[0.0, 0.0], [0.75, 0.0]])  # clears the collision floor of 0.9 by -0.15: 0.25 of margin left
+    fitted = fitted_drive(config, packed, A, RHO, COLLISION, MARGIN)
+    assert math.isclose(fitted.tolerance, 0.1 * 0.25 / 0.4)
+    assert math.isclose(fitted.stop_distance, 0.7 - 0.15) and math.isclose(fitted.safety_distance, 1.0 - 0.15)
+    assert fitted.stop_distance < 0.75 < fitted.safety_distance  # the barrier lets the pair reach its targets
+    crushed = np.array([[0.0, 0.0], [0.55, 0.0]])  # the band never moves below the collision distance
+    assert math.isclose(fitted_drive(config, crushed, A, RHO, COLLISION, MARGIN).stop_distance, COLLISION)
+    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0) == config
+
+
+def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypatch):
+    import controllers.planner as planner_module
+
+    real = planner_module.plan_targets
+
+    def packed(A, positions, *args, **kwargs):  # the real plan with robots 0 and 1 put 0.75 m apart
+        plan = real(A, positions, *args, **kwargs)
+        targets = plan.targets.copy()
+        targets[1] = targets[0] + 0.75 * (targets[1] - targets[0]) / np.linalg.norm(targets[1] - targets[0])
+        return dataclasses.replace(plan, targets=targets, violation=0.15)
+
+    monkeypatch.setattr(planner_module, "plan_targets", packed)
+    A = tasks.reference_goal("cycle5")
+    ctrl = make_controller("planner")
+    ctrl.reset(fake_env(A))
+    for _ in range(3):
+        talk(ctrl, observations(tasks.reference_layout(1), A))
+    stops = [member._plan_drive.stop_distance for member in ctrl.members.values()]
+    assert all(member.follow == (0, 1) for member in ctrl.members.values())
+    assert stops == pytest.approx([0.7 - 0.15] * 5)  # 0.9 - 0.75 short of collision_distance + margin
+
+
+def test_a_forked_child_plans_with_its_own_threads():
+    import multiprocessing
+
+    A, _ = tasks.random_feasible(20, RHO, 0)
+    starts = np.random.default_rng(0).uniform(0.0, 10.0, (64, 20, 2))  # 64 * 20^2 entries: split over threads
+    config = PlanConfig(iterations=5)
+    here = descend(starts, starts[0], A, RHO, COLLISION, config)  # the parent's pool exists now
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        there = pool.apply_async(descend, (starts, starts[0], A, RHO, COLLISION, config)).get(timeout=60)
+    np.testing.assert_array_equal(here, there)

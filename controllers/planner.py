@@ -258,9 +258,12 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
     n = len(b)
     bent = b + config.perturbation * chiral_bend(b)  # (N, 2)
 
-    def evaluate(perms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        y = descend(bent[perms], b, A, rho, collision_distance, config)  # (B, N, 2)
+    def scored(y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Descended configurations (B, N, 2) with their violations and travels (B,)."""
         return y, violations(y, A, rho, collision_distance, config.margin), ((y - b) ** 2).sum(axis=(1, 2))
+
+    def evaluate(perms: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return scored(descend(bent[perms], b, A, rho, collision_distance, config))
 
     def best(violation: np.ndarray, travel: np.ndarray) -> int:
         feasible = violation <= 0.0
@@ -293,8 +296,7 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
                                np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
             keep = rank[:config.screen_keep - 1] + 1  # (K,) rows of perms that get the full descent
             # the full descent of a kept neighbour goes on from its screening descent: the same result
-            y = descend(y_short[keep - 1], b, A, rho, collision_distance, rest)
-            kept = y, violations(y, A, rho, collision_distance, config.margin), ((y - b) ** 2).sum(axis=(1, 2))
+            kept = scored(descend(y_short[keep - 1], b, A, rho, collision_distance, rest))
         else:
             keep = np.arange(1, len(perms))
             kept = evaluate(perms[keep])

@@ -91,6 +91,12 @@ from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
+SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
+#: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
+INTENT_SIZE = 4
+# the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
+READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
+STATUS = 8
 # a descent of at least this many pair entries (B N^2) is split over threads (numpy's loops release the GIL there;
 # on smaller batches the per-call overhead, which holds it, dominates); each row is computed alone, so the split
 # changes no bit of the result
@@ -105,19 +111,14 @@ def _forget_pool() -> None:
 
 
 os.register_at_fork(after_in_child=_forget_pool)
-SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
-#: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
-INTENT_SIZE = 4
-# the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
-READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
-STATUS = 8
 
 
 @dataclass(frozen=True)
 class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
     start, ``exhaustive_max`` (largest N for which every permutation is tried), ``perturbation`` of the chiral bend,
-    and ``slack`` (m) added to the margin during the descent, so that the weak pull cannot leave a pair short of it;
+    and ``slack`` (m) added to the margin during the descent, so that the weak pull does not leave a pair short of it
+    (over travels of several metres it still can: :func:`fitted_drive` drives such plans);
     ``screen_keep``: neighbours per local-search round that get the full descent after the screening one (None:
     every neighbour, no screening)."""
 

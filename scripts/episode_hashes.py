@@ -98,7 +98,10 @@ def cases() -> dict[str, dict]:
 def machine_line() -> str:
     """The machine as far as the hashes depend on it: numpy picks its SIMD kernels (sin, cos, exp ...) by CPU, and
     kernels of different widths round differently."""
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    try:  # numpy's private module: numpy._core from 2.0, numpy.core before
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
     simd = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
     return (f"{platform.machine()}, {platform.python_version()}, numpy {np.__version__}, "
@@ -127,9 +130,8 @@ def main(argv: list[str] | None = None) -> int:
             differ.append(name)
         print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
     if args.write is not None:
-        machine = machine_line()
         args.write.parent.mkdir(parents=True, exist_ok=True)
-        args.write.write_text(json.dumps({"machine": machine, "cases": result}, indent=1) + "\n")
+        args.write.write_text(json.dumps({"machine": machine_line(), "cases": result}, indent=1) + "\n")
         return 0
     if differ:
         print(f"differ from {args.check}: {', '.join(differ)}")

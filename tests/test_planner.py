@@ -388,3 +388,14 @@ def test_a_forked_child_plans_with_its_own_threads():
     with multiprocessing.get_context("fork").Pool(1) as pool:
         there = pool.apply_async(descend, (starts, starts[0], A, RHO, COLLISION, config)).get(timeout=60)
     np.testing.assert_array_equal(here, there)
+
+
+def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not():
+    # random20-g5: 112 of 190 pairs adjacent, no plan clears the 0.4 m margin. With the full drive this episode
+    # replans without end (not realized in 300 s); fitted, it realizes at 99.5 s.
+    from evaluation.suite import load_suite
+
+    task = load_suite("random-20").task("random20-g5").task
+    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation="oracle", max_steps=1500)
+    record, _ = run_episode(env, make_controller("planner"), seed=1)
+    assert record.realized and record.time_to_realize < 150.0

@@ -54,7 +54,9 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    ``hold_margin``. A plan that clears its constraints by less than the margin (a packed goal: the search found
    none with the full margin) is driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's
    closest pair (:func:`fitted_drive`; every robot fits it from the broadcast targets): with the full drive the
-   barrier held such robots off their targets, and the team replanned every ``replan_s`` without end.
+   barrier held such robots off their targets, and the team replanned every ``replan_s`` without end. With that
+   band the forward speed is bounded too, so that the robot's centre, not only its look-ahead point, keeps the
+   barrier's cap towards every neighbour ahead or behind (:func:`controllers.safety.centre_speed_limits`).
 4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
    current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
    ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
@@ -82,7 +84,7 @@ import numpy as np
 
 from controllers.base import check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
-from controllers.safety import barrier_filter
+from controllers.safety import barrier_filter, centre_speed_limits
 from minik_env.geometry import rotate
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
@@ -155,7 +157,8 @@ class Plan:
 
 @dataclass(frozen=True)
 class DriveConfig:
-    """Motion to the targets (see the class card of :class:`RelabelPlanner` for each field)."""
+    """Motion to the targets (see the class card of :class:`RelabelPlanner` for each field; ``guard_centre``: the
+    centre's approach bounded as well, which :func:`fitted_drive` turns on)."""
 
     v_max: float
     omega_max: float
@@ -166,6 +169,7 @@ class DriveConfig:
     safety_distance: float
     stop_distance: float
     bias: float
+    guard_centre: bool = False
 
 
 def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: float, margin: float) -> np.ndarray:
@@ -342,7 +346,11 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
     ``tolerance`` shrinks in proportion to the clearance, so that a robot stopping short cannot undo it, and the
     barrier's band ``[stop_distance, safety_distance]`` moves in by what the closest target pair lacks of
     ``collision_distance + margin`` (never below ``collision_distance``), so that the barrier does not hold robots
-    off targets the plan put closer (they would stall there and replan for ever)."""
+    off targets the plan put closer (they would stall there and replan for ever). With the band that near contact
+    (0.42 m between centres), the drive also bounds each robot's forward speed so that its *centre* approaches no
+    neighbour faster than the barrier allows (``guard_centre``, :func:`controllers.safety.centre_speed_limits`): the
+    barrier caps the velocity of the look-ahead point, and a robot whose point swings aside still drove its body
+    into the neighbour ahead (random20-g5: 18 contact begins in 5 on-board episodes without it, none with it)."""
     shortfall = float(violations(targets[None], A, rho, collision_distance, margin)[0])  # m, <= 0 when feasible
     if shortfall <= 0.0:
         return config
@@ -351,7 +359,7 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
     shift = min(max(collision_distance + margin - closest, 0.0), max(config.stop_distance - collision_distance, 0.0))
     return dataclasses.replace(config, tolerance=config.tolerance * max(margin - shortfall, 0.0) / margin,
                                stop_distance=config.stop_distance - shift,
-                               safety_distance=config.safety_distance - shift)
+                               safety_distance=config.safety_distance - shift, guard_centre=True)
 
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:
@@ -370,6 +378,9 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
         v, omega = near_identity_mapping(u, config.look_ahead, config.v_max, config.omega_max)
     else:
         v, omega = heading_error_mapping(u, config.v_max, config.omega_max)
+    if config.guard_centre:
+        lo, hi = centre_speed_limits(rel, own, config.v_max, config.safety_distance, config.stop_distance)
+        v = np.clip(v, lo, hi)
     arrived = distance < config.tolerance
     return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
 

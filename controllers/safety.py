@@ -61,6 +61,32 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
     return u, blocked
 
 
+def centre_speed_limits(rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
+                        stop_distance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(lo, hi)`` ``(M,)`` on the forward speed v of each robot that keep its *centre's* approach to every
+    robot nearer than ``safety_distance`` within the barrier's cap, ``v cos(bearing) <= v_max (d - stop_distance) /
+    (safety_distance - stop_distance)``, clipped to ``[-v_max, v_max]``.
+
+    Why: a unicycle's centre moves along its heading only, so a velocity the barrier allows for a point ahead of the
+    robot (the near-identity mapping) can still carry the centre towards a neighbour while the point swings aside.
+    rel: ``(M, N, 2)`` every robot's position in each robot's body frame (x ahead); own: ``(M,)`` own index. Where the
+    bounds cross (a robot pinched front and back), both are 0.
+    """
+    m = np.arange(len(own))
+    others = np.array(rel, dtype=float)
+    others[m, own] = np.inf
+    d = np.linalg.norm(others, axis=2)  # (M, N)
+    near = d < safety_distance  # False where d is inf or NaN (unknown robots)
+    ahead = np.where(near, others[..., 0] / np.where(near, d, 1.0), 0.0)  # (M, N) cos(bearing)
+    cap = v_max * (d - stop_distance) / (safety_distance - stop_distance)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = cap / ahead  # (M, N) v at which the approach meets the cap
+    hi = np.where(near & (ahead > 0.0), bound, np.inf).min(axis=1, initial=np.inf)
+    lo = np.where(near & (ahead < 0.0), bound, -np.inf).max(axis=1, initial=-np.inf)
+    crossed = lo > hi
+    return (np.where(crossed, 0.0, np.clip(lo, -v_max, v_max)), np.where(crossed, 0.0, np.clip(hi, -v_max, v_max)))
+
+
 @register("safe")
 class SafetyFilter:
     """The collision barrier on the wrapped controller's actions (see the module card).

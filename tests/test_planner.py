@@ -353,7 +353,9 @@ def test_fitted_drive_leaves_full_margin_plans_alone_and_fits_packed_ones():
     assert fitted.stop_distance < 0.75 < fitted.safety_distance  # the barrier lets the pair reach its targets
     crushed = np.array([[0.0, 0.0], [0.55, 0.0]])  # the band never moves below the collision distance
     assert math.isclose(fitted_drive(config, crushed, A, RHO, COLLISION, MARGIN).stop_distance, COLLISION)
-    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0) == config
+    assert fitted.guard_centre and not config.guard_centre
+    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0,
+                               guard_centre=False) == config
 
 
 def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypatch):
@@ -390,12 +392,14 @@ def test_a_forked_child_plans_with_its_own_threads():
     np.testing.assert_array_equal(here, there)
 
 
-def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not():
+def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not_without_contact():
     # random20-g5: 112 of 190 pairs adjacent, no plan clears the 0.4 m margin. With the full drive this episode
-    # replans without end (not realized in 300 s); fitted, it realizes at 99.5 s.
+    # replans without end (not realized in 300 s); fitted, it realizes at 99.5 s with 5 contact begins, and with the
+    # centre guard at 218.2 s with none (the bodies stay 0.5 m apart, contact is at 0.42 m).
     from evaluation.suite import load_suite
 
     task = load_suite("random-20").task("random20-g5").task
-    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation="oracle", max_steps=1500)
+    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation="oracle", max_steps=2500)
     record, _ = run_episode(env, make_controller("planner"), seed=1)
-    assert record.realized and record.time_to_realize < 150.0
+    assert record.realized and record.time_to_realize < 250.0
+    assert record.collisions == 0 and record.min_separation > 2 * env.unwrapped.config.radius

@@ -6,7 +6,7 @@ import pytest
 import minik_env
 from controllers import make_controller
 from controllers.base import Team
-from controllers.safety import SafetyFilter, barrier_filter
+from controllers.safety import SafetyFilter, barrier_filter, centre_speed_limits
 from evaluation.episode import run_episode
 
 V_MAX, SAFETY, STOP, BIAS = 0.2, 1.0, 0.7, 0.5
@@ -108,3 +108,30 @@ def test_the_barrier_takes_an_empty_batch():
     u, blocked = barrier_filter(np.zeros((0, 2)), np.zeros((0, 3, 2)), np.zeros(0, dtype=int), V_MAX, SAFETY, STOP,
                                 BIAS)
     assert u.shape == (0, 2) and blocked.shape == (0,)
+
+
+def test_centre_speed_limits_bound_the_centres_approach_ahead_and_behind():
+    # robot 0 at the origin heading +x; safety 1.0, stop 0.5, v_max 0.2 (cap 0.2 (d - 0.5) / 0.5)
+    def limits(*others):
+        rel = np.array([[[0.0, 0.0], *others]])
+        return tuple(float(x[0]) for x in centre_speed_limits(rel, np.array([0]), 0.2, 1.0, 0.5))
+
+    assert limits([2.0, 0.0]) == (-0.2, 0.2)  # beyond the safety distance: only the speed limit
+    lo, hi = limits([0.75, 0.0])  # dead ahead at 0.75 m: cap 0.1
+    assert lo == -0.2 and hi == pytest.approx(0.1)
+    lo, hi = limits([0.6 * 0.75, 0.8 * 0.75])  # the same distance at 53 deg: the centre closes at 0.6 v
+    assert hi == pytest.approx(0.1 / 0.6)
+    assert limits([0.0, 0.75]) == (-0.2, 0.2)  # abeam: driving along the heading neither closes nor opens
+    lo, hi = limits([-0.75, 0.0])  # behind: reversing is bounded instead
+    assert lo == pytest.approx(-0.1) and hi == 0.2
+    lo, hi = limits([0.4, 0.0])  # inside the stop distance ahead: it must back away
+    assert hi == pytest.approx(-0.04) and lo == -0.2
+    assert limits([0.4, 0.0], [-0.4, 0.0]) == (0.0, 0.0)  # pinched front and back: stand still
+    assert limits([np.nan, np.nan]) == (-0.2, 0.2)  # an unknown robot bounds nothing
+    rel = np.random.default_rng(0).uniform(-1.5, 1.5, (50, 6, 2))  # the bounds keep every approach within the cap
+    lo, hi = centre_speed_limits(rel, np.zeros(50, dtype=int), 0.2, 1.0, 0.5)
+    d = np.linalg.norm(rel[:, 1:], axis=2)
+    cos = rel[:, 1:, 0] / d
+    for v in (lo, hi):
+        ok = (d >= 1.0) | (v[:, None] * cos <= 0.2 * (d - 0.5) / 0.5 + 1e-12) | (lo == hi)[:, None]
+        assert ok.all()

@@ -26,8 +26,9 @@ Four parts, in one process and one sitting:
 5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
    N = 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)`` (seed s),
    s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``: every
-   neighbour descended in full), and the travel of each plan; then the default search on the goals of the
-   ``random-20`` suite from starts uniform in the whole arena (5 per goal, seeds 0-4): median and longest plan.
+   neighbour descended in full), and the travel of each plan; then the default search on the goals and seeds of
+   the ``random-20`` suite, from the env's random starts of those seeds (what the suite's episodes plan from) and
+   from starts uniform in the whole arena: median and longest plan of each.
 
 Figures depend on the machine and its load: they are printed with the machine they came from.
 """
@@ -288,22 +289,31 @@ def bench_planning(sizes=(10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
     return rows
 
 
-def bench_suite_plans(suite: str = "random-20", starts: int = 5) -> dict:
-    """Seconds per default plan on ``suite``'s goals from ``starts`` starts uniform in the env's arena."""
+def bench_suite_plans(suite: str = "random-20", starts: str = "arena") -> dict:
+    """Seconds per default plan on ``suite``'s goals and seeds: from the starts its episodes begin at (``"env"``: the
+    env's random starts of ``reset(seed)``, where the first plan of an episode is made after the discovery turn), or
+    from starts uniform in the env's whole arena (``"arena"``, seeded likewise)."""
     from controllers.planner import plan_targets
     from evaluation.suite import load_suite
 
+    loaded = load_suite(suite)
     xmin, xmax, ymin, ymax = minik_env.EnvConfig().arena
     seconds, violations = [], []
-    for task in load_suite(suite).tasks:
-        for seed in range(starts):
-            start = np.random.default_rng(seed).uniform([xmin, ymin], [xmax, ymax], (task.task.n, 2))
+    for task in loaded.tasks:
+        for seed in loaded.seeds:
+            if starts == "env":
+                env = minik_env.parallel_env(task.task.A, task.task.rho, task.task.collision_distance,
+                                             observation="oracle")
+                env.reset(seed=seed)
+                start = env.unwrapped.world.poses[:, :2]
+            else:
+                start = np.random.default_rng(seed).uniform([xmin, ymin], [xmax, ymax], (task.task.n, 2))
             began = time.perf_counter()
             plan = plan_targets(task.task.A, start, task.task.rho, task.task.collision_distance)
             seconds.append(time.perf_counter() - began)
             violations.append(plan.violation)
-    return {"suite": suite, "plans": len(seconds), "median_s": statistics.median(seconds), "max_s": max(seconds),
-            "violation_min": min(violations), "violation_max": max(violations)}
+    return {"suite": suite, "starts": starts, "plans": len(seconds), "median_s": statistics.median(seconds),
+            "max_s": max(seconds), "violation_min": min(violations), "violation_max": max(violations)}
 
 
 # --- report -------------------------------------------------------------------------------------------------------
@@ -406,10 +416,12 @@ def main() -> int:
             a, b = r["screened"], r["full"]
             print(f"| {r['n']} | {r['seed']} | {a['s']:.2f} | {b['s']:.2f} | {a['travel']:.1f} / {b['travel']:.1f} | "
                   f"{a['violation']:.4f} / {b['violation']:.4f} |")
-        plans = result["suite_plans"] = bench_suite_plans()
-        print(f"{plans['plans']} plans on {plans['suite']}'s goals from starts uniform in the arena: median "
-              f"{plans['median_s']:.2f} s, longest {plans['max_s']:.2f} s, violation {plans['violation_min']:.3f} "
-              f"to {plans['violation_max']:.3f} m")
+        result["suite_plans"] = [bench_suite_plans(starts=starts) for starts in ("env", "arena")]
+        for plans in result["suite_plans"]:
+            where = {"env": "the env's random starts", "arena": "starts uniform in the arena"}[plans["starts"]]
+            print(f"{plans['plans']} plans on {plans['suite']}'s goals from {where}: median {plans['median_s']:.2f} s, "
+                  f"longest {plans['max_s']:.2f} s, violation {plans['violation_min']:.3f} to "
+                  f"{plans['violation_max']:.3f} m")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result, indent=2) + "\n")

@@ -7,6 +7,10 @@ towards every other robot nearer than ``safety_distance`` at ``v_max (d - stop_d
 stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the component to the
 right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking). Nearest robot first.
 
+:func:`centre_speed_limits` (pure): bounds on a robot's forward speed that keep its centre's own approach to every
+robot in the band within the same cap (the barrier caps a point's velocity; a unicycle's centre moves along its
+heading). The planner's drive to a plan short of its margin uses both (:func:`controllers.planner.fitted_drive`).
+
 ``SafetyFilter(controller, safety_distance=1.0, stop_distance=0.7, bias=0.5, look_ahead=0.1)``, registered as
 ``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per
 robot and from its own observation only, the wrapped controller's action ``(v, omega)`` is read as the velocity of

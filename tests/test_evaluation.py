@@ -530,8 +530,12 @@ def start_bench(tmp_path: Path, started: list[subprocess.Popen]) -> tuple[subpro
     suite = tmp_path / "slow.json"
     suite.write_text(json.dumps(SLOW))
     out = tmp_path / "bench"
-    command = [sys.executable, "-c", "import sys; from minik_cli import main; sys.exit(main())", "bench", "--suite",
-               str(suite), "--controllers", "stop", "--jobs", "2", "--out", str(out), "--quiet"]
+    # SIGINT as a terminal's foreground job has it: a test run started in the background by a script ignores SIGINT
+    # (POSIX shells do that to asynchronous commands), and an ignored signal stays ignored across exec
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+            "from minik_cli import main; sys.exit(main())")
+    command = [sys.executable, "-c", code, "bench", "--suite", str(suite), "--controllers", "stop", "--jobs", "2",
+               "--out", str(out), "--quiet"]
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                start_new_session=True)
     started.append(process)

@@ -19,7 +19,8 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    satisfies A itself. Every permutation is tried for ``N <= exhaustive_max`` (120 for 5 robots, one batched
    descent), a swap-neighbourhood local search beyond (each round screens every transposition of the current
    relabelling with a descent of a sixth of the iterations and descends the 8 most promising in full, on from
-   their screening descents). A small chiral bend of the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s``
+   their screening descents). A winner that misses the margin is descended further without the pull
+   (:func:`polish`): the pull holds pairs short of it where robots travel several metres. A small chiral bend of the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s``
    (c the centroid, s the RMS radius), breaks the symmetry of collinear starts (gradients cannot leave a line, and
    no cycle of 5 is realizable on one) while keeping the plan rotation/translation-equivariant. Deterministic:
    fixed iterations, ties on travel broken by the lowest permutation index; a large batch of descents is split over
@@ -120,9 +121,11 @@ class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
     start, ``exhaustive_max`` (largest N for which every permutation is tried), ``perturbation`` of the chiral bend,
     and ``slack`` (m) added to the margin during the descent, so that the weak pull does not leave a pair short of it
-    (over travels of several metres it still can: :func:`fitted_drive` drives such plans);
+    (over travels of several metres it still can: :func:`polish` descends such a winner further without the pull,
+    and :func:`fitted_drive` drives what still misses it);
     ``screen_keep``: neighbours per local-search round that get the full descent after the screening one (None:
-    every neighbour, no screening)."""
+    every neighbour, no screening); ``polish_iterations``: steps of the hinge-only descent given to a winner that
+    misses the margin (:func:`polish`; 0: none)."""
 
     margin: float = 0.4
     iterations: int = 600
@@ -132,6 +135,7 @@ class PlanConfig:
     perturbation: float = 0.05
     slack: float = 0.1
     screen_keep: int | None = 8
+    polish_iterations: int = 300
 
 
 @dataclass(frozen=True)
@@ -256,7 +260,8 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
     to the best of its transposition neighbours until none improves (at most N rounds); each round ranks all
     neighbours after a short descent (``iterations / SCREEN_FRACTION`` steps: lexicographically by violation, then
     travel) and descends the ``config.screen_keep`` best (the current one among them) in full. Without a feasible
-    candidate, the least-violating one is returned (``Plan.feasible`` is False).
+    candidate, the least-violating one is polished (:func:`polish`) and returned (``Plan.feasible`` False if it
+    still misses the margin).
     """
     A = np.asarray(A, dtype=int)
     b = np.asarray(positions, dtype=float)
@@ -281,7 +286,8 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         perms = np.array(list(itertools.permutations(range(n))))  # (N!, N), identity first
         y, violation, travel = evaluate(perms)
         k = best(violation, travel)
-        return Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms))
+        return polish(Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms)), A, rho,
+                      collision_distance, config)
 
     # local search: every round screens all transposition neighbours with a short descent and descends the most
     # promising screen_keep in full (the current permutation always among them)
@@ -314,7 +320,27 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
             break
         current = perms[keep[k]]
         descended = y[k:k + 1], violation[k:k + 1], travel[k:k + 1]
-    return Plan(current, b, y[k], float(travel[k]), float(violation[k]), count)
+    return polish(Plan(current, b, y[k], float(travel[k]), float(violation[k]), count), A, rho, collision_distance,
+                  config)
+
+
+def polish(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, config: PlanConfig) -> Plan:
+    """A plan that misses the margin, descended ``config.polish_iterations`` steps further without the pull towards
+    the start (the hinges alone, which stop moving a robot once its constraints hold with ``margin + slack``).
+
+    Over travels of several metres the weak pull holds pairs short of the margin at the descent's equilibrium (on
+    the goals of random-10, random-15 and random-20 from the env's starts of their seeds, 47 of the 75 plans missed
+    it, and 9 after the polish, for 4 % more travel). Kept only where it lowers the largest violation; a plan that clears the margin is returned
+    as it is (the same bits)."""
+    if plan.feasible or config.polish_iterations == 0:
+        return plan
+    hinges = dataclasses.replace(config, iterations=config.polish_iterations, travel_weight=0.0)
+    y = descend(plan.targets[None], plan.start, A, rho, collision_distance, hinges)  # (1, N, 2)
+    violation = float(violations(y, A, rho, collision_distance, config.margin)[0])
+    if not violation < plan.violation:
+        return plan
+    return dataclasses.replace(plan, targets=y[0], violation=violation,
+                               travel=float(((y[0] - plan.start) ** 2).sum()))
 
 
 def kabsch_angle(source: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -102,6 +102,23 @@ def test_shipped_suites_load():
     assert turtle.noise_levels == (0.1, 0.5, 1.0, 2.0) and turtle.controllers == ("law:k=3",)
 
 
+def test_holdout_suite_shares_no_goal_or_start_with_the_random_suites():
+    """The holdout suite checks the controllers away from the goals and starts the random-N figures were made on."""
+    holdout = load_suite("holdout")
+    for task in holdout.tasks:
+        n = task.task.n
+        if 3 <= n <= 20:
+            random_goals = [t.task.A for t in load_suite(f"random-{n}").tasks]
+            assert not any(np.array_equal(task.task.A, A) for A in random_goals), task.name
+    assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
+    # random starts come from the suite seed and the task name: none is a start of a random-N episode
+    job = make_job(holdout, holdout.tasks[0], "law", layout=None, seed=holdout.seeds[0])
+    random4 = load_suite("random-4")
+    others = {make_job(random4, t, "law", layout=None, seed=s).episode_seed for t in random4.tasks
+              for s in random4.seeds}
+    assert job.episode_seed not in others
+
+
 def test_random_suites_are_deterministic_feasible_goals():
     first, again = load_suite("random-6"), load_suite("random-6")
     assert [t.task for t in first.tasks] == [t.task for t in again.tasks]

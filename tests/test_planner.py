@@ -17,6 +17,7 @@ from controllers.planner import (
     THREADED_MIN_ENTRIES,
     TIE,
     DriveConfig,
+    Plan,
     PlanConfig,
     chiral_bend,
     descend,
@@ -24,6 +25,7 @@ from controllers.planner import (
     fitted_drive,
     kabsch_angle,
     plan_targets,
+    polish,
     violations,
 )
 from evaluation.episode import run_episode
@@ -328,13 +330,46 @@ def reference_local_search(A, b, rho, collision_distance, config):
 def test_local_search_is_bit_for_bit_its_reference(n, seed):
     A, _ = tasks.random_feasible(n, RHO, seed)
     start = np.random.default_rng(seed).uniform(0.0, RHO * np.sqrt(n), (n, 2))
-    config = PlanConfig(iterations=90, screen_keep=5)
+    config = PlanConfig(iterations=90, screen_keep=5, polish_iterations=0)  # the search alone
     plan = plan_targets(A, start, RHO, COLLISION, config)
     permutation, targets, travel, violation, count = reference_local_search(A, start, RHO, COLLISION, config)
     np.testing.assert_array_equal(plan.permutation, permutation)
     np.testing.assert_array_equal(plan.targets, targets)
     assert (plan.travel, plan.violation, plan.candidates) == (travel, violation, count)
     assert count > len(list(itertools.combinations(range(n), 2))) + 1  # more than one round: the cache is used
+
+
+def oracle_start(suite: str, goal: str, seed: int):
+    """A goal of a shipped suite and the env's random start of ``reset(seed)``: (task, (N, 2) positions)."""
+    from evaluation.suite import load_suite
+
+    task = load_suite(suite).task(goal).task
+    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, observation="oracle")
+    env.reset(seed=seed)
+    return task, env.unwrapped.world.poses[:, :2]
+
+
+def test_polish_brings_a_plan_that_misses_the_margin_to_it_and_leaves_the_others_alone():
+    task, start = oracle_start("random-10", "random10-g5", 0)  # the pull holds the winner 0.013 m short of it
+    unpolished = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish_iterations=0))
+    plan = plan_targets(task.A, start, task.rho, task.collision_distance)
+    assert unpolished.violation > 0.0 and plan.feasible  # the margin holds after the polish
+    np.testing.assert_array_equal(plan.permutation, unpolished.permutation)  # the same relabelling won
+    assert unpolished.travel < plan.travel < 1.1 * unpolished.travel
+    assert plan.travel == pytest.approx(((plan.targets - start) ** 2).sum())
+    assert violations(plan.targets[None], task.A, task.rho, task.collision_distance, MARGIN)[0] == plan.violation
+    assert polish(plan, task.A, task.rho, task.collision_distance, PlanConfig()) is plan  # feasible: as it is
+
+
+def test_a_polish_that_does_not_lower_the_violation_is_not_kept():
+    # random20-g5 (112 of 190 pairs adjacent): no configuration clears the margin, and the hinges alone end
+    # 0.249 m short of it where the plan with the pull was 0.240 m short
+    task, start = oracle_start("random-20", "random20-g5", 0)
+    plan = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish_iterations=0))
+    assert polish(plan, task.A, task.rho, task.collision_distance, PlanConfig()) is plan
+    hinges = dataclasses.replace(PlanConfig(), iterations=300, travel_weight=0.0)
+    further = descend(plan.targets[None], start, task.A, task.rho, task.collision_distance, hinges)
+    assert violations(further, task.A, task.rho, task.collision_distance, MARGIN)[0] > plan.violation > 0.0
 
 
 def test_threaded_descent_threshold_is_reached_by_the_local_search_at_n_20():

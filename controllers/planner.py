@@ -20,9 +20,10 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    descent), a swap-neighbourhood local search beyond (each round screens every transposition of the current
    relabelling with a descent of a sixth of the iterations and descends the 8 most promising in full, on from
    their screening descents). A winner that misses the margin is descended further without the pull
-   (:func:`polish`): the pull holds pairs short of it where robots travel several metres. A small chiral bend of the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s``
-   (c the centroid, s the RMS radius), breaks the symmetry of collinear starts (gradients cannot leave a line, and
-   no cycle of 5 is realizable on one) while keeping the plan rotation/translation-equivariant. Deterministic:
+   (:func:`polish`): the pull holds pairs short of it where robots travel several metres. A small chiral bend of
+   the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s`` (c the centroid, s the RMS radius), breaks the
+   symmetry of collinear starts (gradients cannot leave a line, and no cycle of 5 is realizable on one) while
+   keeping the plan rotation/translation-equivariant. Deterministic:
    fixed iterations, ties on travel broken by the lowest permutation index; a large batch of descents is split over
    threads, which changes no bit of it.
 2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link
@@ -95,6 +96,7 @@ TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivale
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
 SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
+POLISH_FRACTION = 2  # a winner that misses the margin: iterations / POLISH_FRACTION more steps without the pull
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4
 # the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
@@ -124,8 +126,8 @@ class PlanConfig:
     (over travels of several metres it still can: :func:`polish` descends such a winner further without the pull,
     and :func:`fitted_drive` drives what still misses it);
     ``screen_keep``: neighbours per local-search round that get the full descent after the screening one (None:
-    every neighbour, no screening); ``polish_iterations``: steps of the hinge-only descent given to a winner that
-    misses the margin (:func:`polish`; 0: none)."""
+    every neighbour, no screening); ``polish``: a winner that misses the margin gets ``iterations /
+    POLISH_FRACTION`` more steps of the descent without the pull (:func:`polish`)."""
 
     margin: float = 0.4
     iterations: int = 600
@@ -135,7 +137,7 @@ class PlanConfig:
     perturbation: float = 0.05
     slack: float = 0.1
     screen_keep: int | None = 8
-    polish_iterations: int = 300
+    polish: bool = True
 
 
 @dataclass(frozen=True)
@@ -325,16 +327,18 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
 
 
 def polish(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, config: PlanConfig) -> Plan:
-    """A plan that misses the margin, descended ``config.polish_iterations`` steps further without the pull towards
-    the start (the hinges alone, which stop moving a robot once its constraints hold with ``margin + slack``).
+    """A plan that misses the margin, descended ``config.iterations // POLISH_FRACTION`` steps further without the
+    pull towards the start (the hinges alone, which stop moving a robot once its constraints hold with ``margin +
+    slack``).
 
     Over travels of several metres the weak pull holds pairs short of the margin at the descent's equilibrium (on
     the goals of random-10, random-15 and random-20 from the env's starts of their seeds, 47 of the 75 plans missed
-    it, and 9 after the polish, for 4 % more travel). Kept only where it lowers the largest violation; a plan that clears the margin is returned
-    as it is (the same bits)."""
-    if plan.feasible or config.polish_iterations == 0:
+    it, and 9 after the polish, for 4 % more travel). Kept only where it lowers the largest violation; a plan that
+    clears the margin is returned as it is (the same bits)."""
+    steps = config.iterations // POLISH_FRACTION
+    if plan.feasible or not config.polish or steps == 0:
         return plan
-    hinges = dataclasses.replace(config, iterations=config.polish_iterations, travel_weight=0.0)
+    hinges = dataclasses.replace(config, iterations=steps, travel_weight=0.0)
     y = descend(plan.targets[None], plan.start, A, rho, collision_distance, hinges)  # (1, N, 2)
     violation = float(violations(y, A, rho, collision_distance, config.margin)[0])
     if not violation < plan.violation:

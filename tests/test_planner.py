@@ -13,11 +13,11 @@ import pytest
 import minik_env
 from controllers import RelabelPlanner, make_controller
 from controllers.planner import (
+    POLISH_FRACTION,
     SCREEN_FRACTION,
     THREADED_MIN_ENTRIES,
     TIE,
     DriveConfig,
-    Plan,
     PlanConfig,
     chiral_bend,
     descend,
@@ -237,7 +237,7 @@ def test_unrealizable_star_stops_at_once_without_collisions():
 
 def test_a_plan_whose_targets_miss_the_goal_gives_up_with_zero_actions():
     A = tasks.reference_goal("cycle5")
-    ctrl = make_controller("planner:iterations=1")  # one descent step cannot reach the goal from a line
+    ctrl = make_controller("planner:iterations=1")  # one descent step (and no polish) cannot reach it from a line
     ctrl.reset(fake_env(A))
     assert not ctrl.infeasible
     poses = tasks.reference_layout(1)
@@ -330,7 +330,7 @@ def reference_local_search(A, b, rho, collision_distance, config):
 def test_local_search_is_bit_for_bit_its_reference(n, seed):
     A, _ = tasks.random_feasible(n, RHO, seed)
     start = np.random.default_rng(seed).uniform(0.0, RHO * np.sqrt(n), (n, 2))
-    config = PlanConfig(iterations=90, screen_keep=5, polish_iterations=0)  # the search alone
+    config = PlanConfig(iterations=90, screen_keep=5, polish=False)  # the search alone
     plan = plan_targets(A, start, RHO, COLLISION, config)
     permutation, targets, travel, violation, count = reference_local_search(A, start, RHO, COLLISION, config)
     np.testing.assert_array_equal(plan.permutation, permutation)
@@ -351,7 +351,7 @@ def oracle_start(suite: str, goal: str, seed: int):
 
 def test_polish_brings_a_plan_that_misses_the_margin_to_it_and_leaves_the_others_alone():
     task, start = oracle_start("random-10", "random10-g5", 0)  # the pull holds the winner 0.013 m short of it
-    unpolished = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish_iterations=0))
+    unpolished = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish=False))
     plan = plan_targets(task.A, start, task.rho, task.collision_distance)
     assert unpolished.violation > 0.0 and plan.feasible  # the margin holds after the polish
     np.testing.assert_array_equal(plan.permutation, unpolished.permutation)  # the same relabelling won
@@ -365,9 +365,9 @@ def test_a_polish_that_does_not_lower_the_violation_is_not_kept():
     # random20-g5 (112 of 190 pairs adjacent): no configuration clears the margin, and the hinges alone end
     # 0.249 m short of it where the plan with the pull was 0.240 m short
     task, start = oracle_start("random-20", "random20-g5", 0)
-    plan = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish_iterations=0))
+    plan = plan_targets(task.A, start, task.rho, task.collision_distance, PlanConfig(polish=False))
     assert polish(plan, task.A, task.rho, task.collision_distance, PlanConfig()) is plan
-    hinges = dataclasses.replace(PlanConfig(), iterations=300, travel_weight=0.0)
+    hinges = dataclasses.replace(PlanConfig(), iterations=600 // POLISH_FRACTION, travel_weight=0.0)
     further = descend(plan.targets[None], start, task.A, task.rho, task.collision_distance, hinges)
     assert violations(further, task.A, task.rho, task.collision_distance, MARGIN)[0] > plan.violation > 0.0
 

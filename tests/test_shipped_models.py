@@ -32,3 +32,14 @@ def test_shipped_model_reproduces_its_recorded_episodes(check_file, monkeypatch)
                        noise=check["noise"], max_steps=check["max_steps"])
         episode, _ = execute(job)
         assert {k: episode[k] for k in check["expected"]} == check["expected"], job.describe()
+
+
+def test_failed_checks_stop_at_the_scripts_step_count():
+    """A failed episode's check runs its first FAILED_CHECK_STEPS only (the test time of a full run buys nothing)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("model_checks", ROOT / "scripts" / "model_checks.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for check_file in CHECKS:
+        for check in json.loads(check_file.read_text()):
+            assert check["expected"]["realized"] or check["max_steps"] <= module.FAILED_CHECK_STEPS, check_file

@@ -53,7 +53,10 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. The
    result is mapped to (v, omega) by the near-identity (look-ahead point) or the heading mapping. A robot stops
    when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the goal with
-   ``hold_margin``. A plan that clears its constraints by less than the margin (a packed goal: the search found
+   ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
+   ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
+   estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. A plan that clears its constraints by less than the margin (a packed goal: the search found
    none with the full margin) is driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's
    closest pair (:func:`fitted_drive`; every robot fits it from the broadcast targets): with the full drive the
    barrier held such robots off their targets, and the team replanned every ``replan_s`` without end. With that
@@ -437,6 +440,11 @@ class RelabelPlanner:
             (centre to centre) and allows no approach at ``stop_distance``; ``0 < stop_distance < safety_distance``.
         bias: sideways push (fraction of v_max, to the right of a blocking robot) that breaks head-on deadlocks.
         hold_margin: a robot holds still while its own view realizes the goal with this margin.
+        look_after_s, look_range, look_omega: a holding robot that places some robot within ``look_range`` (the
+            camera's range) on an estimate older than ``look_after_s`` turns in place at ``look_omega`` instead of
+            standing still, until that robot is seen again (None: never look). Its centre stays put, so the goal's
+            geometry is untouched; what it sees refreshes, or corrects, a view that may hold the goal only on a
+            stale estimate (a searcher pushed at a wall whose odometry then drifted unseen).
         replan_s: replan when no robot got ``progress`` nearer its target for this long while some view does not
             realize the goal; None: never replan (neither for this nor for ``settle_s``).
         settle_s: replan when every robot has been at its target for this long while some view does not realize
@@ -472,7 +480,8 @@ class RelabelPlanner:
                  exhaustive_max: int = 6, perturbation: float = 0.05, mapping: str = "near_identity",
                  look_ahead: float = 0.1, tolerance: float = 0.1, slow_radius: float = 0.3,
                  safety_distance: float = 1.0, stop_distance: float = 0.7, bias: float = 0.5,
-                 hold_margin: float = 0.1, replan_s: float | None = 10.0, settle_s: float = 1.0,
+                 hold_margin: float = 0.1, look_after_s: float | None = 10.0, look_range: float = 4.0,
+                 look_omega: float = math.pi / 6, replan_s: float | None = 10.0, settle_s: float = 1.0,
                  progress: float = 0.05, silence_s: float = 10.0,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
@@ -483,7 +492,8 @@ class RelabelPlanner:
             check_number(name, value, low=0.0)
         for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
                             ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress),
-                            ("settle_s", settle_s), ("silence_s", silence_s)):
+                            ("settle_s", settle_s), ("silence_s", silence_s), ("look_range", look_range),
+                            ("look_omega", look_omega)):
             check_number(name, value, low=0.0, strict=True)
         for name, value, high in (("iterations", iterations, MAX_ITERATIONS), ("exhaustive_max", exhaustive_max,
                                                                               MAX_EXHAUSTIVE)):
@@ -492,6 +502,7 @@ class RelabelPlanner:
         if check_number("safety_distance", safety_distance) <= stop_distance:
             raise ValueError(f"safety_distance must exceed stop_distance ({stop_distance}), got {safety_distance!r}")
         check_number("replan_s", replan_s, low=0.0, strict=True, none=True)
+        check_number("look_after_s", look_after_s, low=0.0, strict=True, none=True)
         for name, value in (("v_max", v_max), ("omega_max", omega_max)):
             check_number(name, value, low=0.0, strict=True, none=True)
         self.plan_config = PlanConfig(float(margin), iterations, float(step), float(travel_weight), exhaustive_max,
@@ -500,6 +511,8 @@ class RelabelPlanner:
         self.slow_radius, self.bias = float(slow_radius), float(bias)
         self.safety_distance, self.stop_distance = float(safety_distance), float(stop_distance)
         self.hold_margin, self.progress = float(hold_margin), float(progress)
+        self.look_after_s = None if look_after_s is None else float(look_after_s)
+        self.look_range, self.look_omega = float(look_range), float(look_omega)
         self.replan_s = None if replan_s is None else float(replan_s)
         self.settle_s = float(settle_s)
         self.silence_s = float(silence_s)
@@ -592,11 +605,21 @@ class RelabelPlanner:
                 else -1.0
             if not satisfied:  # hold still while its own view realizes the goal
                 action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
+            elif self._stale_nearby(view):  # ... or turn in place to see again whom it holds it with
+                action = to_action(np.zeros(1), np.full(1, self.look_omega), self._env_v_max,
+                                   self._env_omega_max)[0]
             intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
         status[GAVE_UP] = self.infeasible
         self.intent = {name: intent}
         self._compose(status)
         return {name: action}
+
+    def _stale_nearby(self, view) -> bool:
+        """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""
+        if self.look_after_s is None:
+            return False
+        near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
+        return bool((near & view.known & (view.age > self.look_after_s)).any())
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

@@ -155,6 +155,41 @@ def test_each_robot_runs_its_own_planner_and_shares_only_messages():
     assert all(np.array_equal(first[a], second[a]) for a in first)
 
 
+def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
+    # a team that stands on a realization of the goal holds still; a robot whose view holds it only on an estimate
+    # older than look_after_s of a robot within look_range turns in place (its centre stays), the others hold still
+    A = tasks.reference_goal("cycle5")
+    goal = plan_targets(A, tasks.reference_layout(5)[:, :2], RHO, COLLISION, PlanConfig()).targets  # (5, 2), margin
+    spec = fake_env(A)
+    near = int(np.argmin(np.linalg.norm(goal[1:] - goal[0], axis=1))) + 1  # robot 0's nearest neighbour
+    distance = float(np.linalg.norm(goal[near] - goal[0]))
+    assert distance <= 4.0
+
+    def actions(ctrl, stale: int | None) -> dict[str, np.ndarray]:
+        age = np.zeros((5, 5))
+        if stale is not None:
+            age[0, stale] = 30.0  # s: robot 0 last had news of it half a minute ago
+        obs = build_observations(np.zeros((5, 3)), Estimates(relative_positions(np.c_[goal, np.zeros(5)]),
+                                                             np.ones((5, 5), dtype=bool), age), A, RHO)
+        return talk(ctrl, {f"robot_{i}": obs[i] for i in range(5)})
+
+    def team(controller: str = "planner"):
+        ctrl = make_controller(controller)
+        ctrl.reset(spec)
+        for _ in range(3):  # plan (zero travel) and adopt it
+            held = actions(ctrl, None)
+        assert all(not a.any() for a in held.values()) and planning(ctrl).plans == 1
+        return ctrl
+
+    looking = actions(team(), near)
+    omega = math.pi / 6 / spec.omega_max  # the default look_omega, normalised
+    assert np.allclose(looking["robot_0"], [0.0, omega]) and not any(looking[f"robot_{i}"].any() for i in range(1, 5))
+    # beyond the camera's range turning would show nothing
+    assert not any(a.any() for a in actions(team(f"planner:look_range={0.9 * distance}"), near).values())
+    assert not any(a.any() for a in actions(team("planner:look_after_s=none"), near).values())
+    assert not any(a.any() for a in actions(team("planner:look_after_s=60"), near).values())
+
+
 def test_a_silent_leader_is_replaced():
     # robot 0's broadcasts never arrive: after silence_s robot 1 leads, robot 0 defers to its plan, all converge
     A = tasks.reference_goal("cycle5")
@@ -181,6 +216,9 @@ def test_a_silent_leader_is_replaced():
     ("planner:iterations=0", "iterations must be an integer >= 1"),
     ("planner:safety_distance=0.5", "safety_distance must exceed stop_distance"),
     ("planner:replan_s=0", "replan_s must be a finite number > 0 or None"),
+    ("planner:look_after_s=-1", "look_after_s must be a finite number > 0 or None"),
+    ("planner:look_range=0", "look_range must be a finite number > 0"),
+    ("planner:look_omega=inf", "look_omega must be a finite number > 0"),
     ("planner:speed=1", "unknown parameter"),
 ])
 def test_bad_spec_parameters(spec, message):

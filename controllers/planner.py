@@ -56,12 +56,13 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
-   it), and then every view agrees, nobody replans, and only a new sighting can show it. A plan that clears its constraints by less than the margin (a packed goal: the search found
-   none with the full margin) is driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's
-   closest pair (:func:`fitted_drive`; every robot fits it from the broadcast targets): with the full drive the
-   barrier held such robots off their targets, and the team replanned every ``replan_s`` without end. With that
-   band the forward speed is bounded too, so that the robot's centre, not only its look-ahead point, keeps the
-   barrier's cap towards every neighbour ahead or behind (:func:`controllers.safety.centre_speed_limits`).
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. A plan that clears its
+   constraints by less than the margin (a packed goal: the search found none with the full margin) is driven to
+   with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
+   every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
+   targets, and the team replanned every ``replan_s`` without end. With that band the forward speed is bounded
+   too, so that the robot's centre, not only its look-ahead point, keeps the barrier's cap towards every neighbour
+   ahead or behind (:func:`controllers.safety.centre_speed_limits`).
 4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
    current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
    ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
@@ -91,7 +92,7 @@ from controllers.base import check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from controllers.safety import barrier_filter, centre_speed_limits
 from minik_env.geometry import rotate
-from minik_env.observation import unpack
+from minik_env.observation import ObservationView, unpack
 from minik_env.spec import TeamSpec
 from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 
@@ -614,7 +615,7 @@ class RelabelPlanner:
         self._compose(status)
         return {name: action}
 
-    def _stale_nearby(self, view) -> bool:
+    def _stale_nearby(self, view: ObservationView) -> bool:
         """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""
         if self.look_after_s is None:
             return False

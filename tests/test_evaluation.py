@@ -102,9 +102,10 @@ def test_shipped_suites_load():
     assert turtle.noise_levels == (0.1, 0.5, 1.0, 2.0) and turtle.controllers == ("law:k=3",)
 
 
-def test_holdout_suite_shares_no_goal_or_start_with_the_random_suites():
-    """The holdout suite checks the controllers away from the goals and starts the random-N figures were made on."""
-    holdout = load_suite("holdout")
+@pytest.mark.parametrize("name", ["holdout", "holdout2"])
+def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
+    """The holdout suites check the controllers away from the goals and starts the random-N figures were made on."""
+    holdout = load_suite(name)
     for task in holdout.tasks:
         n = task.task.n
         if 3 <= n <= 20:
@@ -112,11 +113,12 @@ def test_holdout_suite_shares_no_goal_or_start_with_the_random_suites():
             assert not any(np.array_equal(task.task.A, A) for A in random_goals), task.name
     assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
     # random starts come from the suite seed and the task name: none is a start of a random-N episode
-    job = make_job(holdout, holdout.tasks[0], "law", layout=None, seed=holdout.seeds[0])
-    random4 = load_suite("random-4")
-    others = {make_job(random4, t, "law", layout=None, seed=s).episode_seed for t in random4.tasks
-              for s in random4.seeds}
-    assert job.episode_seed not in others
+    starts = {make_job(holdout, t, "law", layout=None, seed=s).episode_seed for t in holdout.tasks
+              for s in holdout.seeds}
+    for n in range(3, 21):
+        random_n = load_suite(f"random-{n}")
+        assert not starts & {make_job(random_n, t, "law", layout=None, seed=s).episode_seed
+                             for t in random_n.tasks for s in random_n.seeds}, n
 
 
 def test_random_suites_are_deterministic_feasible_goals():

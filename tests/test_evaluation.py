@@ -113,12 +113,12 @@ def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
             assert not any(np.array_equal(task.task.A, A) for A in random_goals), task.name
     assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
     # random starts come from the suite seed and the task name: none is a start of a random-N episode
-    starts = {make_job(holdout, t, "law", layout=None, seed=s).episode_seed for t in holdout.tasks
-              for s in holdout.seeds}
-    for n in range(3, 21):
-        random_n = load_suite(f"random-{n}")
-        assert not starts & {make_job(random_n, t, "law", layout=None, seed=s).episode_seed
-                             for t in random_n.tasks for s in random_n.seeds}, n
+    assert not episode_seeds(holdout) & set().union(*(episode_seeds(load_suite(f"random-{n}")) for n in range(3, 21)))
+
+
+def episode_seeds(suite) -> set[int]:
+    """The episode seeds (random starts and noise) of every task and seed of a suite."""
+    return {make_job(suite, t, "law", layout=None, seed=s).episode_seed for t in suite.tasks for s in suite.seeds}
 
 
 def test_random_suites_are_deterministic_feasible_goals():

@@ -462,8 +462,8 @@ class RelabelPlanner:
     :class:`~controllers.base.Team` of them). Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho,
     collision_distance, the agents (robot index = position), v_max, omega_max, dt and the observation layout. At
     each call: its robot's own observation only (``minik_env.observation.unpack``: odometry pose in F^i(0),
-    everyone's position in its ego frame, known flags); between calls, ``inbox`` gets what its robot received on
-    ``env.comm`` and ``outbox`` gives what it broadcasts (see the module card).
+    everyone's position in its ego frame, known flags, ages); between calls, ``inbox`` gets what its robot received
+    on ``env.comm`` and ``outbox`` gives what it broadcasts (see the module card).
 
     State: ``agent``, ``step`` (calls so far), ``leader`` (the robot it follows or is), ``follow`` ((leader, plan
     number) of the plan it drives to), ``plan`` and ``plans`` (its latest :class:`Plan`, in its ego frame at planning

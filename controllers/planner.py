@@ -80,10 +80,9 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,22 +105,6 @@ INTENT_SIZE = 4
 # the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
 READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
 STATUS = 8
-# a descent of at least this many pair entries (B N^2) is split over threads (numpy's loops release the GIL there;
-# on smaller batches the per-call overhead, which holds it, dominates); each row is computed alone, so the split
-# changes no bit of the result
-THREADED_MIN_ENTRIES = 15_000
-THREADS = min(4, os.cpu_count() or 1)
-_pool: ThreadPoolExecutor | None = None
-
-
-def _forget_pool() -> None:
-    global _pool
-    _pool = None  # a forked child has none of its parent's threads: it starts its own pool when it needs one
-
-
-os.register_at_fork(after_in_child=_forget_pool)
-
-
 @dataclass(frozen=True)
 class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
@@ -195,56 +178,77 @@ def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: flo
     return np.maximum(topology, collision_distance + margin - d).max(axis=1)
 
 
+# the descents run in float32 over the N (N - 1) / 2 pairs: on the screening batch of N = 20 (190 neighbours) about
+# 4x faster here than float64 over all N^2 ordered pairs; the targets come out within ~1e-5 m of the float64
+# descent's, far inside the drive's tolerance (0.1 m)
+DESCENT_DTYPE = np.float32
+
+
+@functools.lru_cache(maxsize=None)
+def pair_incidence(n: int) -> np.ndarray:
+    """``(N, P)`` read-only, ``DESCENT_DTYPE``: +1 at (i, p) and -1 at (j, p) for pair p = (i, j) of
+    :func:`minik_env.task.upper_pairs`. ``x @ M`` gives every pair's difference ``x_i - x_j`` exactly (one nonzero
+    product per side); ``f @ M.T`` sums the pair terms ``f_p`` into each robot, +f_p at i and -f_p at j."""
+    i, j = upper_pairs(n)
+    incidence = np.zeros((n, len(i)), dtype=DESCENT_DTYPE)
+    incidence[i, np.arange(len(i))] = 1.0
+    incidence[j, np.arange(len(i))] = -1.0
+    incidence.setflags(write=False)
+    return incidence
+
+
 def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
             config: PlanConfig) -> np.ndarray:
     """Gradient descent of ``sum_pairs hinge^2 + travel_weight sum_r |y_r - anchor_r|^2`` from each start.
 
-    starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)``. The hinges use ``margin + slack``. Every row
-    descends on its own (so ``config.iterations`` steps from ``starts`` equal k steps and then the rest from where
-    they ended); a large batch is split over ``THREADS`` threads.
+    starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)`` float64, computed in ``DESCENT_DTYPE`` about
+    the anchor's centroid (so ``config.iterations`` steps equal k steps and then the rest from where they ended, for
+    a row descended alone: float32 offsets come back exactly). The hinges
+    use ``margin + slack``. The pair differences and the per-robot sums of the pair forces are BLAS products with
+    :func:`pair_incidence`; BLAS picks its kernels by the batch's size, so a row's last bits can depend on the rows
+    beside it.
     """
-    global _pool
-    chunks = min(THREADS, len(starts))
-    if chunks < 2 or starts.size // 2 * starts.shape[1] < THREADED_MIN_ENTRIES:
-        return _descend_rows(starts, anchor, A, rho, collision_distance, config)
-    if _pool is None:
-        _pool = ThreadPoolExecutor(THREADS, thread_name_prefix="minik-descend")
-    parts = _pool.map(lambda rows: _descend_rows(rows, anchor, A, rho, collision_distance, config),
-                      np.array_split(starts, chunks))
-    return np.concatenate(list(parts))
-
-
-def _descend_rows(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
-                  config: PlanConfig) -> np.ndarray:
-    """:func:`descend` in the calling thread."""
+    dtype = DESCENT_DTYPE
     margin = config.margin + config.slack
-    off = ~np.eye(A.shape[0], dtype=bool)  # (N, N)
-    near_cap = np.where(A == 1, rho - margin, np.inf)  # (N, N) upper bound on d
-    far_floor = np.where(A == 1, collision_distance + margin, rho + margin)  # (N, N) lower bound on d
-    y = starts.copy()
-    diff = np.empty(y.shape[:2] + y.shape[1:])  # (B, N, N, 2) y_i - y_j, filled per component: a broadcast of the
-    dx, dy = diff[..., 0], diff[..., 1]  # (B, N, 1, 2) and (B, 1, N, 2) arrays is several times slower
-    d, weight, floor_gap = (np.empty(diff.shape[:3]) for _ in range(3))  # (B, N, N) each, reused every iteration
+    n, batch = A.shape[0], len(starts)
+    i, j = upper_pairs(n)
+    incidence = pair_incidence(n)  # (N, P)
+    spread = np.ascontiguousarray(incidence.T)  # (P, N)
+    adjacent = A[i, j] == 1  # (P,)
+    near_cap = np.where(adjacent, rho - margin, np.inf).astype(dtype)  # (P,) upper bound on d
+    far_floor = np.where(adjacent, collision_distance + margin, rho + margin).astype(dtype)  # (P,) lower bound
+    centre = np.asarray(anchor, dtype=float).mean(axis=0)  # (2,) float32 rounds offsets from it, not from 0
+    y = np.ascontiguousarray((starts - centre).transpose(0, 2, 1), dtype=dtype)  # (B, 2, N): x row, then y row
+    # y - step (grad + 2 travel_weight (y - anchor)) = keep y + pull - step grad
+    keep = dtype(1.0 - 2.0 * config.step * config.travel_weight)
+    pull = (2.0 * config.step * config.travel_weight * (anchor - centre).T).astype(dtype)  # (2, N)
+    step = dtype(2.0 * config.step)  # d(hinge^2)/dd = 2 hinge
+    diff = np.empty((batch, 2, len(i)), dtype=dtype)  # (B, 2, P) y_i - y_j, then the pair forces
+    dx, dy = diff[:, 0], diff[:, 1]
+    d, weight, floor_gap = (np.empty((batch, len(i)), dtype=dtype) for _ in range(3))  # (B, P) each
+    grad = np.empty_like(y)  # (B, 2, N) step times the hinges' gradient
+    rows, diff_rows, grad_rows = y.reshape(2 * batch, n), diff.reshape(2 * batch, -1), grad.reshape(2 * batch, n)
     for _ in range(config.iterations):
-        np.subtract(y[:, :, None, 0], y[:, None, :, 0], out=dx)
-        np.subtract(y[:, :, None, 1], y[:, None, :, 1], out=dy)
+        np.matmul(rows, incidence, out=diff_rows)
         np.multiply(dx, dx, out=d)  # d = sqrt(dx^2 + dy^2 + 1e-12), in place
         np.multiply(dy, dy, out=weight)
         d += weight
-        d += 1e-12
+        d += dtype(1e-12)
         np.sqrt(d, out=d)
-        # weight = 2 (max(d - near_cap, 0) - max(far_floor - d, 0)) off / d: d(hinge^2)/dd over d, in that order
+        # weight = 2 step (max(d - near_cap, 0) - max(far_floor - d, 0)) / d, in that order
         np.subtract(d, near_cap, out=weight)
         np.maximum(weight, 0.0, out=weight)
         np.subtract(far_floor, d, out=floor_gap)
         np.maximum(floor_gap, 0.0, out=floor_gap)
         weight -= floor_gap
-        weight *= 2.0
-        weight *= off
         weight /= d
-        grad = np.einsum("bij,bijk->bik", weight, diff)  # (B, N, 2); each pair pulls on both ends
-        y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
-    return y
+        weight *= step
+        diff *= weight[:, None, :]  # each pair's force, pulling on both ends
+        np.matmul(diff_rows, spread, out=grad_rows)
+        y *= keep
+        y += pull
+        y -= grad
+    return y.transpose(0, 2, 1) + centre
 
 
 def chiral_bend(b: np.ndarray) -> np.ndarray:

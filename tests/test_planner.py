@@ -15,7 +15,6 @@ from controllers import RelabelPlanner, make_controller
 from controllers.planner import (
     POLISH_FRACTION,
     SCREEN_FRACTION,
-    THREADED_MIN_ENTRIES,
     TIE,
     DriveConfig,
     PlanConfig,
@@ -84,8 +83,9 @@ def test_plan_is_deterministic_and_turns_with_the_frame():
     first, again = plan_targets(A, start, RHO, COLLISION), plan_targets(A, start, RHO, COLLISION)
     assert np.array_equal(first.permutation, again.permutation) and np.array_equal(first.targets, again.targets)
     moved = plan_targets(A, rotate(0.7, start) + [3.0, -1.0], RHO, COLLISION)
-    assert np.allclose(moved.targets, rotate(0.7, first.targets) + [3.0, -1.0], atol=1e-6)
-    assert math.isclose(moved.travel, first.travel, rel_tol=1e-9)
+    # to float32 rounding of the descent (offsets of metres: ~1e-6 m a step)
+    assert np.allclose(moved.targets, rotate(0.7, first.targets) + [3.0, -1.0], atol=1e-4)
+    assert math.isclose(moved.travel, first.travel, rel_tol=1e-5)
 
 
 def test_local_search_beyond_exhaustive_max():
@@ -306,39 +306,55 @@ def test_a_plan_short_of_the_margin_only_is_still_driven_to(monkeypatch):
     assert any(np.abs(a).max() > 0 for a in actions.values())
 
 
-def reference_descend(starts, anchor, A, rho, collision_distance, config):
-    """:func:`controllers.planner.descend` as first written: the pair differences as one broadcast, squared
-    distances by einsum."""
+def reference_descend(starts, anchor, A, rho, collision_distance, config, dtype=np.float64):
+    """:func:`controllers.planner.descend` as first written: over all N^2 ordered pairs, the pair differences as one
+    broadcast, squared distances by einsum, in ``dtype``."""
     margin = config.margin + config.slack
     off = ~np.eye(A.shape[0], dtype=bool)
-    near_cap = np.where(A == 1, rho - margin, np.inf)
-    far_floor = np.where(A == 1, collision_distance + margin, rho + margin)
-    y = starts.copy()
+    near_cap = np.where(A == 1, rho - margin, np.inf).astype(dtype)
+    far_floor = np.where(A == 1, collision_distance + margin, rho + margin).astype(dtype)
+    y = starts.astype(dtype)
+    anchor = anchor.astype(dtype)
     for _ in range(config.iterations):
         diff = y[:, :, None] - y[:, None]
-        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + 1e-12)
+        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + dtype(1e-12))
         dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off
         grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)
-        y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
-    return y
+        y -= dtype(config.step) * (grad + dtype(2.0 * config.travel_weight) * (y - anchor))
+    return y.astype(np.float64)
 
 
-@pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16), (20, 64)])
-def test_descend_is_bit_for_bit_its_reference(n, batch):
-    # (20, 64) is split over threads (64 * 20^2 pair entries)
+@pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16), (20, 190)])
+def test_descend_matches_its_float64_reference(n, batch):
     rng = np.random.default_rng(n)
     A = np.triu((rng.uniform(size=(n, n)) < 0.4).astype(int), 1)
     A = A + A.T
     starts = rng.uniform(0.0, 3.0 * np.sqrt(n), (batch, n, 2))
-    config = PlanConfig(iterations=150)
-    np.testing.assert_array_equal(descend(starts, starts[0], A, 3.0, 0.5, config),
-                                  reference_descend(starts, starts[0], A, 3.0, 0.5, config))
+    one = PlanConfig(iterations=1)  # one step: float32 rounding of the float64 step only
+    np.testing.assert_allclose(descend(starts, starts[0], A, 3.0, 0.5, one),
+                               reference_descend(starts, starts[0], A, 3.0, 0.5, one), rtol=0, atol=1e-5)
+    config = PlanConfig(iterations=150)  # many: the roundings compound, but stay far inside the drive's tolerance
+    y = descend(starts, starts[0], A, 3.0, 0.5, config)
+    assert y.dtype == np.float64 and y.shape == starts.shape
+    np.testing.assert_allclose(y, reference_descend(starts, starts[0], A, 3.0, 0.5, config), rtol=0, atol=5e-3)
+
+
+def test_descend_in_steps_equals_descend_at_once_row_by_row():
+    # what the local search relies on: a kept neighbour's full descent goes on from its screening descent
+    A, _ = tasks.random_feasible(9, RHO, 3)
+    starts = np.random.default_rng(3).uniform(0.0, 9.0, (1, 9, 2))
+    config = PlanConfig()
+    short = dataclasses.replace(config, iterations=100)
+    rest = dataclasses.replace(config, iterations=config.iterations - 100)
+    at_once = descend(starts, starts[0], A, RHO, COLLISION, config)
+    in_steps = descend(descend(starts, starts[0], A, RHO, COLLISION, short), starts[0], A, RHO, COLLISION, rest)
+    np.testing.assert_array_equal(in_steps, at_once)
 
 
 def reference_local_search(A, b, rho, collision_distance, config):
     """The local search of :func:`controllers.planner.plan_targets` as first written: every round screens the
     current permutation with its neighbours and descends the kept ones (the current one among them) in full from
-    their starts."""
+    their starts (with the module's descent: this checks the search's bookkeeping, not the descent)."""
     n = len(b)
     bent = b + config.perturbation * chiral_bend(b)
     short = dataclasses.replace(config, iterations=max(1, config.iterations // SCREEN_FRACTION))
@@ -347,11 +363,11 @@ def reference_local_search(A, b, rho, collision_distance, config):
         perms = np.tile(current, (len(swaps) + 1, 1))
         for row, (p, q) in enumerate(swaps, start=1):
             perms[row, [p, q]] = perms[row, [q, p]]
-        y_short = reference_descend(bent[perms], b, A, rho, collision_distance, short)
+        y_short = descend(bent[perms], b, A, rho, collision_distance, short)
         rank = np.lexsort((((y_short - b) ** 2).sum(axis=(1, 2)),
                            np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
         keep = np.concatenate([[0], rank[rank != 0][:config.screen_keep - 1]])
-        y = reference_descend(bent[perms[keep]], b, A, rho, collision_distance, config)
+        y = descend(bent[perms[keep]], b, A, rho, collision_distance, config)
         violation = violations(y, A, rho, collision_distance, config.margin)
         travel = ((y - b) ** 2).sum(axis=(1, 2))
         count += len(perms)
@@ -365,15 +381,17 @@ def reference_local_search(A, b, rho, collision_distance, config):
 
 
 @pytest.mark.parametrize("n, seed", [(7, 0), (8, 4), (9, 4)])
-def test_local_search_is_bit_for_bit_its_reference(n, seed):
+def test_local_search_is_its_reference(n, seed):
     A, _ = tasks.random_feasible(n, RHO, seed)
     start = np.random.default_rng(seed).uniform(0.0, RHO * np.sqrt(n), (n, 2))
     config = PlanConfig(iterations=90, screen_keep=5, polish=False)  # the search alone
     plan = plan_targets(A, start, RHO, COLLISION, config)
     permutation, targets, travel, violation, count = reference_local_search(A, start, RHO, COLLISION, config)
     np.testing.assert_array_equal(plan.permutation, permutation)
-    np.testing.assert_array_equal(plan.targets, targets)
-    assert (plan.travel, plan.violation, plan.candidates) == (travel, violation, count)
+    # BLAS picks its kernels by the batch's size: a row's last bits can depend on the rows descended beside it
+    np.testing.assert_allclose(plan.targets, targets, rtol=0, atol=1e-5)
+    assert plan.candidates == count
+    assert plan.travel == pytest.approx(travel, abs=1e-4) and plan.violation == pytest.approx(violation, abs=1e-5)
     assert count > len(list(itertools.combinations(range(n), 2))) + 1  # more than one round: the cache is used
 
 
@@ -408,10 +426,6 @@ def test_a_polish_that_does_not_lower_the_violation_is_not_kept():
     hinges = dataclasses.replace(PlanConfig(), iterations=600 // POLISH_FRACTION, travel_weight=0.0)
     further = descend(plan.targets[None], start, task.A, task.rho, task.collision_distance, hinges)
     assert violations(further, task.A, task.rho, task.collision_distance, MARGIN)[0] > plan.violation > 0.0
-
-
-def test_threaded_descent_threshold_is_reached_by_the_local_search_at_n_20():
-    assert 190 * 20 ** 2 >= THREADED_MIN_ENTRIES > 8 * 20 ** 2  # the screening is split, the full descents are not
 
 
 def test_fitted_drive_leaves_full_margin_plans_alone_and_fits_packed_ones():
@@ -451,18 +465,6 @@ def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypa
     stops = [member._plan_drive.stop_distance for member in ctrl.members.values()]
     assert all(member.follow == (0, 1) for member in ctrl.members.values())
     assert stops == pytest.approx([0.7 - 0.15] * 5)  # 0.9 - 0.75 short of collision_distance + margin
-
-
-def test_a_forked_child_plans_with_its_own_threads():
-    import multiprocessing
-
-    A, _ = tasks.random_feasible(20, RHO, 0)
-    starts = np.random.default_rng(0).uniform(0.0, 10.0, (64, 20, 2))  # 64 * 20^2 entries: split over threads
-    config = PlanConfig(iterations=5)
-    here = descend(starts, starts[0], A, RHO, COLLISION, config)  # the parent's pool exists now
-    with multiprocessing.get_context("fork").Pool(1) as pool:
-        there = pool.apply_async(descend, (starts, starts[0], A, RHO, COLLISION, config)).get(timeout=60)
-    np.testing.assert_array_equal(here, there)
 
 
 def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not_without_contact():

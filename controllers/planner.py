@@ -23,9 +23,8 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    (:func:`polish`): the pull holds pairs short of it where robots travel several metres. A small chiral bend of
    the start, ``perturbation * R(90 deg)(b_r - c) |b_r - c| / s`` (c the centroid, s the RMS radius), breaks the
    symmetry of collinear starts (gradients cannot leave a line, and no cycle of 5 is realizable on one) while
-   keeping the plan rotation/translation-equivariant. Deterministic:
-   fixed iterations, ties on travel broken by the lowest permutation index; a large batch of descents is split over
-   threads, which changes no bit of it.
+   keeping the plan rotation/translation-equivariant (up to the float32 rounding of the descent, ~1e-5 m).
+   Deterministic: fixed iterations, ties on travel broken by the lowest permutation index.
 2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link
    model of ``comm_delay_steps`` and ``comm_drop_rate``). Every robot broadcasts, every step, a status of
    ``STATUS`` numbers: ready (its own view knows every other robot), satisfied (its view realizes the goal with
@@ -184,7 +183,7 @@ def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: flo
 DESCENT_DTYPE = np.float32
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def pair_incidence(n: int) -> np.ndarray:
     """``(N, P)`` read-only, ``DESCENT_DTYPE``: +1 at (i, p) and -1 at (j, p) for pair p = (i, j) of
     :func:`minik_env.task.upper_pairs`. ``x @ M`` gives every pair's difference ``x_i - x_j`` exactly (one nonzero

@@ -193,6 +193,16 @@ def make_job(suite: Suite, task: SuiteTask, controller: str, *, layout: int | No
                keep_trajectory=keep_trajectory)
 
 
+def recorded_job(record: dict[str, Any]) -> Job:
+    """The job that reruns one recorded episode: ``record`` has its ``suite`` (a name or path for
+    :func:`evaluation.suite.load_suite`) and the episode record's task, controller, layout, seed, sensor, noise
+    model, noise and max_steps (as ``models/*/checks.json`` keeps them)."""
+    suite = load_suite(record["suite"])
+    return make_job(suite, suite.task(record["task"]), record["controller"], layout=record["layout"],
+                    seed=record["seed"], sensor=record["sensor"], noise_model=record["noise_model"],
+                    noise=record["noise"], max_steps=record["max_steps"])
+
+
 def plan(suite: Suite, controllers: Sequence[str], *, sensor: str | None = None, noise_model: str | None = None,
          noise_levels: Sequence[float] | None = None, max_steps: int | None = None, limit: int | None = None,
          trajectories: int = 0) -> list[Job]:

@@ -21,8 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from evaluation.runner import execute, load_results, make_job  # noqa: E402
-from evaluation.suite import load_suite  # noqa: E402
+from evaluation.runner import execute, load_results, recorded_job  # noqa: E402
 
 KEYS = ("task", "layout", "seed", "sensor", "noise_model", "noise", "controller")
 OUTCOME = ("realized", "time_to_realize", "collisions", "steps")
@@ -59,11 +58,7 @@ def rerun(path: Path, checks: list[dict]) -> int:
     for check in checks:
         if not check["expected"]["realized"]:
             check["max_steps"] = min(check["max_steps"], FAILED_CHECK_STEPS)
-        suite = load_suite(check["suite"])
-        job = make_job(suite, suite.task(check["task"]), check["controller"], layout=check["layout"],
-                       seed=check["seed"], sensor=check["sensor"], noise_model=check["noise_model"],
-                       noise=check["noise"], max_steps=check["max_steps"])
-        episode, _ = execute(job)
+        episode, _ = execute(recorded_job(check))
         check["expected"] = {k: episode[k] for k in OUTCOME}
     return write(path, checks)
 

@@ -6,8 +6,7 @@ from pathlib import Path
 import pytest
 
 from controllers import make_controller
-from evaluation.runner import execute, make_job
-from evaluation.suite import load_suite
+from evaluation.runner import execute, recorded_job
 
 ROOT = Path(__file__).resolve().parent.parent
 CHECKS = sorted((ROOT / "models").glob("*/checks.json"))
@@ -26,10 +25,7 @@ def test_shipped_model_reproduces_its_recorded_episodes(check_file, monkeypatch)
     assert (model / "policy.safetensors").stat().st_size < 5 * 2**20
     make_controller(f"ppo:{model.relative_to(ROOT)}")  # loads without torch or pickles
     for check in json.loads(check_file.read_text()):
-        suite = load_suite(check["suite"])
-        job = make_job(suite, suite.task(check["task"]), check["controller"], layout=check["layout"],
-                       seed=check["seed"], sensor=check["sensor"], noise_model=check["noise_model"],
-                       noise=check["noise"], max_steps=check["max_steps"])
+        job = recorded_job(check)
         episode, _ = execute(job)
         assert {k: episode[k] for k in check["expected"]} == check["expected"], job.describe()
 

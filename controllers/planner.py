@@ -94,7 +94,9 @@ from minik_env.observation import ObservationView, unpack
 from minik_env.spec import TeamSpec
 from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 
-TIE = 1e-6  # m^2, travels this close count as equal (float rounding of equivalent descents)
+# m^2, travels this close count as equal (the lowest permutation index wins); the float32 descents round a travel
+# of several hundred m^2 by far more, so a near tie goes to whichever the rounding favours (deterministically)
+TIE = 1e-6
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
 SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
@@ -178,22 +180,26 @@ def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: flo
 
 
 # the descents run in float32 over the N (N - 1) / 2 pairs: on the screening batch of N = 20 (190 neighbours) about
-# 4x faster here than float64 over all N^2 ordered pairs; the targets come out within ~1e-5 m of the float64
-# descent's, far inside the drive's tolerance (0.1 m)
+# 4x faster here than float64 over all N^2 ordered pairs; a plan's targets come out within 6e-5 m of the float64
+# descent's (21 plans of the reference and random-7/10/20 suites, the same relabelling won in each), far inside the
+# drive's tolerance (0.1 m)
 DESCENT_DTYPE = np.float32
 
 
 @functools.cache
-def pair_incidence(n: int) -> np.ndarray:
-    """``(N, P)`` read-only, ``DESCENT_DTYPE``: +1 at (i, p) and -1 at (j, p) for pair p = (i, j) of
-    :func:`minik_env.task.upper_pairs`. ``x @ M`` gives every pair's difference ``x_i - x_j`` exactly (one nonzero
-    product per side); ``f @ M.T`` sums the pair terms ``f_p`` into each robot, +f_p at i and -f_p at j."""
+def pair_incidence(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``M`` ``(N, P)`` and ``M.T`` ``(P, N)``, both C-contiguous, read-only, ``DESCENT_DTYPE``: +1 at (i, p) and
+    -1 at (j, p) for pair p = (i, j) of :func:`minik_env.task.upper_pairs`. ``x @ M`` gives every pair's difference
+    ``x_i - x_j`` exactly (one nonzero product per side); ``f @ M.T`` sums the pair terms ``f_p`` into each robot,
+    +f_p at i and -f_p at j."""
     i, j = upper_pairs(n)
     incidence = np.zeros((n, len(i)), dtype=DESCENT_DTYPE)
     incidence[i, np.arange(len(i))] = 1.0
     incidence[j, np.arange(len(i))] = -1.0
+    spread = np.ascontiguousarray(incidence.T)
     incidence.setflags(write=False)
-    return incidence
+    spread.setflags(write=False)
+    return incidence, spread
 
 
 def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, collision_distance: float,
@@ -201,18 +207,18 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
     """Gradient descent of ``sum_pairs hinge^2 + travel_weight sum_r |y_r - anchor_r|^2`` from each start.
 
     starts: ``(B, N, 2)``; anchor: ``(N, 2)``. Returns ``(B, N, 2)`` float64, computed in ``DESCENT_DTYPE`` about
-    the anchor's centroid (so ``config.iterations`` steps equal k steps and then the rest from where they ended, for
-    a row descended alone: float32 offsets come back exactly). The hinges
-    use ``margin + slack``. The pair differences and the per-robot sums of the pair forces are BLAS products with
-    :func:`pair_incidence`; BLAS picks its kernels by the batch's size, so a row's last bits can depend on the rows
-    beside it.
+    the anchor's centroid. The hinges use ``margin + slack``. The pair differences and the per-robot sums of the
+    pair forces are BLAS products with :func:`pair_incidence`. A row descended alone gives the same bits in
+    ``config.iterations`` steps as in k steps and then the rest from where they ended (its float32 offsets survive
+    the float64 round trip); within a batch BLAS picks its kernels by the batch's size, so a row's last bits can
+    depend on the rows beside it.
     """
     dtype = DESCENT_DTYPE
     margin = config.margin + config.slack
     n, batch = A.shape[0], len(starts)
     i, j = upper_pairs(n)
-    incidence = pair_incidence(n)  # (N, P)
-    spread = np.ascontiguousarray(incidence.T)  # (P, N)
+    pairs = len(i)  # P
+    incidence, spread = pair_incidence(n)  # (N, P), (P, N)
     adjacent = A[i, j] == 1  # (P,)
     near_cap = np.where(adjacent, rho - margin, np.inf).astype(dtype)  # (P,) upper bound on d
     far_floor = np.where(adjacent, collision_distance + margin, rho + margin).astype(dtype)  # (P,) lower bound
@@ -222,11 +228,11 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
     keep = dtype(1.0 - 2.0 * config.step * config.travel_weight)
     pull = (2.0 * config.step * config.travel_weight * (anchor - centre).T).astype(dtype)  # (2, N)
     step = dtype(2.0 * config.step)  # d(hinge^2)/dd = 2 hinge
-    diff = np.empty((batch, 2, len(i)), dtype=dtype)  # (B, 2, P) y_i - y_j, then the pair forces
+    diff = np.empty((batch, 2, pairs), dtype=dtype)  # (B, 2, P) y_i - y_j, then the pair forces
     dx, dy = diff[:, 0], diff[:, 1]
-    d, weight, floor_gap = (np.empty((batch, len(i)), dtype=dtype) for _ in range(3))  # (B, P) each
+    d, weight, floor_gap = (np.empty((batch, pairs), dtype=dtype) for _ in range(3))  # (B, P) each
     grad = np.empty_like(y)  # (B, 2, N) step times the hinges' gradient
-    rows, diff_rows, grad_rows = y.reshape(2 * batch, n), diff.reshape(2 * batch, -1), grad.reshape(2 * batch, n)
+    rows, diff_rows, grad_rows = y.reshape(2 * batch, n), diff.reshape(2 * batch, pairs), grad.reshape(2 * batch, n)
     for _ in range(config.iterations):
         np.matmul(rows, incidence, out=diff_rows)
         np.multiply(dx, dx, out=d)  # d = sqrt(dx^2 + dy^2 + 1e-12), in place
@@ -234,7 +240,7 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
         d += weight
         d += dtype(1e-12)
         np.sqrt(d, out=d)
-        # weight = 2 step (max(d - near_cap, 0) - max(far_floor - d, 0)) / d, in that order
+        # weight = (max(d - near_cap, 0) - max(far_floor - d, 0)) / d * 2 step, in that order
         np.subtract(d, near_cap, out=weight)
         np.maximum(weight, 0.0, out=weight)
         np.subtract(far_floor, d, out=floor_gap)
@@ -247,7 +253,7 @@ def descend(starts: np.ndarray, anchor: np.ndarray, A: np.ndarray, rho: float, c
         y *= keep
         y += pull
         y -= grad
-    return y.transpose(0, 2, 1) + centre
+    return np.ascontiguousarray(y.transpose(0, 2, 1)) + centre
 
 
 def chiral_bend(b: np.ndarray) -> np.ndarray:
@@ -315,12 +321,14 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
             rank = np.lexsort((((y_short - b) ** 2).sum(axis=(1, 2)),
                                np.maximum(violations(y_short, A, rho, collision_distance, config.margin), 0.0)))
             keep = rank[:config.screen_keep - 1] + 1  # (K,) rows of perms that get the full descent
-            # the full descent of a kept neighbour goes on from its screening descent: the same result
+            # the full descent of a kept neighbour goes on from its screening descent (the same result to float32
+            # rounding: see descend)
             kept = scored(descend(y_short[keep - 1], b, A, rho, collision_distance, rest))
         else:
             keep = np.arange(1, len(perms))
             kept = evaluate(perms[keep])
-        # each row of a batched descent is computed alone, so the kept descent of the current one is the same
+        # the current one's full descent is kept from the round it won (descended again in another batch, it would
+        # differ in the last bits only)
         y, violation, travel = (np.concatenate(parts) for parts in zip(descended or evaluate(perms[:1]), kept))
         keep = np.concatenate([[0], keep])  # the current one always first
         count += len(perms)

@@ -306,22 +306,21 @@ def test_a_plan_short_of_the_margin_only_is_still_driven_to(monkeypatch):
     assert any(np.abs(a).max() > 0 for a in actions.values())
 
 
-def reference_descend(starts, anchor, A, rho, collision_distance, config, dtype=np.float64):
-    """:func:`controllers.planner.descend` as first written: over all N^2 ordered pairs, the pair differences as one
-    broadcast, squared distances by einsum, in ``dtype``."""
+def reference_descend(starts, anchor, A, rho, collision_distance, config):
+    """:func:`controllers.planner.descend` as first written: in float64 over all N^2 ordered pairs, the pair
+    differences as one broadcast, squared distances by einsum."""
     margin = config.margin + config.slack
     off = ~np.eye(A.shape[0], dtype=bool)
-    near_cap = np.where(A == 1, rho - margin, np.inf).astype(dtype)
-    far_floor = np.where(A == 1, collision_distance + margin, rho + margin).astype(dtype)
-    y = starts.astype(dtype)
-    anchor = anchor.astype(dtype)
+    near_cap = np.where(A == 1, rho - margin, np.inf)
+    far_floor = np.where(A == 1, collision_distance + margin, rho + margin)
+    y = starts.copy()
     for _ in range(config.iterations):
         diff = y[:, :, None] - y[:, None]
-        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + dtype(1e-12))
+        d = np.sqrt(np.einsum("bijk,bijk->bij", diff, diff) + 1e-12)
         dphi_dd = 2.0 * (np.maximum(d - near_cap, 0.0) - np.maximum(far_floor - d, 0.0)) * off
         grad = np.einsum("bij,bijk->bik", dphi_dd / d, diff)
-        y -= dtype(config.step) * (grad + dtype(2.0 * config.travel_weight) * (y - anchor))
-    return y.astype(np.float64)
+        y -= config.step * (grad + 2.0 * config.travel_weight * (y - anchor))
+    return y
 
 
 @pytest.mark.parametrize("n, batch", [(2, 1), (5, 120), (9, 37), (20, 16), (20, 190)])
@@ -335,12 +334,14 @@ def test_descend_matches_its_float64_reference(n, batch):
                                reference_descend(starts, starts[0], A, 3.0, 0.5, one), rtol=0, atol=1e-5)
     config = PlanConfig(iterations=150)  # many: the roundings compound, but stay far inside the drive's tolerance
     y = descend(starts, starts[0], A, 3.0, 0.5, config)
-    assert y.dtype == np.float64 and y.shape == starts.shape
+    assert y.dtype == np.float64 and y.shape == starts.shape and y.flags.c_contiguous
+    assert descend(starts[:0], starts[0], A, 3.0, 0.5, config).shape == (0, n, 2)  # an empty batch: nothing to do
     np.testing.assert_allclose(y, reference_descend(starts, starts[0], A, 3.0, 0.5, config), rtol=0, atol=5e-3)
 
 
 def test_descend_in_steps_equals_descend_at_once_row_by_row():
-    # what the local search relies on: a kept neighbour's full descent goes on from its screening descent
+    # what the local search relies on: a kept neighbour's full descent goes on from its screening descent (bit for
+    # bit for a row alone; within batches to the last bits, see test_local_search_is_its_reference)
     A, _ = tasks.random_feasible(9, RHO, 3)
     starts = np.random.default_rng(3).uniform(0.0, 9.0, (1, 9, 2))
     config = PlanConfig()

@@ -42,7 +42,7 @@ sensing wrap it in the discovery motion: ``discovery+planner``). Every argument 
    estimate errors even where the descent's outcome is sensitive to the start (near ties between permutations).
    The target is stored in the robot's initial frame F^i(0) (through its odometry pose), so that it stays put while
    the robot moves. A robot that hears nobody at all leads itself and plans from its own view (the plan is
-   rotation/translation-equivariant, so on agreeing views the plans agree).
+   rotation/translation-equivariant to float32 rounding, so on agreeing views the plans agree).
 3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
    ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter
    (:func:`controllers.safety.barrier_filter`) caps the velocity component
@@ -82,6 +82,7 @@ import dataclasses
 import functools
 import itertools
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -477,13 +478,13 @@ class RelabelPlanner:
     on ``env.comm`` and ``outbox`` gives what it broadcasts (see the module card).
 
     State: ``agent``, ``step`` (calls so far), ``leader`` (the robot it follows or is), ``follow`` ((leader, plan
-    number) of the plan it drives to), ``plan`` and ``plans`` (its latest :class:`Plan`, in its ego frame at planning
-    time, and how many it made as leader), ``target`` ((2,) in its F^i(0), NaN before a plan), ``best_distance``,
-    ``infeasible`` and ``infeasible_reason`` (it gave up: see step 5 of the module card), ``intent`` (after each
-    call, float32 ``(INTENT_SIZE,)``: its target (x, y) in its ego frame, 1 when it has a target, 1 when its view
-    holds the goal; zeros while it has none: what a policy guided by the planner reads, see
-    :mod:`controllers.ppo`). Until its first plan a robot outputs zero (with ``discovery+`` the wrapper turns the
-    ones that still miss someone).
+    number) of the plan it drives to), ``plan`` and ``plans`` (its latest :class:`Plan`, in its ego frame at
+    planning time, and how many it made as leader), ``plan_seconds`` (the wall-clock seconds of each of them this
+    episode), ``target`` ((2,) in its F^i(0), NaN before a plan), ``best_distance``, ``infeasible`` and
+    ``infeasible_reason`` (it gave up: see step 5 of the module card), ``intent`` (after each call, float32
+    ``(INTENT_SIZE,)``: its target (x, y) in its ego frame, 1 when it has a target, 1 when its view holds the goal;
+    zeros while it has none: what a policy guided by the planner reads, see :mod:`controllers.ppo`). Until its first
+    plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
     """
 
     intent_size = INTENT_SIZE
@@ -531,6 +532,7 @@ class RelabelPlanner:
         self.v_max, self.omega_max = v_max, omega_max
 
     def reset(self, spec: TeamSpec) -> None:
+        self.plan_seconds: list[float] = []  # wall-clock seconds of each plan this episode (scripts/plan_times.py)
         self._A = spec.adjacency
         self._n = spec.n
         self._rho, self._collision = spec.rho, spec.collision_distance
@@ -671,7 +673,9 @@ class RelabelPlanner:
 
     def _replan(self, rel: np.ndarray, odometry: np.ndarray) -> None:
         """Plan from this robot's view; its own target is its planned displacement."""
+        began = time.perf_counter()
         self.plan = plan_targets(self._A, rel, self._rho, self._collision, self.plan_config)
+        self.plan_seconds.append(time.perf_counter() - began)
         self.plans += 1
         # targets that miss only the margin still realize the goal: they are driven to, as ever (on realizable goals
         # the descent sometimes ends a few mm short of the margin); targets that miss the goal itself are not

@@ -128,6 +128,8 @@ def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
     actions = talk(ctrl, observations(poses, A))  # ... and the others adopt its broadcast plan
     leader = planning(ctrl)
     assert leader.plans == 1 and all(m.follow == (0, 1) and m.leader == 0 for m in ctrl.members.values())
+    assert len(leader.plan_seconds) == 1 and 0.0 < leader.plan_seconds[0] < 60.0  # timed (scripts/plan_times.py)
+    assert all(planning(ctrl, f"robot_{i}").plan_seconds == [] for i in range(1, 5))  # the followers made none
     planned = body_to_world(poses[0], leader.plan.targets)  # robot 0's plan, (N, 2) world
     own = np.stack([body_to_world(poses[i], planning(ctrl, f"robot_{i}").target) for i in range(5)])  # world
     assert np.allclose(own, planned, atol=1e-4)

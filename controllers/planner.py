@@ -98,6 +98,10 @@ from minik_env.task import infeasibility, satisfied_pairs, upper_pairs
 # m^2, travels this close count as equal (the lowest permutation index wins); the float32 descents round a travel
 # of several hundred m^2 by far more, so a near tie goes to whichever the rounding favours (deterministically)
 TIE = 1e-6
+# m: where even the best candidate misses the margin by more than the slack (a packed goal, such as random20-g5),
+# a local-search move must lower the largest violation by this much; otherwise such a search went on for up to N
+# rounds of sub-millimetre gains, far below the estimates' centimetres (replans of 1.7-2.3 s at N = 20 on board)
+VIOLATION_STEP = 1e-3
 MAX_EXHAUSTIVE = 8  # largest exhaustive_max: 8! = 40320 descents per plan
 MAX_ITERATIONS = 100_000
 SCREEN_FRACTION = 6  # local search: the screening descent runs iterations / SCREEN_FRACTION steps
@@ -334,6 +338,8 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         keep = np.concatenate([[0], keep])  # the current one always first
         count += len(perms)
         k = best(violation, travel)
+        if violation[k] > config.slack and violation[0] - violation[k] < VIOLATION_STEP:
+            k = 0  # a packed goal, and the best neighbour's gain is below what the estimates resolve: stay
         if keep[k] == 0:
             break
         current = perms[keep[k]]

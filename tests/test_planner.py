@@ -16,6 +16,7 @@ from controllers.planner import (
     POLISH_FRACTION,
     SCREEN_FRACTION,
     TIE,
+    VIOLATION_STEP,
     DriveConfig,
     PlanConfig,
     chiral_bend,
@@ -418,6 +419,19 @@ def test_polish_brings_a_plan_that_misses_the_margin_to_it_and_leaves_the_others
     assert plan.travel == pytest.approx(((plan.targets - start) ** 2).sum())
     assert violations(plan.targets[None], task.A, task.rho, task.collision_distance, MARGIN)[0] == plan.violation
     assert polish(plan, task.A, task.rho, task.collision_distance, PlanConfig()) is plan  # feasible: as it is
+
+
+def test_a_packed_goals_search_stops_where_a_move_gains_less_than_the_violation_step(monkeypatch):
+    import controllers.planner as planner_module
+
+    task, start = oracle_start("random-20", "random20-g5", 1)  # no candidate clears the margin
+    plan = plan_targets(task.A, start, task.rho, task.collision_distance)
+    monkeypatch.setattr(planner_module, "VIOLATION_STEP", 0.0)  # any gain is a move, as before
+    longer = plan_targets(task.A, start, task.rho, task.collision_distance)
+    assert plan.violation > PlanConfig().slack and longer.violation > PlanConfig().slack
+    extra_rounds = (longer.candidates - plan.candidates) // 191  # 190 neighbours and the current one a round
+    assert extra_rounds >= 1
+    assert abs(plan.violation - longer.violation) < VIOLATION_STEP * extra_rounds  # after the polish: alike
 
 
 def test_a_polish_that_does_not_lower_the_violation_is_not_kept():

@@ -24,11 +24,12 @@ Four parts, in one process and one sitting:
    and in 2 worker processes.
 4. **image**: frames per second of the image pipeline (render + ArUco detection + pose) per robot camera at N = 5.
 5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
-   N = 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)`` (seed s),
-   s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``: every
-   neighbour descended in full), and the travel of each plan; then the default search on the goals and seeds of
-   the ``random-20`` suite, from the env's random starts of those seeds (what the suite's episodes plan from) and
-   from starts uniform in the whole arena: median and longest plan of each.
+   N = 5, 6, 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)``
+   (seed s), s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``:
+   every neighbour descended in full; N <= 6 search exhaustively either way), and the travel of each plan; then
+   the default search on the goals and seeds of the ``random-20`` suite, from the env's random starts of those
+   seeds (what the suite's episodes plan from) and from starts uniform in the whole arena: median and longest plan
+   of each.
 
 Figures depend on the machine and its load: they are printed with the machine they came from.
 """
@@ -270,7 +271,7 @@ def bench_image(steps: int) -> float:
 
 
 # --- 5. planning ---------------------------------------------------------------------------------------------------
-def bench_planning(sizes=(10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
+def bench_planning(sizes=(5, 6, 10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
     from controllers.planner import PlanConfig, plan_targets
 
     rows = []

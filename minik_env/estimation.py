@@ -313,6 +313,32 @@ class FrameEstimator:
                 del log[next(iter(log))]
         self._solver.update(self._t, matched)
 
+    def update_perfect(self, t: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
+                       heading: np.ndarray | None = None) -> None:
+        """:meth:`update` with every robot's message of this step, on a perfect bus, as arrays: odometry ``(N, 3)``
+        (each robot in its own F^i(0)), seen ``(N, N)`` bool, rel ``(N, N, 2)`` body-frame centres and heading
+        ``(N, N)`` relative headings of a :class:`~minik_env.sensing.DetectionBatch` (None: not measured).
+
+        The same estimates as posting ``Message.from_batch(t, odometry, seen, rel, heading)`` on a perfect
+        :class:`MessageBus` and calling :meth:`update` with the inbox, without the per-message and per-sighting
+        Python: on a perfect bus every sighting meets the odometry of the robot seen in the same step, so all of
+        them are matched at once. An estimator is fed by one of the two methods for its whole life (this one keeps
+        no odometry log for late messages).
+        """
+        self._t = float(t)
+        odometry = np.asarray(odometry, dtype=float)  # (N, 3)
+        self._latest[:], self._latest_time[:] = odometry, self._t
+        a, b = np.nonzero(seen & ~np.eye(self.n, dtype=bool))  # (K,) observer, observed; in (observer, observed) order
+        matched = None
+        if a.size:
+            positions = apply((odometry[a, 2], odometry[a, :2]), np.asarray(rel, dtype=float)[a, b])  # seed eq. 2
+            measured = (np.full(a.size, np.nan) if heading is None
+                        else wrap_angle(odometry[a, 2] + np.asarray(heading, dtype=float)[a, b]))  # in F^a(0)
+            matched = _Correspondences(np.full(a.size, self._t), a, b, positions, odometry[b, :2],
+                                       wrap_angle(measured - odometry[b, 2]),
+                                       np.hypot(*(positions - odometry[a, :2]).T))
+        self._solver.update(self._t, matched)
+
     def _match(self, cutoff: float) -> _Correspondences | None:
         """Pair pending sightings with the seen robot's odometry at the same time; forget those past the window."""
         rows, waiting = [], []

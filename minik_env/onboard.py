@@ -69,6 +69,10 @@ class OnboardProvider(ObservationProvider):
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
         batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
+        self._estimates = None
+        if self._bus.perfect and len(self._estimators) == 1:  # every message reaches everyone now: as arrays
+            self._estimators[0].update_perfect(t, odometry, batch.seen, batch.rel, batch.heading)
+            return
         # on a lossy link a robot also passes on its trusted pair estimates: a robot outside a pair then needs one
         # message of the pair's robots, not both a sighting and the matching odometry record (the square of the rate)
         fits = None if self._bus.perfect else [estimator.shared_fits() for estimator in self._estimators]
@@ -77,7 +81,6 @@ class OnboardProvider(ObservationProvider):
         inboxes = self._bus.deliver()
         for estimator in self._estimators:
             estimator.update(t, inboxes[estimator.index])
-        self._estimates = None
 
     def _estimator(self, i: int) -> FrameEstimator:
         return self._estimators[i if len(self._estimators) > 1 else 0]

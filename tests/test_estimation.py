@@ -294,6 +294,35 @@ def test_one_estimator_serves_all_roots_on_a_perfect_bus(method):
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("headings", [True, False], ids=["headings", "positions_only"])
+def test_update_perfect_equals_messages_through_a_perfect_bus(method, headings):
+    """The array path (every robot's message of the step at once) gives the estimates of the message path, bit for
+    bit, with sightings that come and go and noise on them."""
+    n, steps = 4, 120
+    poses0 = np.array([[0.0, 0.0, 0.3], [2.0, 0.5, -1.0], [1.0, 2.5, 2.0], [-1.5, 1.0, 0.7]])
+    traj = driving(poses0, steps, seed=3)
+    rng = np.random.default_rng(5)
+    seen = (rng.random((steps, n, n)) < 0.6) & ~np.eye(n, dtype=bool)  # (T, N, N) sightings that come and go
+    config = EstimatorConfig(method=method)
+    bus, by_messages, by_arrays = MessageBus(n), FrameEstimator(0, n, config), FrameEstimator(0, n, config)
+    noise_rng = np.random.default_rng(7)
+    for k, poses in enumerate(traj):
+        rel = relative_positions(poses) + noise_rng.uniform(-0.05, 0.05, (n, n, 2))  # (N, N, 2)
+        heading = wrap_angle(poses[None, :, 2] - poses[:, None, 2]) if headings else None  # (N, N)
+        odo = odometry(poses0, poses)
+        for msg in Message.from_batch(k * DT, odo, seen[k], rel, heading):
+            bus.post(msg)
+        by_messages.update(k * DT, bus.deliver()[0])
+        by_arrays.update_perfect(k * DT, odo, seen[k], rel, heading)
+        for root in range(n):
+            for a, b in zip(by_messages.transforms(root), by_arrays.transforms(root)):
+                np.testing.assert_array_equal(a, b)
+        for a, b in zip(by_messages.latest_odometry(), by_arrays.latest_odometry()):
+            np.testing.assert_array_equal(a, b)
+    assert by_arrays.transforms(0)[2].all()  # the trajectory connects the team: the comparison saw real fits
+
+
 def test_positions_apply_eq25():
     traj = driving(THREE, 40, seed=8)
     est = run(traj, ALL_SEEN, EstimatorConfig(method="lsq"))[2]

@@ -484,32 +484,38 @@ class MinikParallelEnv(ParallelEnv):
         return check_initial_poses(poses, self.task.n, self.config)
 
     def _random_poses(self) -> np.ndarray:
-        n = self.task.n
-        lo, hi = start_box(n, self.task.rho, self.config)
-        min_gap = start_gap(self.task.collision_distance, self.config)
-        for _ in range(10_000):
-            xy = self._rng.uniform(lo, hi, size=(n, 2))
-            if pairwise_distances(xy)[np.triu_indices(n, 1)].min() >= min_gap:
-                theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
-                return np.concatenate([xy, theta], axis=1)
-        # large teams: whole draws almost never clear every pair, so place the robots one at a time (a draw that
-        # succeeded above is kept as it was: the same starts for every N that had them)
-        placed = np.zeros((0, 2))
-        for _ in range(n):
-            for _ in range(1000):
-                candidate = self._rng.uniform(lo, hi)
-                if placed.size == 0 or np.hypot(*(placed - candidate).T).min() >= min_gap:
-                    placed = np.vstack([placed, candidate])
-                    break
-            else:
+        return random_poses(self.task, self.config, self._rng)
+
+
+def random_poses(task: Task, config: EnvConfig, rng: np.random.Generator) -> np.ndarray:
+    """Random start poses ``(N, 3)`` of a reset without ``initial_poses``: positions uniform in :func:`start_box`, at
+    least :func:`start_gap` apart, headings uniform."""
+    n = task.n
+    lo, hi = start_box(n, task.rho, config)
+    min_gap = start_gap(task.collision_distance, config)
+    for _ in range(10_000):
+        xy = rng.uniform(lo, hi, size=(n, 2))
+        if pairwise_distances(xy)[np.triu_indices(n, 1)].min() >= min_gap:
+            theta = rng.uniform(-math.pi, math.pi, size=(n, 1))
+            return np.concatenate([xy, theta], axis=1)
+    # large teams: whole draws almost never clear every pair, so place the robots one at a time (a draw that
+    # succeeded above is kept as it was: the same starts for every N that had them)
+    placed = np.zeros((0, 2))
+    for _ in range(n):
+        for _ in range(1000):
+            candidate = rng.uniform(lo, hi)
+            if placed.size == 0 or np.hypot(*(placed - candidate).T).min() >= min_gap:
+                placed = np.vstack([placed, candidate])
                 break
-        if len(placed) == n:
-            theta = self._rng.uniform(-math.pi, math.pi, size=(n, 1))
-            return np.concatenate([placed, theta], axis=1)
-        w, h = hi - lo
-        raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
-                           f"(start_extent {self.config.start_extent}, arena {self.config.arena}); raise start_extent "
-                           f"or enlarge the arena")
+        else:
+            break
+    if len(placed) == n:
+        theta = rng.uniform(-math.pi, math.pi, size=(n, 1))
+        return np.concatenate([placed, theta], axis=1)
+    w, h = hi - lo
+    raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
+                       f"(start_extent {config.start_extent}, arena {config.arena}); raise start_extent "
+                       f"or enlarge the arena")
 
 
 def check_initial_poses(poses, n: int, config: EnvConfig, name: str = "initial_poses") -> np.ndarray:

@@ -270,15 +270,24 @@ class FrameEstimator:
     """
 
     def __init__(self, index: int, n: int, config: EstimatorConfig, weighting: Weighting | None = None,
-                 resolve_interval: float = 0.5, all_roots: bool = False) -> None:
+                 resolve_interval: float = 0.5, all_roots: bool = False, teams: int = 1) -> None:
         """weighting: noise model of the least-squares fit (default ``Weighting()``); resolve_interval (s): a known
         pair with new data is re-fit at most this often (lsq; 0: every update); all_roots: the estimator serves every
-        robot (``transforms(root)`` for each), so the lsq chains are computed for all roots at once."""
+        robot (``transforms(root)`` for each), so the lsq chains are computed for all roots at once; teams (lsq): K
+        independent teams of ``M = n / K`` robots (team k: robots ``k M .. k M + M - 1``), the copies of a batched env
+        that one estimator serves. No sighting may join two teams; pairs, chains and chain costs are per team, so
+        that every team's estimates are those of an estimator of its robots alone, and :meth:`transforms` and
+        :meth:`positions_of_roots` give a root's own team, ``M`` columns; :meth:`forget` starts a team afresh."""
         if config.method not in ESTIMATORS:
             raise ValueError(f"method must be one of {list(ESTIMATORS)}, got {config.method!r}")
+        if not (type(teams) is int and teams >= 1 and n % teams == 0):
+            raise ValueError(f"teams must be an integer >= 1 that divides n = {n}, got {teams!r}")
+        if teams > 1 and config.method != "lsq":
+            raise ValueError(f"teams need the lsq estimator, got method {config.method!r}")
+        self.team_size = n // teams
         self.index, self.n, self.config = index, n, config
         self._solver = _SeedSolver(n, config) if config.method == "seed" else (
-            _LsqSolver(n, config, weighting or Weighting(), resolve_interval, all_roots))
+            _LsqSolver(n, config, weighting or Weighting(), resolve_interval, all_roots, teams))
         self._t = 0.0
         self._odometry: list[dict[int, np.ndarray]] = [{} for _ in range(n)]  # per sender: time key -> (3,) pose
         self._latest = np.zeros((n, 3))  # latest received odometry of every robot
@@ -339,6 +348,17 @@ class FrameEstimator:
                                        np.hypot(*(positions - odometry[a, :2]).T))
         self._solver.update(self._t, matched)
 
+    def forget(self, robots: np.ndarray) -> None:
+        """Drop everything known of and from ``robots`` ``(M,)``: their odometry, the sightings they are in and the
+        estimates of every pair with one of them (a team of a batched env starting a new episode; lsq)."""
+        robots = np.asarray(robots, dtype=int)
+        self._latest[robots], self._latest_time[robots] = 0.0, -np.inf
+        for r in robots.tolist():
+            self._odometry[r].clear()
+        gone = set(robots.tolist())
+        self._pending = [p for p in self._pending if p[2] not in gone and p[3] not in gone]
+        self._solver.forget(robots)
+
     def _match(self, cutoff: float) -> _Correspondences | None:
         """Pair pending sightings with the seen robot's odometry at the same time; forget those past the window."""
         rows, waiting = [], []
@@ -365,6 +385,7 @@ class FrameEstimator:
 
     def transforms(self, root: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """T_root,j for every j: theta ``(N,)``, d ``(N, 2)`` (F^j(0) into F^root(0)), known ``(N,)``, age ``(N,)`` s.
+        With teams, every j of the root's team: ``(M,)``.
 
         Age: time since the newest data behind the transform (for a chain, of its stalest link). For an unknown j,
         the age of a direct pair fit that is not yet trusted (an estimate forming), else inf.
@@ -372,7 +393,7 @@ class FrameEstimator:
         root = self.index if root is None else root
         theta, d, known, updated = self._solver.transforms(root)
         age = self._t - updated  # inf where updated is -inf (never estimated)
-        age[root] = 0.0
+        age[root % self.team_size] = 0.0
         return theta, d, known, age
 
     def latest_odometry(self) -> tuple[np.ndarray, np.ndarray]:
@@ -384,25 +405,29 @@ class FrameEstimator:
         """Every robot in F^root(0) now (seed eq. 25): positions ``(N, 2)`` (NaN if unknown), known, age ``(N,)``.
 
         odometry ``(N, 3)``, each robot in its own initial frame; by default the latest received, and then the age is
-        also at least the age of that odometry.
+        also at least the age of that odometry. With teams, the root's team: ``(M, ...)``.
         """
+        root = self.index if root is None else root
         theta, d, known, age = self.transforms(root)
+        team = slice(root - root % self.team_size, root - root % self.team_size + self.team_size)
         if odometry is None:
             odometry = self._latest
-            age = np.maximum(age, self._t - self._latest_time)
-        positions = apply((theta, d), np.asarray(odometry, dtype=float)[:, :2])  # (N, 2)
+            age = np.maximum(age, self._t - self._latest_time[team])
+        positions = apply((theta, d), np.asarray(odometry, dtype=float)[team, :2])  # (N, 2)
         positions[~known] = np.nan
         return positions, known, age
 
     def positions_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`positions` with the latest received odometry for several roots at once, ``(R,)`` ->
         positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)``: the same numbers, with one transform of all
-        roots' odometry instead of one per root."""
+        roots' odometry instead of one per root. With teams, each root's team: ``(R, M, ...)``."""
+        roots = np.asarray(roots)
         theta, d, known, updated = self._solver.transforms_of_roots(roots)
+        columns = roots[:, None] - roots[:, None] % self.team_size + np.arange(self.team_size)  # (R, M) robots
         age = self._t - updated  # inf where updated is -inf (never estimated)
-        age[np.arange(len(roots)), roots] = 0.0
-        age = np.maximum(age, self._t - self._latest_time)
-        positions = apply((theta, d), self._latest[None, :, :2])  # (R, N, 2)
+        age[np.arange(len(roots)), roots % self.team_size] = 0.0
+        age = np.maximum(age, self._t - self._latest_time[columns])
+        positions = apply((theta, d), self._latest[columns, :2])  # (R, M, 2)
         positions[~known] = np.nan
         return positions, known, age
 
@@ -412,6 +437,9 @@ class _SeedSolver:
 
     def member_fits(self, index: int) -> None:
         return None  # the reference shares sightings and odometry only
+
+    def forget(self, robots: np.ndarray) -> None:
+        raise ValueError("forgetting robots (the teams of a batched env) needs the lsq estimator, not 'seed'")
 
     def adopt(self, t: float, fits: PairFits) -> None:
         """Ignored: the seed method estimates from sightings and odometry alone, as the reference."""
@@ -517,12 +545,18 @@ class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
 
     def __init__(self, n: int, config: EstimatorConfig, weighting: Weighting, resolve_interval: float,
-                 all_roots: bool = False) -> None:
+                 all_roots: bool = False, teams: int = 1) -> None:
         self.n, self.config, self.weighting, self.resolve_interval = n, config, weighting, resolve_interval
         self.all_roots = all_roots  # chains for every root at once (an estimator that serves every robot)
-        a, b = np.triu_indices(n, 1)
-        self.pair_a, self.pair_b = a, b  # (P,) pair p = (a, b), a < b, estimates T_ab
-        self.pair_id = np.full((n, n), -1)
+        self.teams, size = teams, n // teams  # K teams of M robots
+        self.team_size = size
+        local_a, local_b = np.triu_indices(size, 1)  # (Q,) the pairs of one team
+        first = size * np.arange(teams)[:, None]  # (K, 1) each team's first robot
+        a, b = (first + local_a).ravel(), (first + local_b).ravel()  # (P,) = (K Q,), team by team
+        self.pair_a, self.pair_b = a, b  # (P,) pair p = (a, b), a < b, estimates T_ab (one team: triu_indices(n, 1))
+        self.pair_team = a // size  # (P,)
+        self.members = first + np.arange(size)  # (K, M) the robots of each team
+        self.pair_id = np.full((n, n), -1)  # -1: the diagonal and across teams
         self.pair_id[a, b] = self.pair_id[b, a] = np.arange(a.size)
         npairs = a.size
         # correspondence log (M rows): pair, time, P^a, P^b, position weight, rotation theta_ab, its weight
@@ -545,7 +579,8 @@ class _LsqSolver:
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
         self.fitted = np.full(npairs, -np.inf)  # time of the pair's last fit
-        self.solved = -np.inf  # time of the last solve or adoption (chain costs age from it)
+        # per team: time of its last solve or adoption (its chain costs age from it)
+        self.solved = np.full(teams, -np.inf)
         self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
         self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
@@ -569,6 +604,22 @@ class _LsqSolver:
             self._edges = None
             self._chains.clear()
             self._all_chains = None
+
+    def forget(self, robots: np.ndarray) -> None:
+        """Every pair with one of ``robots`` back to never estimated, its correspondences dropped."""
+        gone = np.zeros(self.n, dtype=bool)
+        gone[robots] = True
+        pairs = gone[self.pair_a] | gone[self.pair_b]  # (P,)
+        keep = ~pairs[self.rows_pair]
+        for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
+            setattr(self, name, getattr(self, name)[keep])
+        self.theta[pairs], self.d[pairs], self.var[pairs] = 0.0, 0.0, np.inf
+        self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
+        self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = -np.inf
+        self.solved[np.unique(np.asarray(robots) // self.team_size)] = -np.inf
+        self._edges = None
+        self._chains.clear()
+        self._all_chains = None
 
     def member_fits(self, index: int) -> PairFits:
         """The trusted estimates of the pairs robot ``index`` is in."""
@@ -596,7 +647,7 @@ class _LsqSolver:
         self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[best], fits.d[best], fits.var[best],
                                                                   fits.updated[best])
         self.estimated[p] = self.trusted[p] = True
-        self.solved = t  # the estimates changed now: chain costs age from here, as after a fit
+        self.solved[self.pair_team[p]] = t  # the estimates changed now: chain costs age from here, as after a fit
         self._edges = None
         self._chains.clear()
         self._all_chains = None
@@ -659,7 +710,7 @@ class _LsqSolver:
         self.updated[good] = self.newest[good]
         self.dirty &= ~due
         self.fitted[due] = t
-        self.solved = t
+        self.solved[self.pair_team[due]] = t
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if self.all_roots:
@@ -672,7 +723,8 @@ class _LsqSolver:
         return tuple(x.copy() for x in self._chains[root])
 
     def transforms_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`transforms` of several roots, stacked: ``(R, N)``, ``(R, N, 2)``, ``(R, N)``, ``(R, N)``."""
+        """:meth:`transforms` of several roots, stacked: ``(R, N)``, ``(R, N, 2)``, ``(R, N)``, ``(R, N)`` (teams:
+        each root's own team, ``M`` columns)."""
         if self.all_roots:
             return tuple(x[roots] for x in self._every_root())
         return tuple(np.stack(x) for x in zip(*(self.transforms(int(r)) for r in roots)))
@@ -687,29 +739,31 @@ class _LsqSolver:
 
     def _forming(self, roots: np.ndarray, theta: np.ndarray, d: np.ndarray, reached: np.ndarray,
                  updated: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The chains of ``roots`` ``(R,)``, with ``updated`` ``(R, N)`` of an unreached robot j set to the newest data
+        """The chains of ``roots`` ``(R,)``, with ``updated`` ``(R, M)`` of an unreached robot j set to the newest data
         of an untrusted fit of the direct pair (root, j): its age tells the observation that an estimate is forming
         (a robot being seen but not yet known)."""
-        pid = self.pair_id[roots]  # (R, N), -1 at the root
+        pid = self.pair_id[roots[:, None], self.members[roots // self.team_size]]  # (R, M), -1 at the root
         p = np.maximum(pid, 0)
         forming = (pid >= 0) & ~reached & self.estimated[p]  # a trusted direct pair is reached
         return theta, d, reached, np.where(forming, self.updated[p], updated)
 
     def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Dense directed edges of the trusted pairs, both directions: cost ``(N, N)`` (inf where no edge), theta_uv
-        ``(N, N)``, d_uv ``(N, N, 2)`` and the time of the newest data ``(N, N)``.
+        """Dense directed edges of the trusted pairs, both directions, one block per team (robots by their index in
+        the team): cost ``(K, M, M)`` (inf where no edge), theta_uv ``(K, M, M)``, d_uv ``(K, M, M, 2)`` and the time
+        of the newest data ``(K, M, M)``.
 
-        cost: the pair's variance grown with its age at the last solve or adoption (``drift_rate``).
+        cost: the pair's variance grown with its age at its team's last solve or adoption (``drift_rate``).
         """
-        n, p = self.n, np.flatnonzero(self.trusted)
-        a, b = self.pair_a[p], self.pair_b[p]
+        k, m, p = self.teams, self.team_size, np.flatnonzero(self.trusted)
+        team, a, b = self.pair_team[p], self.pair_a[p] % m, self.pair_b[p] % m
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
-        cost = np.full((n, n), np.inf)
-        theta, d, updated = np.zeros((n, n)), np.zeros((n, n, 2)), np.full((n, n), -np.inf)
-        cost[a, b] = cost[b, a] = self.var[p] + self.weighting.drift_rate * (self.solved - self.updated[p])
-        theta[a, b], theta[b, a] = self.theta[p], inv_theta
-        d[a, b], d[b, a] = self.d[p], inv_d
-        updated[a, b] = updated[b, a] = self.updated[p]
+        cost = np.full((k, m, m), np.inf)
+        theta, d, updated = np.zeros((k, m, m)), np.zeros((k, m, m, 2)), np.full((k, m, m), -np.inf)
+        cost[team, a, b] = cost[team, b, a] = self.var[p] + self.weighting.drift_rate * (self.solved[team]
+                                                                                         - self.updated[p])
+        theta[team, a, b], theta[team, b, a] = self.theta[p], inv_theta
+        d[team, a, b], d[team, b, a] = self.d[p], inv_d
+        updated[team, a, b] = updated[team, b, a] = self.updated[p]
         return cost, theta, d, updated
 
 
@@ -717,12 +771,15 @@ def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndar
             roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Most certain path from each root to every robot (least summed cost, Dijkstra); compose along it (eq. 22-23).
 
-    Edges as :meth:`_LsqSolver._directed_edges` gives them; roots ``(R,)``. Returns T_root,v for every root and v:
-    theta ``(R, N)``, d ``(R, N, 2)``, reached ``(R, N)`` and updated ``(R, N)`` (the stalest link; inf at the root).
-    Vectorised over the roots: round k finishes the k-th nearest robot of every root (ties: the lowest index), so
-    there are at most N rounds of ``(R, N)`` array operations instead of N Python Dijkstras.
+    Edges as :meth:`_LsqSolver._directed_edges` gives them, ``(K, M, M, ...)`` blocks of K teams of M robots; roots
+    ``(R,)`` robot indices (root r is robot ``roots[r] % M`` of team ``roots[r] // M``). Returns T_root,v for every
+    root and every v of its team: theta ``(R, M)``, d ``(R, M, 2)``, reached ``(R, M)`` and updated ``(R, M)`` (the
+    stalest link; inf at the root). Vectorised over the roots: round k finishes the k-th nearest robot of every root
+    (ties: the lowest index), so there are at most M rounds of ``(R, M)`` array operations instead of R Python
+    Dijkstras.
     """
-    n, rows = cost.shape[0], np.arange(len(roots))
+    n, rows = cost.shape[1], np.arange(len(roots))
+    team, roots = roots // n, roots % n  # (R,) each root's team and its index there
     # least summed cost found so far of the robots not finished yet (inf once finished): the frontier itself
     frontier = np.full((len(roots), n), np.inf)  # (R, N)
     frontier[rows, roots] = 0.0
@@ -746,14 +803,14 @@ def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndar
         p = parent[r, u]
         chained = p >= 0  # every finished robot but the root: compose T_root,p o T_p,u
         rc, uc, pc = (r, u, p) if chained.all() else (r[chained], u[chained], p[chained])
-        th = out_theta[rc, pc]
+        th, tc = out_theta[rc, pc], team[rc]
         c, s = np.cos(th), np.sin(th)
-        ex, ey = d[pc, uc, 0], d[pc, uc, 1]
-        out_theta[rc, uc] = wrap_angle(th + theta[pc, uc])
+        ex, ey = d[tc, pc, uc, 0], d[tc, pc, uc, 1]
+        out_theta[rc, uc] = wrap_angle(th + theta[tc, pc, uc])
         out_x[rc, uc] = out_x[rc, pc] + c * ex - s * ey
         out_y[rc, uc] = out_y[rc, pc] + s * ex + c * ey
-        out_updated[rc, uc] = np.minimum(out_updated[rc, pc], updated[pc, uc])
-        through = reached[:, None] + cost[u]  # (A, N) the cost through u
+        out_updated[rc, uc] = np.minimum(out_updated[rc, pc], updated[tc, pc, uc])
+        through = reached[:, None] + cost[team[r], u]  # (A, M) the cost through u
         if r is rows:
             better = through < frontier  # a finished robot's frontier is inf: through < inf only where it is not
             better &= ~done

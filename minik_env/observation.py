@@ -148,23 +148,26 @@ def goal_block_size(max_robots: int) -> int:
 def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np.ndarray, rho: float,
                        layout: ObservationLayout | None = None, collision_distance: float = 0.0) -> np.ndarray:
     """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, layout.size)`` float32 (default layout: None;
-    ``collision_distance`` is read by the goal layout only)."""
-    n = odometry.shape[0]
+    ``collision_distance`` is read by the goal layout only). Leading axes (the K teams of a batched env) broadcast:
+    odometry ``(K, N, 3)`` and estimates ``(K, N, N, ...)`` -> ``(K, N, layout.size)``."""
+    lead, n = odometry.shape[:-2], odometry.shape[-2]
     others = ~np.eye(n, dtype=bool)
     known = estimates.known & others
     rel = np.where(known[..., None], estimates.rel, 0.0)
     dist = np.hypot(rel[..., 0], rel[..., 1]) / rho
     age = np.clip(estimates.age, 0.0, MAX_AGE)
     per_other = np.stack([rel[..., 0], rel[..., 1], dist, known.astype(float), age,
-                          adjacency.astype(float)], axis=-1)  # (N, N, 6)
-    per_other = per_other[others].reshape(n, n - 1, PER_OTHER)
-    own = np.stack([odometry[:, 0], odometry[:, 1], np.cos(odometry[:, 2]), np.sin(odometry[:, 2])], axis=-1)
-    rho_col = np.full((n, 1), rho)
-    parts = [own, per_other.reshape(n, -1)]
+                          np.broadcast_to(adjacency.astype(float), known.shape)], axis=-1)  # (..., N, N, 6)
+    per_other = per_other[..., others, :].reshape(lead + (n, n - 1, PER_OTHER))
+    own = np.stack([odometry[..., 0], odometry[..., 1], np.cos(odometry[..., 2]), np.sin(odometry[..., 2])],
+                   axis=-1)  # (..., N, 4)
+    rho_col = np.full(lead + (n, 1), rho)
+    parts = [own, per_other.reshape(lead + (n, -1))]
     if layout is not None and layout.goal:
         m = layout.slots
-        parts.append(np.zeros((n, PER_OTHER * (m - n))))  # absent robots' slots
-        parts += [rho_col, goal_block(adjacency, m, collision_distance)]
+        parts.append(np.zeros(lead + (n, PER_OTHER * (m - n))))  # absent robots' slots
+        goal = goal_block(adjacency, m, collision_distance)  # (N, G): the same for every team
+        parts += [rho_col, np.broadcast_to(goal, lead + goal.shape)]
     else:
         parts.append(rho_col)
     obs = np.concatenate(parts, axis=-1)

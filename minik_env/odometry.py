@@ -28,12 +28,15 @@ class Odometry:
             raise ValueError(f"noise must be a finite number >= 0, got {noise!r}")
         self.n = int(n)
         self.noise = float(noise)
-        self.rng = rng if rng is not None else np.random.default_rng()
+        self.rng = rng if rng is not None else np.random.default_rng()  # or a StackedGenerators (axis 1)
         self._poses = np.zeros((self.n, 3))
 
-    def reset(self) -> None:
-        """Every robot back at the origin of its own initial frame."""
-        self._poses = np.zeros((self.n, 3))
+    def reset(self, robots: np.ndarray | None = None) -> None:
+        """Every robot (or those of ``robots``, a team of a batched env) back at the origin of its own initial frame."""
+        if robots is None:
+            self._poses = np.zeros((self.n, 3))
+        else:
+            self._poses[robots] = 0.0
 
     def update(self, v_body: np.ndarray, omega: np.ndarray, dt: float) -> None:
         """Integrate measured forward speeds and yaw rates, each (N,), over ``dt`` seconds."""

@@ -18,7 +18,15 @@ positions themselves (NaN where unknown). ``reset`` starts empty buses and estim
 (t = 0, all odometry at the origin) senses the initial layout.
 
 With a perfect bus (delay 0, no drops) every robot receives the same messages, so one estimator serves all robots
-(``transforms(root=i)``); the results are those of N separate estimators (tests/test_onboard.py checks this).
+(``transforms(root=i)``); the results are those of N separate estimators (tests/test_onboard.py checks this), and it
+takes them as arrays (:meth:`~minik_env.estimation.FrameEstimator.update_perfect`), not as message records.
+
+Teams (``teams=K``, what :class:`minik_env.batch.BatchedEnv` runs): the n robots are K teams of ``N = n / K`` (team k
+is robots ``k N .. k N + N - 1``) that never see one another: ``detect_teams`` senses all of them at once, one
+estimator serves all roots of all teams, ``reset`` takes one generator per team, ``restart_team`` starts one team
+afresh, and ``estimates()`` and ``initial_frame_positions()`` have a leading team axis, ``(K, N, N, ...)``. Team k's
+numbers are those of a provider of its N robots alone reset with its generator. Perfect bus and the fast marker
+models only.
 """
 
 from __future__ import annotations
@@ -31,8 +39,9 @@ from minik_env.config import SENSORS, EstimatorConfig, SensorConfig
 from minik_env.estimation import FrameEstimator, Message, MessageBus, Weighting
 from minik_env.geometry import world_to_body
 from minik_env.observation import MAX_AGE, Estimates, ObservationProvider
-from minik_env.sensing import DetectionBatch, detect_all, detect_image
+from minik_env.sensing import DetectionBatch, detect_all, detect_image, detect_teams
 from minik_env.sensing.fast import image_matched
+from minik_env.streams import StackedGenerators
 
 #: A camera model: true world poses ``(N, 3)``, config, rng -> the detections of every observer.
 Detector = Callable[[np.ndarray, SensorConfig, np.random.Generator], DetectionBatch]
@@ -45,31 +54,85 @@ class OnboardProvider(ObservationProvider):
 
     def __init__(self, n: int, sensor_config: SensorConfig, estimator_config: EstimatorConfig,
                  sensor: str = "marker", *, weighting: Weighting | None = None, detector: Detector | None = None,
-                 share_estimators: bool = True) -> None:
+                 share_estimators: bool = True, teams: int | None = None) -> None:
         """weighting: least-squares noise model (default: from the sensor config); detector: replaces the camera
-        model named by ``sensor``; share_estimators: one estimator for all robots when the bus is perfect."""
+        model named by ``sensor``; share_estimators: one estimator for all robots when the bus is perfect; teams: K
+        independent teams of ``n / K`` robots (module card; None: one team, no team axis)."""
         if sensor not in SENSORS:
             raise ValueError(f"sensor must be one of {list(SENSORS)}, got {sensor!r}")
+        if teams is not None and not (type(teams) is int and teams >= 1 and n % teams == 0):
+            raise ValueError(f"teams must be None or an integer >= 1 that divides n = {n}, got {teams!r}")
+        if teams is not None:
+            link = (estimator_config.comm_delay_steps, estimator_config.comm_drop_rate)
+            if link != (0, 0.0) or sensor == "aruco_image" or detector is not None or not share_estimators:
+                raise ValueError(f"teams need a perfect link (comm_delay_steps 0, comm_drop_rate 0; got {link}), "
+                                 f"a fast marker sensor ('marker' or 'marker_matched', got {sensor!r}), the built-in "
+                                 f"detector and one shared estimator")
+            if estimator_config.method != "lsq":
+                raise ValueError(f"teams need the lsq estimator, got {estimator_config.method!r}")
         self.n, self.sensor_config, self.estimator_config, self.sensor = n, sensor_config, estimator_config, sensor
+        self.teams = teams
         self.weighting = weighting or Weighting.from_sensor(sensor_config)
         self._detector = detector
         self._share = share_estimators
         self._estimates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
-        sensor_rng, bus_rng = rng.spawn(2)
+    def reset(self, poses: np.ndarray, rng: np.random.Generator | list[np.random.Generator]) -> None:
+        """rng: the episode's generator, or with teams one generator per team."""
         cfg = self.estimator_config
-        self._rng = sensor_rng
+        if self.teams is not None:
+            if len(rng) != self.teams:
+                raise ValueError(f"{self.teams} teams need {self.teams} generators, got {len(rng)}")
+            self._team_rngs = [r.spawn(2)[0] for r in rng]  # each team's as a provider of its own would spawn it
+            self._rng, bus_rng = StackedGenerators(self._team_rngs, axis=0), None
+        else:
+            self._rng, bus_rng = rng.spawn(2)
         self._bus = MessageBus(self.n, cfg.comm_delay_steps, cfg.comm_drop_rate, bus_rng)
         count = 1 if self._share and self._bus.perfect else self.n
-        self._estimators = [FrameEstimator(i, self.n, cfg, self.weighting, all_roots=count == 1) for i in range(count)]
+        self._estimators = [FrameEstimator(i, self.n, cfg, self.weighting, all_roots=count == 1, teams=self.teams or 1)
+                            for i in range(count)]
         if self._detector is None:
             self._detector = _DETECTORS[self.sensor]
         self._estimates = None
 
-    def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
-        batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
+    def restart_team(self, team: int, rng: np.random.Generator) -> None:
+        """Start team ``team`` afresh with the generator of its new episode (teams only): its estimates are
+        forgotten; the next :meth:`update_team` senses its start."""
+        size = self.n // self.teams
+        self._team_rngs[team] = rng.spawn(2)[0]
+        self._rng = StackedGenerators(self._team_rngs, axis=0)
+        self._estimators[0].forget(np.arange(team * size, (team + 1) * size))
         self._estimates = None
+
+    def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
+        """Sense team ``team`` alone (its start after :meth:`restart_team`) at the batch's time t; poses ``(N, 3)``
+        its robots; odometry ``(n, 3)`` of every robot (the others' as of their last update)."""
+        size = self.n // self.teams
+        batch = self._detect(np.asarray(poses, dtype=float), self._team_rngs[team])
+        rows = slice(team * size, (team + 1) * size)
+        seen, rel, heading = np.zeros((self.n, self.n), dtype=bool), np.zeros((self.n, self.n, 2)), None
+        seen[rows, rows], rel[rows, rows] = batch.seen, batch.rel
+        if batch.heading is not None:
+            heading = np.zeros((self.n, self.n))
+            heading[rows, rows] = batch.heading
+        self._estimators[0].update_perfect(t, odometry, seen, rel, heading)
+        self._estimates = None
+
+    def _detect(self, poses: np.ndarray, rng) -> DetectionBatch:
+        """The detections of the teams ``(K, N, 3)`` (batch ``(K, N, N, ...)``) or of one team ``(N, 3)``."""
+        config = image_matched(self.sensor_config) if self.sensor == "marker_matched" else self.sensor_config
+        return detect_teams(poses, config, rng) if poses.ndim == 3 else detect_all(poses, config, rng)
+
+    def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
+        self._estimates = None
+        if self.teams is not None:
+            size = self.n // self.teams
+            batch = self._detect(np.asarray(poses, dtype=float).reshape(self.teams, size, 3), self._rng)
+            heading = None if batch.heading is None else _block_diagonal(batch.heading)
+            self._estimators[0].update_perfect(t, odometry, _block_diagonal(batch.seen), _block_diagonal(batch.rel),
+                                               heading)
+            return
+        batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
         if self._bus.perfect and len(self._estimators) == 1:  # every message reaches everyone now: as arrays
             self._estimators[0].update_perfect(t, odometry, batch.seen, batch.rel, batch.heading)
             return
@@ -86,10 +149,14 @@ class OnboardProvider(ObservationProvider):
         return self._estimators[i if len(self._estimators) > 1 else 0]
 
     def _positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per robot i: positions of j in F^i(0) ``(N, N, 2)`` (NaN if unknown), known ``(N, N)``, age ``(N, N)``."""
+        """Per robot i: positions of j in F^i(0) ``(N, N, 2)`` (NaN if unknown), known ``(N, N)``, age ``(N, N)``;
+        with teams ``(K, N, N, ...)``, each team's block."""
         if self._estimates is None:
             if len(self._estimators) == 1:  # one estimator serves every root: all of them in one pass
                 self._estimates = self._estimators[0].positions_of_roots(np.arange(self.n))
+                if self.teams is not None:  # rows (R, M, ...) of each root's own team -> (K, M, M, ...)
+                    size = self.n // self.teams
+                    self._estimates = tuple(x.reshape((self.teams, size) + x.shape[1:]) for x in self._estimates)
             else:
                 rows = [self._estimator(i).positions(root=i) for i in range(self.n)]
                 self._estimates = tuple(np.stack(x) for x in zip(*rows))
@@ -97,8 +164,12 @@ class OnboardProvider(ObservationProvider):
 
     def estimates(self) -> Estimates:
         positions, known, age = self._positions()
-        own = np.stack([self._estimator(i).latest_odometry()[0][i] for i in range(self.n)])  # (N, 3) in F^i(0)
-        rel = world_to_body(own[:, None, :], np.where(known[..., None], positions, 0.0))  # (N, N, 2)
+        if len(self._estimators) == 1:
+            own = self._estimators[0].latest_odometry()[0]  # (n, 3): robot i's own pose in F^i(0)
+        else:
+            own = np.stack([self._estimator(i).latest_odometry()[0][i] for i in range(self.n)])
+        own = own.reshape(known.shape[:-1] + (3,))  # (N, 3), with teams (K, N, 3)
+        rel = world_to_body(own[..., :, None, :], np.where(known[..., None], positions, 0.0))  # (..., N, N, 2)
         rel[~known] = 0.0
         return Estimates(rel, known.copy(), np.minimum(age, MAX_AGE))  # unknown: the age of a forming estimate
 
@@ -108,6 +179,15 @@ class OnboardProvider(ObservationProvider):
     def all_known(self) -> bool:
         """Every robot knows every other robot (directly or through a chain)."""
         return bool(self._positions()[1].all())
+
+
+def _block_diagonal(blocks: np.ndarray) -> np.ndarray:
+    """Team blocks ``(K, N, N, ...)`` as one ``(K N, K N, ...)`` array, zeros between teams."""
+    k, n = blocks.shape[:2]
+    out = np.zeros((k, n, k, n) + blocks.shape[3:], dtype=blocks.dtype)
+    team = np.arange(k)
+    out[team, :, team] = blocks  # (K, N, N, ...): team k's rows and columns
+    return out.reshape((k * n, k * n) + blocks.shape[3:])
 
 
 def _detect_matched_all(poses: np.ndarray, config: SensorConfig, rng: np.random.Generator) -> DetectionBatch:

@@ -19,20 +19,27 @@ from __future__ import annotations
 import numpy as np
 
 
-def violation_potential(margins: np.ndarray, rho: float) -> float:
-    """``V = sum min(margin, 0) / rho`` over pairs; margins ``(P,)``."""
-    return float(np.minimum(margins, 0.0).sum() / rho)
+def _value(x: np.ndarray) -> float | np.ndarray:
+    # one env: a float; the K teams of a batched env: an array (K,)
+    return float(x) if np.ndim(x) == 0 else x
 
 
-def closeness(pair_distances: np.ndarray, contact_distance: float, margin: float) -> float:
-    """``C = sum clip((contact_distance + margin - d) / margin, 0, 1)`` over pair centre distances ``(P,)``."""
-    return float(np.clip((contact_distance + margin - pair_distances) / margin, 0.0, 1.0).sum())
+def violation_potential(margins: np.ndarray, rho: float) -> float | np.ndarray:
+    """``V = sum min(margin, 0) / rho`` over pairs; margins ``(P,)`` (or ``(K, P)`` -> ``(K,)``)."""
+    return _value(np.minimum(margins, 0.0).sum(axis=-1) / rho)
 
 
-def team_reward(prev_margins: np.ndarray, margins: np.ndarray, rho: float, new_contacts: int, success: bool,
+def closeness(pair_distances: np.ndarray, contact_distance: float, margin: float) -> float | np.ndarray:
+    """``C = sum clip((contact_distance + margin - d) / margin, 0, 1)`` over pair centre distances ``(P,)`` (or
+    ``(K, P)`` -> ``(K,)``)."""
+    return _value(np.clip((contact_distance + margin - pair_distances) / margin, 0.0, 1.0).sum(axis=-1))
+
+
+def team_reward(prev_margins: np.ndarray, margins: np.ndarray, rho: float, new_contacts, success,
                 progress_weight: float, collision_penalty: float, success_bonus: float,
-                proximity_penalty: float = 0.0, close: float = 0.0) -> float:
-    """The shared reward of one step (see the module docstring); ``close`` is :func:`closeness` of the step."""
+                proximity_penalty: float = 0.0, close=0.0) -> float | np.ndarray:
+    """The shared reward of one step (see the module docstring); ``close`` is :func:`closeness` of the step. Team
+    arrays broadcast: margins ``(K, P)``, new_contacts, success and close ``(K,)`` -> ``(K,)``."""
     progress = violation_potential(margins, rho) - violation_potential(prev_margins, rho)
-    return (progress_weight * progress - collision_penalty * new_contacts - proximity_penalty * close
-            + success_bonus * float(success))
+    return _value(progress_weight * progress - collision_penalty * np.asarray(new_contacts)
+                  - proximity_penalty * np.asarray(close) + success_bonus * np.asarray(success, dtype=float))

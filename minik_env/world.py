@@ -45,6 +45,13 @@ only counted when the pair had been apart for longer than one control step (``co
 
 Determinism: ``reset`` builds a fresh space, adding bodies in index order, so equal inputs give bitwise equal
 outputs, including across resets.
+
+Teams (``World(n, config, teams=...)``, what :class:`minik_env.batch.BatchedEnv` steps): robots of different teams
+share the space but never touch (pymunk collision categories, one bit per team: at most ``MAX_TEAMS``); the walls
+hold every team. ``replace(team, poses)`` starts one team afresh (new bodies, motors and counters, as ``reset``
+builds them) while the others go on. A team's motion is that of a world of its robots alone to the bit while no
+robot touches another or a wall: each robot's motors are independent constraints. With contacts the solver visits
+a team's contacts in an order that the other teams' shapes can change, so trajectories may differ in rounding.
 """
 
 from __future__ import annotations
@@ -66,6 +73,7 @@ MOTOR_MARGIN = 2.0  # motor effort / effort needed to reverse full speed in one 
 
 _ROBOT = 1
 _WALL = 2
+MAX_TEAMS = 32  # pymunk's collision categories are 32 bits: one per team
 
 # Read and written for every body of the space at once (pymunk.batch), instead of one Python attribute at a time:
 # per substep, the robots' headings and yaw rates, and the control bodies' velocities.
@@ -116,13 +124,22 @@ class _ContactLog:
 
 
 class World:
-    """Physics of ``n`` robots. Call :meth:`reset` before :meth:`step`."""
+    """Physics of ``n`` robots. Call :meth:`reset` before :meth:`step`.
 
-    def __init__(self, n: int, config: EnvConfig):
+    teams: ``(n,)`` team of each robot, integers in ``[0, MAX_TEAMS)``; robots of different teams never touch
+    (default: one team).
+    """
+
+    def __init__(self, n: int, config: EnvConfig, teams: np.ndarray | None = None):
         if not (isinstance(n, (int, np.integer)) and n >= 1):
             raise ValueError(f"n must be an integer >= 1, got {n!r}")
         self.n = int(n)
         self.config = config
+        teams = np.zeros(self.n, dtype=int) if teams is None else np.asarray(teams)
+        if (teams.shape != (self.n,) or not np.issubdtype(teams.dtype, np.integer) or teams.min() < 0
+                or teams.max() >= MAX_TEAMS):
+            raise ValueError(f"teams must be {self.n} integers in [0, {MAX_TEAMS}), got {teams!r}")
+        self.teams = teams.astype(int)
         self._h = config.dt / config.substeps
         self._moment = pymunk.moment_for_circle(ROBOT_MASS, 0.0, config.radius)
         self._max_force = MOTOR_MARGIN * ROBOT_MASS * 2.0 * config.v_max / self._h
@@ -130,6 +147,7 @@ class World:
         self._space: pymunk.Space | None = None
         self._bodies: list[pymunk.Body] = []
         self._controls: list[pymunk.Body] = []
+        self._parts: list[tuple] = []  # per robot: what the space holds of it (body, shape, control, motors)
         self._contacts = _ContactLog(self.n, config.substeps)
         self._poses = np.zeros((self.n, 3))
         self._velocities = np.zeros((self.n, 2))
@@ -141,6 +159,8 @@ class World:
         self._state_buffer = pymunk.batch.Buffer()
         self._velocity_buffer = pymunk.batch.Buffer()
         self._velocity_records: np.ndarray | None = None  # (bodies, 2), the velocity buffer's storage
+        self._spin_buffer = pymunk.batch.Buffer()
+        self._spin_records: np.ndarray | None = None  # (bodies,), the angular velocity buffer's storage
 
     def _bind_batch(self) -> None:
         """Rows of the robots and of their control bodies in the space's own body order, and the kept view of the
@@ -157,11 +177,14 @@ class World:
         if self._velocity_records is None or len(self._velocity_records) != len(row):
             self._velocity_records = np.zeros((len(row), 2))  # written in place and set every substep
             self._velocity_buffer.set_float_buf(self._velocity_records.reshape(-1))
+            self._spin_records = np.zeros(len(row))  # written in place and set every step
+            self._spin_buffer.set_float_buf(self._spin_records)
 
     def __getstate__(self) -> dict:
         # the batch buffers are C memory (not picklable) and the view points into them: rebuilt on unpickling
         state = self.__dict__.copy()
-        for name in ("_state_buffer", "_velocity_buffer", "_velocity_records", "_state"):
+        for name in ("_state_buffer", "_velocity_buffer", "_velocity_records", "_spin_buffer", "_spin_records",
+                     "_state"):
             state.pop(name, None)
         return state
 
@@ -184,28 +207,11 @@ class World:
         space.gravity = (0.0, 0.0)
         space.collision_slop = COLLISION_SLOP
         space.iterations = SOLVER_ITERATIONS
-        self._bodies, self._controls = [], []
-        for i, (x, y, theta) in enumerate(poses):
-            body = pymunk.Body(ROBOT_MASS, self._moment)
-            body.position = (float(x), float(y))
-            body.angle = float(theta)
-            shape = pymunk.Circle(body, self.config.radius)
-            shape.friction = ROBOT_FRICTION
-            shape.elasticity = 0.0
-            shape.collision_type = _ROBOT
-            shape.robot_index = i
-            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
-            control.position = body.position
-            control.angle = body.angle
-            pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
-            pivot.max_bias = 0.0  # velocity-only: never pull the robot back after a collision
-            pivot.max_force = self._max_force
-            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
-            gear.max_bias = 0.0
-            gear.max_force = self._max_torque
-            space.add(body, shape, control, pivot, gear)
-            self._bodies.append(body)
-            self._controls.append(control)
+        self._parts = [self._robot(i, pose) for i, pose in enumerate(poses)]
+        for parts in self._parts:
+            space.add(*parts)
+        self._bodies = [parts[0] for parts in self._parts]
+        self._controls = [parts[2] for parts in self._parts]
         if self.config.arena is not None:
             space.add(*self._walls(space.static_body, self.config.arena))
         log = _ContactLog(self.n, self.config.substeps)
@@ -215,6 +221,57 @@ class World:
         self._bind_batch()
         self._velocities = np.zeros((self.n, 2))
         self._poses = self._read_poses()
+
+    def _robot(self, i: int, pose: np.ndarray) -> tuple:
+        """Robot i at ``pose`` (3,) at rest: body, shape, control body, pivot and gear (the order space.add takes)."""
+        x, y, theta = pose
+        body = pymunk.Body(ROBOT_MASS, self._moment)
+        body.position = (float(x), float(y))
+        body.angle = float(theta)
+        shape = pymunk.Circle(body, self.config.radius)
+        shape.friction = ROBOT_FRICTION
+        shape.elasticity = 0.0
+        shape.collision_type = _ROBOT
+        shape.robot_index = i
+        team_bit = 1 << int(self.teams[i])
+        shape.filter = pymunk.ShapeFilter(categories=team_bit, mask=team_bit)  # walls keep every category
+        control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        control.position = body.position
+        control.angle = body.angle
+        pivot = pymunk.PivotJoint(control, body, (0.0, 0.0), (0.0, 0.0))
+        pivot.max_bias = 0.0  # velocity-only: never pull the robot back after a collision
+        pivot.max_force = self._max_force
+        gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+        gear.max_bias = 0.0
+        gear.max_force = self._max_torque
+        return body, shape, control, pivot, gear
+
+    def replace(self, team: int, poses: np.ndarray) -> None:
+        """Start team ``team`` afresh at ``poses`` ``(M, 3)`` (its robots in index order): new bodies and motors at
+        rest, as :meth:`reset` builds them, and its contact counters at zero; the other teams go on."""
+        if self._space is None:
+            raise RuntimeError("World.reset(poses) must be called before replace()")
+        rows = np.flatnonzero(self.teams == team)
+        poses = np.asarray(poses, dtype=np.float64)
+        if rows.size == 0 or poses.shape != (rows.size, 3) or not np.all(np.isfinite(poses)):
+            raise ValueError(f"team {team!r} needs finite poses of shape ({rows.size}, 3), got {poses.shape}")
+        for i, pose in zip(rows.tolist(), poses):
+            self._space.remove(*self._parts[i])  # removing the shapes drops their cached contacts too
+            self._parts[i] = self._robot(i, pose)
+            self._space.add(*self._parts[i])
+            self._bodies[i], self._controls[i] = self._parts[i][0], self._parts[i][2]
+        log = self._contacts
+        for counts in (log.new, log.total):
+            counts[rows, :] = 0
+            counts[:, rows] = 0
+        log.walls[rows] = 0
+        never = -(log.debounce + 1)
+        log.robot_apart_since[rows, :] = never
+        log.robot_apart_since[:, rows] = never
+        log.wall_apart_since[rows] = never
+        self._bind_batch()  # the space's body order changed
+        self._poses[rows] = poses
+        self._velocities[rows] = 0.0
 
     @staticmethod
     def _walls(static: pymunk.Body, arena: tuple[float, float, float, float]) -> list[pymunk.Segment]:
@@ -267,8 +324,10 @@ class World:
         h = self._h
         half = (0.5 * h) * omega  # (N,)
         chord_speed = v * np.sinc(half / np.pi)  # (N,) exact arc over a substep (np.sinc is sin(pi x)/(pi x))
-        for control, w in zip(self._controls, omega.tolist()):
-            control.angular_velocity = w
+        # the control bodies' yaw rates, every body's at once (the others keep theirs)
+        self._spin_records[:] = self._read_state()[:, _OMEGA]
+        self._spin_records[self._control_rows] = omega
+        pymunk.batch.set_space_bodies(self._space, _FIELDS.ANGULAR_VELOCITY, self._spin_buffer)
 
         log = self._contacts
         log.new[:] = 0

@@ -370,31 +370,34 @@ def reference_chains(graph: list[list[tuple]], root: int) -> tuple[np.ndarray, .
 
 
 def test_chains_for_every_root_equal_the_reference_dijkstra():
+    """Teams of one to three random graphs (the blocks of a batched env's estimator), roots from any of them."""
     from minik_env.estimation import _chains
 
     rng = np.random.default_rng(0)
     for _ in range(300):
-        n = int(rng.integers(2, 12))
-        cost, theta = np.full((n, n), np.inf), np.zeros((n, n))
-        d, updated = np.zeros((n, n, 2)), np.full((n, n), -np.inf)
-        graph: list[list[tuple]] = [[] for _ in range(n)]
-        for a in range(n):
-            for b in range(a + 1, n):
-                if rng.random() < 0.35:  # sparse graphs: some robots unreachable; equal costs: ties
-                    c, th = float(rng.choice([0.5, 1.0, rng.random()])), float(rng.uniform(-3, 3))
-                    d_ab, when = rng.normal(size=2), float(rng.uniform(0, 10))
-                    th_ba = float(wrap_angle(-th))
-                    d_ba = -np.array([math.cos(th_ba) * d_ab[0] - math.sin(th_ba) * d_ab[1],
-                                      math.sin(th_ba) * d_ab[0] + math.cos(th_ba) * d_ab[1]])
-                    cost[a, b] = cost[b, a] = c
-                    theta[a, b], theta[b, a], d[a, b], d[b, a] = th, th_ba, d_ab, d_ba
-                    updated[a, b] = updated[b, a] = when
-                    graph[a].append((b, c, th, *d_ab, when))
-                    graph[b].append((a, c, th_ba, *d_ba, when))
-        roots = rng.permutation(n)[: int(rng.integers(1, n + 1))]
+        n, teams = int(rng.integers(2, 12)), int(rng.integers(1, 4))
+        cost, theta = np.full((teams, n, n), np.inf), np.zeros((teams, n, n))
+        d, updated = np.zeros((teams, n, n, 2)), np.full((teams, n, n), -np.inf)
+        graphs: list[list[list[tuple]]] = [[[] for _ in range(n)] for _ in range(teams)]
+        for t, graph in enumerate(graphs):
+            for a in range(n):
+                for b in range(a + 1, n):
+                    if rng.random() < 0.35:  # sparse graphs: some robots unreachable; equal costs: ties
+                        c, th = float(rng.choice([0.5, 1.0, rng.random()])), float(rng.uniform(-3, 3))
+                        d_ab, when = rng.normal(size=2), float(rng.uniform(0, 10))
+                        th_ba = float(wrap_angle(-th))
+                        d_ba = -np.array([math.cos(th_ba) * d_ab[0] - math.sin(th_ba) * d_ab[1],
+                                          math.sin(th_ba) * d_ab[0] + math.cos(th_ba) * d_ab[1]])
+                        cost[t, a, b] = cost[t, b, a] = c
+                        theta[t, a, b], theta[t, b, a], d[t, a, b], d[t, b, a] = th, th_ba, d_ab, d_ba
+                        updated[t, a, b] = updated[t, b, a] = when
+                        graph[a].append((b, c, th, *d_ab, when))
+                        graph[b].append((a, c, th_ba, *d_ba, when))
+        roots = rng.permutation(teams * n)[: int(rng.integers(1, teams * n + 1))]  # robot indices over the teams
         got = _chains(cost, theta, d, updated, roots)
         for k, root in enumerate(roots):
-            for expected, actual in zip(reference_chains(graph, int(root)), (x[k] for x in got), strict=True):
+            expect = reference_chains(graphs[root // n], int(root % n))
+            for expected, actual in zip(expect, (x[k] for x in got), strict=True):
                 np.testing.assert_array_equal(actual, expected)  # bit for bit: the same sums in the same order
 
 

@@ -128,8 +128,9 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
                    rng: np.random.Generator | None = None) -> tuple[np.ndarray, ...]:
     """Visibility gates of every (observer, target, face) triple, computed for the candidate pairs only.
 
-    observers ``(A, 3)``, targets ``(B, 3)`` world poses; ``observer_index`` ``(A,)``: the index of each observer in
-    ``targets`` (it neither detects nor occludes itself), or -1 when it is not among them; ``rng`` draws the soft
+    observers ``(A, 3)``, targets ``(B, 3)`` world poses, or ``(A, B, 3)``: each observer's own targets (the teams
+    of :func:`detect_teams`); ``observer_index`` ``(A,)``: the index of each observer in its targets (it neither
+    detects nor occludes itself), or -1 when it is not among them; ``rng`` draws the soft
     pixel gate (``detection_softness_px > 0``; None: the hard gate), at the full ``(A, B, 4)`` shape.
     Returns the candidates ``a``, ``b`` ``(C,)`` (:func:`_candidates`), their ``visible (C, 4)`` bool, marker
     centres ``(C, 4, 2)`` and normal angles ``(C, 4)``, and the target poses ``local (A, B, 3)``, in the observers'
@@ -138,9 +139,10 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
     """
     cam = config.camera
     cams = camera_poses(observers, cam.forward_offset)  # (A, 3)
+    targets = targets if targets.ndim == 3 else targets[None]  # (A or 1, B, 3)
     # Target poses in each observer's camera frame, so the cube helpers give camera-frame faces directly.
-    local = np.concatenate([world_to_body(cams[:, None, :], targets[None, :, :2]),
-                            (targets[None, :, 2] - cams[:, None, 2])[..., None]], axis=-1)  # (A, B, 3)
+    local = np.concatenate([world_to_body(cams[:, None, :], targets[..., :2]),
+                            (targets[..., 2] - cams[:, None, 2])[..., None]], axis=-1)  # (A, B, 3)
     a, b = _candidates(local, config, observer_index)  # (C,) each
     flat = local[a, b]  # (C, 3)
     centres, normals = face_centres(flat, cam.marker_offset), face_normals(flat)  # (C, 4, 2), (C, 4)
@@ -175,7 +177,8 @@ def _face_geometry(observers: np.ndarray, targets: np.ndarray, config: SensorCon
 
 def _detect(observers: np.ndarray, targets: np.ndarray, config: SensorConfig | None,
             rng: np.random.Generator | None, observer_index: np.ndarray) -> DetectionBatch:
-    """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)``; shapes of the batch are ``(A, B, ...)``.
+    """The sensor model for observers ``(A, 3)`` and targets ``(B, 3)`` (or ``(A, B, 3)``, see
+    :func:`_face_geometry`); shapes of the batch are ``(A, B, ...)``.
 
     Faces are measured for the candidate pairs only (:func:`_candidates`); the random draws are those of every
     pair (:class:`_CandidateDraws`), so a seeded generator gives what measuring every pair would give."""
@@ -215,6 +218,20 @@ def detect_all(poses: np.ndarray, config: SensorConfig | None = None,
     """
     poses = np.asarray(poses, dtype=float)
     return _detect(poses, poses, config, rng, np.arange(len(poses)))
+
+
+def detect_teams(poses: np.ndarray, config: SensorConfig | None = None, rng=None) -> DetectionBatch:
+    """:func:`detect_all` of K teams that never see one another, at once: poses ``(K, N, 3)`` world -> batch of
+    shape ``(K, N, N, ...)``. ``rng``: a :class:`~minik_env.streams.StackedGenerators` of one generator per team
+    (axis 0), so that team k's detections are those of ``detect_all(poses[k], config, generators[k])``, draw for
+    draw; or None (noise-free configs)."""
+    poses = np.asarray(poses, dtype=float)
+    k, n = poses.shape[:2]
+    observers = poses.reshape(k * n, 3)  # (K N, 3): observer (team, i) in row team * N + i
+    targets = np.repeat(poses, n, axis=0)  # (K N, N, 3): each observer's targets are its own team
+    batch = _detect(observers, targets, config, rng, np.tile(np.arange(n), k))
+    return DetectionBatch(*(x.reshape((k, n) + x.shape[1:]) for x in (batch.seen, batch.rel, batch.heading,
+                                                                       batch.faces)))
 
 
 def detect(observer_pose: np.ndarray, target_poses: np.ndarray, config: SensorConfig | None = None,

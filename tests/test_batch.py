@@ -1,0 +1,233 @@
+"""The batched env (minik_env.batch): every copy is the env seeded alike, copies never touch, bad input is refused."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import minik_env
+from minik_env import tasks
+from minik_env.batch import BatchedEnv, batched_env
+from minik_env.config import EstimatorConfig, SensorConfig
+from minik_env.estimation import FrameEstimator
+from minik_env.geometry import relative_positions, wrap_angle
+from minik_env.sensing import detect_all, detect_teams
+from minik_env.streams import StackedGenerators
+from minik_env.world import MAX_TEAMS, World
+
+N = 5
+A = tasks.path(N)
+
+
+def stacked(observations: dict) -> np.ndarray:
+    return np.stack([observations[f"robot_{i}"] for i in range(len(observations))])
+
+
+def run_side_by_side(config: dict, copies: int, steps: int, seed: int = 10):
+    """Step a batched env and one env per copy (seeded seed + k) with the same random actions; yield per step the
+    batch's outputs and each env's, resetting an env where its episode ended (as the batch autoresets)."""
+    batch = batched_env(A, 3.0, num_envs=copies, **config)
+    envs = [minik_env.parallel_env(A, 3.0, **config) for _ in range(copies)]
+    first = batch.reset(seed=seed)
+    singles = [env.reset(seed=seed + k) for k, env in enumerate(envs)]
+    yield first, singles
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, (copies, N, 2)).astype(np.float32)
+        out = batch.step(actions)
+        singles = []
+        for k, env in enumerate(envs):
+            single = env.step({f"robot_{i}": actions[k, i] for i in range(N)})
+            if single[2]["robot_0"] or single[3]["robot_0"]:
+                single = single + env.reset()  # (obs, rewards, terms, truncs, infos, next obs, next infos)
+            singles.append(single)
+        yield out, singles
+
+
+CONFIGS = {
+    "default": {},
+    "noisy_odometry_goal_block": {"odometry_noise": 0.02, "goal_in_observation": True, "max_robots": 6,
+                                  "proximity_penalty": 0.5},
+    "matched_sensor": {"sensor": "marker_matched"},
+    "dropouts_outliers_exact_odometry": {"dropout_rate": 0.2, "outlier_rate": 0.05, "odometry": "exact"},
+    "crowded_with_contacts": {"start_extent": 2.6},
+}
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_every_copy_of_the_first_episode_is_the_env_seeded_alike(name):
+    """Observations, rewards, ends and infos of copy k equal parallel_env(...).reset(seed=10 + k), bit for bit."""
+    contacts = 0
+    for step, (out, singles) in enumerate(run_side_by_side(CONFIGS[name], copies=3, steps=150)):
+        if step == 0:
+            (obs, infos), rewards, terms, truncs = out, None, None, None
+        else:
+            obs, rewards, terms, truncs, infos = out
+        for k, single in enumerate(singles):
+            np.testing.assert_array_equal(obs[k], stacked(single[0]))
+            agent_infos = single[-1] if step == 0 else single[4]
+            info = agent_infos["robot_0"]
+            assert infos["hold"][k] == info["hold"] and infos["realized"][k] == info["realized"]
+            assert math.isclose(infos["time"][k], info["time"], abs_tol=1e-12)
+            for i in range(N):
+                robot = agent_infos[f"robot_{i}"]
+                assert infos["known"][k, i] == robot["known"] and infos["collisions"][k, i] == robot["collisions"]
+                error = robot["estimate_error"]
+                assert (np.isnan(infos["estimate_error"][k, i]) if error is None
+                        else infos["estimate_error"][k, i] == error)
+            if step:
+                assert rewards[k] == single[1]["robot_0"]
+                assert terms[k] == single[2]["robot_0"] and truncs[k] == single[3]["robot_0"]
+            contacts = max(contacts, int(infos["collisions"][k].sum()))
+    if name == "crowded_with_contacts":
+        assert contacts > 0  # the comparison went through robots pushing one another
+
+
+def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_follow_the_envs():
+    """Autoreset: the final observation is the env's last, the returned one its next reset's; the next episodes
+    draw from the copy's generator as the env's reset() does (equal here; the docs allow rounding of time
+    stamps once they are older than the window)."""
+    config = {"max_steps": 30}
+    ends = 0
+    for step, (out, singles) in enumerate(run_side_by_side(config, copies=2, steps=95)):
+        if step == 0:
+            continue
+        obs, _, terms, truncs, infos = out
+        for k, single in enumerate(singles):
+            if len(single) > 5:  # the env's episode ended this step
+                ends += 1
+                assert truncs[k] and not terms[k] and infos["end_reason"][k] == "max_steps"
+                np.testing.assert_array_equal(infos["final_observation"][k], stacked(single[0]))
+                np.testing.assert_array_equal(obs[k], stacked(single[5]))
+                assert infos["time"][k] == pytest.approx(3.0)
+            else:
+                assert not (truncs[k] or terms[k])
+                np.testing.assert_array_equal(obs[k], stacked(single[0]))
+    assert ends == 2 * 3  # steps 30, 60 and 90 of both copies
+
+
+def test_copies_never_touch_one_another_but_push_within_a_copy():
+    """Every copy starts at the same poses (bodies overlap across copies): the ones standing still do not move,
+    while copy 0 drives robot 0 into robot 1."""
+    starts = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0], [3.0, 3.0, 0.0], [-3.0, 3.0, 0.0], [0.0, -3.0, 0.0]])
+    env = BatchedEnv(minik_env.Task(A, 3.0), num_envs=3)
+    env.reset(seed=0, options={"initial_poses": np.repeat(starts[None], 3, axis=0)})
+    actions = np.zeros((3, N, 2))
+    actions[0, 0, 0] = 1.0  # forward, into robot 1
+    for _ in range(40):
+        _, _, _, _, infos = env.step(actions)
+    poses = env.true_poses()
+    assert infos["collisions"][0, 0] >= 1 and infos["collisions"][1:].sum() == 0
+    assert poses[0, 1, 0] > starts[1, 0] + 0.1  # pushed
+    np.testing.assert_allclose(poses[1:], np.repeat(starts[None], 2, axis=0), atol=1e-12)
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"num_envs": 0}, "num_envs"), ({"num_envs": MAX_TEAMS + 1}, "num_envs"),
+    ({"observation": "oracle"}, "observation"), ({"comm_drop_rate": 0.1}, "comm_drop_rate"),
+    ({"comm_delay_steps": 1}, "comm_delay_steps"), ({"estimator": "seed"}, "estimator"),
+    ({"sensor": "aruco_image"}, "sensor"), ({"render_mode": "rgb_array"}, "render_mode"),
+])
+def test_what_the_batch_cannot_run_is_refused_by_name(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        batched_env(A, 3.0, **kwargs)
+
+
+def test_bad_actions_and_starts_are_refused_before_anything_moves():
+    env = batched_env(A, 3.0, num_envs=2)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((2, N, 2)))
+    with pytest.raises(ValueError, match="initial_poses"):
+        env.reset(options={"initial_poses": np.zeros((3, N, 2))})
+    starts = np.stack([np.column_stack([np.arange(N) * 1.0, np.zeros(N)]), np.zeros((N, 2))])  # copy 1 overlaps
+    with pytest.raises(ValueError, match=r"initial_poses\[1\]: robots 0 and 1 overlap"):
+        env.reset(options={"initial_poses": starts})
+    env.reset(seed=0)
+    before = env.true_poses()
+    with pytest.raises(ValueError, match=r"shape \(2, 5, 2\)"):
+        env.step(np.zeros((2, N)))
+    bad = np.zeros((2, N, 2))
+    bad[1, 3, 0] = np.nan
+    with pytest.raises(ValueError, match=r"\[\[1, 3\]\]"):
+        env.step(bad)
+    np.testing.assert_array_equal(env.true_poses(), before)
+
+
+def test_world_teams_never_collide_and_replace_starts_one_team_afresh():
+    config = minik_env.EnvConfig()
+    world = World(4, config, teams=np.array([0, 0, 1, 1]))
+    same = np.array([[0.0, 0.0, 0.0], [0.6, 0.0, 0.0]])
+    world.reset(np.concatenate([same, same]))
+    for _ in range(30):
+        world.step(np.array([0.2, 0.0, 0.0, 0.0]), np.zeros(4))
+    assert world.total_contacts[0, 1] == 1 and world.total_contacts[2:].sum() == 0
+    np.testing.assert_allclose(world.poses[2:], same, atol=1e-12)
+    fresh = np.array([[1.0, 1.0, 0.5], [2.0, 2.0, -0.5]])
+    world.replace(0, fresh)
+    np.testing.assert_allclose(world.poses[:2], fresh)
+    assert world.total_contacts.sum() == 0
+    alone = World(2, config)
+    alone.reset(fresh)
+    for _ in range(20):  # team 0 now moves as a world of its robots alone
+        world.step(np.array([0.2, -0.1, 0.0, 0.0]), np.array([0.3, 0.0, 0.0, 0.0]))
+        alone.step(np.array([0.2, -0.1]), np.array([0.3, 0.0]))
+    np.testing.assert_array_equal(world.poses[:2], alone.poses)
+    with pytest.raises(ValueError, match="teams"):
+        World(3, config, teams=np.array([0, 1, MAX_TEAMS]))
+    with pytest.raises(ValueError, match="team 1 needs"):
+        world.replace(1, np.zeros((3, 3)))
+
+
+def test_stacked_generators_draw_each_block_from_its_own_generator():
+    stacked_rng = StackedGenerators([np.random.default_rng(s) for s in (1, 2, 3)], axis=1)
+    draw = stacked_rng.normal(0.0, 2.0, (4, 6, 2))
+    for k, s in enumerate((1, 2, 3)):
+        np.testing.assert_array_equal(draw[:, 2 * k:2 * k + 2], np.random.default_rng(s).normal(0.0, 2.0, (4, 2, 2)))
+    with pytest.raises(ValueError, match="equal blocks"):
+        stacked_rng.random((4, 5))
+
+
+@pytest.mark.parametrize("config", [SensorConfig(noise_level=0.05), SensorConfig(dropout_rate=0.2, outlier_rate=0.1),
+                                    SensorConfig(noise_model="stereo", noise_level=0.5)], ids=["gauss", "faults",
+                                                                                                "stereo"])
+def test_detect_teams_is_detect_all_of_each_team_draw_for_draw(config):
+    rng = np.random.default_rng(1)
+    poses = np.concatenate([rng.uniform(-3, 3, (4, 6, 2)), rng.uniform(-np.pi, np.pi, (4, 6, 1))], axis=-1)
+    batch = detect_teams(poses, config, StackedGenerators([np.random.default_rng(s) for s in range(4)]))
+    for k in range(4):
+        alone = detect_all(poses[k], config, np.random.default_rng(k))
+        for got, expected in zip((batch.seen, batch.rel, batch.heading, batch.faces),
+                                 (alone.seen, alone.rel, alone.heading, alone.faces)):
+            np.testing.assert_array_equal(got[k], expected)
+    assert batch.seen.any()
+
+
+def test_an_estimator_of_teams_is_one_estimator_per_team_and_forget_starts_a_team_afresh():
+    m, teams, steps = 3, 2, 80
+    rng = np.random.default_rng(4)
+    poses0 = rng.uniform(-2, 2, (teams * m, 3))
+    together = FrameEstimator(0, teams * m, EstimatorConfig(), all_roots=True, teams=teams)
+    alone = [FrameEstimator(0, m, EstimatorConfig(), all_roots=True) for _ in range(teams)]
+    for k in range(steps):
+        if k == 40:  # team 1 starts again: forget it, and compare it with a fresh estimator from here on
+            together.forget(np.arange(m, 2 * m))
+            alone[1] = FrameEstimator(0, m, EstimatorConfig(), all_roots=True)
+        poses = poses0.copy()
+        poses[:, 2] = wrap_angle(poses0[:, 2] + 0.4 * k * 0.1)
+        odometry = np.column_stack([np.zeros((teams * m, 2)), wrap_angle(poses[:, 2] - poses0[:, 2])])
+        seen, rel = np.zeros((teams * m, teams * m), dtype=bool), np.zeros((teams * m, teams * m, 2))
+        heading = np.zeros((teams * m, teams * m))
+        for t in range(teams):
+            rows = slice(t * m, (t + 1) * m)
+            seen[rows, rows] = ~np.eye(m, dtype=bool)
+            rel[rows, rows] = relative_positions(poses[rows]) + rng.normal(0, 0.02, (m, m, 2))
+            heading[rows, rows] = wrap_angle(poses[None, rows, 2] - poses[rows, None, 2])
+            alone[t].update_perfect(k * 0.1, odometry[rows], seen[rows, rows], rel[rows, rows], heading[rows, rows])
+        together.update_perfect(k * 0.1, odometry, seen, rel, heading)
+        for t in range(teams):
+            for got, expected in zip(together.positions_of_roots(np.arange(t * m, (t + 1) * m)),
+                                     alone[t].positions_of_roots(np.arange(m))):
+                np.testing.assert_array_equal(got, expected)
+    assert together.positions_of_roots(np.arange(m))[1].all()  # the teams connected: real fits were compared

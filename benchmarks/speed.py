@@ -8,7 +8,9 @@ Usage::
 
 Four parts, in one process and one sitting:
 
-1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, ``mpe2`` ``simple_spread_v4``
+1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, the batched env
+   (:mod:`minik_env.batch`, 8 and 32 copies: env-steps/s counts every copy's step, as VMAS's vectorised envs do),
+   ``mpe2`` ``simple_spread_v4``
    (continuous actions, N = 5) and VMAS ``navigation`` (5 agents, CPU, 1 and 32 vectorised envs). Repetitions are
    interleaved (one of each, then again), so that every peer sees the same machine load; the table gives the median
    env-steps/s and robot-steps/s (env-steps/s x agents; VMAS: x envs too) and the ratio of minik's to each peer's.
@@ -19,9 +21,10 @@ Four parts, in one process and one sitting:
    observation vectors) and the rest of ``step`` (reward, infos, odometry) -- and the median per robot of one
    controller call of the law and of the planner (one instance per robot, its radio included; the median leaves out
    the planner's rare planning steps; the planner up to N = 20 only: beyond, one plan takes minutes).
-3. **sampler**: robot-steps/s of the SB3 adapter (:class:`training.vec_env.MinikVecEnv`, N = 5 on-board, random
-   actions, after a reset; the discovery warm-up of a reset is not timed) with 1, 4 and 16 env copies, in-process
-   and in 2 worker processes.
+3. **sampler**: robot-steps/s of the SB3 adapters, N = 5 on-board, random actions, after a reset: the training
+   sampler :class:`training.vec_env.MinikVecEnv` (the discovery warm-up of a reset is not timed) with 1, 4 and 16
+   env copies, in-process and in 2 worker processes, and the batched one, :class:`training.vec_env.BatchedVecEnv`
+   (``tasks.path(5)``), with 32 copies in-process and 32 and 64 copies in 2 worker processes.
 4. **image**: frames per second of the image pipeline (render + ArUco detection + pose) per robot camera at N = 5.
 5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
    N = 5, 6, 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)``
@@ -55,6 +58,7 @@ from controllers.base import receive_messages, send_messages  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
 PEER_N = 5
+BATCH_COPIES = (8, 32)  # copies of the batched env in the peers table
 PLANNER_MAX_N = 20  # the scaling table times the planner up to this N
 
 
@@ -79,6 +83,24 @@ def minik_runner(observation: str, steps: int):
     actions = [{a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.possible_agents} for _ in range(steps)]
     env.reset(seed=0)
     return parallel_runner(env, actions), PEER_N, 1
+
+
+def batched_runner(copies: int, steps: int):
+    """minik on-board batched (:mod:`minik_env.batch`, ``copies`` copies of N = 5 on ``tasks.path(5)``, random starts)
+    under random actions: (run, agents, envs)."""
+    from minik_env.batch import batched_env
+
+    env = batched_env(tasks.path(PEER_N), 3.0, num_envs=copies, max_steps=10**7)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (steps, copies, PEER_N, 2)).astype(np.float32)
+
+    def run() -> float:
+        start = time.perf_counter()
+        for step_actions in actions:
+            env.step(step_actions)
+        return time.perf_counter() - start
+    return run, PEER_N, copies
 
 
 def mpe2_runner(steps: int):
@@ -114,6 +136,8 @@ def vmas_runner(num_envs: int, steps: int):
 def bench_peers(steps: int, repeats: int) -> list[dict]:
     entries = {"minik on-board (N = 5)": lambda: minik_runner("onboard", steps),
                "minik oracle (N = 5)": lambda: minik_runner("oracle", steps),
+               **{f"minik on-board batched (N = 5, {k} copies)": (lambda k=k: batched_runner(k, steps))
+                  for k in BATCH_COPIES},
                "mpe2 simple_spread_v4 (N = 5, continuous)": lambda: mpe2_runner(steps),
                "VMAS navigation (5 agents, CPU, 1 env)": lambda: vmas_runner(1, steps),
                "VMAS navigation (5 agents, CPU, 32 envs)": lambda: vmas_runner(32, steps)}
@@ -230,30 +254,34 @@ def bench_scaling(sizes: list[int], steps: int) -> list[dict]:
 
 # --- 3. sampler ---------------------------------------------------------------------------------------------------
 def bench_sampler(steps: int, repeats: int) -> list[dict]:
-    from training.vec_env import MinikVecEnv, TaskDistribution
+    from training.vec_env import BatchedVecEnv, MinikVecEnv, TaskDistribution
 
     distribution = TaskDistribution(robots=(5,), episode_s=10**5)  # no episode ends inside the timing
+    task = minik_env.Task(tasks.path(PEER_N), 3.0)
+    batch_config = minik_env.EnvConfig(max_steps=10**7)
+    samplers = [("MinikVecEnv", copies, subprocess, lambda c=copies, s=subprocess: MinikVecEnv(
+        distribution, copies=c, subprocess=s, workers=2)) for subprocess in (False, True) for copies in (1, 4, 16)]
+    samplers += [("BatchedVecEnv", copies, workers > 1, lambda c=copies, w=workers: BatchedVecEnv(
+        task, batch_config, copies=c, workers=w)) for copies, workers in ((32, 1), (32, 2), (64, 2))]
     rows = []
-    for subprocess in (False, True):
-        for copies in (1, 4, 16):
-            venv = MinikVecEnv(distribution, copies=copies, subprocess=subprocess, workers=2)
-            venv.seed(0)
-            venv.reset()
-            rng = np.random.default_rng(0)
-            actions = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(steps)]
-            samples = []
-            for _ in range(repeats):
-                start = time.perf_counter()
-                for step in range(steps):
-                    venv.step(actions[step])
-                samples.append(time.perf_counter() - start)
-            venv.close()
-            seconds = statistics.median(samples)
-            rows.append({"copies": copies, "subprocess": subprocess,
-                         "robot_steps_per_s": steps * venv.num_envs / seconds,
-                         "env_steps_per_s": steps * copies / seconds})
-            print(f"  sampler {copies} copies{' (subprocesses)' if subprocess else ''}: "
-                  f"{rows[-1]['robot_steps_per_s']:.0f} robot-steps/s", file=sys.stderr, flush=True)
+    for name, copies, subprocess, make in samplers:
+        venv = make()
+        venv.seed(0)
+        venv.reset()
+        rng = np.random.default_rng(0)
+        actions = [rng.uniform(-1, 1, (venv.num_envs, 2)).astype(np.float32) for _ in range(steps)]
+        samples = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            for step in range(steps):
+                venv.step(actions[step])
+            samples.append(time.perf_counter() - start)
+        venv.close()
+        seconds = statistics.median(samples)
+        rows.append({"sampler": name, "copies": copies, "subprocess": subprocess,
+                     "robot_steps_per_s": steps * venv.num_envs / seconds, "env_steps_per_s": steps * copies / seconds})
+        print(f"  {name} {copies} copies{' (2 workers)' if subprocess else ''}: "
+              f"{rows[-1]['robot_steps_per_s']:.0f} robot-steps/s", file=sys.stderr, flush=True)
     return rows
 
 
@@ -326,17 +354,19 @@ def machine() -> str:
 
 
 def print_peers(rows: list[dict]) -> None:
-    print("| env | env-steps/s | robot-steps/s | ms per step | on-board minik / this | oracle minik / this |")
-    print("|---|---|---|---|---|---|")
+    batched = f"minik on-board batched (N = 5, {BATCH_COPIES[-1]} copies)"
+    print(f"| env | env-steps/s | robot-steps/s | ms per step | on-board minik / this | on-board batched "
+          f"({BATCH_COPIES[-1]} copies) / this | oracle minik / this |")
+    print("|---|---|---|---|---|---|---|")
     ours = {r["name"]: r for r in rows if "env_steps_per_s" in r}
-    onboard, oracle = ours.get("minik on-board (N = 5)"), ours.get("minik oracle (N = 5)")
+    mine = [ours.get(name) for name in ("minik on-board (N = 5)", batched, "minik oracle (N = 5)")]
     for r in rows:
         if "missing" in r:
-            print(f"| {r['name']} | {r['missing']} | | | | |")
+            print(f"| {r['name']} | {r['missing']} | | | | | |")
             continue
-        ratio = [f"{m['env_steps_per_s'] / r['env_steps_per_s']:.2f}" if m else "" for m in (onboard, oracle)]
+        ratio = [f"{m['env_steps_per_s'] / r['env_steps_per_s']:.2f}" if m else "" for m in mine]
         print(f"| {r['name']} | {r['env_steps_per_s']:,.0f} | {r['robot_steps_per_s']:,.0f} | {r['ms_per_step']:.3f} "
-              f"| {ratio[0]} | {ratio[1]} |")
+              f"| {' | '.join(ratio)} |")
 
 
 def print_scaling(rows: list[dict]) -> None:
@@ -402,9 +432,9 @@ def main() -> int:
             plot_scaling(result["scaling"], args.plot)
     if "sampler" not in skip:
         result["sampler"] = bench_sampler(max(50, args.steps // 5), args.repeats)
-        print("| copies | processes | robot-steps/s | env-steps/s |\n|---|---|---|---|")
+        print("| sampler | copies | processes | robot-steps/s | env-steps/s |\n|---|---|---|---|---|")
         for r in result["sampler"]:
-            print(f"| {r['copies']} | {'2 workers' if r['subprocess'] else 'in-process'} | "
+            print(f"| {r['sampler']} | {r['copies']} | {'2 workers' if r['subprocess'] else 'in-process'} | "
                   f"{r['robot_steps_per_s']:,.0f} | {r['env_steps_per_s']:,.0f} |")
     if "image" not in skip:
         result["image_fps_per_camera"] = bench_image(max(20, args.steps // 10))

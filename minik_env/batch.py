@@ -183,7 +183,7 @@ class BatchedEnv:
 
     def _restart(self, c: int) -> None:
         """Copy c's next episode, drawn from its generator as the env's ``reset()`` without a seed."""
-        k, n, config, rng = self.num_envs, self.n, self.config, self._rngs[c]
+        n, config, rng = self.n, self.config, self._rngs[c]
         start = random_poses(self.task, config, rng)
         self.world.replace(c, start)
         rows = np.arange(c * n, (c + 1) * n)

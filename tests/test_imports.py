@@ -18,7 +18,7 @@ def run(imports: str, forbidden: list[str]) -> None:
 
 
 def test_minik_env_imports_nothing_above_it():
-    run("import minik_env, minik_env.env, minik_env.spec, minik_env.onboard",
+    run("import minik_env, minik_env.env, minik_env.spec, minik_env.onboard, minik_env.batch",
         ["controllers", "evaluation", "training", "minik_cli"])
 
 

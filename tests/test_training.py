@@ -16,7 +16,7 @@ from controllers.ppo import load_model  # noqa: E402
 from evaluation.episode import run_episode  # noqa: E402
 from minik_env import tasks  # noqa: E402
 from training.train import TrainConfig, train  # noqa: E402
-from training.vec_env import Base, MinikVecEnv, TaskDistribution  # noqa: E402
+from training.vec_env import Base, BatchedVecEnv, MinikVecEnv, TaskDistribution  # noqa: E402
 
 ORACLE = TaskDistribution(robots=(3, 2), observation="oracle", noise=(0.0, 0.05), episode_s=2.0)
 ONBOARD = TaskDistribution(robots=(3,), episode_s=20.0, warmup_max_s=18.0)
@@ -116,6 +116,49 @@ def test_ppo_runs_on_the_adapter_with_a_seed():
                 device="cpu")
     model.learn(total_timesteps=64 * 5)
     assert model.num_timesteps >= 64 * 5
+
+
+def test_the_batched_sampler_gives_each_copys_episode_in_its_slots_in_process_and_in_two_workers():
+    from controllers.ppo import policy_features
+
+    task = minik_env.Task(tasks.path(3), 3.0)
+    config = minik_env.EnvConfig(max_steps=12, goal_in_observation=True)
+    venv = BatchedVecEnv(task, config, copies=4)
+    in_process = rollout(venv, 25, seed=3)
+    workers = BatchedVecEnv(task, config, copies=4, workers=2)
+    try:
+        split = rollout(workers, 25, seed=3)
+    finally:
+        workers.close()
+    for a, b in zip(in_process[:3], split[:3]):
+        np.testing.assert_array_equal(a, b)
+    obs, rewards, dones, infos = in_process
+    assert obs.shape == (26, 12) + venv.observation_space.shape
+    # copy 2 is the env reset with seed 3 + 2: its features and rewards are in slots 6..8
+    env = minik_env.parallel_env(tasks.path(3), 3.0, max_steps=12, goal_in_observation=True)
+    raw, _ = env.reset(seed=5)
+    rng = np.random.default_rng(3)
+    for step in range(12):
+        np.testing.assert_array_equal(obs[step, 6:9], policy_features(np.stack([raw[f"robot_{i}"] for i in range(3)])))
+        actions = rng.uniform(-1, 1, (12, 2)).astype(np.float32)
+        raw, reward, _, truncated, _ = env.step({f"robot_{i}": actions[6 + i] for i in range(3)})
+        np.testing.assert_array_equal(rewards[step, 6:9], np.float32(reward["robot_0"]))
+    assert truncated["robot_0"] and dones[11].all() and not dones[:11].any()
+    info = infos[11][7]
+    assert info["TimeLimit.truncated"] and not info["is_success"] and info["episode"]["l"] == 12
+    np.testing.assert_array_equal(info["terminal_observation"],
+                                  policy_features(np.stack([raw[f"robot_{i}"] for i in range(3)]))[1])
+    with pytest.raises(ValueError, match="workers"):
+        BatchedVecEnv(task, config, copies=2, workers=3)
+
+
+def test_ppo_learns_on_the_batched_sampler():
+    from stable_baselines3 import PPO
+
+    venv = BatchedVecEnv(minik_env.Task(tasks.path(3), 3.0), copies=4)
+    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=96, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=16 * 12 * 2)
+    assert model.num_timesteps >= 16 * 12 * 2
 
 
 @pytest.fixture(scope="module")

@@ -31,6 +31,13 @@ Card
 - **Seeding**: ``seed(s)`` gives copy c the generator ``SeedSequence([s, c])`` from its next reset on, so a rollout is
   reproducible and the same in-process and in subprocesses. ``subprocess=True`` runs the copies in ``workers``
   spawned processes (copies split in contiguous blocks), step for step equal to in-process.
+
+``BatchedVecEnv(task, config, copies=32, workers=1)`` is the same slot layout over K copies of *one* task stepped as
+arrays (:class:`minik_env.batch.BatchedEnv`, the fast sampler): features of the goal layout, the copy's team reward on
+its robots' slots, ``terminal_observation``, ``TimeLimit.truncated``, ``is_success`` and ``episode`` where a copy's
+episode ends (it is reset at once). No discovery warm-up (an episode starts at the reset) and no task distribution;
+``workers=2`` splits the copies over two spawned processes, one batch each, step for step equal to in-process
+(``seed(s)`` gives copy c the env's ``reset(seed=s + c)`` either way).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 import minik_env
+from minik_env.batch import BatchedEnv
 from controllers.base import make_controller, receive_messages, send_messages
 from controllers.discovery import Discovery
 from controllers.ppo import BASE_MODES, base_features, check_base, policy_features, residual_action
@@ -275,7 +283,40 @@ def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy
         pass
 
 
-class MinikVecEnv(VecEnv):
+class _Slots(VecEnv):
+    """What the robot slots of minik's VecEnvs do not have: per-slot attributes and methods (SB3 asks for
+    ``render_mode`` only)."""
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        if attr_name == "render_mode":
+            return [None for _ in self._get_indices(indices)]
+        raise AttributeError(f"{type(self).__name__} slots expose no attribute {attr_name!r}")
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"{type(self).__name__} slots have no settable attribute {attr_name!r}")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"{type(self).__name__} slots have no method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def _close_workers(remotes: list, processes: list) -> None:
+    """Ask every worker process to stop, then wait a little for it (terminate one that hangs)."""
+    for remote in remotes:
+        try:
+            remote.send(("close", None))
+            remote.recv()
+        except (BrokenPipeError, EOFError):
+            pass
+    for process in processes:
+        process.join(timeout=5)
+        if process.is_alive():
+            process.terminate()
+
+
+class MinikVecEnv(_Slots):
     """Every robot of ``copies`` env copies as one slot of an SB3 ``VecEnv`` (see the module card)."""
 
     def __init__(self, distribution: TaskDistribution, copies: int = 8, subprocess: bool = False,
@@ -368,30 +409,8 @@ class MinikVecEnv(VecEnv):
             return
         self._closed = True
         if self.subprocess:
-            for remote in self._remotes:
-                try:
-                    remote.send(("close", None))
-                    remote.recv()
-                except (BrokenPipeError, EOFError):
-                    pass
-            for process in self._processes:
-                process.join(timeout=5)
-                if process.is_alive():
-                    process.terminate()
+            _close_workers(self._remotes, self._processes)
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        if attr_name == "render_mode":
-            return [None for _ in self._get_indices(indices)]
-        raise AttributeError(f"MinikVecEnv slots expose no attribute {attr_name!r}")
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise AttributeError(f"MinikVecEnv slots have no settable attribute {attr_name!r}")
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise AttributeError(f"MinikVecEnv slots have no method {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
     def _gather(self, command: str, data: Any) -> list:
         """Send one command to every worker, then collect the answers (lists are flattened in copy order)."""
@@ -399,3 +418,111 @@ class MinikVecEnv(VecEnv):
             remote.send((command, data))
         gathered = [remote.recv() for remote in self._remotes]
         return [item for part in gathered for item in part] if isinstance(gathered[0], list) else gathered
+
+
+def _batch_worker(remote, task, config: minik_env.EnvConfig, copies: int) -> None:
+    env = BatchedEnv(task, config, copies)
+    try:
+        while True:
+            command, data = remote.recv()
+            if command == "step":
+                remote.send(env.step(data))
+            elif command == "reset":
+                remote.send(env.reset(seed=data))
+            elif command == "close":
+                remote.send(None)
+                break
+    except (EOFError, KeyboardInterrupt):
+        pass
+
+
+class BatchedVecEnv(_Slots):
+    """Every robot of ``copies`` batched copies of one task as one slot of an SB3 ``VecEnv`` (see the module card)."""
+
+    def __init__(self, task, config: minik_env.EnvConfig | None = None, copies: int = 32, workers: int = 1) -> None:
+        from dataclasses import replace
+
+        config = replace(config or minik_env.EnvConfig(), goal_in_observation=True)
+        if not (type(workers) is int and 1 <= workers <= copies):
+            raise ValueError(f"workers must be an integer in [1, copies = {copies}], got {workers!r}")
+        self.task, self.config, self.copies, self.n = task, config, copies, task.n
+        self._blocks = [len(block) for block in np.array_split(np.arange(copies), workers)]  # copies per worker
+        if workers == 1:
+            self._batch = BatchedEnv(task, config, copies)  # checks the config and copies before anything starts
+        else:
+            BatchedEnv(task, config, max(self._blocks))  # the same checks, before any process starts
+            context = multiprocessing.get_context("spawn")
+            self._remotes, self._processes = [], []
+            for block in self._blocks:
+                parent, child = context.Pipe()
+                process = context.Process(target=_batch_worker, args=(child, task, config, block), daemon=True)
+                process.start()
+                child.close()
+                self._remotes.append(parent)
+                self._processes.append(process)
+        layout = ObservationLayout(task.n, goal=True, max_robots=config.max_robots)
+        obs_space = spaces.Box(-np.inf, np.inf, (layout.size - OWN,), dtype=np.float32)
+        super().__init__(copies * task.n, obs_space, spaces.Box(-1.0, 1.0, (2,), dtype=np.float32))
+        self._seed: int | None = None
+        self._actions: np.ndarray | None = None
+        self._returns, self._lengths = np.zeros(copies), np.zeros(copies, dtype=int)
+        self._closed = False
+
+    def _call(self, command: str, per_worker: list) -> list:
+        if len(self._blocks) == 1:
+            return [self._batch.reset(seed=per_worker[0]) if command == "reset" else self._batch.step(per_worker[0])]
+        for remote, data in zip(self._remotes, per_worker):
+            remote.send((command, data))
+        return [remote.recv() for remote in self._remotes]
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._seed = int(np.random.SeedSequence().generate_state(1)[0]) if seed is None else seed
+        return [self._seed] * self.num_envs
+
+    def reset(self) -> np.ndarray:
+        starts = np.cumsum([0] + self._blocks[:-1])  # each worker's first copy
+        seeds = [None if self._seed is None else self._seed + int(c) for c in starts]
+        self._seed = None  # as VecEnv.seed: it applies to the next reset only
+        observations = np.concatenate([obs for obs, _ in self._call("reset", seeds)])  # (K, N, D)
+        self._returns[:], self._lengths[:] = 0.0, 0
+        return policy_features(observations).reshape(self.num_envs, -1)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float32).reshape(self.copies, self.n, 2)
+
+    def step_wait(self):
+        actions, self._actions = self._actions, None
+        if actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        parts = self._call("step", np.split(actions, np.cumsum(self._blocks)[:-1]))
+        observations, rewards, terms, truncs = (np.concatenate([part[i] for part in parts]) for i in range(4))
+        features = policy_features(observations).reshape(self.num_envs, -1)
+        self._returns += rewards
+        self._lengths += 1
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        ended = np.flatnonzero(terms | truncs)
+        if ended.size:
+            first = np.cumsum([0] + self._blocks[:-1])
+            final = {}
+            for part, start in zip(parts, first):
+                if "final_observation" in part[4]:
+                    for c in np.flatnonzero(part[2] | part[3]):
+                        final[start + c] = (policy_features(part[4]["final_observation"][c]), part[4]["time"][c])
+            for c in ended.tolist():
+                terminal, time = final[c]
+                episode = {"r": float(self._returns[c]), "l": int(self._lengths[c]), "t": float(time)}
+                for i in range(self.n):
+                    infos[c * self.n + i] = {"terminal_observation": terminal[i], "is_success": bool(terms[c]),
+                                             "TimeLimit.truncated": bool(truncs[c] and not terms[c]),
+                                             "episode": episode}
+            self._returns[ended], self._lengths[ended] = 0.0, 0
+        dones = np.repeat(terms | truncs, self.n)
+        return features, np.repeat(rewards, self.n).astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if len(self._blocks) > 1:
+            _close_workers(self._remotes, self._processes)
+

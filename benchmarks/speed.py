@@ -195,8 +195,9 @@ def step_parts(n: int, steps: int) -> dict[str, float]:
     provider._detector = timer.wrap("sensing", provider._detector)
     provider._bus.post = timer.wrap("estimation", provider._bus.post)
     provider._bus.deliver = timer.wrap("estimation", provider._bus.deliver)
-    for estimator in provider._estimators:
+    for estimator in provider._estimators:  # the message path, and the array path of a perfect bus
         estimator.update = timer.wrap("estimation", estimator.update)
+        estimator.update_perfect = timer.wrap("estimation", estimator.update_perfect)
     provider._positions = timer.wrap("estimation", provider._positions)  # the chains' solve, cached per step
     provider.estimates = timer.wrap("observations", provider.estimates)
     env._observations = timer.wrap("observations", env._observations)

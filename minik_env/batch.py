@@ -16,13 +16,13 @@ per copy.
 
 **The same episodes as the env.** ``reset(seed=s)`` gives copy k the generator ``np.random.default_rng(s + k)`` and
 draws its start, sensor and odometry noise from it exactly as ``parallel_env(A, rho, **config).reset(seed=s + k)``
-does: every copy's first episode is that env's episode (observations, rewards, ends, to the bit) while no robot
-touches another or a wall (tests/test_batch.py); with contacts the shared solver may order a team's contacts
-differently (``minik_env.world``, Teams), the same physics up to rounding. A copy whose episode ends is reset at
-once (*autoreset*, as stable-baselines3's ``VecEnv``): the observation returned for it is its next episode's
-first, the final one is in ``infos["final_observation"]``. Its next episodes draw from its generator as the env's
-``reset()`` without a seed does; they run on the batch's clock (the estimator's time stamps do not restart), so they
-equal the env's episodes up to rounding of the time stamps, not to the bit.
+does, and every copy's estimates run on its own episode clock: copy k's episodes are that env's episodes
+(observations, rewards, ends and infos, to the bit; tests/test_batch.py, contacts included). A copy whose episode
+ends is reset at once (*autoreset*, as stable-baselines3's ``VecEnv``): the observation returned for it is its next
+episode's first, the final one is in ``infos["final_observation"]``; its next episodes draw from its generator as
+the env's ``reset()`` without a seed does. One caveat: the copies share one pymunk space, whose contact solver
+visits the contacts in an order that the other copies' shapes could change (``minik_env.world``, Teams); no test
+has found a difference, but with contacts the guarantee is the same physics, not the same bits.
 
 **Infos** (a dict of arrays, one row per copy): ``time`` ``(K,)`` s of the episode (of the ended one where an
 episode ended this step), ``hold`` ``(K,)``, ``realized`` ``(K,)``, ``collisions`` and ``wall_contacts`` ``(K, N)``
@@ -95,7 +95,6 @@ class BatchedEnv:
                                         teams=k)
         self._upper = np.triu_indices(n, 1)
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(k)]
-        self._clock = 0  # steps since reset(): the estimator's time stamps (they run on across autoresets)
         self._started = False
 
     # --- episode ------------------------------------------------------------------------------------------------
@@ -114,7 +113,6 @@ class BatchedEnv:
             self._rngs = [np.random.default_rng(seed + c) for c in range(k)]
         if given is None:
             starts = np.stack([random_poses(self.task, config, rng) for rng in self._rngs])  # (K, N, 3)
-        self._clock = 0
         self.world.reset(starts.reshape(k * n, 3))
         self.odometry = Odometry(k * n, config.odometry_noise, StackedGenerators(self._rngs, axis=1))
         self.provider.reset(starts.reshape(k * n, 3), self._rngs)
@@ -146,10 +144,10 @@ class BatchedEnv:
         new_contacts = self.world.step(v, omega)  # (K N, K N), zero between copies
         measured = (v, omega) if config.odometry == "encoder" else self.world.body_velocities.T
         self.odometry.update(*measured, config.dt)
-        self._clock += 1
         self.step_count += 1
         poses = self.true_poses()  # (K, N, 3)
-        self.provider.update(poses.reshape(k * n, 3), self.odometry.poses, self._clock * config.dt)
+        # each copy's estimates on its own episode clock, as the env's (its time stamps restart with the episode)
+        self.provider.update(poses.reshape(k * n, 3), self.odometry.poses, self.step_count * config.dt)
         prev_margins, self._margins = self._margins, self._pair_margins(poses)
         realized = self._realized = self.task.satisfied_margins(self._margins).all(axis=-1)  # (K,)
         self.hold = np.where(realized, self.hold + 1, 0)
@@ -190,9 +188,9 @@ class BatchedEnv:
         self.odometry.reset(rows)
         self.provider.restart_team(c, rng)
         rng.spawn(1)  # the env's radio generator (see reset)
-        self.provider.update_team(c, start, self.odometry.poses, self._clock * config.dt)
         self.initial_poses[c] = start
         self.step_count[c] = 0
+        self.provider.update_team(c, start, self.odometry.poses, self.step_count * config.dt)
         self.hold[c] = 0
         self._margins[c] = self._pair_margins(start[None])[0]
         self._realized[c] = self.task.satisfied_margins(self._margins[c]).all()

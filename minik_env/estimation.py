@@ -289,6 +289,7 @@ class FrameEstimator:
         self._solver = _SeedSolver(n, config) if config.method == "seed" else (
             _LsqSolver(n, config, weighting or Weighting(), resolve_interval, all_roots, teams))
         self._t = 0.0
+        self._clock = np.zeros(teams)  # (K,) each team's time of its last update (teams may run on own clocks)
         self._odometry: list[dict[int, np.ndarray]] = [{} for _ in range(n)]  # per sender: time key -> (3,) pose
         self._latest = np.zeros((n, 3))  # latest received odometry of every robot
         self._latest_time = np.full(n, -np.inf)
@@ -296,11 +297,13 @@ class FrameEstimator:
 
     @property
     def time(self) -> float:
+        """Time of the last update (with teams on their own clocks, the latest of them)."""
         return self._t
 
     def update(self, t: float, inbox: list[Message]) -> None:
         """Take one step's messages (any order, possibly delayed or incomplete) and re-estimate."""
         self._t = float(t)
+        self._clock[:] = self._t
         for msg in inbox:
             key = _time_key(msg.time)
             self._odometry[msg.sender][key] = msg.odometry
@@ -326,7 +329,9 @@ class FrameEstimator:
                        heading: np.ndarray | None = None) -> None:
         """:meth:`update` with every robot's message of this step, on a perfect bus, as arrays: odometry ``(N, 3)``
         (each robot in its own F^i(0)), seen ``(N, N)`` bool, rel ``(N, N, 2)`` body-frame centres and heading
-        ``(N, N)`` relative headings of a :class:`~minik_env.sensing.DetectionBatch` (None: not measured).
+        ``(N, N)`` relative headings of a :class:`~minik_env.sensing.DetectionBatch` (None: not measured). With
+        teams, t may be each team's own time ``(K,)`` (a batched env's episode times): every team's estimates are
+        then those of an estimator of its robots alone fed at those times.
 
         The same estimates as posting ``Message.from_batch(t, odometry, seen, rel, heading)`` on a perfect
         :class:`MessageBus` and calling :meth:`update` with the inbox, without the per-message and per-sighting
@@ -334,19 +339,20 @@ class FrameEstimator:
         them are matched at once. An estimator is fed by one of the two methods for its whole life (this one keeps
         no odometry log for late messages).
         """
-        self._t = float(t)
+        clock = np.broadcast_to(np.asarray(t, dtype=float), self._clock.shape)  # (K,)
+        self._clock[:], self._t = clock, float(clock.max())
         odometry = np.asarray(odometry, dtype=float)  # (N, 3)
-        self._latest[:], self._latest_time[:] = odometry, self._t
+        at = np.repeat(clock, self.team_size)  # (N,) each robot's time: its team's
+        self._latest[:], self._latest_time[:] = odometry, at
         a, b = np.nonzero(seen & ~np.eye(self.n, dtype=bool))  # (K,) observer, observed; in (observer, observed) order
         matched = None
         if a.size:
             positions = apply((odometry[a, 2], odometry[a, :2]), np.asarray(rel, dtype=float)[a, b])  # seed eq. 2
             measured = (np.full(a.size, np.nan) if heading is None
                         else wrap_angle(odometry[a, 2] + np.asarray(heading, dtype=float)[a, b]))  # in F^a(0)
-            matched = _Correspondences(np.full(a.size, self._t), a, b, positions, odometry[b, :2],
-                                       wrap_angle(measured - odometry[b, 2]),
+            matched = _Correspondences(at[a], a, b, positions, odometry[b, :2], wrap_angle(measured - odometry[b, 2]),
                                        np.hypot(*(positions - odometry[a, :2]).T))
-        self._solver.update(self._t, matched)
+        self._solver.update(clock if clock.size > 1 else self._t, matched)
 
     def forget(self, robots: np.ndarray) -> None:
         """Drop everything known of and from ``robots`` ``(M,)``: their odometry, the sightings they are in and the
@@ -392,7 +398,7 @@ class FrameEstimator:
         """
         root = self.index if root is None else root
         theta, d, known, updated = self._solver.transforms(root)
-        age = self._t - updated  # inf where updated is -inf (never estimated)
+        age = self._clock[root // self.team_size] - updated  # inf where updated is -inf (never estimated)
         age[root % self.team_size] = 0.0
         return theta, d, known, age
 
@@ -412,7 +418,7 @@ class FrameEstimator:
         team = slice(root - root % self.team_size, root - root % self.team_size + self.team_size)
         if odometry is None:
             odometry = self._latest
-            age = np.maximum(age, self._t - self._latest_time[team])
+            age = np.maximum(age, self._clock[root // self.team_size] - self._latest_time[team])
         positions = apply((theta, d), np.asarray(odometry, dtype=float)[team, :2])  # (N, 2)
         positions[~known] = np.nan
         return positions, known, age
@@ -424,9 +430,10 @@ class FrameEstimator:
         roots = np.asarray(roots)
         theta, d, known, updated = self._solver.transforms_of_roots(roots)
         columns = roots[:, None] - roots[:, None] % self.team_size + np.arange(self.team_size)  # (R, M) robots
-        age = self._t - updated  # inf where updated is -inf (never estimated)
+        now = self._clock[roots // self.team_size][:, None]  # (R, 1) each root's team's time
+        age = now - updated  # inf where updated is -inf (never estimated)
         age[np.arange(len(roots)), roots % self.team_size] = 0.0
-        age = np.maximum(age, self._t - self._latest_time[columns])
+        age = np.maximum(age, now - self._latest_time[columns])
         positions = apply((theta, d), self._latest[columns, :2])  # (R, M, 2)
         positions[~known] = np.nan
         return positions, known, age
@@ -585,15 +592,17 @@ class _LsqSolver:
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
         self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
 
-    def update(self, t: float, corr: _Correspondences | None) -> None:
+    def update(self, t: float | np.ndarray, corr: _Correspondences | None) -> None:
+        """t: the time now, or each team's own ``(K,)``."""
         if corr is not None:
             self._append(corr)
+        t = t if np.ndim(t) == 0 else np.asarray(t)[self.pair_team]  # teams on their own clocks: each pair's (P,)
         # a pair keeps window_s of correspondences once trusted, and the longer forming window until then (the same
         # on a perfect link, so no per-row choice there)
         window = self.config.window_s
         if self.forming_window_s != window:
             window = np.where(self.trusted[self.rows_pair], window, self.forming_window_s)  # (M,)
-        keep = self.rows_time >= t - window
+        keep = self.rows_time >= (t if np.ndim(t) == 0 else t[self.rows_pair]) - window
         if not keep.all():
             for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
                 setattr(self, name, getattr(self, name)[keep])
@@ -672,9 +681,9 @@ class _LsqSolver:
         np.maximum.at(self.newest, pair, corr.time)
         self.dirty[pair] = True
 
-    def _solve(self, t: float, due: np.ndarray) -> None:
+    def _solve(self, t: float | np.ndarray, due: np.ndarray) -> None:
         """Fit, reject outliers, refit, for the due pairs ``(P,)`` at once; keep the fits that pin the transform down
-        and are at least as certain as the aged old estimate."""
+        and are at least as certain as the aged old estimate. t: the time now, or each pair's team's ``(P,)``."""
         npairs = self.theta.size
         sel = due[self.rows_pair]
         g, pa, pb = self.rows_pair[sel], self.rows_pa[sel], self.rows_pb[sel]
@@ -709,8 +718,9 @@ class _LsqSolver:
         self.trusted |= good & (var <= self.trusted_variance)
         self.updated[good] = self.newest[good]
         self.dirty &= ~due
-        self.fitted[due] = t
-        self.solved[self.pair_team[due]] = t
+        now = t if np.ndim(t) == 0 else t[due]
+        self.fitted[due] = now
+        self.solved[self.pair_team[due]] = now
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if self.all_roots:

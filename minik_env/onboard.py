@@ -23,9 +23,10 @@ takes them as arrays (:meth:`~minik_env.estimation.FrameEstimator.update_perfect
 
 Teams (``teams=K``, what :class:`minik_env.batch.BatchedEnv` runs): the n robots are K teams of ``N = n / K`` (team k
 is robots ``k N .. k N + N - 1``) that never see one another: ``detect_teams`` senses all of them at once, one
-estimator serves all roots of all teams, ``reset`` takes one generator per team, ``restart_team`` starts one team
-afresh, and ``estimates()`` and ``initial_frame_positions()`` have a leading team axis, ``(K, N, N, ...)``. Team k's
-numbers are those of a provider of its N robots alone reset with its generator. Perfect bus and the fast marker
+estimator serves all roots of all teams, ``reset`` takes one generator per team, ``update`` each team's time ``(K,)``
+(a scalar: one clock for all), ``restart_team`` starts one team afresh, and ``estimates()`` and
+``initial_frame_positions()`` have a leading team axis, ``(K, N, N, ...)``. Team k's numbers are those of a
+provider of its N robots alone reset with its generator and updated at its times. Perfect bus and the fast marker
 models only.
 """
 
@@ -104,9 +105,9 @@ class OnboardProvider(ObservationProvider):
         self._estimators[0].forget(np.arange(team * size, (team + 1) * size))
         self._estimates = None
 
-    def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
-        """Sense team ``team`` alone (its start after :meth:`restart_team`) at the batch's time t; poses ``(N, 3)``
-        its robots; odometry ``(n, 3)`` of every robot (the others' as of their last update)."""
+    def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: np.ndarray) -> None:
+        """Sense team ``team`` alone (its start after :meth:`restart_team`); poses ``(N, 3)`` its robots; odometry
+        ``(n, 3)`` of every robot and t ``(K,)`` every team's time (the others' as of their last update)."""
         size = self.n // self.teams
         batch = self._detect(np.asarray(poses, dtype=float), self._team_rngs[team])
         rows = slice(team * size, (team + 1) * size)

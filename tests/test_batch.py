@@ -25,11 +25,11 @@ def stacked(observations: dict) -> np.ndarray:
     return np.stack([observations[f"robot_{i}"] for i in range(len(observations))])
 
 
-def run_side_by_side(config: dict, copies: int, steps: int, seed: int = 10):
+def run_side_by_side(config: dict, copies: int, steps: int, seed: int = 10, goal: np.ndarray = A, rho: float = 3.0):
     """Step a batched env and one env per copy (seeded seed + k) with the same random actions; yield per step the
     batch's outputs and each env's, resetting an env where its episode ended (as the batch autoresets)."""
-    batch = batched_env(A, 3.0, num_envs=copies, **config)
-    envs = [minik_env.parallel_env(A, 3.0, **config) for _ in range(copies)]
+    batch = batched_env(goal, rho, num_envs=copies, **config)
+    envs = [minik_env.parallel_env(goal, rho, **config) for _ in range(copies)]
     first = batch.reset(seed=seed)
     singles = [env.reset(seed=seed + k) for k, env in enumerate(envs)]
     yield first, singles
@@ -85,13 +85,13 @@ def test_every_copy_of_the_first_episode_is_the_env_seeded_alike(name):
         assert contacts > 0  # the comparison went through robots pushing one another
 
 
-def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_follow_the_envs():
+def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_are_the_envs():
     """Autoreset: the final observation is the env's last, the returned one its next reset's; the next episodes
-    draw from the copy's generator as the env's reset() does (equal here; the docs allow rounding of time
-    stamps once they are older than the window)."""
-    config = {"max_steps": 30}
-    ends = 0
-    for step, (out, singles) in enumerate(run_side_by_side(config, copies=2, steps=95)):
+    draw from the copy's generator as the env's reset() does and run on their own clock: bit for bit the env's,
+    past the estimator's 10 s window and through contacts."""
+    config = {"max_steps": 130, "start_extent": 2.6}
+    ends, contacts = 0, 0
+    for step, (out, singles) in enumerate(run_side_by_side(config, copies=2, steps=395)):
         if step == 0:
             continue
         obs, _, terms, truncs, infos = out
@@ -101,11 +101,34 @@ def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_follow_the_envs():
                 assert truncs[k] and not terms[k] and infos["end_reason"][k] == "max_steps"
                 np.testing.assert_array_equal(infos["final_observation"][k], stacked(single[0]))
                 np.testing.assert_array_equal(obs[k], stacked(single[5]))
-                assert infos["time"][k] == pytest.approx(3.0)
+                assert infos["time"][k] == pytest.approx(13.0)
             else:
                 assert not (truncs[k] or terms[k])
                 np.testing.assert_array_equal(obs[k], stacked(single[0]))
-    assert ends == 2 * 3  # steps 30, 60 and 90 of both copies
+            contacts += int(infos["collisions"][k].sum())
+    assert ends == 2 * 3  # steps 130, 260 and 390 of both copies
+    assert contacts > 0
+
+
+def test_success_and_an_unconnected_team_end_a_copy_as_they_end_the_env():
+    """A goal every start realizes (rho 50 m) ends each episode by success after the hold; a team whose robots
+    cannot see one another (a connect limit of 0.5 s) ends 'unconnected'; both as the env."""
+    complete = np.ones((N, N)) - np.eye(N)
+    for config, reason in (({"hold_steps": 3}, "realized"), ({"connect_limit_s": 0.5}, "unconnected")):
+        goal, rho = (complete, 50.0) if reason == "realized" else (A, 3.0)
+        ended = 0
+        for step, (out, singles) in enumerate(run_side_by_side(config, copies=2, steps=12, goal=goal, rho=rho)):
+            if step == 0:
+                continue
+            obs, rewards, terms, truncs, infos = out
+            for k, single in enumerate(singles):
+                assert rewards[k] == single[1]["robot_0"] and terms[k] == single[2]["robot_0"]
+                assert truncs[k] == single[3]["robot_0"]
+                if len(single) > 5:
+                    ended += 1
+                    assert infos["end_reason"][k] == single[4]["robot_0"]["end_reason"] == reason
+                    np.testing.assert_array_equal(obs[k], stacked(single[5]))
+        assert ended >= 2
 
 
 def test_copies_never_touch_one_another_but_push_within_a_copy():

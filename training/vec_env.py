@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -52,12 +52,12 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 import minik_env
-from minik_env.batch import BatchedEnv
 from controllers.base import make_controller, receive_messages, send_messages
 from controllers.discovery import Discovery
 from controllers.ppo import BASE_MODES, base_features, check_base, policy_features, residual_action
 from controllers.random_policy import StopController
 from minik_env import tasks
+from minik_env.batch import BatchedEnv
 from minik_env.observation import OWN, ObservationLayout
 
 MAX_REDRAWS = 100  # consecutive draws replaced during the warm-up before a distribution is declared unusable
@@ -440,8 +440,6 @@ class BatchedVecEnv(_Slots):
     """Every robot of ``copies`` batched copies of one task as one slot of an SB3 ``VecEnv`` (see the module card)."""
 
     def __init__(self, task, config: minik_env.EnvConfig | None = None, copies: int = 32, workers: int = 1) -> None:
-        from dataclasses import replace
-
         config = replace(config or minik_env.EnvConfig(), goal_in_observation=True)
         if not (type(workers) is int and 1 <= workers <= copies):
             raise ValueError(f"workers must be an integer in [1, copies = {copies}], got {workers!r}")

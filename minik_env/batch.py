@@ -38,8 +38,9 @@ the fast marker sensor (``"marker"`` or ``"marker_matched"``), the lsq estimator
 (``env.comm``): the batch is for sampling throughput; run :func:`minik_env.parallel_env` to watch or to talk.
 
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` ``(K, N, 2 | 3)`` exact starts of every copy
-(checked as the env checks them); returns ``(observations, infos)``. ``step(actions)`` returns ``(observations,
-rewards, terminations, truncations, infos)``. ``true_poses()`` ``(K, N, 3)``.
+(checked as the env checks them; unknown options as the env treats them; the start square must hold the team
+even then, since every autoreset starts at random); returns ``(observations, infos)``. ``step(actions)`` returns
+``(observations, rewards, terminations, truncations, infos)``. ``true_poses()`` ``(K, N, 3)``.
 
 **Version history**
 
@@ -52,7 +53,7 @@ import numpy as np
 from gymnasium import spaces
 
 from minik_env.config import EnvConfig
-from minik_env.env import check_initial_poses, check_start_area, random_poses
+from minik_env.env import check_initial_poses, check_reset_options, check_start_area, random_poses
 from minik_env.geometry import world_to_body
 from minik_env.observation import Estimates, ObservationLayout, build_observations
 from minik_env.odometry import Odometry
@@ -101,14 +102,14 @@ class BatchedEnv:
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Start every copy (module card); ``seed`` s gives copy k ``default_rng(s + k)``."""
         k, n, config = self.num_envs, self.n, self.config
-        given = (options or {}).get("initial_poses")
+        given = check_reset_options(options).get("initial_poses")
+        # every autoreset starts at random: the start square must hold the team even when this reset's are given
+        check_start_area(n, self.task.rho, self.task.collision_distance, config)
         if given is not None:  # validate before changing anything
             given = np.asarray(given, dtype=float)
             if given.ndim != 3 or given.shape[0] != k:
                 raise ValueError(f"initial_poses must have shape ({k}, {n}, 2) or ({k}, {n}, 3), got {given.shape}")
             starts = np.stack([check_initial_poses(p, n, config, f"initial_poses[{c}]") for c, p in enumerate(given)])
-        else:
-            check_start_area(n, self.task.rho, self.task.collision_distance, config)
         if seed is not None:
             self._rngs = [np.random.default_rng(seed + c) for c in range(k)]
         if given is None:

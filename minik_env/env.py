@@ -216,15 +216,7 @@ class MinikParallelEnv(ParallelEnv):
 
     # --- episode ----------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
-        options = dict(options or {})
-        unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
-        for key in unknown:  # a typo of a known option would silently start from random poses
-            close = difflib.get_close_matches(key, RESET_OPTIONS, n=1) if isinstance(key, str) else []
-            if close:
-                raise ValueError(f"unknown reset option {key!r}; did you mean {close[0]!r}? known: "
-                                 f"{list(RESET_OPTIONS)}")
-        if unknown:  # a warning, not an error: PettingZoo's API tests pass options={"options": 1}
-            warnings.warn(f"ignoring unknown reset options {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=2)
+        options = check_reset_options(options)
         given = options.get("initial_poses")
         poses = None if given is None else self._check_initial_poses(given)  # validate before changing anything
         if poses is None:  # only random starts need room: an env always given its poses may have a tiny start square
@@ -516,6 +508,21 @@ def random_poses(task: Task, config: EnvConfig, rng: np.random.Generator) -> np.
     raise RuntimeError(f"could not place {n} robots {min_gap:.2f} m apart in the {w:.2f} x {h:.2f} m start square "
                        f"(start_extent {config.start_extent}, arena {config.arena}); raise start_extent "
                        f"or enlarge the arena")
+
+
+def check_reset_options(options: dict | None) -> dict:
+    """The reset options as a dict: an unknown key close to a known one (``initial_pose``) is a ValueError naming the
+    known one; other unknown keys are ignored with a warning (PettingZoo's API tests pass
+    ``options={"options": 1}``)."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(RESET_OPTIONS), key=str)
+    for key in unknown:  # a typo of a known option would silently start from random poses
+        close = difflib.get_close_matches(key, RESET_OPTIONS, n=1) if isinstance(key, str) else []
+        if close:
+            raise ValueError(f"unknown reset option {key!r}; did you mean {close[0]!r}? known: {list(RESET_OPTIONS)}")
+    if unknown:  # a warning, not an error
+        warnings.warn(f"ignoring unknown reset options {unknown}; known: {list(RESET_OPTIONS)}", stacklevel=3)
+    return options
 
 
 def check_initial_poses(poses, n: int, config: EnvConfig, name: str = "initial_poses") -> np.ndarray:

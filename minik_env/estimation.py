@@ -277,7 +277,7 @@ class FrameEstimator:
         independent teams of ``M = n / K`` robots (team k: robots ``k M .. k M + M - 1``), the copies of a batched env
         that one estimator serves. No sighting may join two teams; pairs, chains and chain costs are per team, so
         that every team's estimates are those of an estimator of its robots alone, and :meth:`transforms` and
-        :meth:`positions_of_roots` give a root's own team, ``M`` columns; :meth:`forget` starts a team afresh."""
+        :meth:`positions_of_roots` give a root's own team, ``M`` columns; :meth:`forget_team` starts a team afresh."""
         if config.method not in ESTIMATORS:
             raise ValueError(f"method must be one of {list(ESTIMATORS)}, got {config.method!r}")
         if not (type(teams) is int and teams >= 1 and n % teams == 0):
@@ -339,12 +339,16 @@ class FrameEstimator:
         them are matched at once. An estimator is fed by one of the two methods for its whole life (this one keeps
         no odometry log for late messages).
         """
+        a, b = np.nonzero(seen & ~np.eye(self.n, dtype=bool))  # (S,) observer, observed; in (observer, observed) order
+        if self.team_size < self.n and np.any(a // self.team_size != b // self.team_size):
+            k = np.flatnonzero(a // self.team_size != b // self.team_size)[0]
+            raise ValueError(f"robot {a[k]} sees robot {b[k]} of another team (teams of {self.team_size} robots); "
+                             f"teams never see one another")
         clock = np.broadcast_to(np.asarray(t, dtype=float), self._clock.shape)  # (K,)
         self._clock[:], self._t = clock, float(clock.max())
         odometry = np.asarray(odometry, dtype=float)  # (N, 3)
         at = np.repeat(clock, self.team_size)  # (N,) each robot's time: its team's
         self._latest[:], self._latest_time[:] = odometry, at
-        a, b = np.nonzero(seen & ~np.eye(self.n, dtype=bool))  # (K,) observer, observed; in (observer, observed) order
         matched = None
         if a.size:
             positions = apply((odometry[a, 2], odometry[a, :2]), np.asarray(rel, dtype=float)[a, b])  # seed eq. 2
@@ -354,16 +358,20 @@ class FrameEstimator:
                                        np.hypot(*(positions - odometry[a, :2]).T))
         self._solver.update(clock if clock.size > 1 else self._t, matched)
 
-    def forget(self, robots: np.ndarray) -> None:
-        """Drop everything known of and from ``robots`` ``(M,)``: their odometry, the sightings they are in and the
-        estimates of every pair with one of them (a team of a batched env starting a new episode; lsq)."""
-        robots = np.asarray(robots, dtype=int)
+    def forget_team(self, team: int) -> None:
+        """Drop everything known of and from team ``team``'s robots: their odometry and every estimate of its pairs
+        (the team of a batched env starting a new episode; lsq with teams). The other teams are untouched."""
+        if self.config.method != "lsq":
+            raise ValueError("forgetting a team (the copies of a batched env) needs the lsq estimator, not 'seed'")
+        if not (isinstance(team, (int, np.integer)) and 0 <= team < self._clock.size):
+            raise ValueError(f"team must be an integer in [0, {self._clock.size}), got {team!r}")
+        robots = np.arange(team * self.team_size, (team + 1) * self.team_size)
         self._latest[robots], self._latest_time[robots] = 0.0, -np.inf
         for r in robots.tolist():
             self._odometry[r].clear()
         gone = set(robots.tolist())
         self._pending = [p for p in self._pending if p[2] not in gone and p[3] not in gone]
-        self._solver.forget(robots)
+        self._solver.forget_team(int(team))
 
     def _match(self, cutoff: float) -> _Correspondences | None:
         """Pair pending sightings with the seen robot's odometry at the same time; forget those past the window."""
@@ -444,9 +452,6 @@ class _SeedSolver:
 
     def member_fits(self, index: int) -> None:
         return None  # the reference shares sightings and odometry only
-
-    def forget(self, robots: np.ndarray) -> None:
-        raise ValueError("forgetting robots (the teams of a batched env) needs the lsq estimator, not 'seed'")
 
     def adopt(self, t: float, fits: PairFits) -> None:
         """Ignored: the seed method estimates from sightings and odometry alone, as the reference."""
@@ -614,18 +619,17 @@ class _LsqSolver:
             self._chains.clear()
             self._all_chains = None
 
-    def forget(self, robots: np.ndarray) -> None:
-        """Every pair with one of ``robots`` back to never estimated, its correspondences dropped."""
-        gone = np.zeros(self.n, dtype=bool)
-        gone[robots] = True
-        pairs = gone[self.pair_a] | gone[self.pair_b]  # (P,)
+    def forget_team(self, team: int) -> None:
+        """Every pair of team ``team`` back to never estimated, its correspondences dropped, its clock of chain costs
+        back to the start."""
+        pairs = self.pair_team == team  # (P,)
         keep = ~pairs[self.rows_pair]
         for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
             setattr(self, name, getattr(self, name)[keep])
         self.theta[pairs], self.d[pairs], self.var[pairs] = 0.0, 0.0, np.inf
         self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
         self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = -np.inf
-        self.solved[np.unique(np.asarray(robots) // self.team_size)] = -np.inf
+        self.solved[team] = -np.inf
         self._edges = None
         self._chains.clear()
         self._all_chains = None

@@ -82,8 +82,8 @@ class OnboardProvider(ObservationProvider):
         """rng: the episode's generator, or with teams one generator per team."""
         cfg = self.estimator_config
         if self.teams is not None:
-            if len(rng) != self.teams:
-                raise ValueError(f"{self.teams} teams need {self.teams} generators, got {len(rng)}")
+            if not (isinstance(rng, (list, tuple)) and len(rng) == self.teams):
+                raise ValueError(f"{self.teams} teams need a list of {self.teams} generators, got {rng!r}")
             self._team_rngs = [r.spawn(2)[0] for r in rng]  # each team's as a provider of its own would spawn it
             self._rng, bus_rng = StackedGenerators(self._team_rngs, axis=0), None
         else:
@@ -99,25 +99,30 @@ class OnboardProvider(ObservationProvider):
     def restart_team(self, team: int, rng: np.random.Generator) -> None:
         """Start team ``team`` afresh with the generator of its new episode (teams only): its estimates are
         forgotten; the next :meth:`update_team` senses its start."""
-        size = self.n // self.teams
+        self._check_team(team)
         self._team_rngs[team] = rng.spawn(2)[0]
         self._rng = StackedGenerators(self._team_rngs, axis=0)
-        self._estimators[0].forget(np.arange(team * size, (team + 1) * size))
+        self._estimators[0].forget_team(team)
         self._estimates = None
 
     def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: np.ndarray) -> None:
         """Sense team ``team`` alone (its start after :meth:`restart_team`); poses ``(N, 3)`` its robots; odometry
         ``(n, 3)`` of every robot and t ``(K,)`` every team's time (the others' as of their last update)."""
-        size = self.n // self.teams
+        self._check_team(team)
         batch = self._detect(np.asarray(poses, dtype=float), self._team_rngs[team])
-        rows = slice(team * size, (team + 1) * size)
-        seen, rel, heading = np.zeros((self.n, self.n), dtype=bool), np.zeros((self.n, self.n, 2)), None
-        seen[rows, rows], rel[rows, rows] = batch.seen, batch.rel
-        if batch.heading is not None:
-            heading = np.zeros((self.n, self.n))
-            heading[rows, rows] = batch.heading
-        self._estimators[0].update_perfect(t, odometry, seen, rel, heading)
+        blocks = []
+        for x in (batch.seen, batch.rel, batch.heading):  # team's detections, nothing seen in the other teams
+            block = np.zeros((self.teams,) + x.shape, dtype=x.dtype)
+            block[team] = x
+            blocks.append(_block_diagonal(block))
+        self._estimators[0].update_perfect(t, odometry, *blocks)
         self._estimates = None
+
+    def _check_team(self, team: int) -> None:
+        if self.teams is None:
+            raise ValueError("restart_team and update_team need a provider of teams (OnboardProvider(teams=K))")
+        if not (isinstance(team, (int, np.integer)) and 0 <= team < self.teams):
+            raise ValueError(f"team must be an integer in [0, {self.teams}), got {team!r}")
 
     def _detect(self, poses: np.ndarray, rng) -> DetectionBatch:
         """The detections of the teams ``(K, N, 3)`` (batch ``(K, N, N, ...)``) or of one team ``(N, 3)``."""
@@ -129,9 +134,8 @@ class OnboardProvider(ObservationProvider):
         if self.teams is not None:
             size = self.n // self.teams
             batch = self._detect(np.asarray(poses, dtype=float).reshape(self.teams, size, 3), self._rng)
-            heading = None if batch.heading is None else _block_diagonal(batch.heading)
             self._estimators[0].update_perfect(t, odometry, _block_diagonal(batch.seen), _block_diagonal(batch.rel),
-                                               heading)
+                                               _block_diagonal(batch.heading))
             return
         batch = self._detector(np.asarray(poses, dtype=float), self.sensor_config, self._rng)
         if self._bus.perfect and len(self._estimators) == 1:  # every message reaches everyone now: as arrays

@@ -252,8 +252,10 @@ class World:
         if self._space is None:
             raise RuntimeError("World.reset(poses) must be called before replace()")
         rows = np.flatnonzero(self.teams == team)
+        if rows.size == 0:
+            raise ValueError(f"no robot is in team {team!r}; teams are {sorted(set(self.teams.tolist()))}")
         poses = np.asarray(poses, dtype=np.float64)
-        if rows.size == 0 or poses.shape != (rows.size, 3) or not np.all(np.isfinite(poses)):
+        if poses.shape != (rows.size, 3) or not np.all(np.isfinite(poses)):
             raise ValueError(f"team {team!r} needs finite poses of shape ({rows.size}, 3), got {poses.shape}")
         for i, pose in zip(rows.tolist(), poses):
             self._space.remove(*self._parts[i])  # removing the shapes drops their cached contacts too

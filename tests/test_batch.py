@@ -227,7 +227,7 @@ def test_detect_teams_is_detect_all_of_each_team_draw_for_draw(config):
     assert batch.seen.any()
 
 
-def test_an_estimator_of_teams_is_one_estimator_per_team_and_forget_starts_a_team_afresh():
+def test_an_estimator_of_teams_is_one_estimator_per_team_and_forget_team_starts_one_afresh():
     m, teams, steps = 3, 2, 80
     rng = np.random.default_rng(4)
     poses0 = rng.uniform(-2, 2, (teams * m, 3))
@@ -235,7 +235,7 @@ def test_an_estimator_of_teams_is_one_estimator_per_team_and_forget_starts_a_tea
     alone = [FrameEstimator(0, m, EstimatorConfig(), all_roots=True) for _ in range(teams)]
     for k in range(steps):
         if k == 40:  # team 1 starts again: forget it, and compare it with a fresh estimator from here on
-            together.forget(np.arange(m, 2 * m))
+            together.forget_team(1)
             alone[1] = FrameEstimator(0, m, EstimatorConfig(), all_roots=True)
         poses = poses0.copy()
         poses[:, 2] = wrap_angle(poses0[:, 2] + 0.4 * k * 0.1)
@@ -254,3 +254,41 @@ def test_an_estimator_of_teams_is_one_estimator_per_team_and_forget_starts_a_tea
                                      alone[t].positions_of_roots(np.arange(m))):
                 np.testing.assert_array_equal(got, expected)
     assert together.positions_of_roots(np.arange(m))[1].all()  # the teams connected: real fits were compared
+
+
+def test_team_misuse_is_refused_by_name_before_anything_changes():
+    estimator = FrameEstimator(0, 6, EstimatorConfig(), all_roots=True, teams=2)
+    seen = np.zeros((6, 6), dtype=bool)
+    seen[0, 4] = True  # robot 0 (team 0) sees robot 4 (team 1)
+    with pytest.raises(ValueError, match="robot 0 sees robot 4 of another team"):
+        estimator.update_perfect(0.0, np.zeros((6, 3)), seen, np.zeros((6, 6, 2)), np.zeros((6, 6)))
+    assert np.isinf(estimator.latest_odometry()[1]).all()  # nothing was taken
+    with pytest.raises(ValueError, match="team must be"):
+        estimator.forget_team(2)
+    with pytest.raises(ValueError, match="lsq"):
+        FrameEstimator(0, 6, EstimatorConfig(method="seed"), teams=2)
+    with pytest.raises(ValueError, match="lsq"):
+        FrameEstimator(0, 3, EstimatorConfig(method="seed")).forget_team(0)
+    world = World(4, minik_env.EnvConfig(), teams=np.array([0, 0, 2, 2]))
+    world.reset(np.array([[0.0, 0, 0], [1, 0, 0], [0, 0, 0], [1, 0, 0]]))
+    with pytest.raises(ValueError, match="no robot is in team 1"):
+        world.replace(1, np.zeros((2, 3)))
+    from minik_env.onboard import OnboardProvider
+
+    provider = OnboardProvider(6, SensorConfig(), EstimatorConfig(), teams=2)
+    with pytest.raises(ValueError, match="a list of 2 generators"):
+        provider.reset(np.zeros((6, 3)), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="need a provider of teams"):
+        OnboardProvider(3, SensorConfig(), EstimatorConfig()).restart_team(0, np.random.default_rng(0))
+
+
+def test_reset_options_are_checked_as_the_env_checks_them():
+    env = batched_env(A, 3.0, num_envs=2)
+    with pytest.raises(ValueError, match="did you mean 'initial_poses'"):
+        env.reset(options={"initial_pose": np.zeros((2, N, 2))})
+    with pytest.warns(UserWarning, match="ignoring unknown reset options"):
+        env.reset(seed=0, options={"options": 1})
+    tiny = batched_env(A, 3.0, num_envs=2, start_extent=0.5)
+    starts = np.repeat(np.column_stack([np.arange(N) * 1.0, np.zeros(N)])[None], 2, axis=0)
+    with pytest.raises(ValueError, match="start_extent"):  # autoresets would need random starts there
+        tiny.reset(options={"initial_poses": starts})

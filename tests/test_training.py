@@ -150,6 +150,10 @@ def test_the_batched_sampler_gives_each_copys_episode_in_its_slots_in_process_an
                                   policy_features(np.stack([raw[f"robot_{i}"] for i in range(3)]))[1])
     with pytest.raises(ValueError, match="workers"):
         BatchedVecEnv(task, config, copies=2, workers=3)
+    with pytest.raises(ValueError, match="copies must be"):
+        BatchedVecEnv(task, config, copies=0)
+    with pytest.raises(ValueError, match="use workers >= 2"):
+        BatchedVecEnv(task, config, copies=40)
 
 
 def test_ppo_learns_on_the_batched_sampler():

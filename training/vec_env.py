@@ -59,6 +59,7 @@ from controllers.random_policy import StopController
 from minik_env import tasks
 from minik_env.batch import BatchedEnv
 from minik_env.observation import OWN, ObservationLayout
+from minik_env.world import MAX_TEAMS
 
 MAX_REDRAWS = 100  # consecutive draws replaced during the warm-up before a distribution is declared unusable
 
@@ -441,10 +442,16 @@ class BatchedVecEnv(_Slots):
 
     def __init__(self, task, config: minik_env.EnvConfig | None = None, copies: int = 32, workers: int = 1) -> None:
         config = replace(config or minik_env.EnvConfig(), goal_in_observation=True)
+        if not (type(copies) is int and copies >= 1):
+            raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
         if not (type(workers) is int and 1 <= workers <= copies):
             raise ValueError(f"workers must be an integer in [1, copies = {copies}], got {workers!r}")
+        if math.ceil(copies / workers) > MAX_TEAMS:
+            raise ValueError(f"{copies} copies over {workers} worker(s) put more than {MAX_TEAMS} in one batch (its "
+                             f"limit): use workers >= {math.ceil(copies / MAX_TEAMS)}")
         self.task, self.config, self.copies, self.n = task, config, copies, task.n
         self._blocks = [len(block) for block in np.array_split(np.arange(copies), workers)]  # copies per worker
+        self._first = np.cumsum([0] + self._blocks[:-1])  # each worker's first copy
         if workers == 1:
             self._batch = BatchedEnv(task, config, copies)  # checks the config and copies before anything starts
         else:
@@ -478,8 +485,7 @@ class BatchedVecEnv(_Slots):
         return [self._seed] * self.num_envs
 
     def reset(self) -> np.ndarray:
-        starts = np.cumsum([0] + self._blocks[:-1])  # each worker's first copy
-        seeds = [None if self._seed is None else self._seed + int(c) for c in starts]
+        seeds = [None if self._seed is None else self._seed + int(c) for c in self._first]
         self._seed = None  # as VecEnv.seed: it applies to the next reset only
         observations = np.concatenate([obs for obs, _ in self._call("reset", seeds)])  # (K, N, D)
         self._returns[:], self._lengths[:] = 0.0, 0
@@ -500,9 +506,8 @@ class BatchedVecEnv(_Slots):
         infos: list[dict] = [{} for _ in range(self.num_envs)]
         ended = np.flatnonzero(terms | truncs)
         if ended.size:
-            first = np.cumsum([0] + self._blocks[:-1])
             final = {}
-            for part, start in zip(parts, first):
+            for part, start in zip(parts, self._first):
                 if "final_observation" in part[4]:
                     for c in np.flatnonzero(part[2] | part[3]):
                         final[start + c] = (policy_features(part[4]["final_observation"][c]), part[4]["time"][c])

@@ -37,6 +37,10 @@ the fast marker sensor (``"marker"`` or ``"marker_matched"``), the lsq estimator
 (``comm_delay_steps=0``, ``comm_drop_rate=0``): anything else is refused, naming it. No rendering, no radio
 (``env.comm``): the batch is for sampling throughput; run :func:`minik_env.parallel_env` to watch or to talk.
 
+Spaces as Gymnasium's vector envs name them: ``single_observation_space`` and ``single_action_space`` (one robot's,
+those of each agent of the env), ``observation_space`` ``(K, N, D)`` and ``action_space`` ``(K, N, 2)``;
+``possible_agents`` the env's agent names in the robot axis' order.
+
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` ``(K, N, 2 | 3)`` exact starts of every copy
 (checked as the env checks them; unknown options as the env treats them; the start square must hold the team
 even then, since every autoreset starts at random); returns ``(observations, infos)``. ``step(actions)`` returns
@@ -88,8 +92,14 @@ class BatchedEnv:
         k, n = num_envs, task.n
         self.n = n
         self.layout = ObservationLayout(n, config.goal_in_observation, config.max_robots)
-        self.observation_space = self.layout.space()  # one robot's, as each agent's of the env
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.possible_agents = [f"robot_{i}" for i in range(n)]  # the env's agents, in the robot axis' order
+        # as Gymnasium's vector envs: one robot's spaces, and the batch's (copies, robots, ...)
+        self.single_observation_space = self.layout.space()
+        self.single_action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        box = self.single_observation_space
+        self.observation_space = spaces.Box(np.broadcast_to(box.low, (k, n) + box.shape),
+                                            np.broadcast_to(box.high, (k, n) + box.shape), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (k, n, 2), dtype=np.float32)
         self._teams = np.repeat(np.arange(k), n)  # (K N,) the copy of every robot row
         self.world = World(k * n, config, teams=self._teams)
         self.provider = OnboardProvider(k * n, config.sensor_config(), config.estimator_config(), config.sensor,
@@ -179,6 +189,9 @@ class BatchedEnv:
             estimates = self.provider.estimates()
             observations = np.where(done[:, None, None], self._observations(estimates), observations)
         return observations, np.asarray(rewards, dtype=float), success, truncations, infos
+
+    def close(self) -> None:
+        """Nothing to release (no window, no worker); for symmetry with the env."""
 
     def _restart(self, c: int) -> None:
         """Copy c's next episode, drawn from its generator as the env's ``reset()`` without a seed."""

@@ -131,6 +131,20 @@ def test_success_and_an_unconnected_team_end_a_copy_as_they_end_the_env():
         assert ended >= 2
 
 
+def test_spaces_are_the_envs_per_robot_and_the_batchs_as_a_whole():
+    config = {"goal_in_observation": True, "max_robots": 7}
+    batch, env = batched_env(A, 3.0, num_envs=3, **config), minik_env.parallel_env(A, 3.0, **config)
+    assert batch.single_observation_space == env.observation_space("robot_0")
+    assert batch.single_action_space == env.action_space("robot_0")
+    assert batch.possible_agents == env.possible_agents
+    obs, _ = batch.reset(seed=0)
+    assert batch.observation_space.shape == obs.shape == (3, N, batch.single_observation_space.shape[0])
+    assert batch.observation_space.contains(obs)
+    assert batch.action_space.shape == (3, N, 2)
+    batch.step(batch.action_space.sample())
+    batch.close()
+
+
 def test_copies_never_touch_one_another_but_push_within_a_copy():
     """Every copy starts at the same poses (bodies overlap across copies): the ones standing still do not move,
     while copy 0 drives robot 0 into robot 1."""

@@ -257,31 +257,35 @@ class EpisodeCopy:
         return features, np.full(self.n, reward, dtype=np.float32), np.ones(self.n, dtype=bool), infos
 
 
-def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int, base: Base | None) -> None:
-    copies = [EpisodeCopy(distribution, n, first_copy + k, base) for k, n in enumerate(sizes)]
+def _serve(remote, handlers: dict) -> None:
+    """A worker process's loop: answer each ``(command, data)`` with ``handlers[command](data)`` until ``close``."""
     try:
         while True:
             command, data = remote.recv()
-            if command == "step":
-                out = [copy.step(a) for copy, a in zip(copies, np.split(data, np.cumsum(sizes)[:-1]))]
-                remote.send(out)
-            elif command == "reset":
-                remote.send([copy.reset() for copy in copies])
-            elif command == "seed":
-                for copy in copies:
-                    copy.seed(data)
-                remote.send(None)
-            elif command == "progress":
-                for copy in copies:
-                    copy.progress = data
-                remote.send(None)
-            elif command == "redraws":
-                remote.send(sum(copy.warmup_redraws for copy in copies))
-            elif command == "close":
+            if command == "close":
                 remote.send(None)
                 break
+            remote.send(handlers[command](data))
     except (EOFError, KeyboardInterrupt):
         pass
+
+
+def _worker(remote, distribution: TaskDistribution, sizes: list[int], first_copy: int, base: Base | None) -> None:
+    copies = [EpisodeCopy(distribution, n, first_copy + k, base) for k, n in enumerate(sizes)]
+
+    def seed(value: int) -> None:
+        for copy in copies:
+            copy.seed(value)
+
+    def progress(value: float) -> None:
+        for copy in copies:
+            copy.progress = value
+
+    _serve(remote, {
+        "step": lambda data: [copy.step(a) for copy, a in zip(copies, np.split(data, np.cumsum(sizes)[:-1]))],
+        "reset": lambda data: [copy.reset() for copy in copies],
+        "seed": seed, "progress": progress,
+        "redraws": lambda data: sum(copy.warmup_redraws for copy in copies)})
 
 
 class _Slots(VecEnv):
@@ -423,18 +427,7 @@ class MinikVecEnv(_Slots):
 
 def _batch_worker(remote, task, config: minik_env.EnvConfig, copies: int) -> None:
     env = BatchedEnv(task, config, copies)
-    try:
-        while True:
-            command, data = remote.recv()
-            if command == "step":
-                remote.send(env.step(data))
-            elif command == "reset":
-                remote.send(env.reset(seed=data))
-            elif command == "close":
-                remote.send(None)
-                break
-    except (EOFError, KeyboardInterrupt):
-        pass
+    _serve(remote, {"step": env.step, "reset": lambda seed: env.reset(seed=seed)})
 
 
 class BatchedVecEnv(_Slots):

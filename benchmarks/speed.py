@@ -9,7 +9,8 @@ Usage::
 Four parts, in one process and one sitting:
 
 1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, the batched env
-   (:mod:`minik_env.batch`, 8 and 32 copies: env-steps/s counts every copy's step, as VMAS's vectorised envs do),
+   (:mod:`minik_env.batch`, 8 and 32 copies on board, 32 with oracle observations: env-steps/s counts every copy's
+   step, as VMAS's vectorised envs do),
    ``mpe2`` ``simple_spread_v4``
    (continuous actions, N = 5) and VMAS ``navigation`` (5 agents, CPU, 1 and 32 vectorised envs). Repetitions are
    interleaved (one of each, then again), so that every peer sees the same machine load; the table gives the median
@@ -85,12 +86,12 @@ def minik_runner(observation: str, steps: int):
     return parallel_runner(env, actions), PEER_N, 1
 
 
-def batched_runner(copies: int, steps: int):
-    """minik on-board batched (:mod:`minik_env.batch`, ``copies`` copies of N = 5 on ``tasks.path(5)``, random starts)
-    under random actions: (run, agents, envs)."""
+def batched_runner(copies: int, steps: int, observation: str = "onboard"):
+    """minik batched (:mod:`minik_env.batch`, ``copies`` copies of N = 5 on ``tasks.path(5)``, random starts) under
+    random actions: (run, agents, envs)."""
     from minik_env.batch import batched_env
 
-    env = batched_env(tasks.path(PEER_N), 3.0, num_envs=copies, max_steps=10**7)
+    env = batched_env(tasks.path(PEER_N), 3.0, num_envs=copies, max_steps=10**7, observation=observation)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (steps, copies, PEER_N, 2)).astype(np.float32)
@@ -138,6 +139,8 @@ def bench_peers(steps: int, repeats: int) -> list[dict]:
                "minik oracle (N = 5)": lambda: minik_runner("oracle", steps),
                **{f"minik on-board batched (N = 5, {k} copies)": (lambda k=k: batched_runner(k, steps))
                   for k in BATCH_COPIES},
+               f"minik oracle batched (N = 5, {BATCH_COPIES[-1]} copies)": lambda: batched_runner(
+                   BATCH_COPIES[-1], steps, "oracle"),
                "mpe2 simple_spread_v4 (N = 5, continuous)": lambda: mpe2_runner(steps),
                "VMAS navigation (5 agents, CPU, 1 env)": lambda: vmas_runner(1, steps),
                "VMAS navigation (5 agents, CPU, 32 envs)": lambda: vmas_runner(32, steps)}

@@ -10,7 +10,8 @@ Rewards               ``(K,)`` the team reward of each copy; ``terminations``, `
 
 What it is: the VMAS design in numpy. The K copies are K teams of one world: one pymunk space whose teams never
 touch (collision categories), one camera model call for all of them (:func:`minik_env.sensing.detect_teams`), one
-frame estimator serving every robot of every team (:class:`minik_env.onboard.OnboardProvider` with ``teams=K``),
+frame estimator serving every robot of every team (:class:`minik_env.onboard.OnboardProvider` with ``teams=K``; with
+oracle observations ``OracleProvider(teams=K)``),
 and observations, rewards, goal tests and episode ends as ``(K, ...)`` arrays. Python runs once per step, not once
 per copy.
 
@@ -26,15 +27,16 @@ has found a difference, but with contacts the guarantee is the same physics, not
 
 **Infos** (a dict of arrays, one row per copy): ``time`` ``(K,)`` s of the episode (of the ended one where an
 episode ended this step), ``hold`` ``(K,)``, ``realized`` ``(K,)``, ``collisions`` and ``wall_contacts`` ``(K, N)``
-(contact begins so far), ``known`` ``(K, N)`` (how many robots each knows), ``estimate_error`` ``(K, N)`` (mean
-error of its completed positions of the robots it knows, m; NaN while it knows nobody); where an episode ended:
+(contact begins so far), ``known`` ``(K, N)`` (how many robots each knows), on board ``estimate_error`` ``(K, N)``
+(mean error of its completed positions of the robots it knows, m; NaN while it knows nobody); where an episode ended:
 ``end_reason`` ``(K,)`` (``"realized"``, ``"max_steps"``, ``"unconnected"``; ``""`` for the others) and
 ``final_observation`` ``(K, N, D)`` (zeros for the others).
 
 **Arguments** of ``batched_env(A, rho, collision_distance=0.5, num_envs=8, **config)``: those of
-:func:`minik_env.parallel_env` (:class:`~minik_env.config.EnvConfig`), with on-board observations (the default),
-the fast marker sensor (``"marker"`` or ``"marker_matched"``), the lsq estimator and a perfect link
-(``comm_delay_steps=0``, ``comm_drop_rate=0``): anything else is refused, naming it. No rendering, no radio
+:func:`minik_env.parallel_env` (:class:`~minik_env.config.EnvConfig`): on-board observations (the default) with
+the fast marker sensor (``"marker"`` or ``"marker_matched"``) and the lsq estimator, or ``observation="oracle"``
+(with ``oracle_noise``); a perfect link (``comm_delay_steps=0``, ``comm_drop_rate=0``): anything else is refused,
+naming it. No rendering, no radio
 (``env.comm``): the batch is for sampling throughput; run :func:`minik_env.parallel_env` to watch or to talk.
 
 Spaces as Gymnasium's vector envs name them: ``single_observation_space`` and ``single_action_space`` (one robot's,
@@ -59,7 +61,7 @@ from gymnasium import spaces
 from minik_env.config import EnvConfig
 from minik_env.env import check_initial_poses, check_reset_options, check_start_area, random_poses
 from minik_env.geometry import world_to_body
-from minik_env.observation import Estimates, ObservationLayout, build_observations
+from minik_env.observation import Estimates, ObservationLayout, OracleProvider, build_observations
 from minik_env.odometry import Odometry
 from minik_env.onboard import OnboardProvider
 from minik_env.reward import closeness, team_reward
@@ -78,14 +80,15 @@ class BatchedEnv:
         if not (type(num_envs) is int and 1 <= num_envs <= MAX_TEAMS):
             raise ValueError(f"num_envs must be an integer in [1, {MAX_TEAMS}] (one pymunk collision category per "
                              f"copy), got {num_envs!r}")
-        refused = {"observation": (config.observation, "onboard"), "estimator": (config.estimator, "lsq"),
-                   "comm_delay_steps": (config.comm_delay_steps, 0), "comm_drop_rate": (config.comm_drop_rate, 0.0),
+        refused = {"comm_delay_steps": (config.comm_delay_steps, 0), "comm_drop_rate": (config.comm_drop_rate, 0.0),
                    "render_mode": (config.render_mode, None)}
+        if config.observation == "onboard":
+            refused["estimator"] = (config.estimator, "lsq")
         for name, (value, wanted) in refused.items():
             if value != wanted:
                 raise ValueError(f"the batched env needs {name}={wanted!r}, got {value!r}; use "
                                  f"minik_env.parallel_env for it")
-        if config.sensor not in ("marker", "marker_matched"):
+        if config.observation == "onboard" and config.sensor not in ("marker", "marker_matched"):
             raise ValueError(f"the batched env needs a fast marker sensor ('marker' or 'marker_matched'), got "
                              f"{config.sensor!r}; use minik_env.parallel_env for it")
         self.task, self.config, self.num_envs = task, config, num_envs
@@ -102,8 +105,9 @@ class BatchedEnv:
         self.action_space = spaces.Box(-1.0, 1.0, (k, n, 2), dtype=np.float32)
         self._teams = np.repeat(np.arange(k), n)  # (K N,) the copy of every robot row
         self.world = World(k * n, config, teams=self._teams)
-        self.provider = OnboardProvider(k * n, config.sensor_config(), config.estimator_config(), config.sensor,
-                                        teams=k)
+        self.provider = (OracleProvider(config.oracle_noise, teams=k) if config.observation == "oracle" else
+                         OnboardProvider(k * n, config.sensor_config(), config.estimator_config(), config.sensor,
+                                         teams=k))
         self._upper = np.triu_indices(n, 1)
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(k)]
         self._started = False
@@ -230,17 +234,19 @@ class BatchedEnv:
 
     def _infos(self, estimates: Estimates) -> dict:
         k, n = self.num_envs, self.n
-        truth = world_to_body(self.initial_poses[:, :, None, :], self.true_poses()[:, None, :, :2])  # (K, N, N, 2)
-        errors = np.linalg.norm(self.provider.initial_frame_positions() - truth, axis=-1)  # NaN where unknown
-        errors[:, np.arange(n), np.arange(n)] = np.nan
-        finite = np.isfinite(errors)
-        count = finite.sum(axis=-1)
-        with np.errstate(invalid="ignore"):
-            row_error = np.where(finite, errors, 0.0).sum(axis=-1) / count  # NaN where it knows nobody
         known = estimates.known.sum(axis=-1) - estimates.known[:, np.arange(n), np.arange(n)]
-        return {"time": self.step_count * self.config.dt, "hold": self.hold.copy(), "realized": self._realized.copy(),
-                "collisions": self.world.total_contacts.sum(axis=1).reshape(k, n),
-                "wall_contacts": self.world.wall_contacts.reshape(k, n), "known": known, "estimate_error": row_error}
+        infos = {"time": self.step_count * self.config.dt, "hold": self.hold.copy(), "realized": self._realized.copy(),
+                 "collisions": self.world.total_contacts.sum(axis=1).reshape(k, n),
+                 "wall_contacts": self.world.wall_contacts.reshape(k, n), "known": known}
+        estimated = self.provider.initial_frame_positions()  # (K, N, N, 2); None with oracle observations
+        if estimated is not None:
+            truth = world_to_body(self.initial_poses[:, :, None, :], self.true_poses()[:, None, :, :2])
+            errors = np.linalg.norm(estimated - truth, axis=-1)  # (K, N, N), NaN where unknown
+            errors[:, np.arange(n), np.arange(n)] = np.nan
+            finite = np.isfinite(errors)
+            with np.errstate(invalid="ignore"):
+                infos["estimate_error"] = np.where(finite, errors, 0.0).sum(axis=-1) / finite.sum(axis=-1)
+        return infos
 
 
 def batched_env(A, rho: float, collision_distance: float = 0.5, num_envs: int = 8, **config) -> BatchedEnv:

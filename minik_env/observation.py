@@ -287,18 +287,46 @@ class OracleProvider(ObservationProvider):
 
     ``noise`` (m): every step, each robot's position is measured once with gaussian noise of this std (shared by all
     robots, as one overhead camera would), as the reference's complete mode with NOISE_RATIO did. Headings are exact.
+
+    ``teams=K`` (the copies of :class:`minik_env.batch.BatchedEnv`): K teams of ``n / K`` robots, each seen only by its
+    own; ``reset`` takes one generator per team, ``update_team`` measures one team alone, and ``estimates()`` has a
+    leading team axis ``(K, N, N, ...)``; team k's numbers are those of a provider of its robots alone.
     """
 
     name = "oracle"
 
-    def __init__(self, noise: float = 0.0) -> None:
+    def __init__(self, noise: float = 0.0, teams: int | None = None) -> None:
         if not noise >= 0:
             raise ValueError(f"oracle noise must be >= 0, got {noise!r}")
-        self.noise = float(noise)
+        if teams is not None and not (type(teams) is int and teams >= 1):
+            raise ValueError(f"teams must be None or an integer >= 1, got {teams!r}")
+        self.noise, self.teams = float(noise), teams
 
-    def reset(self, poses: np.ndarray, rng: np.random.Generator) -> None:
+    def reset(self, poses: np.ndarray, rng: np.random.Generator | list[np.random.Generator]) -> None:
+        """rng: the env's generator (its noise comes from the env's own stream), or with teams one per team."""
+        if self.teams is not None:
+            from minik_env.streams import StackedGenerators
+
+            if not (isinstance(rng, (list, tuple)) and len(rng) == self.teams):
+                raise ValueError(f"{self.teams} teams need a list of {self.teams} generators, got {rng!r}")
+            self._team_rngs, rng = list(rng), StackedGenerators(list(rng), axis=0)
         self._rng = rng
         self._poses = np.array(poses, dtype=float)  # the env calls update() at t = 0, which measures
+
+    def restart_team(self, team: int, rng: np.random.Generator) -> None:
+        """Team ``team``'s next episode measures with ``rng``."""
+        from minik_env.streams import StackedGenerators
+
+        self._team_rngs[team] = rng
+        self._rng = StackedGenerators(self._team_rngs, axis=0)
+
+    def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t) -> None:
+        """Measure team ``team`` alone (its start after an autoreset), poses ``(N, 3)``, from its own generator."""
+        size = self._poses.shape[0] // self.teams
+        measured = np.array(poses, dtype=float)
+        if self.noise > 0:
+            measured[:, :2] += self.noise * self._team_rngs[team].standard_normal((len(measured), 2))
+        self._poses[team * size:(team + 1) * size] = measured
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
         measured = np.array(poses, dtype=float)
@@ -307,6 +335,6 @@ class OracleProvider(ObservationProvider):
         self._poses = measured
 
     def estimates(self) -> Estimates:
-        n = self._poses.shape[0]
-        rel = world_to_body(self._poses[:, None, :], self._poses[None, :, :2])
-        return Estimates(rel, np.ones((n, n), dtype=bool), np.zeros((n, n)))
+        poses = self._poses if self.teams is None else self._poses.reshape(self.teams, -1, 3)  # (..., N, 3)
+        rel = world_to_body(poses[..., :, None, :], poses[..., None, :, :2])  # (..., N, N, 2)
+        return Estimates(rel, np.ones(rel.shape[:-1], dtype=bool), np.zeros(rel.shape[:-1]))

@@ -53,6 +53,7 @@ CONFIGS = {
     "matched_sensor": {"sensor": "marker_matched"},
     "dropouts_outliers_exact_odometry": {"dropout_rate": 0.2, "outlier_rate": 0.05, "odometry": "exact"},
     "crowded_with_contacts": {"start_extent": 2.6},
+    "oracle_noisy": {"observation": "oracle", "oracle_noise": 0.05, "odometry_noise": 0.01},
 }
 
 
@@ -74,6 +75,9 @@ def test_every_copy_of_the_first_episode_is_the_env_seeded_alike(name):
             for i in range(N):
                 robot = agent_infos[f"robot_{i}"]
                 assert infos["known"][k, i] == robot["known"] and infos["collisions"][k, i] == robot["collisions"]
+                if "estimate_error" not in robot:  # oracle observations: no estimates to be wrong
+                    assert "estimate_error" not in infos
+                    continue
                 error = robot["estimate_error"]
                 assert (np.isnan(infos["estimate_error"][k, i]) if error is None
                         else infos["estimate_error"][k, i] == error)
@@ -85,11 +89,12 @@ def test_every_copy_of_the_first_episode_is_the_env_seeded_alike(name):
         assert contacts > 0  # the comparison went through robots pushing one another
 
 
-def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_are_the_envs():
+@pytest.mark.parametrize("observation", ["onboard", "oracle"])
+def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_are_the_envs(observation):
     """Autoreset: the final observation is the env's last, the returned one its next reset's; the next episodes
     draw from the copy's generator as the env's reset() does and run on their own clock: bit for bit the env's,
     past the estimator's 10 s window and through contacts."""
-    config = {"max_steps": 130, "start_extent": 2.6}
+    config = {"max_steps": 130, "start_extent": 2.6, "observation": observation, "oracle_noise": 0.02}
     ends, contacts = 0, 0
     for step, (out, singles) in enumerate(run_side_by_side(config, copies=2, steps=395)):
         if step == 0:
@@ -107,7 +112,7 @@ def test_an_ended_copy_is_reset_at_once_and_its_next_episodes_are_the_envs():
                 np.testing.assert_array_equal(obs[k], stacked(single[0]))
             contacts += int(infos["collisions"][k].sum())
     assert ends == 2 * 3  # steps 130, 260 and 390 of both copies
-    assert contacts > 0
+    assert contacts > 0 or observation == "oracle"  # on board these episodes push robots (oracle's draw others)
 
 
 def test_success_and_an_unconnected_team_end_a_copy_as_they_end_the_env():
@@ -163,7 +168,7 @@ def test_copies_never_touch_one_another_but_push_within_a_copy():
 
 @pytest.mark.parametrize(("kwargs", "message"), [
     ({"num_envs": 0}, "num_envs"), ({"num_envs": MAX_TEAMS + 1}, "num_envs"),
-    ({"observation": "oracle"}, "observation"), ({"comm_drop_rate": 0.1}, "comm_drop_rate"),
+    ({"comm_drop_rate": 0.1}, "comm_drop_rate"),
     ({"comm_delay_steps": 1}, "comm_delay_steps"), ({"estimator": "seed"}, "estimator"),
     ({"sensor": "aruco_image"}, "sensor"), ({"render_mode": "rgb_array"}, "render_mode"),
 ])

@@ -41,6 +41,7 @@ import numpy as np
 from gymnasium import spaces
 
 from minik_env.geometry import world_to_body
+from minik_env.streams import StackedGenerators
 
 OWN = 4
 PER_OTHER = 6
@@ -305,8 +306,6 @@ class OracleProvider(ObservationProvider):
     def reset(self, poses: np.ndarray, rng: np.random.Generator | list[np.random.Generator]) -> None:
         """rng: the env's generator (its noise comes from the env's own stream), or with teams one per team."""
         if self.teams is not None:
-            from minik_env.streams import StackedGenerators
-
             if not (isinstance(rng, (list, tuple)) and len(rng) == self.teams):
                 raise ValueError(f"{self.teams} teams need a list of {self.teams} generators, got {rng!r}")
             self._team_rngs, rng = list(rng), StackedGenerators(list(rng), axis=0)
@@ -315,8 +314,6 @@ class OracleProvider(ObservationProvider):
 
     def restart_team(self, team: int, rng: np.random.Generator) -> None:
         """Team ``team``'s next episode measures with ``rng``."""
-        from minik_env.streams import StackedGenerators
-
         self._team_rngs[team] = rng
         self._rng = StackedGenerators(self._team_rngs, axis=0)
 

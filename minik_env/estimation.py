@@ -687,44 +687,51 @@ class _LsqSolver:
 
     def _solve(self, t: float | np.ndarray, due: np.ndarray) -> None:
         """Fit, reject outliers, refit, for the due pairs ``(P,)`` at once; keep the fits that pin the transform down
-        and are at least as certain as the aged old estimate. t: the time now, or each pair's team's ``(P,)``."""
-        npairs = self.theta.size
+        and are at least as certain as the aged old estimate. t: the time now, or each pair's team's ``(P,)``.
+
+        The G due pairs are numbered 0..G-1 for the fit (G bins instead of P; the per-group sums are the same, row
+        by row in the log's order)."""
+        pairs = np.flatnonzero(due)  # (G,)
+        local = np.full(self.theta.size, -1)
+        local[pairs] = np.arange(pairs.size)
         sel = due[self.rows_pair]
-        g, pa, pb = self.rows_pair[sel], self.rows_pa[sel], self.rows_pb[sel]
+        g, pa, pb = local[self.rows_pair[sel]], self.rows_pa[sel], self.rows_pb[sel]  # (K,), (K, 2), (K, 2)
         w, rot, wr = self.rows_w[sel], self.rows_rot[sel], self.rows_wr[sel]
-        theta, d = _align(g, pa, pb, w, rot, wr, npairs)
+        groups = pairs.size
+        theta, d = _align(g, pa, pb, w, rot, wr, groups)
         # outliers: normalised residuals beyond max(3 robust scales, 3 nominal sigmas)
-        z = np.hypot(*(pa - rotate(theta[g], pb) - d[g]).T) * np.sqrt(w)  # (K,)
-        scale = _group_median(g, z, npairs) / _RAYLEIGH_MEDIAN
+        z = np.hypot(*(pa - _rotate_groups(theta, g, pb) - d[g]).T) * np.sqrt(w)  # (K,)
+        scale = _group_median(g, z, groups) / _RAYLEIGH_MEDIAN
         w = np.where(z <= np.maximum(_OUTLIER_SCALE * scale[g], _OUTLIER_FLOOR), w, 0.0)
         has_rot = wr > 0
         e = np.abs(wrap_angle(rot - theta[g])) * np.sqrt(wr)  # (K,), 0 where no heading
-        scale_r = _group_median(g[has_rot], e[has_rot], npairs) / _NORMAL_MAD
+        scale_r = _group_median(g[has_rot], e[has_rot], groups) / _NORMAL_MAD
         wr = np.where(e <= np.maximum(_OUTLIER_SCALE * np.nan_to_num(scale_r[g]), _OUTLIER_FLOOR), wr, 0.0)
-        theta, d = _align(g, pa, pb, w, rot, wr, npairs)
+        theta, d = _align(g, pa, pb, w, rot, wr, groups)
         # uncertainty: variance inflation from the residuals, centroid and rotation variances
-        r2 = np.sum((pa - rotate(theta[g], pb) - d[g]) ** 2, axis=1) * w  # (K,) chi^2 terms
-        weight = np.bincount(g, w, npairs)  # (P,)
-        count = np.bincount(g, (w > 0).astype(float), npairs)
-        inflation = np.maximum(1.0, np.bincount(g, r2, npairs) / np.maximum(2.0 * count - 3.0, 1.0))
+        r2 = np.sum((pa - _rotate_groups(theta, g, pb) - d[g]) ** 2, axis=1) * w  # (K,) chi^2 terms
+        weight = np.bincount(g, w, groups)  # (G,)
+        count = np.bincount(g, (w > 0).astype(float), groups)
+        inflation = np.maximum(1.0, np.bincount(g, r2, groups) / np.maximum(2.0 * count - 3.0, 1.0))
         # spread: sum w |x - mean|^2 in the frame where it is smaller (points of a robot turning in place spread
         # only by noise in the frame that sees it, not at all in its own odometry)
-        spread2 = np.minimum(_spread2(g, pa, w, weight), _spread2(g, pb, w, weight))  # (P,)
-        heading_info = np.bincount(g, wr, npairs)
-        rot_info = spread2 / inflation + heading_info  # (P,) 1 / var(theta)
+        spread2 = np.minimum(_spread2(g, pa, w, weight), _spread2(g, pb, w, weight))  # (G,)
+        heading_info = np.bincount(g, wr, groups)
+        rot_info = spread2 / inflation + heading_info  # (G,) 1 / var(theta)
         with np.errstate(divide="ignore", invalid="ignore"):
             var = inflation / weight + self.weighting.lever_arm ** 2 / rot_info
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
-        aged_var = self.var + self.weighting.drift_rate * (t - self.updated)  # inf where never estimated
-        good = due & (weight > 0) & pinned & (var <= aged_var)
-        self.theta[good], self.d[good], self.var[good] = theta[good], d[good], var[good]
-        self.estimated |= good
-        self.trusted |= good & (var <= self.trusted_variance)
-        self.updated[good] = self.newest[good]
-        self.dirty &= ~due
-        now = t if np.ndim(t) == 0 else t[due]
-        self.fitted[due] = now
-        self.solved[self.pair_team[due]] = now
+        now = t if np.ndim(t) == 0 else t[pairs]
+        aged_var = self.var[pairs] + self.weighting.drift_rate * (now - self.updated[pairs])  # inf: never estimated
+        good = (weight > 0) & pinned & (var <= aged_var)  # (G,)
+        p = pairs[good]
+        self.theta[p], self.d[p], self.var[p] = theta[good], d[good], var[good]
+        self.estimated[p] = True
+        self.trusted[p] |= var[good] <= self.trusted_variance
+        self.updated[p] = self.newest[p]
+        self.dirty[pairs] = False
+        self.fitted[pairs] = now
+        self.solved[self.pair_team[pairs]] = now
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if self.all_roots:
@@ -790,90 +797,124 @@ def _chains(cost: np.ndarray, theta: np.ndarray, d: np.ndarray, updated: np.ndar
     root and every v of its team: theta ``(R, M)``, d ``(R, M, 2)``, reached ``(R, M)`` and updated ``(R, M)`` (the
     stalest link; inf at the root). Vectorised over the roots: round k finishes the k-th nearest robot of every root
     (ties: the lowest index), so there are at most M rounds of ``(R, M)`` array operations instead of R Python
-    Dijkstras.
+    Dijkstras. The per-root state is kept as flat ``(R M,)`` views and the edges as flat ``(K M M,)`` arrays, so that
+    each round gathers with one index array instead of two, and every root stays in every round (a root with no
+    robot left to finish changes nothing), so that no round selects rows.
     """
-    n, rows = cost.shape[1], np.arange(len(roots))
+    k, n = cost.shape[:2]
+    count = len(roots)
+    rows = np.arange(count)
     team, roots = roots // n, roots % n  # (R,) each root's team and its index there
+    row_start = rows * n  # (R,) flat index of each root's first robot in the (R, M) state
+    team_row = team * n  # (R,) row of each root's team block in cost as (K M, M)
+    cost_rows = cost.reshape(k * n, n)
+    edge_theta, edge_updated = theta.reshape(-1), updated.reshape(-1)  # (K M M,)
+    edge_x, edge_y = d[..., 0].reshape(-1), d[..., 1].reshape(-1)
     # least summed cost found so far of the robots not finished yet (inf once finished): the frontier itself
-    frontier = np.full((len(roots), n), np.inf)  # (R, N)
-    frontier[rows, roots] = 0.0
-    done = np.zeros((len(roots), n), dtype=bool)
-    parent = np.full((len(roots), n), -1)
-    out_theta, out_x, out_y = np.zeros((len(roots), n)), np.zeros((len(roots), n)), np.zeros((len(roots), n))
-    out_updated = np.full((len(roots), n), -np.inf)
-    out_updated[rows, roots] = np.inf
+    frontier = np.full((count, n), np.inf)  # (R, M)
+    done = np.zeros((count, n), dtype=bool)
+    parent = np.full((count, n), -1)
+    frontier_flat, done_flat, parent_flat = frontier.reshape(-1), done.reshape(-1), parent.reshape(-1)
+    out_theta, out_x, out_y = np.zeros(count * n), np.zeros(count * n), np.zeros(count * n)  # (R M,)
+    out_updated = np.full(count * n, -np.inf)
+    out_updated[row_start + roots] = np.inf
+    # round 1: every root finishes itself (cost 0, no parent). A root whose reachable robots are all finished stays
+    # in the arrays with reached = inf: its frontier row is all inf, so nothing of it changes
+    frontier_flat[row_start + roots] = 0.0
+    u, reached, active = roots, np.zeros(count), np.ones(count, dtype=bool)
     for _ in range(n):
-        u = np.argmin(frontier, axis=1)  # (R,) the first index among equal costs
-        reached = frontier[rows, u]  # (R,)
-        active = np.isfinite(reached)
-        if active.all():  # usually: every root still finishes a robot this round (no fancy selection needed)
-            r = rows
-        elif active.any():
-            r, u, reached = rows[active], u[active], reached[active]
-        else:
+        at = row_start + u  # (R,) flat index of (root, u)
+        done_flat[at] |= active
+        frontier_flat[at] = np.inf
+        through = reached[:, None] + cost_rows[team_row + u]  # (R, M) the cost through u; inf for a finished root
+        better = through < frontier  # a finished robot's frontier is inf: through < inf only where it is not
+        better &= ~done
+        np.copyto(frontier, through, where=better)
+        np.copyto(parent, u[:, None], where=better)
+        u = np.argmin(frontier, axis=1)  # (R,) the next robot of every root: the first index among equal costs
+        reached = frontier_flat[row_start + u]  # (R,)
+        active = reached < np.inf
+        if not active.any():
             break
-        done[r, u] = True
-        frontier[r, u] = np.inf
-        p = parent[r, u]
-        chained = p >= 0  # every finished robot but the root: compose T_root,p o T_p,u
-        rc, uc, pc = (r, u, p) if chained.all() else (r[chained], u[chained], p[chained])
-        th, tc = out_theta[rc, pc], team[rc]
+    # compose along the trees, one depth at a time (a robot's parent is composed before it): T_root,p o T_p,u
+    row_of = np.repeat(row_start, n)  # (R M,) flat index of each entry's root row start
+    parent_at = np.where(parent_flat >= 0, row_of + parent_flat, -1)  # (R M,) flat index of (root, parent)
+    level = np.zeros(count * n, dtype=bool)
+    level[row_start + roots] = True
+    pending = done_flat & (parent_flat >= 0)  # finished robots other than the roots
+    for _ in range(n - 1):  # a tree of M robots is at most M - 1 deep
+        if not pending.any():
+            break
+        at = np.flatnonzero(pending & level[np.maximum(parent_at, 0)])  # children of the last depth
+        from_parent = parent_at[at]
+        edge = (team_row[at // n] + parent_flat[at]) * n + at % n  # flat index of edge (p, u) in its team's block
+        th = out_theta[from_parent]
         c, s = np.cos(th), np.sin(th)
-        ex, ey = d[tc, pc, uc, 0], d[tc, pc, uc, 1]
-        out_theta[rc, uc] = wrap_angle(th + theta[tc, pc, uc])
-        out_x[rc, uc] = out_x[rc, pc] + c * ex - s * ey
-        out_y[rc, uc] = out_y[rc, pc] + s * ex + c * ey
-        out_updated[rc, uc] = np.minimum(out_updated[rc, pc], updated[tc, pc, uc])
-        through = reached[:, None] + cost[team[r], u]  # (A, M) the cost through u
-        if r is rows:
-            better = through < frontier  # a finished robot's frontier is inf: through < inf only where it is not
-            better &= ~done
-            np.copyto(frontier, through, where=better)
-            np.copyto(parent, u[:, None], where=better)
-        else:
-            better = ~done[r] & (through < frontier[r])
-            frontier[r] = np.where(better, through, frontier[r])
-            parent[r] = np.where(better, u[:, None], parent[r])
-    return out_theta, np.stack([out_x, out_y], axis=-1), done, out_updated
+        ex, ey = edge_x[edge], edge_y[edge]
+        out_theta[at] = wrap_angle(th + edge_theta[edge])
+        out_x[at] = out_x[from_parent] + c * ex - s * ey
+        out_y[at] = out_y[from_parent] + s * ex + c * ey
+        out_updated[at] = np.minimum(out_updated[from_parent], edge_updated[edge])
+        level[:] = False
+        level[at] = True
+        pending[at] = False
+    shape = (count, n)
+    return (out_theta.reshape(shape), np.stack([out_x.reshape(shape), out_y.reshape(shape)], axis=-1), done,
+            out_updated.reshape(shape))
 
 
 def _weighted_mean(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Per-group weighted mean of points x ``(K, 2)``; groups g ``(K,)``; weight ``(P,)`` the group sums of w."""
-    npairs = weight.size
+    """Per-group weighted mean of points x ``(K, 2)``; groups g ``(K,)``; weight ``(G,)`` the group sums of w."""
+    groups = weight.size
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.stack([np.bincount(g, w * x[:, 0], npairs), np.bincount(g, w * x[:, 1], npairs)], axis=1) / (
+        return np.stack([np.bincount(g, w * x[:, 0], groups), np.bincount(g, w * x[:, 1], groups)], axis=1) / (
             weight[:, None])
 
 
 def _spread2(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) -> np.ndarray:
-    """Per-group ``sum w |x - mean(x)|^2`` of points x ``(K, 2)``. Returns ``(P,)``."""
+    """Per-group ``sum w |x - mean(x)|^2`` of points x ``(K, 2)``. Returns ``(G,)``."""
     centre = _weighted_mean(g, x, w, weight)
     return np.bincount(g, w * np.sum((x - centre[g]) ** 2, axis=1), weight.size)
 
 
 def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np.ndarray, wr: np.ndarray,
-           npairs: int) -> tuple[np.ndarray, np.ndarray]:
+           groups: int) -> tuple[np.ndarray, np.ndarray]:
     """Weighted 2-D rigid alignment per group: minimise sum w |pa - R pb - d|^2 + sum wr 2 (1 - cos(theta - rot)).
 
     Closed form: with centred points, theta = atan2(sum w (b x a) + sum wr sin rot, sum w (b . a) + sum wr cos rot),
-    then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``; pa, pb ``(K, 2)``; returns theta ``(P,)``
-    and d ``(P, 2)``.
+    then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``, g in ``[0, groups)``; pa, pb ``(K, 2)``;
+    returns theta ``(G,)`` and d ``(G, 2)``.
     """
-    weight = np.bincount(g, w, npairs)
-    ca, cb = _weighted_mean(g, pa, w, weight), _weighted_mean(g, pb, w, weight)  # (P, 2)
+    weight = np.bincount(g, w, groups)
+    ca, cb = _weighted_mean(g, pa, w, weight), _weighted_mean(g, pb, w, weight)  # (G, 2)
     a, b = pa - ca[g], pb - cb[g]
-    s = np.bincount(g, w * (b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]) + wr * np.sin(rot), npairs)
-    c = np.bincount(g, w * (b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1]) + wr * np.cos(rot), npairs)
+    s = np.bincount(g, w * (b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]) + wr * np.sin(rot), groups)
+    c = np.bincount(g, w * (b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1]) + wr * np.cos(rot), groups)
     theta = np.arctan2(s, c)
     return theta, np.nan_to_num(ca - rotate(theta, cb))
 
 
-def _group_median(g: np.ndarray, x: np.ndarray, npairs: int) -> np.ndarray:
-    """Lower median of x ``(K,)`` per group g ``(K,)``; NaN for empty groups. Returns ``(P,)``."""
-    order = np.lexsort((x, g))
-    counts = np.bincount(g, minlength=npairs)
+def _rotate_groups(theta: np.ndarray, g: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``rotate(theta[g], points)``: each row's points ``(K, 2)`` by its group's angle ``theta`` ``(G,)``, with the
+    cosines and sines taken once per group."""
+    c, s = np.cos(theta)[g], np.sin(theta)[g]
+    x, y = points[:, 0], points[:, 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def _group_median(g: np.ndarray, x: np.ndarray, groups: int) -> np.ndarray:
+    """Lower median of x ``(K,)`` per group g ``(K,)`` in ``[0, groups)``; NaN for empty groups. Returns ``(groups,)``.
+
+    The rows are laid out one group per row of a NaN-padded ``(groups, largest count)`` table and the rows sorted
+    (NaN last, as a sort of the whole column would put them): many short sorts instead of one lexsort of K."""
+    counts = np.bincount(g, minlength=groups)
+    order = np.argsort(g.astype(np.int16) if groups <= np.iinfo(np.int16).max else g, kind="stable")  # radix sort
+    ordered = g[order]
     starts = np.cumsum(counts) - counts
-    med = np.full(npairs, np.nan)
+    table = np.full((groups, counts.max(initial=0)), np.nan)
+    table[ordered, np.arange(g.size) - starts[ordered]] = x[order]
+    table.sort(axis=1)
+    med = np.full(groups, np.nan)
     has = counts > 0
-    med[has] = x[order][starts[has] + (counts[has] - 1) // 2]
+    med[has] = table[has, (counts[has] - 1) // 2]
     return med

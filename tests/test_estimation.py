@@ -516,3 +516,22 @@ def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts(
     with pytest.raises(ValueError, match="team has 3"):
         receiver.update(2.1, [Message(0, 2.1, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), PairFits(
             np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.zeros(1)))])
+
+
+def test_group_median_is_the_lower_median_of_each_group():
+    """The padded-table median equals a straightforward per-group sort (NaN last, lower median, empty groups NaN),
+    on random groups with ties and NaNs."""
+    from minik_env.estimation import _group_median
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        groups, rows = int(rng.integers(1, 30)), int(rng.integers(0, 400))
+        g = rng.integers(0, groups, rows)
+        x = np.round(rng.exponential(size=rows), int(rng.integers(0, 3)))  # rounded: ties
+        x[rng.random(rows) < 0.05] = np.nan
+        expected = np.full(groups, np.nan)
+        for k in range(groups):
+            values = sorted(x[g == k].tolist(), key=lambda v: (math.isnan(v), v))
+            if values:
+                expected[k] = values[(len(values) - 1) // 2]
+        np.testing.assert_array_equal(_group_median(g, x, groups), expected)

@@ -442,14 +442,18 @@ class MinikParallelEnv(ParallelEnv):
         # one read-only copy shared by every agent: a copy each would take O(N^3) memory per step (4 GB at N = 1000)
         margins = self._margins.copy()
         margins.flags.writeable = False
+        # Python numbers, converted once for all agents
+        contacts, walls = contacts.tolist(), walls.tolist()
+        known_others = (known.sum(axis=1) - np.diagonal(known)).tolist()
+        errors = None if row_error is None else [v if math.isfinite(v) else None for v in row_error.tolist()]
         infos = {}
         for a in self.agents:
             i = self._index[a]
             info = {"collisions": int(contacts[i]), "wall_contacts": int(walls[i]), "realized": self._realized,
                     "hold": self.hold, "margins": margins, "time": self.time,
-                    "known": int(known[i].sum() - known[i, i]), "messages": messages[a]}
-            if row_error is not None:  # None, not NaN, for a robot that knows nobody: NaN != NaN breaks seed tests
-                info["estimate_error"] = float(row_error[i]) if np.isfinite(row_error[i]) else None
+                    "known": int(known_others[i]), "messages": messages[a]}
+            if errors is not None:  # None, not NaN, for a robot that knows nobody: NaN != NaN breaks seed tests
+                info["estimate_error"] = errors[i]
             infos[a] = info
         return infos
 
@@ -463,13 +467,19 @@ class MinikParallelEnv(ParallelEnv):
         if missing:  # a silent zero command would hide a controller that forgot a robot
             raise ValueError(f"actions missing for live agents {missing}; every live agent needs an action")
         command = np.zeros((self.task.n, 2))
-        for agent, action in actions.items():
-            if np.shape(action) != (2,):
-                raise ValueError(f"action of {agent} must have shape (2,), got {np.shape(action)}")
-            a = np.asarray(action, dtype=np.float64)
-            if not np.all(np.isfinite(a)):
-                raise ValueError(f"action of {agent} is not finite: {a.tolist()}")
-            command[self._index[agent]] = np.clip(a, -1.0, 1.0)
+        try:  # every action at once; a ragged or odd one is found (and named) below
+            values = np.asarray(list(actions.values()), dtype=np.float64)  # (A, 2)
+        except (ValueError, TypeError):
+            values = None
+        if values is None or values.shape != (len(actions), 2) or not np.isfinite(values).all():
+            for agent, action in actions.items():
+                if np.shape(action) != (2,):
+                    raise ValueError(f"action of {agent} must have shape (2,), got {np.shape(action)}")
+                a = np.asarray(action, dtype=np.float64)
+                if not np.all(np.isfinite(a)):
+                    raise ValueError(f"action of {agent} is not finite: {a.tolist()}")
+        if actions:
+            command[[self._index[a] for a in actions]] = np.clip(values, -1.0, 1.0)
         return command
 
     def _check_initial_poses(self, poses) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 ====================  =====================================================================================
 Import                ``from minik_env.batch import batched_env; env = batched_env(A, rho, num_envs=16)``
-Copies                ``num_envs`` = K, 1 .. 32, every one the task ``(A, rho)`` with N robots
+Copies                ``num_envs`` = K, 1 .. 32, every one the task ``(A, rho)`` with N robots, or each its own goal
+                      A (same N, rho, collision distance and config) from an episode source
 Actions               ``(K, N, 2)`` in [-1, 1] (clipped), as :func:`minik_env.parallel_env`'s per agent
 Observations          ``(K, N, D)`` float32, D and layout of :func:`minik_env.parallel_env` with the same config
 Rewards               ``(K,)`` the team reward of each copy; ``terminations``, ``truncations`` ``(K,)`` bool
@@ -25,6 +26,16 @@ the env's ``reset()`` without a seed does. One caveat: the copies share one pymu
 visits the contacts in an order that the other copies' shapes could change (``minik_env.world``, Teams); no test
 has found a difference, but with contacts the guarantee is the same physics, not the same bits.
 
+**A goal per copy** (``BatchedEnv(task, config, K, episodes=source)``): ``source(c)`` returns copy c's next episode,
+``(A, rng)``: its goal ``(N, N)`` (checked as :class:`~minik_env.task.Task` checks one) and the generator the episode
+draws from (``np.random.default_rng(seed)`` is ``parallel_env(A, rho, **config).reset(seed=seed)``'s). The batch
+calls it for every copy at ``reset()`` (which then takes no seed: the source seeds) and for copy c at each of its
+autoresets, so every episode of copy c is that env's episode, goal included. ``task`` still gives N, rho and the
+collision distance of every copy; ``goals`` ``(K, N, N)`` holds each copy's current A, and the goal block of the
+observation, the margins, the goal test and the reward all read it (:func:`minik_env.task.goal_margins`,
+:func:`~minik_env.task.satisfied_from_margins` and :func:`~minik_env.observation.goal_block` over the copies' axis:
+the env's own functions). :class:`training.vec_env.BatchedVecEnv` uses it to sample a task distribution.
+
 **Infos** (a dict of arrays, one row per copy): ``time`` ``(K,)`` s of the episode (of the ended one where an
 episode ended this step), ``hold`` ``(K,)``, ``realized`` ``(K,)``, ``collisions`` and ``wall_contacts`` ``(K, N)``
 (contact begins so far), ``known`` ``(K, N)`` (how many robots each knows), on board ``estimate_error`` ``(K, N)``
@@ -46,7 +57,8 @@ those of each agent of the env), ``observation_space`` ``(K, N, D)`` and ``actio
 ``reset(seed=None, options=None)``: ``options["initial_poses"]`` ``(K, N, 2 | 3)`` exact starts of every copy
 (checked as the env checks them; unknown options as the env treats them; the start square must hold the team
 even then, since every autoreset starts at random); returns ``(observations, infos)``. ``step(actions)`` returns
-``(observations, rewards, terminations, truncations, infos)``. ``true_poses()`` ``(K, N, 3)``.
+``(observations, rewards, terminations, truncations, infos)``. ``true_poses()`` ``(K, N, 3)``; ``goals``
+``(K, N, N)`` each copy's current A.
 
 **Version history**
 
@@ -54,6 +66,8 @@ even then, since every autoreset starts at random); returns ``(observations, inf
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 from gymnasium import spaces
@@ -66,8 +80,11 @@ from minik_env.odometry import Odometry
 from minik_env.onboard import OnboardProvider
 from minik_env.reward import closeness, team_reward
 from minik_env.streams import StackedGenerators
-from minik_env.task import Task
+from minik_env.task import Task, goal_margins, satisfied_from_margins
 from minik_env.world import MAX_TEAMS, World
+
+#: ``source(copy) -> (A (N, N), generator)``: a copy's next episode (see the module card, A goal per copy).
+EpisodeSource = Callable[[int], tuple[np.ndarray, np.random.Generator]]
 
 
 class BatchedEnv:
@@ -75,7 +92,8 @@ class BatchedEnv:
 
     metadata = {"name": "minik_batch_v0", "render_modes": []}
 
-    def __init__(self, task: Task, config: EnvConfig | None = None, num_envs: int = 8) -> None:
+    def __init__(self, task: Task, config: EnvConfig | None = None, num_envs: int = 8,
+                 episodes: EpisodeSource | None = None) -> None:
         config = config or EnvConfig()
         if not (type(num_envs) is int and 1 <= num_envs <= MAX_TEAMS):
             raise ValueError(f"num_envs must be an integer in [1, {MAX_TEAMS}] (one pymunk collision category per "
@@ -91,7 +109,9 @@ class BatchedEnv:
         if config.observation == "onboard" and config.sensor not in ("marker", "marker_matched"):
             raise ValueError(f"the batched env needs a fast marker sensor ('marker' or 'marker_matched'), got "
                              f"{config.sensor!r}; use minik_env.parallel_env for it")
-        self.task, self.config, self.num_envs = task, config, num_envs
+        if episodes is not None and not callable(episodes):
+            raise ValueError(f"episodes must be a callable source(copy) -> (A, generator), got {episodes!r}")
+        self.task, self.config, self.num_envs, self.episodes = task, config, num_envs, episodes
         k, n = num_envs, task.n
         self.n = n
         self.layout = ObservationLayout(n, config.goal_in_observation, config.max_robots)
@@ -110,11 +130,13 @@ class BatchedEnv:
                                          teams=k))
         self._upper = np.triu_indices(n, 1)
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(k)]
+        self.goals = np.repeat(task.A[None], k, axis=0)  # (K, N, N) each copy's A (the task's unless a source's)
         self._started = False
 
     # --- episode ------------------------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        """Start every copy (module card); ``seed`` s gives copy k ``default_rng(s + k)``."""
+        """Start every copy (module card); ``seed`` s gives copy k ``default_rng(s + k)``; with an episode source
+        every copy's goal and generator come from it (and ``seed`` must be None)."""
         k, n, config = self.num_envs, self.n, self.config
         given = check_reset_options(options).get("initial_poses")
         # every autoreset starts at random: the start square must hold the team even when this reset's are given
@@ -124,6 +146,13 @@ class BatchedEnv:
             if given.ndim != 3 or given.shape[0] != k:
                 raise ValueError(f"initial_poses must have shape ({k}, {n}, 2) or ({k}, {n}, 3), got {given.shape}")
             starts = np.stack([check_initial_poses(p, n, config, f"initial_poses[{c}]") for c, p in enumerate(given)])
+        if self.episodes is not None and seed is not None:
+            raise ValueError("a batched env with an episode source takes no reset seed: the source gives every "
+                             "episode its generator (seed the source)")
+        if self.episodes is not None:
+            drawn = [self._next_episode(c) for c in range(k)]
+            self.goals = np.stack([goal for goal, _ in drawn])  # (K, N, N)
+            self._rngs = [rng for _, rng in drawn]
         if seed is not None:
             self._rngs = [np.random.default_rng(seed + c) for c in range(k)]
         if given is None:
@@ -137,8 +166,8 @@ class BatchedEnv:
         self.initial_poses = starts
         self.step_count = np.zeros(k, dtype=int)
         self.hold = np.zeros(k, dtype=int)
-        self._margins = self._pair_margins(self.true_poses())  # (K, P)
-        self._realized = self.task.satisfied_margins(self._margins).all(axis=-1)  # (K,)
+        self._margins = self._pair_margins(self.true_poses(), self.goals)  # (K, P)
+        self._realized = satisfied_from_margins(self._margins, self.goals).all(axis=-1)  # (K,)
         self._started = True
         estimates = self.provider.estimates()
         return self._observations(estimates), self._infos(estimates)
@@ -163,8 +192,8 @@ class BatchedEnv:
         poses = self.true_poses()  # (K, N, 3)
         # each copy's estimates on its own episode clock, as the env's (its time stamps restart with the episode)
         self.provider.update(poses.reshape(k * n, 3), self.odometry.poses, self.step_count * config.dt)
-        prev_margins, self._margins = self._margins, self._pair_margins(poses)
-        realized = self._realized = self.task.satisfied_margins(self._margins).all(axis=-1)  # (K,)
+        prev_margins, self._margins = self._margins, self._pair_margins(poses, self.goals)
+        realized = self._realized = satisfied_from_margins(self._margins, self.goals).all(axis=-1)  # (K,)
         self.hold = np.where(realized, self.hold + 1, 0)
         success = self.hold >= config.hold_steps
         contacts = np.triu(new_contacts, 1).sum(axis=1).reshape(k, n).sum(axis=1)  # (K,) new pair contacts
@@ -198,7 +227,11 @@ class BatchedEnv:
         """Nothing to release (no window, no worker); for symmetry with the env."""
 
     def _restart(self, c: int) -> None:
-        """Copy c's next episode, drawn from its generator as the env's ``reset()`` without a seed."""
+        """Copy c's next episode, drawn from its generator as the env's ``reset()`` without a seed (with an episode
+        source: its next goal and generator, as a new env's ``reset(seed=...)``)."""
+        if self.episodes is not None:
+            self.goals[c], self._rngs[c] = self._next_episode(c)
+            self.odometry.rng.replace(c, self._rngs[c])
         n, config, rng = self.n, self.config, self._rngs[c]
         start = random_poses(self.task, config, rng)
         self.world.replace(c, start)
@@ -210,8 +243,19 @@ class BatchedEnv:
         self.step_count[c] = 0
         self.provider.update_team(c, start, self.odometry.poses, self.step_count * config.dt)
         self.hold[c] = 0
-        self._margins[c] = self._pair_margins(start[None])[0]
-        self._realized[c] = self.task.satisfied_margins(self._margins[c]).all()
+        self._margins[c] = self._pair_margins(start[None], self.goals[c])[0]
+        self._realized[c] = satisfied_from_margins(self._margins[c], self.goals[c]).all()
+
+    def _next_episode(self, c: int) -> tuple[np.ndarray, np.random.Generator]:
+        """Copy c's next (A, generator) from the episode source, checked."""
+        goal, rng = self.episodes(c)
+        goal = np.asarray(goal)
+        if goal.shape != (self.n, self.n):
+            raise ValueError(f"the episode source gave copy {c} a goal of shape {goal.shape}; every copy of this "
+                             f"batch has {self.n} robots: ({self.n}, {self.n})")
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"the episode source must give a numpy Generator with the goal, got {rng!r}")
+        return Task(goal, self.task.rho, self.task.collision_distance).A, rng  # checked as the env checks its A
 
     # --- read-outs ----------------------------------------------------------------------------------------------
     def true_poses(self) -> np.ndarray:
@@ -224,12 +268,13 @@ class BatchedEnv:
         # C order (fancy indexing gives pair-major strides): each row then sums as the env's (P,) array does
         return np.ascontiguousarray(np.hypot(diff[..., 0], diff[..., 1]))  # (K, P)
 
-    def _pair_margins(self, poses: np.ndarray) -> np.ndarray:
-        return self.task.margins_from_distances(self._distances(poses))  # (K, P)
+    def _pair_margins(self, poses: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """poses ``(K, N, 3)``, goals ``(K, N, N)`` (or ``(N, N)``) -> ``(K, P)`` signed margins."""
+        return goal_margins(self._distances(poses), goals, self.task.rho)
 
     def _observations(self, estimates: Estimates) -> np.ndarray:
         odometry = self.odometry.poses.reshape(self.num_envs, self.n, 3)
-        return build_observations(odometry, estimates, self.task.A, self.task.rho, self.layout,
+        return build_observations(odometry, estimates, self.goals, self.task.rho, self.layout,
                                   self.task.collision_distance)
 
     def _infos(self, estimates: Estimates) -> dict:

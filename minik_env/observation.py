@@ -150,7 +150,8 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
                        layout: ObservationLayout | None = None, collision_distance: float = 0.0) -> np.ndarray:
     """Stack every agent's observation: odometry ``(N, 3)`` -> ``(N, layout.size)`` float32 (default layout: None;
     ``collision_distance`` is read by the goal layout only). Leading axes (the K teams of a batched env) broadcast:
-    odometry ``(K, N, 3)`` and estimates ``(K, N, N, ...)`` -> ``(K, N, layout.size)``."""
+    odometry ``(K, N, 3)`` and estimates ``(K, N, N, ...)`` -> ``(K, N, layout.size)``, with one goal ``(N, N)`` for
+    every team or one per team ``(K, N, N)``."""
     lead, n = odometry.shape[:-2], odometry.shape[-2]
     others = ~np.eye(n, dtype=bool)
     known = estimates.known & others
@@ -167,8 +168,8 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
     if layout is not None and layout.goal:
         m = layout.slots
         parts.append(np.zeros(lead + (n, PER_OTHER * (m - n))))  # absent robots' slots
-        goal = goal_block(adjacency, m, collision_distance)  # (N, G): the same for every team
-        parts += [rho_col, np.broadcast_to(goal, lead + goal.shape)]
+        goal = goal_block(adjacency, m, collision_distance)  # (N, G) for every team, or (K, N, G) one per team
+        parts += [rho_col, np.broadcast_to(goal, lead + goal.shape[-2:])]
     else:
         parts.append(rho_col)
     obs = np.concatenate(parts, axis=-1)
@@ -177,15 +178,17 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
 
 def goal_block(adjacency: np.ndarray, max_robots: int, collision_distance: float) -> np.ndarray:
     """``(N, goal_block_size(M))``: per robot i, the upper triangle of A relabelled to i's own order (i first, then
-    the others in index order), padded to M robots; the one-hot of i; N / M; the collision distance (m)."""
-    n = adjacency.shape[0]
+    the others in index order), padded to M robots; the one-hot of i; N / M; the collision distance (m). Leading axes
+    of A (one goal per team of a batched env) lead the result: ``(..., N, N)`` -> ``(..., N, goal_block_size(M))``."""
+    adjacency = np.asarray(adjacency)
+    lead, n = adjacency.shape[:-2], adjacency.shape[-1]
     order = np.array([[i] + [j for j in range(n) if j != i] for i in range(n)])  # (N, N) own order of robot i
-    relabelled = np.zeros((n, max_robots, max_robots))
-    relabelled[:, :n, :n] = adjacency[order[:, :, None], order[:, None, :]]  # (N, N, N)
+    relabelled = np.zeros(lead + (n, max_robots, max_robots))
+    relabelled[..., :n, :n] = adjacency[..., order[:, :, None], order[:, None, :]]  # (..., N, N, N)
     rows, cols = np.triu_indices(max_robots, 1)
-    one_hot = np.eye(n, max_robots)
-    return np.concatenate([relabelled[:, rows, cols], one_hot, np.full((n, 1), n / max_robots),
-                           np.full((n, 1), collision_distance)], axis=-1)
+    one_hot = np.broadcast_to(np.eye(n, max_robots), lead + (n, max_robots))
+    return np.concatenate([relabelled[..., rows, cols], one_hot, np.full(lead + (n, 1), n / max_robots),
+                           np.full(lead + (n, 1), collision_distance)], axis=-1)
 
 
 @functools.lru_cache(maxsize=64)

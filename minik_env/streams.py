@@ -21,6 +21,11 @@ class StackedGenerators:
             raise ValueError("StackedGenerators needs at least one generator")
         self.generators, self.axis = list(generators), axis
 
+    def replace(self, index: int, generator: np.random.Generator) -> None:
+        """Block ``index`` draws from ``generator`` from now on (a team of a batched env starting an episode with a
+        generator of its own)."""
+        self.generators[index] = generator
+
     def _draw(self, method: str, size, *args, **kwargs) -> np.ndarray:
         size = (size,) if isinstance(size, int) else tuple(size)
         count = len(self.generators)

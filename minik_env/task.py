@@ -25,18 +25,40 @@ def satisfied_pairs(d, A, rho: float, margin: float = 0.0, *, squared: bool = Fa
     """The goal test, per pair: ``d < rho - margin`` where ``a_ij = 1``, ``d >= rho + margin`` where ``a_ij = 0``.
 
     d: pair distances ``(..., P)``, pairs i < j in ``np.triu_indices(N, 1)`` order, any leading batch shape; with
-    ``squared`` they are squared distances, compared with ``rho * rho`` (margin 0 only). Returns ``(..., P)`` bool;
+    ``squared`` they are squared distances, compared with ``rho * rho`` (margin 0 only). A: one goal ``(N, N)`` or one
+    per leading row ``(..., N, N)`` (:func:`pair_adjacency`). Returns ``(..., P)`` bool;
     ``.all(axis=-1)`` is whether the configuration realizes A. A NaN distance satisfies no constraint. Every goal
     test (:meth:`Task.satisfied`, ``controllers.navigation``, ``controllers.planner``) is this function.
     """
-    A = np.asarray(A)
-    i, j = upper_pairs(A.shape[0])
     near, far = rho - margin, rho + margin
     if squared:
         if margin != 0.0:
             raise ValueError(f"squared distances take margin 0 only, got {margin!r}")
         near = far = rho * rho
-    return np.where(A[i, j] == 1, np.asarray(d) < near, np.asarray(d) >= far)
+    return np.where(pair_adjacency(A) == 1, np.asarray(d) < near, np.asarray(d) >= far)
+
+
+def pair_adjacency(A) -> np.ndarray:
+    """``a_ij`` of the pairs i < j: A ``(..., N, N)`` -> ``(..., P)`` in ``np.triu_indices(N, 1)`` order (a leading
+    axis holds one goal per row, e.g. the K copies of a batched env)."""
+    A = np.asarray(A)
+    i, j = upper_pairs(A.shape[-1])
+    return A[..., i, j]
+
+
+def goal_margins(d: np.ndarray, A, rho: float) -> np.ndarray:
+    """Signed margin of every pair, positive when satisfied: ``rho - d`` if adjacent, ``d - rho`` if not.
+
+    d: pair distances ``(..., P)``; A: one goal ``(N, N)`` (broadcast over the leading axes) or one per leading row
+    ``(..., N, N)``. Returns ``(..., P)``. :meth:`Task.margins_from_distances` is this function with its own A."""
+    return np.where(pair_adjacency(A) == 1, rho - d, d - rho)
+
+
+def satisfied_from_margins(margins: np.ndarray, A) -> np.ndarray:
+    """Per pair whether its constraint holds, from :func:`goal_margins` ``(..., P)`` and the same A (``(N, N)`` or
+    ``(..., N, N)``): adjacent pairs need a margin > 0 (``rho - d > 0`` is exactly ``d < rho`` in floating point),
+    non-adjacent ones >= 0 (``d >= rho``); :func:`satisfied_pairs`' test, exactly. ``(..., P)`` bool."""
+    return np.where(pair_adjacency(A) == 1, margins > 0, margins >= 0)
 
 
 @functools.lru_cache(maxsize=64)
@@ -97,9 +119,9 @@ class Task:
         return np.hypot(*(positions[i] - positions[j]).T)
 
     def margins_from_distances(self, d: np.ndarray) -> np.ndarray:
-        """:meth:`pair_margins` from the pair distances ``(P,)`` of :meth:`pair_distances`."""
-        i, j = self._upper
-        return np.where(self.A[i, j] == 1, self.rho - d, d - self.rho)
+        """:meth:`pair_margins` from the pair distances ``(P,)`` of :meth:`pair_distances` (or ``(..., P)``):
+        :func:`goal_margins` with this task's A and rho."""
+        return goal_margins(d, self.A, self.rho)
 
     def satisfied(self, positions) -> np.ndarray:
         """Per pair i < j whether its constraint holds, ``(N (N - 1) / 2,)`` bool (:func:`satisfied_pairs`)."""
@@ -111,8 +133,7 @@ class Task:
         """Per pair whether its constraint holds, from :meth:`pair_margins`: adjacent pairs need a margin > 0
         (``rho - d > 0`` is exactly ``d < rho`` in floating point), non-adjacent ones >= 0 (``d >= rho``)."""
         # on signed margins, not distances (the env keeps them for its reward): satisfied_pairs' test, exactly
-        i, j = self._upper
-        return np.where(self.A[i, j] == 1, margins > 0, margins >= 0)
+        return satisfied_from_margins(margins, self.A)
 
     def is_realized(self, positions) -> bool:
         """True when every pair satisfies its constraint."""

@@ -311,3 +311,85 @@ def test_reset_options_are_checked_as_the_env_checks_them():
     starts = np.repeat(np.column_stack([np.arange(N) * 1.0, np.zeros(N)])[None], 2, axis=0)
     with pytest.raises(ValueError, match="start_extent"):  # autoresets would need random starts there
         tiny.reset(options={"initial_poses": starts})
+
+
+GOALS = [tasks.path(N), tasks.star(N), tasks.cycle(N), tasks.complete(N), np.zeros((N, N), dtype=int)]
+
+
+class CyclingGoals:
+    """An episode source: copy c's episode e has goal GOALS[(c + e) % 5] and the generator default_rng(100 c + e)."""
+
+    def __init__(self) -> None:
+        self.episodes: dict[int, int] = {}
+
+    def __call__(self, copy: int) -> tuple[np.ndarray, np.random.Generator]:
+        e = self.episodes[copy] = self.episodes.get(copy, -1) + 1
+        return GOALS[(copy + e) % len(GOALS)], np.random.default_rng(100 * copy + e)
+
+
+@pytest.mark.parametrize("observation", ["onboard", "oracle"])
+def test_copies_with_their_own_goals_are_the_envs_of_those_goals_through_autoresets(observation):
+    """With an episode source every episode of copy c is parallel_env(its A, ...).reset(seed=its seed): goal block,
+    margins, goal test and reward read each copy's own A, and each autoreset brings the source's next goal."""
+    config = {"max_steps": 25, "hold_steps": 2, "goal_in_observation": True, "max_robots": 6,
+              "observation": observation, "oracle_noise": 0.02, "odometry_noise": 0.01}
+    copies, rho = 3, 0.6  # the empty goal (every pair >= rho apart) is met at once, the others hardly ever
+    batch = BatchedEnv(minik_env.Task(tasks.path(N), rho), minik_env.EnvConfig.from_kwargs(**config), copies,
+                       episodes=CyclingGoals())
+    with pytest.raises(ValueError, match="takes no reset seed"):
+        batch.reset(seed=0)
+    obs, infos = batch.reset()
+    envs, episode = [None] * copies, [0] * copies
+    singles = []
+    for c in range(copies):
+        envs[c] = minik_env.parallel_env(GOALS[c % len(GOALS)], rho, **config)
+        singles.append(envs[c].reset(seed=100 * c))
+        np.testing.assert_array_equal(batch.goals[c], GOALS[c % len(GOALS)])
+        np.testing.assert_array_equal(obs[c], stacked(singles[c][0]))
+        assert infos["realized"][c] == singles[c][1]["robot_0"]["realized"]
+    rng = np.random.default_rng(0)
+    ends, successes, realized = 0, 0, 0
+    for _ in range(60):
+        actions = rng.uniform(-1, 1, (copies, N, 2)).astype(np.float32)
+        obs, rewards, terms, truncs, infos = batch.step(actions)
+        for c, env in enumerate(envs):
+            single_obs, single_rewards, single_terms, single_truncs, single_infos = env.step(
+                {f"robot_{i}": actions[c, i] for i in range(N)})
+            assert rewards[c] == single_rewards["robot_0"] and terms[c] == single_terms["robot_0"]
+            assert truncs[c] == single_truncs["robot_0"]
+            assert infos["realized"][c] == single_infos["robot_0"]["realized"]
+            realized += int(infos["realized"][c])
+            if not env.agents:  # the env's episode ended: the copy's next one is a new env of the source's next goal
+                ends += 1
+                successes += int(terms[c])
+                np.testing.assert_array_equal(infos["final_observation"][c], stacked(single_obs))
+                episode[c] += 1
+                goal = GOALS[(c + episode[c]) % len(GOALS)]
+                envs[c] = minik_env.parallel_env(goal, rho, **config)
+                single_obs, _ = envs[c].reset(seed=100 * c + episode[c])
+                np.testing.assert_array_equal(batch.goals[c], goal)
+            np.testing.assert_array_equal(obs[c], stacked(single_obs))
+    assert ends >= 2 * copies and 0 < successes < ends and realized < 60 * copies  # successes and time-outs
+
+
+def test_the_goal_functions_serve_one_goal_per_leading_row():
+    """goal_margins, satisfied_from_margins and goal_block over a (K, N, N) stack are the one-goal results, row by
+    row (the env's Task methods are these functions with its own A); a bad source goal is refused by name."""
+    from minik_env.observation import goal_block
+    from minik_env.task import goal_margins, satisfied_from_margins
+
+    goals = np.stack(GOALS)  # (5, N, N)
+    d = np.random.default_rng(1).uniform(0.0, 6.0, (len(GOALS), N * (N - 1) // 2))  # (5, P)
+    margins = goal_margins(d, goals, 3.0)
+    blocks = goal_block(goals, 7, 0.5)  # (5, N, G)
+    for k, goal in enumerate(GOALS):
+        task = minik_env.Task(goal, 3.0)
+        np.testing.assert_array_equal(margins[k], task.margins_from_distances(d[k]))
+        np.testing.assert_array_equal(satisfied_from_margins(margins, goals)[k], task.satisfied_margins(margins[k]))
+        np.testing.assert_array_equal(blocks[k], goal_block(goal, 7, 0.5))
+    batch = BatchedEnv(minik_env.Task(A, 3.0), num_envs=2, episodes=lambda c: (tasks.path(4), np.random.default_rng()))
+    with pytest.raises(ValueError, match=r"goal of shape \(4, 4\); every copy of this batch has 5 robots"):
+        batch.reset()
+    batch = BatchedEnv(minik_env.Task(A, 3.0), num_envs=2, episodes=lambda c: (A + np.eye(N), np.random.default_rng()))
+    with pytest.raises(ValueError, match="zero diagonal"):
+        batch.reset()

@@ -26,7 +26,8 @@ ONBOARD = TaskDistribution(robots=(3,), episode_s=20.0, warmup_max_s=18.0)
 class RealizedAtStart(TaskDistribution):
     """Goals that every start realizes (complete graph, rho 50 m) and a one-step hold: every episode succeeds."""
 
-    def make_env(self, n, rng, progress=1.0):
+    def episode_env(self, episode):
+        n = len(episode.A)
         return minik_env.parallel_env(np.ones((n, n)) - np.eye(n), 50.0, 0.5, observation="oracle", hold_steps=1,
                                       max_steps=5, goal_in_observation=True, max_robots=self.slots)
 

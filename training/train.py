@@ -242,7 +242,8 @@ def evaluate(network: PolicyNetwork, config: TrainConfig, model_info: dict) -> d
     outcomes = []
     for n, seed in validation_episodes(config):
         rng = np.random.default_rng(seed)
-        train_env = dist.make_env(n, rng)  # the same draw as training; evaluated on the default layout, like bench
+        episode = dist.draw_episode(n, rng)  # the same draw as training; evaluated on the default layout, like bench
+        train_env = dist.episode_env(episode)
         env = minik_env.parallel_env(train_env.task.A, train_env.task.rho, train_env.task.collision_distance,
                                      **{k: getattr(train_env.config, k) for k in
                                         ("radius", "observation", "max_steps", "noise_level", "oracle_noise")})
@@ -250,7 +251,7 @@ def evaluate(network: PolicyNetwork, config: TrainConfig, model_info: dict) -> d
             controller = PPOController.from_model(model)
             return Discovery(controller) if dist.observation == "onboard" else controller
 
-        record, _ = run_episode(env, Team(robot_controller), seed=int(rng.integers(2**31)))
+        record, _ = run_episode(env, Team(robot_controller), seed=episode.seed)
         outcomes.append(record)
     success = [r.realized for r in outcomes]
     times = [r.time_to_realize for r in outcomes if r.realized]

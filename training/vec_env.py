@@ -127,23 +127,53 @@ class TaskDistribution:
     def feature_size(self) -> int:
         return ObservationLayout(2, goal=True, max_robots=self.slots).size - OWN
 
-    def make_env(self, n: int, rng: np.random.Generator, progress: float = 1.0) -> minik_env.MinikParallelEnv:
-        """One episode's env: a goal, rho, body and noise level drawn from ``rng``; ``progress`` in [0, 1] is how far
-        the curriculum has come (1: the full distribution)."""
+    def draw_episode(self, n: int, rng: np.random.Generator, progress: float = 1.0) -> EpisodeDraw:
+        """One episode of ``n`` robots drawn from ``rng``, in this order: rho, body, connected or not, the goal
+        (``tasks.random_feasible``), the noise level, the seed of the env's reset. ``progress`` in [0, 1] is how far
+        the curriculum has come (1: the full distribution). Every sampler draws its episodes here (``EpisodeCopy``,
+        ``BatchedVecEnv.from_distribution``, the validation set), so that equal generators give equal episodes."""
         rho = float(rng.uniform(*self.rho))
         radius, collision = self.bodies[int(rng.integers(len(self.bodies)))]
         connected = bool(rng.random() < self.connected_fraction)
         A, _ = tasks.random_feasible(n, rho, rng, min_separation=collision + 0.1, connected=connected)
         level = float(rng.uniform(*self.noise))
-        noise = {"noise_level": level} if self.observation == "onboard" else {"oracle_noise": level}
-        dt = minik_env.EnvConfig.dt
         extent = None  # the env's default square of random starts
         if self.curriculum_timesteps and progress < 1.0:
             extent = (rho * math.sqrt(n) + 2.0) * (0.5 + 0.5 * max(progress, 0.0))  # default side: rho sqrt(N) + 2
-        return minik_env.parallel_env(A, rho, collision, radius=radius, observation=self.observation,
-                                      max_steps=max(1, round(self.episode_s / dt)), goal_in_observation=True,
-                                      max_robots=self.slots, start_extent=extent,
-                                      proximity_penalty=float(self.proximity_penalty), **noise)
+        return EpisodeDraw(A, rho, (float(radius), float(collision)), level, extent, int(rng.integers(2**31)))
+
+    def env_kwargs(self, radius: float, noise: float, extent: float | None = None) -> dict[str, Any]:
+        """The env settings of an episode with this body radius, noise level and start square (everything of
+        :func:`minik_env.parallel_env` but the goal, rho and collision distance)."""
+        noise_key = "noise_level" if self.observation == "onboard" else "oracle_noise"
+        return {"radius": radius, "observation": self.observation,
+                "max_steps": max(1, round(self.episode_s / minik_env.EnvConfig.dt)), "goal_in_observation": True,
+                "max_robots": self.slots, "start_extent": extent, "proximity_penalty": float(self.proximity_penalty),
+                noise_key: noise}
+
+    def episode_env(self, episode: EpisodeDraw) -> minik_env.MinikParallelEnv:
+        """The env of a drawn episode (reset it with ``seed=episode.seed``)."""
+        radius, collision = episode.body
+        return minik_env.parallel_env(episode.A, episode.rho, collision,
+                                      **self.env_kwargs(radius, episode.noise, episode.extent))
+
+    def make_env(self, n: int, rng: np.random.Generator, progress: float = 1.0) -> minik_env.MinikParallelEnv:
+        """One episode's env, drawn from ``rng`` (:meth:`draw_episode`, whose reset seed it leaves unused)."""
+        return self.episode_env(self.draw_episode(n, rng, progress))
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeDraw:
+    """One training episode drawn by :meth:`TaskDistribution.draw_episode`: goal ``A`` ``(N, N)``, ``rho`` (m),
+    ``body`` (radius, collision distance) (m), ``noise`` level, ``extent`` (side of the square of random starts, m;
+    None: the env's default) and ``seed``, the env's ``reset(seed=...)`` (its start, sensor and odometry noise)."""
+
+    A: np.ndarray
+    rho: float
+    body: tuple[float, float]
+    noise: float
+    extent: float | None
+    seed: int
 
 
 @dataclass(frozen=True)
@@ -187,8 +217,9 @@ class EpisodeCopy:
         for _ in range(MAX_REDRAWS):
             if self.env is not None:
                 self.env.close()
-            self.env = self.distribution.make_env(self.n, self.rng, self.progress)
-            observations, infos = self.env.reset(seed=int(self.rng.integers(2**31)))
+            episode = self.distribution.draw_episode(self.n, self.rng, self.progress)
+            self.env = self.distribution.episode_env(episode)
+            observations, infos = self.env.reset(seed=episode.seed)
             if self.distribution.warmup and self.distribution.observation == "onboard":
                 observations, infos = self._warm_up(observations, infos)
             if observations is not None:
@@ -425,35 +456,64 @@ class MinikVecEnv(_Slots):
         return [item for part in gathered for item in part] if isinstance(gathered[0], list) else gathered
 
 
-def _batch_worker(remote, task, config: minik_env.EnvConfig, copies: int) -> None:
-    env = BatchedEnv(task, config, copies)
-    _serve(remote, {"step": env.step, "reset": lambda seed: env.reset(seed=seed)})
+class DistributionEpisodes:
+    """The episode source (:data:`minik_env.batch.EpisodeSource`) of copies ``first .. first + copies - 1`` of a
+    :class:`BatchedVecEnv` over a distribution: copy c draws its episodes with :meth:`TaskDistribution.draw_episode`
+    from ``SeedSequence([seed, c])`` (``EpisodeCopy``'s generator), and each episode runs on
+    ``default_rng(episode.seed)`` (the env's ``reset(seed=episode.seed)``): the episodes of ``MinikVecEnv``'s copy c."""
+
+    def __init__(self, distribution: TaskDistribution, n: int, first: int, copies: int) -> None:
+        self.distribution, self.n, self.first, self.copies = distribution, n, first, copies
+        self.rngs = [np.random.default_rng() for _ in range(copies)]
+
+    def seed(self, seed: int) -> None:
+        self.rngs = [np.random.default_rng(np.random.SeedSequence([seed, self.first + c])) for c in range(self.copies)]
+
+    def __call__(self, copy: int) -> tuple[np.ndarray, np.random.Generator]:
+        episode = self.distribution.draw_episode(self.n, self.rngs[copy])
+        return episode.A, np.random.default_rng(episode.seed)
+
+
+def _reset_batch(env: BatchedEnv, seed: int | None) -> tuple[np.ndarray, dict]:
+    """Reset a batch: ``seed`` seeds its episode source if it has one (the source gives every copy its generator),
+    else the batch itself."""
+    if env.episodes is None:
+        return env.reset(seed=seed)
+    if seed is not None:
+        env.episodes.seed(seed)
+    return env.reset()
+
+
+def _batch_worker(remote, task, config: minik_env.EnvConfig, copies: int,
+                  episodes: DistributionEpisodes | None) -> None:
+    env = BatchedEnv(task, config, copies, episodes)
+    _serve(remote, {"step": env.step, "reset": lambda seed: _reset_batch(env, seed)})
 
 
 class BatchedVecEnv(_Slots):
-    """Every robot of ``copies`` batched copies of one task as one slot of an SB3 ``VecEnv`` (see the module card)."""
+    """Every robot of ``copies`` batched copies of one task (or of a task distribution, :meth:`from_distribution`)
+    as one slot of an SB3 ``VecEnv`` (see the module card)."""
 
-    def __init__(self, task, config: minik_env.EnvConfig | None = None, copies: int = 32, workers: int = 1) -> None:
+    def __init__(self, task, config: minik_env.EnvConfig | None = None, copies: int = 32, workers: int = 1,
+                 distribution: TaskDistribution | None = None) -> None:
         config = replace(config or minik_env.EnvConfig(), goal_in_observation=True)
-        if not (type(copies) is int and copies >= 1):
-            raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
-        if not (type(workers) is int and 1 <= workers <= copies):
-            raise ValueError(f"workers must be an integer in [1, copies = {copies}], got {workers!r}")
-        if math.ceil(copies / workers) > MAX_TEAMS:
-            raise ValueError(f"{copies} copies over {workers} worker(s) put more than {MAX_TEAMS} in one batch (its "
-                             f"limit): use workers >= {math.ceil(copies / MAX_TEAMS)}")
+        self.check_split(copies, workers)
         self.task, self.config, self.copies, self.n = task, config, copies, task.n
+        self.distribution = distribution
         self._blocks = [len(block) for block in np.array_split(np.arange(copies), workers)]  # copies per worker
         self._first = np.cumsum([0] + self._blocks[:-1])  # each worker's first copy
+        sources = [None if distribution is None else DistributionEpisodes(distribution, task.n, int(first), block)
+                   for first, block in zip(self._first, self._blocks)]
         if workers == 1:
-            self._batch = BatchedEnv(task, config, copies)  # checks the config and copies before anything starts
+            self._batch = BatchedEnv(task, config, copies, sources[0])  # checks config and copies before anything runs
         else:
             BatchedEnv(task, config, max(self._blocks))  # the same checks, before any process starts
             context = multiprocessing.get_context("spawn")
             self._remotes, self._processes = [], []
-            for block in self._blocks:
+            for block, source in zip(self._blocks, sources):
                 parent, child = context.Pipe()
-                process = context.Process(target=_batch_worker, args=(child, task, config, block), daemon=True)
+                process = context.Process(target=_batch_worker, args=(child, task, config, block, source),
+                                          daemon=True)
                 process.start()
                 child.close()
                 self._remotes.append(parent)
@@ -466,9 +526,54 @@ class BatchedVecEnv(_Slots):
         self._returns, self._lengths = np.zeros(copies), np.zeros(copies, dtype=int)
         self._closed = False
 
+    @classmethod
+    def from_distribution(cls, distribution: TaskDistribution, copies: int = 32, workers: int = 1,
+                          base: Base | None = None) -> BatchedVecEnv:
+        """The batched sampler over a task distribution that it can run (:meth:`check_distribution`): every episode
+        of copy c is ``MinikVecEnv``'s copy c's with the same seed (goal, start, noise, observations, rewards)."""
+        cls.check_distribution(distribution, base)
+        cls.check_split(copies, workers)
+        n, (radius, collision) = distribution.robots[0], distribution.bodies[0]
+        config = minik_env.EnvConfig.from_kwargs(**distribution.env_kwargs(radius, distribution.noise[0]))
+        # N, rho and collision distance of every copy; each copy's goal comes from its episode source
+        template = minik_env.Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), distribution.rho[0], collision)
+        return cls(template, config, copies, workers, distribution=distribution)
+
+    @staticmethod
+    def check_distribution(distribution: TaskDistribution, base: Base | None = None) -> None:
+        """ValueError naming the first setting that the batched sampler cannot run, and what to do instead."""
+        fixed = {"robots": (len(distribution.robots) == 1, "one N per batch (a batch steps one team size)"),
+                 "rho": (distribution.rho[0] == distribution.rho[1], "low == high (one rho per batch)"),
+                 "bodies": (len(distribution.bodies) == 1, "one body (one radius and collision distance per batch)"),
+                 "noise": (distribution.noise[0] == distribution.noise[1], "low == high (one sensor configuration "
+                                                                            "per batch)"),
+                 "curriculum_timesteps": (distribution.curriculum_timesteps == 0, "0 (no curriculum)")}
+        for name, (ok, wanted) in fixed.items():
+            if not ok:
+                raise ValueError(f"the batched sampler needs {name}: {wanted}, got {getattr(distribution, name)!r}; "
+                                 f"use MinikVecEnv (--sampler env) for it")
+        if distribution.observation == "onboard" and distribution.warmup:
+            raise ValueError("the batched sampler has no discovery warm-up (a copy warming up cannot hold back the "
+                             "others' slots): on board it needs warmup=False (--no-warmup); use MinikVecEnv "
+                             "(--sampler env) for the warm-up")
+        if base is not None:
+            raise ValueError(f"the batched sampler runs no base controller (got base {base.spec!r}); drop the base or "
+                             f"use MinikVecEnv (--sampler env)")
+
+    @staticmethod
+    def check_split(copies: int, workers: int) -> None:
+        """ValueError unless ``copies`` split over ``workers`` processes with at most MAX_TEAMS in a batch."""
+        if not (type(copies) is int and copies >= 1):
+            raise ValueError(f"copies must be an integer >= 1, got {copies!r}")
+        if not (type(workers) is int and 1 <= workers <= copies):
+            raise ValueError(f"workers must be an integer in [1, copies = {copies}], got {workers!r}")
+        if math.ceil(copies / workers) > MAX_TEAMS:
+            raise ValueError(f"{copies} copies over {workers} worker(s) put more than {MAX_TEAMS} in one batch (its "
+                             f"limit): use workers >= {math.ceil(copies / MAX_TEAMS)}")
+
     def _call(self, command: str, per_worker: list) -> list:
         if len(self._blocks) == 1:
-            return [self._batch.reset(seed=per_worker[0]) if command == "reset" else self._batch.step(per_worker[0])]
+            return [_reset_batch(self._batch, per_worker[0]) if command == "reset" else self._batch.step(per_worker[0])]
         for remote, data in zip(self._remotes, per_worker):
             remote.send((command, data))
         return [remote.recv() for remote in self._remotes]
@@ -478,7 +583,9 @@ class BatchedVecEnv(_Slots):
         return [self._seed] * self.num_envs
 
     def reset(self) -> np.ndarray:
-        seeds = [None if self._seed is None else self._seed + int(c) for c in self._first]
+        # a distribution's sources seed copy c with SeedSequence([seed, c]); one task's batch gives it seed + c
+        offsets = [0] * len(self._first) if self.distribution is not None else [int(c) for c in self._first]
+        seeds = [None if self._seed is None else self._seed + offset for offset in offsets]
         self._seed = None  # as VecEnv.seed: it applies to the next reset only
         observations = np.concatenate([obs for obs, _ in self._call("reset", seeds)])  # (K, N, D)
         self._returns[:], self._lengths[:] = 0.0, 0

@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +158,57 @@ def test_the_batched_sampler_gives_each_copys_episode_in_its_slots_in_process_an
         BatchedVecEnv(task, config, copies=40)
 
 
+@dataclasses.dataclass(frozen=True)
+class QuickHold(TaskDistribution):
+    """Random goals with a one-step hold: some episodes end by success inside a short run."""
+
+    def env_kwargs(self, radius, noise, extent=None):
+        return {**super().env_kwargs(radius, noise, extent), "hold_steps": 1}
+
+
+@pytest.mark.parametrize("observation, workers, copies, steps", [("oracle", 1, 6, 100), ("onboard", 2, 4, 65)])
+def test_the_batched_sampler_over_a_distribution_is_the_env_sampler_bit_for_bit(observation, workers, copies, steps):
+    """Same distribution, same seed: BatchedVecEnv.from_distribution (in-process, or over 2 workers) and MinikVecEnv
+    give the same features, rewards, dones and end infos, through successes and time-outs with new goals."""
+    dist = QuickHold(robots=(3,), observation=observation, noise=(0.05, 0.05), episode_s=2.0, warmup=False)
+    reference = rollout(MinikVecEnv(dist, copies=copies), steps, seed=1)
+    batched = BatchedVecEnv.from_distribution(dist, copies=copies, workers=workers)
+    try:
+        fast = rollout(batched, steps, seed=1)
+    finally:
+        batched.close()
+    for a, b in zip(reference[:3], fast[:3]):
+        np.testing.assert_array_equal(a, b)
+    dones, outcomes = reference[2], []
+    for step in np.flatnonzero(dones.any(axis=1)):
+        for slot in np.flatnonzero(dones[step]):
+            slow, quick = reference[3][step][slot], fast[3][step][slot]
+            np.testing.assert_array_equal(slow["terminal_observation"], quick["terminal_observation"])
+            for key in ("is_success", "TimeLimit.truncated", "episode"):
+                assert slow[key] == quick[key], key
+            outcomes.append(slow["is_success"])
+    assert len(outcomes) >= 3 * copies * 3  # every copy's robots ended 3 episodes or more
+    assert observation == "onboard" or 0 < sum(outcomes) < len(outcomes)  # oracle: successes and time-outs
+
+
+def test_the_batched_sampler_refuses_what_it_cannot_run_before_it_starts():
+    base = TaskDistribution(robots=(3,), observation="oracle")
+    refused = {"robots": {"robots": (3, 4)}, "rho": {"rho": (2.5, 3.0)}, "bodies": {"bodies": ((0.21, 0.5),) * 2},
+               "noise": {"noise": (0.0, 0.1)}, "curriculum_timesteps": {"curriculum_timesteps": 1000},
+               "warmup=False": {"observation": "onboard"}}
+    for message, changes in refused.items():
+        with pytest.raises(ValueError, match=message):
+            BatchedVecEnv.from_distribution(dataclasses.replace(base, **changes), copies=2)
+    with pytest.raises(ValueError, match="runs no base controller"):
+        BatchedVecEnv.check_distribution(base, Base("law"))
+    with pytest.raises(ValueError, match="use workers >= 2"):
+        BatchedVecEnv.from_distribution(base, copies=33)
+    dist = TaskDistribution(robots=(4,), warmup=False, proximity_penalty=0.5)  # on board without the warm-up: runs
+    venv = BatchedVecEnv.from_distribution(dist, copies=2)
+    assert venv.num_envs == 8 and venv.observation_space.shape == (dist.feature_size,)
+    assert venv.config.proximity_penalty == 0.5 and venv.config.max_steps == 1200
+
+
 def test_ppo_learns_on_the_batched_sampler():
     from stable_baselines3 import PPO
 
@@ -288,6 +340,34 @@ def test_resume_continues_from_the_checkpoint(smoke_model, tmp_path):
     final = json.loads((folder / "config.json").read_text())["training"]
     assert final["total_timesteps"] == done and final["resumed_with"] == [None, "again"]
     assert len((folder / "progress.csv").read_text().splitlines()) == len(rows) + 1
+
+
+def test_minik_train_with_the_batched_sampler_writes_a_model_and_resumes(tmp_path, capsys):
+    from minik_cli.commands import main
+
+    out = tmp_path / "batched"
+    args = ["train", "--sampler", "batched", "--sensor", "oracle", "--episode-s", "5", "--copies", "4", "--workers",
+            "2", "--n-steps", "64", "--batch-size", "256", "--eval-every", "1000", "--eval-episodes", "1", "--hidden",
+            "16,16", "--out", str(out)]
+    assert main(args + ["--timesteps", "1536"]) == 0
+    saved = json.loads((out / "config.json").read_text())["training"]
+    assert saved["config"]["sampler"] == "batched" and saved["slots"] == 12 and saved["total_timesteps"] == 1536
+    controller = make_controller(f"ppo:{out}")  # the model loads and drives an env of the distribution
+    record, _ = run_episode(minik_env.parallel_env(tasks.path(3), 3.0, observation="oracle", max_steps=20),
+                            controller, seed=0)
+    assert record.steps == 20 and max(record.path_length) > 0
+    assert main(args + ["--timesteps", "2304", "--resume"]) == 0
+    final = json.loads((out / "config.json").read_text())["training"]
+    assert final["total_timesteps"] == 2304 and len(final["resumed_with"]) == 1
+    capsys.readouterr()
+    # what the batched sampler cannot run is refused before anything is built, naming the option to change
+    for extra, message in ((["--robots", "3,4"], "needs robots: one N per batch"),
+                           (["--sensor", "onboard"], r"needs warmup=False \(--no-warmup\)"),
+                           (["--copies", "40", "--workers", "1"], "use workers >= 2"),
+                           (["--subprocess"], "subprocess is the env sampler's option")):
+        assert main(args[:-1] + [str(tmp_path / "refused")] + extra) == 2  # the last of a repeated flag counts
+        assert re.search(message, capsys.readouterr().err)
+        assert not (tmp_path / "refused").exists()
 
 
 def test_curriculum_starts_close_and_grows_to_the_full_spread():

@@ -45,10 +45,10 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise ValueError(f"minik train needs the rl extra (pip install -e '.[rl]'): {exc}") from None
     distribution = TaskDistribution(robots=args.robots, max_robots=args.max_robots, rho=args.rho, bodies=args.bodies,
                                     observation=args.sensor, noise=args.noise, episode_s=args.episode_s,
-                                    curriculum_timesteps=args.curriculum,
+                                    curriculum_timesteps=args.curriculum, warmup=not args.no_warmup,
                                     proximity_penalty=args.proximity_penalty)
     config = TrainConfig(out=args.out, distribution=distribution, timesteps=args.timesteps, seed=args.seed,
-                         copies=args.copies, subprocess=args.subprocess, workers=args.workers,
+                         copies=args.copies, subprocess=args.subprocess, workers=args.workers, sampler=args.sampler,
                          init_from=args.init_from, init_weights=args.init_weights, n_steps=args.n_steps,
                          batch_size=args.batch_size,
                          learning_rate=args.learning_rate, hidden=args.hidden, bc_episodes=args.bc_episodes,
@@ -73,6 +73,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--bodies", type=_bodies, default=((0.21, 0.5),),
                    help="RADIUS:COLLISION pairs drawn per episode (default 0.21:0.5, the reference robots)")
     p.add_argument("--episode-s", type=float, default=120.0, help="episode limit in s, discovery included (120)")
+    p.add_argument("--no-warmup", action="store_true",
+                   help="on board: learning episodes start at the reset, without the discovery warm-up (the batched "
+                        "sampler needs it; validation still runs discovery+ppo)")
     p.add_argument("--curriculum", type=int, default=0,
                    help="K: random starts grow from half to full spread over the first K timesteps (0: off)")
     p.add_argument("--seed", type=int, default=0)
@@ -93,8 +96,13 @@ def add_commands(subparsers) -> None:
     p.add_argument("--bc-rounds", type=int, default=3, help="DAgger rounds (default 3)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--copies", type=int, default=8, help="env copies (default 8)")
-    p.add_argument("--subprocess", action="store_true", help="step the copies in worker processes")
-    p.add_argument("--workers", type=int, default=2, help="worker processes with --subprocess (default 2)")
+    p.add_argument("--sampler", choices=["env", "batched"], default="env",
+                   help="env: one env per copy (MinikVecEnv, every distribution); batched: the copies stepped as "
+                        "arrays (BatchedVecEnv, ~several times faster; one N, rho, body and noise, no curriculum, "
+                        "no --base, on board --no-warmup), split over --workers processes (<= 32 copies each)")
+    p.add_argument("--subprocess", action="store_true", help="env sampler: step the copies in worker processes")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes with --subprocess, or of the batched sampler (1: in-process); default 2")
     p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per slot (default 256)")
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--learning-rate", type=float, default=3e-4)

@@ -3,8 +3,12 @@ by behaviour cloning (DAgger) from a teacher controller.
 
 ``train(TrainConfig(...))`` (or ``minik train ...``) does, in order:
 
-1. build :class:`training.vec_env.MinikVecEnv` (every robot of ``copies`` env copies is one slot) wrapped in SB3's
-   ``VecNormalize`` (observation and reward normalisation);
+1. build the sampler, ``sampler="env"``: :class:`training.vec_env.MinikVecEnv` (every robot of ``copies`` env
+   copies is one slot), or ``sampler="batched"``: :meth:`training.vec_env.BatchedVecEnv.from_distribution` (the same
+   slots and episodes, the copies stepped as arrays split over ``workers`` processes, 1: in-process; for the
+   distributions it can run: one N, rho, body and noise level, no curriculum, no base, on board no warm-up; anything
+   else is refused when the config is made), wrapped in SB3's ``VecNormalize`` (observation and reward
+   normalisation); validation, checkpoints and the model do not depend on the sampler;
 2. with ``base`` (a controller spec), every robot also runs its own instance of that controller: ``base_mode``
    ``residual`` feeds the network its action and sends ``clip(base + scale * action)``; ``target`` feeds it the
    planner's intent (its target for the robot) and sends the network's action (a guided policy, whose teacher,
@@ -45,9 +49,10 @@ import numpy as np
 from controllers.base import Team
 from controllers.discovery import Discovery
 from controllers.ppo import BASE_MODES, LoadedModel, PolicyNetwork, PPOController, load_model, save_model
-from training.vec_env import Base, EpisodeCopy, MinikVecEnv, TaskDistribution
+from training.vec_env import Base, BatchedVecEnv, EpisodeCopy, MinikVecEnv, TaskDistribution
 
 CHECKPOINTS = "checkpoints"
+SAMPLERS = ("env", "batched")
 PROGRESS_FIELDS = ["timesteps", "env_steps", "wall_s", "success", "episodes", "mean_time_s", "collisions_per_episode",
                    "best"]
 
@@ -63,6 +68,7 @@ class TrainConfig:
     copies: int = 8
     subprocess: bool = False
     workers: int = 2
+    sampler: str = "env"  # "env": MinikVecEnv; "batched": BatchedVecEnv over the distribution (copies over workers)
     # PPO (stable-baselines3)
     learning_rate: float = 3e-4
     n_steps: int = 256  # per slot and rollout
@@ -125,6 +131,14 @@ class TrainConfig:
             make_controller(self.init_from)  # a bad teacher spec fails here, before anything runs
         if self.init_weights is not None:
             self.check_init_weights()
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.sampler == "batched":
+            if self.subprocess:
+                raise ValueError("the batched sampler splits its copies over workers processes itself (workers=1: "
+                                 "in-process); subprocess is the env sampler's option: drop it")
+            BatchedVecEnv.check_distribution(self.distribution, self.base_policy)
+            BatchedVecEnv.check_split(self.copies, self.workers)
         if self.base is not None:
             if self.init_from is not None and self.base_mode == "residual":
                 raise ValueError("a residual policy (base) starts at its base's behaviour: init_from does not apply")
@@ -350,6 +364,14 @@ def warm_start(model, normalizer, config: TrainConfig, log) -> dict:
             "wall_s": round(time.perf_counter() - started, 1)}
 
 
+def make_sampler(config: TrainConfig) -> MinikVecEnv | BatchedVecEnv:
+    """The training ``VecEnv`` of ``config.sampler`` (see the module docstring, step 1)."""
+    if config.sampler == "batched":
+        return BatchedVecEnv.from_distribution(config.distribution, copies=config.copies, workers=config.workers)
+    return MinikVecEnv(config.distribution, copies=config.copies, subprocess=config.subprocess,
+                       workers=config.workers, base=config.base_policy)
+
+
 def _interrupt(signum, frame) -> None:
     raise KeyboardInterrupt
 
@@ -389,8 +411,7 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
     checkpoints.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(1)
 
-    venv = MinikVecEnv(config.distribution, copies=config.copies, subprocess=config.subprocess,
-                       workers=config.workers, base=config.base_policy)
+    venv = make_sampler(config)
     slots = venv.num_envs
     if resume:
         normalizer = VecNormalize.load(str(checkpoints / "vecnormalize.pkl"), venv)
@@ -501,7 +522,8 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
             self.bar.close()
 
     remaining = config.timesteps - model.num_timesteps
-    log(f"training {out}: {slots} slots ({config.copies} copies of N = {list(config.distribution.robots)}), "
+    log(f"training {out}: {slots} slots ({config.copies} copies of N = {list(config.distribution.robots)}, "
+        f"{config.sampler} sampler), "
         f"{remaining} timesteps to go" + (f", warm start from {config.init_from}" if config.init_from else "")
         + (f", from the weights of {config.init_weights}" if config.init_weights else ""))
     previous = signal.signal(signal.SIGTERM, _interrupt)  # kill (TERM) stops like Ctrl-C: checkpoint kept

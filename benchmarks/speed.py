@@ -4,9 +4,10 @@ Usage::
 
     pip install -e ".[rl,bench]"          # the peers (mpe2, vmas) are the bench extra, never runtime dependencies
     python benchmarks/speed.py [--steps 500] [--repeats 5] [--sizes 5,10,20,50,100] [--json docs/data/speed.json]
-                               [--plot docs/img/speed_scaling.png] [--skip peers,scaling,sampler,image]
+                               [--plot docs/img/speed_scaling.png]
+                               [--skip peers,scaling,sampler,distribution,image,planning]
 
-Four parts, in one process and one sitting:
+Five parts (the third in two: sampler and distribution), in one process and one sitting:
 
 1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, the batched env
    (:mod:`minik_env.batch`, 8 and 32 copies on board, 32 with oracle observations: env-steps/s counts every copy's
@@ -26,6 +27,10 @@ Four parts, in one process and one sitting:
    sampler :class:`training.vec_env.MinikVecEnv` (the discovery warm-up of a reset is not timed) with 1, 4 and 16
    env copies, in-process and in 2 worker processes, and the batched one, :class:`training.vec_env.BatchedVecEnv`
    (``tasks.path(5)``), with 32 copies in-process and 32 and 64 copies in 2 worker processes.
+   **distribution** (the same timer): the samplers of ``minik train`` on the default task distribution (N = 3,
+   random goals, on board without the warm-up, ``TaskDistribution(warmup=False)``): ``MinikVecEnv`` with 16 copies
+   in 2 worker processes (``--sampler env``) and :meth:`training.vec_env.BatchedVecEnv.from_distribution` with 32
+   copies in-process and 64 in 2 worker processes (``--sampler batched``).
 4. **image**: frames per second of the image pipeline (render + ArUco detection + pose) per robot camera at N = 5.
 5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
    N = 5, 6, 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)``
@@ -267,6 +272,24 @@ def bench_sampler(steps: int, repeats: int) -> list[dict]:
         distribution, copies=c, subprocess=s, workers=2)) for subprocess in (False, True) for copies in (1, 4, 16)]
     samplers += [("BatchedVecEnv", copies, workers > 1, lambda c=copies, w=workers: BatchedVecEnv(
         task, batch_config, copies=c, workers=w)) for copies, workers in ((32, 1), (32, 2), (64, 2))]
+    return time_samplers(samplers, steps, repeats)
+
+
+def bench_distribution_sampler(steps: int, repeats: int) -> list[dict]:
+    """The samplers of ``minik train`` on the default N = 3 distribution, on board without the warm-up (what
+    ``--sampler batched`` runs): ``MinikVecEnv`` (``--sampler env``) and ``BatchedVecEnv.from_distribution``."""
+    from training.vec_env import BatchedVecEnv, MinikVecEnv, TaskDistribution
+
+    distribution = TaskDistribution(warmup=False)  # the default task distribution (N = 3), episodes of 120 s
+    samplers = [("MinikVecEnv", 16, True, lambda: MinikVecEnv(distribution, copies=16, subprocess=True, workers=2))]
+    samplers += [("BatchedVecEnv", copies, workers > 1, lambda c=copies, w=workers: BatchedVecEnv.from_distribution(
+        distribution, copies=c, workers=w)) for copies, workers in ((32, 1), (64, 2))]
+    return time_samplers(samplers, steps, repeats)
+
+
+def time_samplers(samplers: list[tuple], steps: int, repeats: int) -> list[dict]:
+    """Median robot-steps/s of ``steps`` random-action steps after a seeded reset, per ``(name, copies, subprocess,
+    make)``."""
     rows = []
     for name, copies, subprocess, make in samplers:
         venv = make()
@@ -404,18 +427,25 @@ def plot_scaling(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+def print_samplers(rows: list[dict]) -> None:
+    print("| sampler | copies | processes | robot-steps/s | env-steps/s |\n|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['sampler']} | {r['copies']} | {'2 workers' if r['subprocess'] else 'in-process'} | "
+              f"{r['robot_steps_per_s']:,.0f} | {r['env_steps_per_s']:,.0f} |")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--steps", type=int, default=500, help="env steps per repetition (default 500)")
     parser.add_argument("--repeats", type=int, default=5, help="repetitions; the median is reported (default 5)")
     parser.add_argument("--sizes", default="5,10,20,50,100", help="N of the scaling table (default 5,10,20,50,100)")
     parser.add_argument("--skip", default="",
-                        help="parts to skip, comma-separated: peers,scaling,sampler,image,planning")
+                        help="parts to skip, comma-separated: peers,scaling,sampler,distribution,image,planning")
     parser.add_argument("--json", type=Path, help="write every figure to this JSON file")
     parser.add_argument("--plot", type=Path, help="write the scaling plot to this PNG")
     args = parser.parse_args()
     skip = {s for s in args.skip.split(",") if s}
-    unknown = skip - {"peers", "scaling", "sampler", "image", "planning"}
+    unknown = skip - {"peers", "scaling", "sampler", "distribution", "image", "planning"}
     if unknown or args.steps < 1 or args.repeats < 1:
         parser.error(f"unknown --skip parts {sorted(unknown)}" if unknown else "--steps and --repeats must be >= 1")
     try:
@@ -436,10 +466,10 @@ def main() -> int:
             plot_scaling(result["scaling"], args.plot)
     if "sampler" not in skip:
         result["sampler"] = bench_sampler(max(50, args.steps // 5), args.repeats)
-        print("| sampler | copies | processes | robot-steps/s | env-steps/s |\n|---|---|---|---|---|")
-        for r in result["sampler"]:
-            print(f"| {r['sampler']} | {r['copies']} | {'2 workers' if r['subprocess'] else 'in-process'} | "
-                  f"{r['robot_steps_per_s']:,.0f} | {r['env_steps_per_s']:,.0f} |")
+        print_samplers(result["sampler"])
+    if "distribution" not in skip:
+        result["distribution_sampler"] = bench_distribution_sampler(max(50, args.steps // 5), args.repeats)
+        print_samplers(result["distribution_sampler"])
     if "image" not in skip:
         result["image_fps_per_camera"] = bench_image(max(20, args.steps // 10))
         print(f"image pipeline: {result['image_fps_per_camera']:.1f} frames/s per robot camera (N = 5)")

@@ -342,12 +342,12 @@ def test_resume_continues_from_the_checkpoint(smoke_model, tmp_path):
     assert len((folder / "progress.csv").read_text().splitlines()) == len(rows) + 1
 
 
-def test_minik_train_with_the_batched_sampler_writes_a_model_and_resumes(tmp_path, capsys):
+def test_minik_train_with_the_batched_sampler_trains_the_env_samplers_model_and_resumes(tmp_path, capsys):
     from minik_cli.commands import main
 
     out = tmp_path / "batched"
     args = ["train", "--sampler", "batched", "--sensor", "oracle", "--episode-s", "5", "--copies", "4", "--workers",
-            "2", "--n-steps", "64", "--batch-size", "256", "--eval-every", "1000", "--eval-episodes", "1", "--hidden",
+            "1", "--n-steps", "64", "--batch-size", "256", "--eval-every", "1000", "--eval-episodes", "1", "--hidden",
             "16,16", "--out", str(out)]
     assert main(args + ["--timesteps", "1536"]) == 0
     saved = json.loads((out / "config.json").read_text())["training"]
@@ -356,6 +356,10 @@ def test_minik_train_with_the_batched_sampler_writes_a_model_and_resumes(tmp_pat
     record, _ = run_episode(minik_env.parallel_env(tasks.path(3), 3.0, observation="oracle", max_steps=20),
                             controller, seed=0)
     assert record.steps == 20 and max(record.path_length) > 0
+    # the same run with the env sampler (same copies, same seed: the same slots to the bit) trains the same weights
+    env_out = tmp_path / "env"
+    assert main(args[:2] + ["env"] + args[3:-1] + [str(env_out), "--timesteps", "1536"]) == 0
+    assert (env_out / "policy.safetensors").read_bytes() == (out / "policy.safetensors").read_bytes()
     assert main(args + ["--timesteps", "2304", "--resume"]) == 0
     final = json.loads((out / "config.json").read_text())["training"]
     assert final["total_timesteps"] == 2304 and len(final["resumed_with"]) == 1

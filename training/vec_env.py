@@ -35,9 +35,21 @@ Card
 ``BatchedVecEnv(task, config, copies=32, workers=1)`` is the same slot layout over K copies of *one* task stepped as
 arrays (:class:`minik_env.batch.BatchedEnv`, the fast sampler): features of the goal layout, the copy's team reward on
 its robots' slots, ``terminal_observation``, ``TimeLimit.truncated``, ``is_success`` and ``episode`` where a copy's
-episode ends (it is reset at once). No discovery warm-up (an episode starts at the reset) and no task distribution;
-``workers=2`` splits the copies over two spawned processes, one batch each, step for step equal to in-process
-(``seed(s)`` gives copy c the env's ``reset(seed=s + c)`` either way).
+episode ends (it is reset at once; the other infos are empty: no per-agent env infos, no ``reset_infos``). No
+discovery warm-up (an episode starts at the reset); ``workers=W`` splits the copies over W spawned processes, one
+batch of at most 32 each, step for step equal to in-process (``seed(s)`` gives copy c the env's ``reset(seed=s + c)``
+either way).
+
+``BatchedVecEnv.from_distribution(distribution, copies=32, workers=1)`` runs it over a :class:`TaskDistribution`
+(``minik train --sampler batched``): every copy draws its episodes with :meth:`TaskDistribution.draw_episode` from
+``SeedSequence([s, c])`` as ``EpisodeCopy`` does (:class:`DistributionEpisodes`, the batch's episode source: a new
+goal per episode, each copy its own), so with the same seed its slots give ``MinikVecEnv``'s features, rewards, dones
+and end infos, to the bit (tests/test_training.py; the batch's one caveat: its copies share one pymunk space, whose
+contact order the other copies' shapes could change; no test has found a difference). It runs the distributions
+one batch can hold, and :meth:`BatchedVecEnv.check_distribution` refuses the others by field before anything is
+built: one N (``robots`` of length 1), one rho (low == high), one body, one noise level (low == high), no curriculum,
+no base controller, and on board ``warmup=False`` (a copy warming up cannot hold back the others' slots; oracle
+observations need no warm-up). For those, use ``MinikVecEnv``.
 """
 
 from __future__ import annotations

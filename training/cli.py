@@ -98,8 +98,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--copies", type=int, default=8, help="env copies (default 8)")
     p.add_argument("--sampler", choices=["env", "batched"], default="env",
                    help="env: one env per copy (MinikVecEnv, every distribution); batched: the copies stepped as "
-                        "arrays (BatchedVecEnv, ~several times faster; one N, rho, body and noise, no curriculum, "
-                        "no --base, on board --no-warmup), split over --workers processes (<= 32 copies each)")
+                        "arrays (BatchedVecEnv, the same episodes at ~15x the robot-steps/s; one N, rho, body and "
+                        "noise, no curriculum, no --base, on board --no-warmup), split over --workers processes "
+                        "(<= 32 copies each)")
     p.add_argument("--subprocess", action="store_true", help="env sampler: step the copies in worker processes")
     p.add_argument("--workers", type=int, default=2,
                    help="worker processes with --subprocess, or of the batched sampler (1: in-process); default 2")

@@ -98,7 +98,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--copies", type=int, default=8, help="env copies (default 8)")
     p.add_argument("--sampler", choices=["env", "batched"], default="env",
                    help="env: one env per copy (MinikVecEnv, every distribution); batched: the copies stepped as "
-                        "arrays (BatchedVecEnv, the same episodes at ~15x the robot-steps/s; one N, rho, body and "
+                        "arrays (BatchedVecEnv, the same episodes at 12-16x the robot-steps/s; one N, rho, body and "
                         "noise, no curriculum, no --base, on board --no-warmup), split over --workers processes "
                         "(<= 32 copies each)")
     p.add_argument("--subprocess", action="store_true", help="env sampler: step the copies in worker processes")

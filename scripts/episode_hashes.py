@@ -12,8 +12,10 @@ planner on the reference task tree5 from layout pos2 at noise 0.05, a lossy dela
 N = 20 and 50, the image pipeline, the image-matched model (also at N = 20 with dropout and outliers), the stereo
 and uniform noise models at N = 20, and odometry noise with dropout and outliers.
 
-The hashes are bit-exact, so they depend on the machine's maths library as well as on the code: compare hashes
-made on the same machine (the stored file says which one made it).
+The hashes are bit-exact, so they depend on the machine's maths library as well as on the code (numpy's SIMD
+kernels, OpenBLAS's by CPU): the file keeps one set per machine (``machine_line``), ``--write`` adds or replaces this
+machine's set and keeps the others, and ``--check`` compares with this machine's set only. On a machine the file does
+not know, make a set at a commit known to be good (``git worktree add``) and check against it.
 """
 
 from __future__ import annotations
@@ -108,19 +110,33 @@ def machine_line() -> str:
             f"SIMD {simd[-1] if simd else 'baseline'}")
 
 
+def stored_sets(path: Path) -> dict[str, dict]:
+    """``{machine line: {case: {"steps", "hash"}}}`` of a hashes file (the one-machine layout of before included)."""
+    data = json.loads(path.read_text())
+    if "machines" in data:
+        return {machine: entry["cases"] for machine, entry in data["machines"].items()}
+    return {data["machine"]: data["cases"]}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group(required=True)
-    group.add_argument("--write", type=Path, help="write the hashes to this JSON file")
-    group.add_argument("--check", type=Path, help="compare with this JSON file; exit 1 on a difference")
+    group.add_argument("--write", type=Path, help="add this machine's hashes to this JSON file (others kept)")
+    group.add_argument("--check", type=Path, help="compare with this machine's hashes in this JSON file; exit 1 on "
+                                                  "a difference")
     args = parser.parse_args(argv)
+    here = machine_line()
     if args.check is not None and not args.check.is_file():
         parser.error(f"--check: no such file {args.check}")
-    stored = json.loads(args.check.read_text()) if args.check else {}
-    expected = stored.get("cases")
-    if args.check and stored.get("machine") != machine_line():
-        print(f"note: {args.check} was made on {stored.get('machine')!r}, this is {machine_line()!r}: bit-exact "
-              f"hashes of another CPU or maths library may differ with the same code", flush=True)
+    try:
+        sets = stored_sets(args.check or args.write) if (args.check or args.write).is_file() else {}
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        parser.error(f"{args.check or args.write}: not a hashes file ({exc!r})")
+    expected = sets.get(here) if args.check else None
+    if args.check and expected is None:
+        parser.error(f"--check: {args.check} has no hashes for this machine ({here!r}; it has "
+                     f"{', '.join(map(repr, sets)) or 'none'}): bit-exact hashes of another CPU or maths library "
+                     f"differ with the same code; --write them here at a commit known to be good, then --check")
     result, differ = {}, []
     for name, case in cases().items():
         steps, digest = episode_hash(**case)
@@ -130,13 +146,17 @@ def main(argv: list[str] | None = None) -> int:
             differ.append(name)
         print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
     if args.write is not None:
+        sets[here] = result
         args.write.parent.mkdir(parents=True, exist_ok=True)
-        args.write.write_text(json.dumps({"machine": machine_line(), "cases": result}, indent=1) + "\n")
+        partial = args.write.with_name(args.write.name + ".partial")  # renamed over the file: never half-written
+        partial.write_text(json.dumps({"machines": {m: {"cases": c} for m, c in sorted(sets.items())}},
+                                      indent=1) + "\n")
+        partial.replace(args.write)
         return 0
     if differ:
         print(f"differ from {args.check}: {', '.join(differ)}")
         return 1
-    print(f"all {len(result)} cases the same as {args.check}")
+    print(f"all {len(result)} cases the same as {args.check} ({here})")
     return 0
 
 

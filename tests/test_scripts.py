@@ -176,8 +176,10 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
     assert first[0] == 30 and first[1] != hashes.episode_hash(tree5.A, tree5.rho, 30, seed=1)[1]
     assert first[1] != hashes.episode_hash(tree5.A, tree5.rho, 30, noise_level=0.05)[1]  # the sensor noise shows
     # --check exits 1 on a difference and names the case; a missing file is refused before anything runs
+    # (the one-machine layout of before is read as it was)
+    here, stale = hashes.machine_line(), {"random-5": {"steps": 600, "hash": "0" * 16}}
     stored = tmp_path / "hashes.json"
-    stored.write_text(json.dumps({"machine": "?", "cases": {"random-5": {"steps": 600, "hash": "0" * 16}}}))
+    stored.write_text(json.dumps({"machine": here, "cases": stale}))
     with pytest.raises(SystemExit) as missing:
         hashes.main(["--check", str(tmp_path / "absent.json")])
     assert missing.value.code == 2 and "no such file" in capsys.readouterr().err
@@ -185,3 +187,16 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
     hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}}
     assert hashes.main(["--check", str(stored)]) == 1
     assert "differ from" in capsys.readouterr().out and "random-5" in stored.read_text()
+    # a file without this machine's set is refused before any episode runs, naming the machines it has
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"machines": {"another CPU": {"cases": stale}}}))
+    hashes.cases = lambda: pytest.fail("ran episodes for a file it cannot check against")
+    with pytest.raises(SystemExit) as unknown:
+        hashes.main(["--check", str(other)])
+    assert unknown.value.code == 2 and "no hashes for this machine" in capsys.readouterr().err
+    # --write adds this machine's set beside the others; the check then passes
+    hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}}
+    assert hashes.main(["--write", str(other)]) == 0
+    assert set(hashes.stored_sets(other)) == {"another CPU", here}
+    assert hashes.stored_sets(other)["another CPU"] == stale
+    assert hashes.main(["--check", str(other)]) == 0 and not list(tmp_path.glob("*.partial"))

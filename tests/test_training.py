@@ -209,6 +209,19 @@ def test_the_batched_sampler_refuses_what_it_cannot_run_before_it_starts():
     assert venv.config.proximity_penalty == 0.5 and venv.config.max_steps == 1200
 
 
+def test_the_rollout_length_per_slot_defaults_by_sampler():
+    """256 steps per slot with the env sampler, 32 with the batched one (its 64 copies would gather 8x the samples a
+    rollout, 8x fewer updates); an explicit n_steps is kept, and a stored config loads as it was."""
+    batched = dict(sampler="batched", distribution=TaskDistribution(robots=(3,), warmup=False), copies=64)
+    assert TrainConfig().n_steps == 256 and TrainConfig(**batched).n_steps == 32
+    assert TrainConfig(**batched, n_steps=64).n_steps == 64
+    assert TrainConfig.from_dict(TrainConfig(**batched).to_dict()) == TrainConfig(**batched)
+    with pytest.raises(ValueError, match="sampler must be one of"):
+        TrainConfig(sampler="vmas")
+    with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
+        TrainConfig(n_steps=0)
+
+
 def test_ppo_learns_on_the_batched_sampler():
     from stable_baselines3 import PPO
 

@@ -104,7 +104,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--subprocess", action="store_true", help="env sampler: step the copies in worker processes")
     p.add_argument("--workers", type=int, default=2,
                    help="worker processes with --subprocess, or of the batched sampler (1: in-process); default 2")
-    p.add_argument("--n-steps", type=int, default=256, help="PPO rollout length per slot (default 256)")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help="PPO rollout length per slot (default: 256 with the env sampler, 32 with the batched one: "
+                        "6,144 samples a rollout at 8 copies and 64 copies of 3 robots)")
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--ent-coef", type=float, default=0.0)

@@ -53,6 +53,10 @@ from training.vec_env import Base, BatchedVecEnv, EpisodeCopy, MinikVecEnv, Task
 
 CHECKPOINTS = "checkpoints"
 SAMPLERS = ("env", "batched")
+# PPO's rollout length per slot by sampler: 6,144 samples a rollout for 8 env copies of 3 robots (256) and for 64
+# batched copies of 3 (32). With 256 steps per slot the batch's 192 slots gather 49,152 samples a rollout, 8x fewer
+# updates for the same timesteps: on random-3 that policy realized 18/25, the one with 32 steps 22/25 (learning.md)
+ROLLOUT_STEPS = {"env": 256, "batched": 32}
 PROGRESS_FIELDS = ["timesteps", "env_steps", "wall_s", "success", "episodes", "mean_time_s", "collisions_per_episode",
                    "best"]
 
@@ -71,7 +75,7 @@ class TrainConfig:
     sampler: str = "env"  # "env": MinikVecEnv; "batched": BatchedVecEnv over the distribution (copies over workers)
     # PPO (stable-baselines3)
     learning_rate: float = 3e-4
-    n_steps: int = 256  # per slot and rollout
+    n_steps: int | None = None  # per slot and rollout; None: the sampler's ROLLOUT_STEPS
     batch_size: int = 1024
     n_epochs: int = 5
     gamma: float = 0.99
@@ -104,6 +108,10 @@ class TrainConfig:
     eval_seed: int = 10_000
 
     def __post_init__(self) -> None:
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
+        if self.n_steps is None:
+            object.__setattr__(self, "n_steps", ROLLOUT_STEPS[self.sampler])
         positive_ints = ("timesteps", "copies", "workers", "n_steps", "batch_size", "n_epochs", "bc_episodes",
                          "bc_rounds", "bc_epochs", "eval_every", "eval_episodes")
         for name in positive_ints:
@@ -131,8 +139,6 @@ class TrainConfig:
             make_controller(self.init_from)  # a bad teacher spec fails here, before anything runs
         if self.init_weights is not None:
             self.check_init_weights()
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
         if self.sampler == "batched":
             if self.subprocess:
                 raise ValueError("the batched sampler splits its copies over workers processes itself (workers=1: "

@@ -8,7 +8,7 @@ learning curves of the models (``OUT/learning_curves.png``, from each model's ``
 the models themselves (how each was trained, from its ``config.json``).
 
 Usage: ``python scripts/learned_table.py [--jobs 2] [--out out/learned] [--suites random-3,random-5,reference,
-seed-turtlesim] [--limit K] [--allow-mixed]``. The policies: ``models/ppo3-{scratch,dagger,residual}`` on the
+seed-turtlesim] [--limit K] [--allow-mixed]``. The policies: ``models/ppo3-{scratch,dagger,residual,batched}`` on the
 3-robot suites, ``models/ppo5-{scratch,dagger,residual,guided,guided-clear}`` on the 5-robot ones, and on those the
 law and the guided policy also behind the safety layer (``safe+``).
 """
@@ -24,9 +24,9 @@ from evaluation.metrics import summarize
 from evaluation.runner import load_results
 from minik_cli import main as minik
 
-#: The policies per N: from scratch, warm-started by DAgger from the planner, the residual over the law, and (5
-#: robots) the policy guided by the planner's targets.
-MODELS = {3: tuple(f"models/ppo3-{kind}" for kind in ("scratch", "dagger", "residual")),
+#: The policies per N: from scratch, warm-started by DAgger from the planner, the residual over the law, (3 robots)
+#: from scratch on the batched sampler, and (5 robots) the policy guided by the planner's targets.
+MODELS = {3: tuple(f"models/ppo3-{kind}" for kind in ("scratch", "dagger", "residual", "batched")),
           5: tuple(f"models/ppo5-{kind}" for kind in ("scratch", "dagger", "residual", "guided", "guided-clear"))}
 #: Controllers also run behind the safety layer (``safe+``, the planner's collision barrier on the action), per N.
 SAFE = {3: (), 5: ("law", "ppo:models/ppo5-guided")}
@@ -70,6 +70,8 @@ def models_table(model_dirs: list[Path]) -> str:
         kind = ("PPO from scratch" if not settings.get("init_from") else f"DAgger from `{settings['init_from']}` + PPO")
         if settings.get("init_weights"):
             kind = f"PPO from the weights of `{settings['init_weights']}`"
+        if settings.get("sampler") == "batched":
+            kind += " on the batched sampler"
         penalty = settings["distribution"].get("proximity_penalty", 0.0)
         if penalty:
             kind += f", closeness penalty {penalty:g}"
@@ -87,7 +89,9 @@ def models_table(model_dirs: list[Path]) -> str:
 
 
 def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
-    """Validation success and contacts per episode against environment steps, one line per model."""
+    """Validation success and contacts per episode against robot-steps (PPO timesteps), one line per model: the
+    axis that counts the same samples whichever sampler gathered them (an env-step of the batched sampler moves 64
+    copies)."""
     import matplotlib.pyplot as plt
 
     fig, (ax, ax_contacts) = plt.subplots(1, 2, figsize=(12, 4.2))
@@ -97,12 +101,12 @@ def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
             continue
         with progress.open() as handle:
             rows = list(csv.DictReader(handle))
-        steps = [int(r["env_steps"]) for r in rows]
+        steps = [int(r["timesteps"]) / 1e6 for r in rows]
         ax.plot(steps, [float(r["success"]) for r in rows], marker="o", ms=3, label=folder.name)
         ax_contacts.plot(steps, [float(r["collisions_per_episode"]) for r in rows], marker="o", ms=3,
                          label=folder.name)
     for axis in (ax, ax_contacts):
-        axis.set_xlabel("environment steps (one step moves every robot of one env copy)")
+        axis.set_xlabel("robot-steps, millions (PPO timesteps: one per robot and step of an env copy)")
         axis.grid(alpha=0.3)
     ax.set_ylabel("validation success (12 or 24 episodes)")
     ax.set_ylim(-0.02, 1.02)
@@ -110,7 +114,7 @@ def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
     ax.set_title("validation success")
     ax_contacts.set_ylabel("contact begins per validation episode")
     ax_contacts.set_title("validation contacts")
-    fig.suptitle("PPO learning curves against environment steps")
+    fig.suptitle("PPO learning curves against robot-steps")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

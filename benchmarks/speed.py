@@ -5,9 +5,9 @@ Usage::
     pip install -e ".[rl,bench]"          # the peers (mpe2, vmas) are the bench extra, never runtime dependencies
     python benchmarks/speed.py [--steps 500] [--repeats 5] [--sizes 5,10,20,50,100] [--json docs/data/speed.json]
                                [--plot docs/img/speed_scaling.png]
-                               [--skip peers,scaling,sampler,distribution,image,planning]
+                               [--skip peers,scaling,sampler,distribution,image,goals,planning]
 
-Five parts (the third in two: sampler and distribution), in one process and one sitting:
+Six parts (the third in two: sampler and distribution), in one process and one sitting:
 
 1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, the batched env
    (:mod:`minik_env.batch`, 8 and 32 copies on board, 32 with oracle observations: env-steps/s counts every copy's
@@ -32,7 +32,9 @@ Five parts (the third in two: sampler and distribution), in one process and one 
    in 2 worker processes (``--sampler env``) and :meth:`training.vec_env.BatchedVecEnv.from_distribution` with 32
    copies in-process and 64 in 2 worker processes (``--sampler batched``).
 4. **image**: frames per second of the image pipeline (render + ArUco detection + pose) per robot camera at N = 5.
-5. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
+5. **goals**: seconds per goal of ``tasks.random_feasible(N, 3.0, seed)`` at N = 20, 50, 100 (seeds 0-4), plain
+   and connected.
+6. **planning**: seconds per plan of the planner's target search (:func:`controllers.planner.plan_targets`) at
    N = 5, 6, 10, 15, 20: goals ``random_feasible(N, 3.0, s)``, starts uniform in a square of side ``3 sqrt(N)``
    (seed s), s = 0, 1, 2; with the local search's screening (the default) and without it (``screen_keep=None``:
    every neighbour descended in full; N <= 6 search exhaustively either way), and the travel of each plan; then
@@ -326,6 +328,22 @@ def bench_image(steps: int) -> float:
 
 
 # --- 5. planning ---------------------------------------------------------------------------------------------------
+def bench_goals(sizes=(20, 50, 100), seeds=range(5)) -> list[dict]:
+    """Seconds per goal of ``tasks.random_feasible(N, 3.0, seed)``, plain and ``connected=True``: median and
+    longest over the seeds."""
+    rows = []
+    for n in sizes:
+        for connected in (False, True):
+            seconds = []
+            for seed in seeds:
+                began = time.perf_counter()
+                tasks.random_feasible(n, 3.0, seed, connected=connected)
+                seconds.append(time.perf_counter() - began)
+            rows.append({"n": n, "connected": connected, "median_s": statistics.median(seconds),
+                         "max_s": max(seconds)})
+    return rows
+
+
 def bench_planning(sizes=(5, 6, 10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
     from controllers.planner import PlanConfig, plan_targets
 
@@ -440,12 +458,12 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=5, help="repetitions; the median is reported (default 5)")
     parser.add_argument("--sizes", default="5,10,20,50,100", help="N of the scaling table (default 5,10,20,50,100)")
     parser.add_argument("--skip", default="",
-                        help="parts to skip, comma-separated: peers,scaling,sampler,distribution,image,planning")
+                        help="parts to skip, comma-separated: peers,scaling,sampler,distribution,image,goals,planning")
     parser.add_argument("--json", type=Path, help="write every figure to this JSON file")
     parser.add_argument("--plot", type=Path, help="write the scaling plot to this PNG")
     args = parser.parse_args()
     skip = {s for s in args.skip.split(",") if s}
-    unknown = skip - {"peers", "scaling", "sampler", "distribution", "image", "planning"}
+    unknown = skip - {"peers", "scaling", "sampler", "distribution", "image", "goals", "planning"}
     if unknown or args.steps < 1 or args.repeats < 1:
         parser.error(f"unknown --skip parts {sorted(unknown)}" if unknown else "--steps and --repeats must be >= 1")
     try:
@@ -473,6 +491,11 @@ def main() -> int:
     if "image" not in skip:
         result["image_fps_per_camera"] = bench_image(max(20, args.steps // 10))
         print(f"image pipeline: {result['image_fps_per_camera']:.1f} frames/s per robot camera (N = 5)")
+    if "goals" not in skip:
+        result["goals"] = bench_goals()
+        for r in result["goals"]:
+            print(f"random_feasible({r['n']}, 3.0{', connected=True' if r['connected'] else ''}): median "
+                  f"{r['median_s']:.3f} s, longest {r['max_s']:.3f} s (5 seeds)")
     if "planning" not in skip:
         result["planning"] = bench_planning()
         print("| N | seed | plan, screened [s] | plan, every neighbour in full [s] | travel screened / full [m^2] | "

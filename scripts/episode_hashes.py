@@ -113,9 +113,24 @@ def machine_line() -> str:
 def stored_sets(path: Path) -> dict[str, dict]:
     """``{machine line: {case: {"steps", "hash"}}}`` of a hashes file (the one-machine layout of before included)."""
     data = json.loads(path.read_text())
-    if "machines" in data:
-        return {machine: entry["cases"] for machine, entry in data["machines"].items()}
-    return {data["machine"]: data["cases"]}
+    sets = ({machine: entry["cases"] for machine, entry in data["machines"].items()} if "machines" in data
+            else {data["machine"]: data["cases"]})
+    for machine, cases_ in sets.items():
+        if not (isinstance(cases_, dict) and all(isinstance(c, dict) and set(c) == {"steps", "hash"}
+                                                 for c in cases_.values())):
+            raise ValueError(f"the set of {machine!r} is not {{case: {{'steps', 'hash'}}}}")
+    return sets
+
+
+def read_sets(path: Path, parser: argparse.ArgumentParser) -> dict[str, dict]:
+    """:func:`stored_sets` of ``path`` ({} where there is no file yet); a file that is not a hashes file is refused
+    by the parser (exit 2)."""
+    if not path.is_file():
+        return {}
+    try:
+        return stored_sets(path)
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        parser.error(f"{path}: not a hashes file ({exc})")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,10 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     here = machine_line()
     if args.check is not None and not args.check.is_file():
         parser.error(f"--check: no such file {args.check}")
-    try:
-        sets = stored_sets(args.check or args.write) if (args.check or args.write).is_file() else {}
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
-        parser.error(f"{args.check or args.write}: not a hashes file ({exc!r})")
+    if args.write is not None and args.write.exists() and not args.write.is_file():
+        parser.error(f"--write: {args.write} is not a file")
+    sets = read_sets(args.check or args.write, parser)
     expected = sets.get(here) if args.check else None
     if args.check and expected is None:
         parser.error(f"--check: {args.check} has no hashes for this machine ({here!r}; it has "
@@ -146,12 +160,15 @@ def main(argv: list[str] | None = None) -> int:
             differ.append(name)
         print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
     if args.write is not None:
-        sets[here] = result
+        sets = {**read_sets(args.write, parser), here: result}  # read again: another machine may have written
         args.write.parent.mkdir(parents=True, exist_ok=True)
         partial = args.write.with_name(args.write.name + ".partial")  # renamed over the file: never half-written
-        partial.write_text(json.dumps({"machines": {m: {"cases": c} for m, c in sorted(sets.items())}},
-                                      indent=1) + "\n")
-        partial.replace(args.write)
+        try:
+            partial.write_text(json.dumps({"machines": {m: {"cases": c} for m, c in sorted(sets.items())}},
+                                          indent=1) + "\n")
+            partial.replace(args.write)
+        finally:
+            partial.unlink(missing_ok=True)
         return 0
     if differ:
         print(f"differ from {args.check}: {', '.join(differ)}")

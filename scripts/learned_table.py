@@ -90,8 +90,8 @@ def models_table(model_dirs: list[Path]) -> str:
 
 def plot_learning_curves(model_dirs: list[Path], path: Path) -> Path:
     """Validation success and contacts per episode against robot-steps (PPO timesteps), one line per model: the
-    axis that counts the same samples whichever sampler gathered them (an env-step of the batched sampler moves 64
-    copies)."""
+    axis that counts the same samples whichever sampler gathered them (an env-step in ``progress.csv`` moves every
+    copy of the sampler: 8 for most models, 64 for ``ppo3-batched``)."""
     import matplotlib.pyplot as plt
 
     fig, (ax, ax_contacts) = plt.subplots(1, 2, figsize=(12, 4.2))

@@ -200,3 +200,12 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
     assert set(hashes.stored_sets(other)) == {"another CPU", here}
     assert hashes.stored_sets(other)["another CPU"] == stale
     assert hashes.main(["--check", str(other)]) == 0 and not list(tmp_path.glob("*.partial"))
+    # a file that is not a hashes file, or a folder to write to, is refused before any episode runs
+    hashes.cases = lambda: pytest.fail("ran episodes for a path it cannot use")
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"machines": {here: {"cases": ["not", "a", "set"]}}}))
+    for argv, message in ((["--check", str(bad)], "not a hashes file"), (["--write", str(bad)], "not a hashes file"),
+                          (["--write", str(tmp_path)], "is not a file")):
+        with pytest.raises(SystemExit) as refused:
+            hashes.main(argv)
+        assert refused.value.code == 2 and message in capsys.readouterr().err

@@ -210,10 +210,16 @@ def test_the_batched_sampler_refuses_what_it_cannot_run_before_it_starts():
 
 
 def test_the_rollout_length_per_slot_defaults_by_sampler():
-    """256 steps per slot with the env sampler, 32 with the batched one (its 64 copies would gather 8x the samples a
-    rollout, 8x fewer updates); an explicit n_steps is kept, and a stored config loads as it was."""
+    """256 steps per slot with the env sampler; with the batched one 6,144 samples a rollout over its slots (at 256
+    its 64 copies would gather 8x the samples a rollout, 8x fewer updates); an explicit n_steps is kept, and a
+    stored config loads as it was."""
     batched = dict(sampler="batched", distribution=TaskDistribution(robots=(3,), warmup=False), copies=64)
-    assert TrainConfig().n_steps == 256 and TrainConfig(**batched).n_steps == 32
+    assert TrainConfig().n_steps == 256 and TrainConfig(copies=64).n_steps == 256
+    assert TrainConfig(**batched).n_steps == 32 and TrainConfig(**{**batched, "copies": 8}).n_steps == 256
+    five = TaskDistribution(robots=(5,), warmup=False)
+    assert TrainConfig(**{**batched, "distribution": five}).n_steps == 6144 // 320
+    ten = TaskDistribution(robots=(10,), warmup=False)  # 10,240 slots: 6144 // 10240 = 0, so 1 step
+    assert TrainConfig(**{**batched, "distribution": ten, "copies": 1024, "workers": 32}).n_steps == 1
     assert TrainConfig(**batched, n_steps=64).n_steps == 64
     assert TrainConfig.from_dict(TrainConfig(**batched).to_dict()) == TrainConfig(**batched)
     with pytest.raises(ValueError, match="sampler must be one of"):

@@ -105,8 +105,8 @@ def add_commands(subparsers) -> None:
     p.add_argument("--workers", type=int, default=2,
                    help="worker processes with --subprocess, or of the batched sampler (1: in-process); default 2")
     p.add_argument("--n-steps", type=int, default=None,
-                   help="PPO rollout length per slot (default: 256 with the env sampler, 32 with the batched one: "
-                        "6,144 samples a rollout at 8 copies and 64 copies of 3 robots)")
+                   help="PPO rollout length per slot (default: 256 with the env sampler; with the batched one "
+                        "6144 / (copies x N): 32 at 64 copies of 3 robots)")
     p.add_argument("--batch-size", type=int, default=1024)
     p.add_argument("--learning-rate", type=float, default=3e-4)
     p.add_argument("--ent-coef", type=float, default=0.0)

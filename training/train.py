@@ -53,10 +53,12 @@ from training.vec_env import Base, BatchedVecEnv, EpisodeCopy, MinikVecEnv, Task
 
 CHECKPOINTS = "checkpoints"
 SAMPLERS = ("env", "batched")
-# PPO's rollout length per slot by sampler: 6,144 samples a rollout for 8 env copies of 3 robots (256) and for 64
-# batched copies of 3 (32). With 256 steps per slot the batch's 192 slots gather 49,152 samples a rollout, 8x fewer
-# updates for the same timesteps: on random-3 that policy realized 18/25, the one with 32 steps 22/25 (learning.md)
-ROLLOUT_STEPS = {"env": 256, "batched": 32}
+# PPO's rollout when n_steps is not given: 256 steps per slot on the env sampler (6,144 samples a rollout at its 8
+# copies of 3 robots); on the batched sampler, whose copies are many, the steps per slot that give ROLLOUT_SAMPLES
+# (32 at 64 copies of 3). With 256 steps per slot those 192 slots gather 49,152 samples a rollout, 8x fewer updates
+# for the same timesteps: on random-3 that policy realized 18/25, the one with 32 steps 22/25 (learning.md)
+ENV_ROLLOUT_STEPS = 256
+ROLLOUT_SAMPLES = 6144
 PROGRESS_FIELDS = ["timesteps", "env_steps", "wall_s", "success", "episodes", "mean_time_s", "collisions_per_episode",
                    "best"]
 
@@ -75,7 +77,9 @@ class TrainConfig:
     sampler: str = "env"  # "env": MinikVecEnv; "batched": BatchedVecEnv over the distribution (copies over workers)
     # PPO (stable-baselines3)
     learning_rate: float = 3e-4
-    n_steps: int | None = None  # per slot and rollout; None: the sampler's ROLLOUT_STEPS
+    # per slot and rollout; None: the sampler's default (default_rollout_steps), resolved once when the config is
+    # made (dataclasses.replace keeps it: pass n_steps=None with a new sampler or copies to derive it again)
+    n_steps: int | None = None
     batch_size: int = 1024
     n_epochs: int = 5
     gamma: float = 0.99
@@ -110,11 +114,11 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"sampler must be one of {SAMPLERS}, got {self.sampler!r}")
-        if self.n_steps is None:
-            object.__setattr__(self, "n_steps", ROLLOUT_STEPS[self.sampler])
         positive_ints = ("timesteps", "copies", "workers", "n_steps", "batch_size", "n_epochs", "bc_episodes",
                          "bc_rounds", "bc_epochs", "eval_every", "eval_episodes")
         for name in positive_ints:
+            if name == "n_steps" and self.n_steps is None:  # derived from the copies, checked just before
+                object.__setattr__(self, "n_steps", self.default_rollout_steps())
             value = getattr(self, name)
             if not (type(value) is int and value >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -177,6 +181,13 @@ class TrainConfig:
     def feature_size(self) -> int:
         """The network's input size: the observation features, plus what it reads from its base."""
         return self.distribution.feature_size + (0 if self.base is None else BASE_MODES[self.base_mode])
+
+    def default_rollout_steps(self) -> int:
+        """PPO's steps per slot when ``n_steps`` is not given: ``ENV_ROLLOUT_STEPS`` on the env sampler; on the
+        batched one (one N), ``ROLLOUT_SAMPLES`` over its slots (``copies x N``), at least 1."""
+        if self.sampler == "env":
+            return ENV_ROLLOUT_STEPS
+        return max(1, ROLLOUT_SAMPLES // (self.copies * max(self.distribution.robots)))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -400,9 +411,10 @@ def train(config: TrainConfig, *, resume: bool = False, command: str | None = No
         state = json.loads(state_path.read_text())
         recorded = TrainConfig.from_dict(state["config"])
         if dataclasses.replace(recorded, timesteps=config.timesteps, out=config.out) != config:
-            changed = [f.name for f in dataclasses.fields(config) if f.name not in ("timesteps", "out")
+            changed = [f"{f.name}: {getattr(recorded, f.name)!r} in the run, {getattr(config, f.name)!r} now"
+                       for f in dataclasses.fields(config) if f.name not in ("timesteps", "out")
                        and getattr(config, f.name) != getattr(recorded, f.name)]
-            raise ValueError(f"--resume: the settings differ from the run in {out} ({', '.join(changed)}); only "
+            raise ValueError(f"--resume: the settings differ from the run in {out} ({'; '.join(changed)}); only "
                              f"--timesteps may change")
         state["config"] = config.to_dict()  # a moved folder resumes under its new path
         if "commands" not in state:  # runs started before commands were kept: the model's config has the first

@@ -327,7 +327,7 @@ def bench_image(steps: int) -> float:
     return steps * PEER_N / timer.parts["sensing"]
 
 
-# --- 5. planning ---------------------------------------------------------------------------------------------------
+# --- 5. goals ------------------------------------------------------------------------------------------------------
 def bench_goals(sizes=(20, 50, 100), seeds=range(5)) -> list[dict]:
     """Seconds per goal of ``tasks.random_feasible(N, 3.0, seed)``, plain and ``connected=True``: median and
     longest over the seeds."""
@@ -344,6 +344,7 @@ def bench_goals(sizes=(20, 50, 100), seeds=range(5)) -> list[dict]:
     return rows
 
 
+# --- 6. planning ---------------------------------------------------------------------------------------------------
 def bench_planning(sizes=(5, 6, 10, 15, 20), seeds=(0, 1, 2)) -> list[dict]:
     from controllers.planner import PlanConfig, plan_targets
 

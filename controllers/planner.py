@@ -3,8 +3,9 @@
 
 Card
 ----
-``RelabelPlanner(...)``, registered as ``"planner"`` (spec: ``planner:margin=0.4,replan_s=30``; with on-board
-sensing wrap it in the discovery motion: ``discovery+planner``). Every argument is listed in the class docstring.
+``RelabelPlanner(...)``, registered as ``"planner"`` (spec: ``planner:margin=0.4,replan_s=30``,
+``planner:minimax=false``; with on-board sensing wrap it in the discovery motion: ``discovery+planner``). Every
+argument is listed in the class docstring.
 
 1. **Plan** (:func:`plan_targets`, a pure function). From the current configuration ``b`` (N, 2), seen by the
    planning robot in its ego frame, find a target configuration ``y`` (N, 2) that realizes the goal A *on robot
@@ -87,7 +88,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.base import check_int, check_number, register, to_action
+from controllers.base import check_bool, check_int, check_number, register, to_action
 from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
 from controllers.safety import barrier_filter, centre_speed_limits
 from minik_env.geometry import rotate
@@ -120,7 +121,9 @@ class PlanConfig:
     and :func:`fitted_drive` drives what still misses it);
     ``screen_keep``: neighbours per local-search round that get the full descent after the screening one (None:
     every neighbour, no screening); ``polish``: a winner that misses the margin gets ``iterations /
-    POLISH_FRACTION`` more steps of the descent without the pull (:func:`polish`)."""
+    POLISH_FRACTION`` more steps of the descent without the pull (:func:`polish`); ``minimax``: the winner is moved
+    rigidly (rotated and translated as a whole, which keeps every pair distance) to where its farthest robot travels
+    least (:func:`minimax_placement`)."""
 
     margin: float = 0.4
     iterations: int = 600
@@ -131,6 +134,7 @@ class PlanConfig:
     slack: float = 0.1
     screen_keep: int | None = 8
     polish: bool = True
+    minimax: bool = True
 
 
 @dataclass(frozen=True)
@@ -306,8 +310,8 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         perms = np.array(list(itertools.permutations(range(n))))  # (N!, N), identity first
         y, violation, travel = evaluate(perms)
         k = best(violation, travel)
-        return polish(Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms)), A, rho,
-                      collision_distance, config)
+        return place(polish(Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms)), A, rho,
+                            collision_distance, config), A, rho, collision_distance, config)
 
     # local search: every round screens all transposition neighbours with a short descent and descends the most
     # promising screen_keep in full (the current permutation always among them)
@@ -344,8 +348,8 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
             break
         current = perms[keep[k]]
         descended = y[k:k + 1], violation[k:k + 1], travel[k:k + 1]
-    return polish(Plan(current, b, y[k], float(travel[k]), float(violation[k]), count), A, rho, collision_distance,
-                  config)
+    return place(polish(Plan(current, b, y[k], float(travel[k]), float(violation[k]), count), A, rho,
+                        collision_distance, config), A, rho, collision_distance, config)
 
 
 def polish(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, config: PlanConfig) -> Plan:
@@ -367,6 +371,80 @@ def polish(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, con
         return plan
     return dataclasses.replace(plan, targets=y[0], violation=violation,
                                travel=float(((y[0] - plan.start) ** 2).sum()))
+
+
+def enclosing_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre ``(2,)`` and radius of the smallest circle that contains ``points`` ``(N, 2)`` (Welzl's incremental
+    algorithm, points taken farthest from their centroid first, so that later ones rarely fall outside)."""
+    p = np.asarray(points, dtype=float)
+    p = p[np.argsort(-np.linalg.norm(p - p.mean(axis=0), axis=1), kind="stable")]
+    eps = 1e-12
+
+    def outside(q: np.ndarray, centre: np.ndarray, radius: float) -> bool:
+        return float(np.hypot(*(q - centre))) > radius + eps
+
+    centre, radius = p[0], 0.0
+    for i in range(1, len(p)):
+        if not outside(p[i], centre, radius):
+            continue
+        centre, radius = p[i], 0.0
+        for j in range(i):
+            if not outside(p[j], centre, radius):
+                continue
+            centre = (p[i] + p[j]) / 2
+            radius = float(np.hypot(*(p[i] - centre)))
+            for k in range(j):
+                if outside(p[k], centre, radius):
+                    centre, radius = circumcircle(p[i], p[j], p[k])
+    return centre, radius
+
+
+def circumcircle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and radius of the circle through three points ``(2,)``; of the farthest two as a diameter where they
+    are collinear."""
+    ab, ac = b - a, c - a
+    det = 2.0 * (ab[0] * ac[1] - ab[1] * ac[0])
+    if abs(det) < 1e-12:
+        u, v = max(((a, b), (a, c), (b, c)), key=lambda uv: float(np.hypot(*(uv[0] - uv[1]))))
+        return (u + v) / 2, float(np.hypot(*(u - v))) / 2
+    offset = np.array([ac[1] * (ab @ ab) - ab[1] * (ac @ ac), ab[0] * (ac @ ac) - ac[0] * (ab @ ab)]) / det
+    return a + offset, float(np.hypot(*offset))
+
+
+MINIMAX_TURNS = (np.radians(np.arange(-180.0, 180.0, 5.0)), np.radians(np.arange(-5.0, 5.5, 0.5)),
+                 np.radians(np.arange(-0.5, 0.55, 0.05)))  # rad: a coarse search of the angle, then two finer ones
+
+
+def minimax_placement(targets: np.ndarray, start: np.ndarray) -> tuple[np.ndarray, float]:
+    """The rigid motion of ``targets`` ``(N, 2)`` (a rotation about their centroid and a translation) after which the
+    largest distance of a robot from its ``start`` ``(N, 2)`` to its target is least, and that distance (m).
+
+    For a rotation R the best translation puts the targets' centroid at the centre of the smallest circle around
+    the points ``start_r - R (targets_r - centroid)`` (:func:`enclosing_circle`), whose radius is the largest
+    travel; the angle is searched on a 5 degree grid and refined twice (to 0.05 degrees). Pair distances do not
+    change, so a plan's constraints hold as before; its travel is the farthest robot's, the time the team needs at
+    full speed, where the least summed squared travel of the descent lets one robot go far so that many go less."""
+    q = targets - targets.mean(axis=0)  # (N, 2)
+    best_angle, best_centre, best_radius = 0.0, *enclosing_circle(start - q)
+    for turns in MINIMAX_TURNS:
+        for angle in best_angle + turns:
+            centre, radius = enclosing_circle(start - rotate(angle, q))
+            if radius < best_radius - 1e-12:
+                best_angle, best_centre, best_radius = float(angle), centre, radius
+    return best_centre + rotate(best_angle, q), best_radius
+
+
+def place(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, config: PlanConfig) -> Plan:
+    """``plan`` moved by :func:`minimax_placement` where ``config.minimax`` and it shortens the farthest travel (its
+    violation recomputed: the same to rounding); as it is otherwise."""
+    if not config.minimax:
+        return plan
+    targets, farthest = minimax_placement(plan.targets, plan.start)
+    if not farthest < np.linalg.norm(plan.targets - plan.start, axis=1).max():
+        return plan
+    return dataclasses.replace(plan, targets=targets, travel=float(((targets - plan.start) ** 2).sum()),
+                               violation=float(violations(targets[None], A, rho, collision_distance,
+                                                          config.margin)[0]))
 
 
 def kabsch_angle(source: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -471,6 +549,8 @@ class RelabelPlanner:
         progress: the progress that counts (m).
         silence_s: a robot not heard for this long no longer leads (the next lowest index takes over); it should
             exceed the link's delay.
+        minimax: move each plan's targets rigidly to where the farthest robot travels least
+            (:func:`minimax_placement`; False: the descent's least summed squared travel, as before December 2026).
         v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
             the spec's limits.
 
@@ -491,8 +571,13 @@ class RelabelPlanner:
     ``(INTENT_SIZE,)``: its target (x, y) in its ego frame, 1 when it has a target, 1 when its view holds the goal;
     zeros while it has none: what a policy guided by the planner reads, see :mod:`controllers.ppo`). Until its first
     plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
+
+    ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
+    hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
+    the planner's replan after settling does for it).
     """
 
+    discovery_min_time = 0.0
     intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
@@ -501,7 +586,7 @@ class RelabelPlanner:
                  safety_distance: float = 1.0, stop_distance: float = 0.7, bias: float = 0.5,
                  hold_margin: float = 0.1, look_after_s: float | None = 10.0, look_range: float = 4.0,
                  look_omega: float = math.pi / 6, replan_s: float | None = 10.0, settle_s: float = 1.0,
-                 progress: float = 0.05, silence_s: float = 10.0,
+                 progress: float = 0.05, silence_s: float = 10.0, minimax: bool = True,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
@@ -525,7 +610,7 @@ class RelabelPlanner:
         for name, value in (("v_max", v_max), ("omega_max", omega_max)):
             check_number(name, value, low=0.0, strict=True, none=True)
         self.plan_config = PlanConfig(float(margin), iterations, float(step), float(travel_weight), exhaustive_max,
-                                      float(perturbation))
+                                      float(perturbation), minimax=check_bool("minimax", minimax))
         self.mapping, self.look_ahead, self.tolerance = mapping, float(look_ahead), float(tolerance)
         self.slow_radius, self.bias = float(slow_radius), float(bias)
         self.safety_distance, self.stop_distance = float(safety_distance), float(stop_distance)

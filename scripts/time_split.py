@@ -8,7 +8,7 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
   ``"task"``): at least one full turn (12 s), longer where the team must explore;
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
-- for the planner, the *travel lower bound*: the largest displacement of the leader's last plan (its view at
+- for the planner, the *travel lower bound*: the largest displacement of the first plan (the leader's view at
   planning time) divided by v_max: the time its farthest robot needs to reach its target. The goal can be realized
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
@@ -40,7 +40,8 @@ def split(job, spec: str) -> dict:
     obs, _ = env.reset(seed=job.episode_seed, options={"initial_poses": np.array(job.initial_poses)})
     team = make_controller(spec)
     team.reset(env.team_spec())
-    known = discovery = None
+    known = discovery = first_plan = None
+    planners = [getattr(m, "controller", m) for m in team.members.values()]
     while env.agents:
         actions = team(obs)
         send_messages(team, env.comm)
@@ -48,15 +49,15 @@ def split(job, spec: str) -> dict:
         receive_messages(team, infos)
         if known is None and env.known_matrix().all():
             known = env.time
+        if first_plan is None:
+            first_plan = next((c.plan for c in planners if getattr(c, "plan", None) is not None), None)
         if discovery is None and all(isinstance(m, Discovery) and m.phases.get(a) == "task"
                                      for a, m in team.members.items()):
             discovery = env.time
     row = {"realized": any(terms.values()), "known": known, "discovery": discovery,
            "first": env.time_first_realized, "done": env.time if any(terms.values()) else None, "bound": None}
-    plans = [m.controller.plan for m in team.members.values() if getattr(m.controller, "plan", None) is not None]
-    if plans:  # the leader's last plan: the largest planned displacement at full speed
-        plan = plans[0]
-        row["bound"] = float(np.max(np.linalg.norm(plan.targets - plan.start, axis=1)) / env.config.v_max)
+    if first_plan is not None:  # the first plan: the largest displacement of the travel, at full speed
+        row["bound"] = float(np.max(np.linalg.norm(first_plan.targets - first_plan.start, axis=1)) / env.config.v_max)
     return row
 
 

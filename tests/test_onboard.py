@@ -201,6 +201,19 @@ def test_discovery_turns_until_known_then_hands_over_per_robot():
         Discovery(_Forward(), min_time=2.0, max_time=1.0)
 
 
+
+def test_discovery_waits_the_task_controllers_own_min_time():
+    """min_time=None: one full turn before the law moves, none before the planner (it replans once settled); an
+    explicit min_time wins, and a controller's own is checked as one would be."""
+    assert Discovery("law").min_time == pytest.approx(12.0)
+    assert Discovery("planner").min_time == 0.0 and Discovery("planner", omega=math.pi / 3).min_time == 0.0
+    assert Discovery("planner", min_time=3.0).min_time == 3.0
+    late = _Forward()
+    late.discovery_min_time = -1.0
+    with pytest.raises(ValueError, match="min_time"):
+        Discovery(late)
+
+
 def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray | None = None,
               rel: np.ndarray | None = None) -> np.ndarray:
     from minik_env.observation import Estimates

@@ -20,10 +20,13 @@ from controllers.planner import (
     DriveConfig,
     PlanConfig,
     chiral_bend,
+    circumcircle,
     descend,
     drive,
+    enclosing_circle,
     fitted_drive,
     kabsch_angle,
+    minimax_placement,
     plan_targets,
     polish,
     violations,
@@ -388,7 +391,7 @@ def reference_local_search(A, b, rho, collision_distance, config):
 def test_local_search_is_its_reference(n, seed):
     A, _ = tasks.random_feasible(n, RHO, seed)
     start = np.random.default_rng(seed).uniform(0.0, RHO * np.sqrt(n), (n, 2))
-    config = PlanConfig(iterations=90, screen_keep=5, polish=False)  # the search alone
+    config = PlanConfig(iterations=90, screen_keep=5, polish=False, minimax=False)  # the search alone
     plan = plan_targets(A, start, RHO, COLLISION, config)
     permutation, targets, travel, violation, count = reference_local_search(A, start, RHO, COLLISION, config)
     np.testing.assert_array_equal(plan.permutation, permutation)
@@ -495,3 +498,49 @@ def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not_wi
     record, _ = run_episode(env, make_controller("planner"), seed=1)
     assert record.realized and record.time_to_realize < 250.0
     assert record.collisions == 0 and record.min_separation > 2 * env.unwrapped.config.radius
+
+
+def test_enclosing_circle_is_the_smallest_through_two_or_three_of_the_points():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 7, 20):
+        points = rng.normal(size=(n, 2)) * 4
+        centre, radius = enclosing_circle(points)
+        assert np.linalg.norm(points - centre, axis=1).max() <= radius + 1e-9
+        # brute force: the smallest of the circles on a pair as diameter or through a triple that holds every point
+        candidates = [(points[0], 0.0)] if n == 1 else []
+        for a, b in itertools.combinations(points, 2):
+            candidates.append(((a + b) / 2, float(np.linalg.norm(a - b)) / 2))
+        for a, b, c in itertools.combinations(points, 3):
+            candidates.append(circumcircle(a, b, c))
+        smallest = min(r for c, r in candidates if np.linalg.norm(points - c, axis=1).max() <= r + 1e-9)
+        assert radius == pytest.approx(smallest, abs=1e-9)
+
+
+def test_minimax_placement_keeps_the_shape_and_finds_a_rigid_copy_of_the_start():
+    rng = np.random.default_rng(4)
+    start = rng.normal(size=(6, 2)) * 3
+    moved = rotate(0.7, start) + np.array([5.0, -2.0])  # the start itself, turned and shifted
+    placed, farthest = minimax_placement(moved, start)
+    np.testing.assert_allclose(placed, start, atol=0.02)  # the angle grid ends at 0.05 degrees
+    assert farthest < 0.02
+    shape = rng.normal(size=(6, 2)) * 2
+    placed, farthest = minimax_placement(shape, start)
+    i, j = np.triu_indices(6, 1)
+    np.testing.assert_allclose(np.linalg.norm(placed[i] - placed[j], axis=1),
+                               np.linalg.norm(shape[i] - shape[j], axis=1), atol=1e-12)
+    assert farthest == pytest.approx(np.linalg.norm(placed - start, axis=1).max())
+    assert farthest <= np.linalg.norm(shape - start, axis=1).max()
+
+
+@pytest.mark.parametrize("layout", [4, 8, 9])
+def test_minimax_plans_keep_the_violation_and_shorten_the_farthest_travel(layout):
+    """The reference's cycle5 from pos4, pos8, pos9 (the farthest travels of the suite: 4.4 m least squared)."""
+    start = tasks.reference_layout(layout)[:, :2]
+    A = tasks.reference_goal("cycle5")
+    plain = plan_targets(A, start, RHO, COLLISION, PlanConfig(minimax=False))
+    placed = plan_targets(A, start, RHO, COLLISION, PlanConfig())
+    np.testing.assert_array_equal(placed.permutation, plain.permutation)
+    assert placed.violation == pytest.approx(plain.violation, abs=1e-9) and placed.feasible
+    farthest = [np.linalg.norm(p.targets - start, axis=1).max() for p in (plain, placed)]
+    assert farthest[1] < 0.9 * farthest[0]
+    assert placed.travel >= plain.travel - TIE  # the descent's least summed squared travel, given up for it

@@ -15,7 +15,9 @@ and uniform noise models at N = 20, and odometry noise with dropout and outliers
 The hashes are bit-exact, so they depend on the machine's maths library as well as on the code (numpy's SIMD
 kernels, OpenBLAS's by CPU): the file keeps one set per machine (``machine_line``), ``--write`` adds or replaces this
 machine's set and keeps the others, and ``--check`` compares with this machine's set only. On a machine the file does
-not know, make a set at a commit known to be good (``git worktree add``) and check against it.
+not know, make a set at a commit known to be good (``git worktree add``) and check against it. A change that alters
+a case on purpose rewrites this machine's set and drops that case from the others (their machines are not at
+hand): ``--check`` there says it is not stored, and checks the rest.
 """
 
 from __future__ import annotations
@@ -151,11 +153,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--check: {args.check} has no hashes for this machine ({here!r}; it has "
                      f"{', '.join(map(repr, sets)) or 'none'}): bit-exact hashes of another CPU or maths library "
                      f"differ with the same code; --write them here at a commit known to be good, then --check")
-    result, differ = {}, []
+    result, differ, unstored = {}, [], []
     for name, case in cases().items():
         steps, digest = episode_hash(**case)
         result[name] = {"steps": steps, "hash": digest}
-        same = "" if expected is None else ("  same" if expected.get(name) == result[name] else "  DIFFERS")
+        if expected is None:
+            same = ""
+        elif name not in expected:  # dropped from this set where a change made it stale and nobody could remake it
+            same = "  not stored"
+            unstored.append(name)
+        else:
+            same = "  same" if expected[name] == result[name] else "  DIFFERS"
         if same == "  DIFFERS":
             differ.append(name)
         print(f"{name:20s} {steps:5d} steps  {digest}{same}", flush=True)
@@ -173,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     if differ:
         print(f"differ from {args.check}: {', '.join(differ)}")
         return 1
-    print(f"all {len(result)} cases the same as {args.check} ({here})")
+    unchecked = f"; not stored for this machine, so not checked: {', '.join(unstored)}" if unstored else ""
+    print(f"all {len(result) - len(unstored)} stored cases the same as {args.check} ({here}){unchecked}")
     return 0
 
 

@@ -42,8 +42,8 @@ class Timed:
     def __init__(self, controller) -> None:
         self.controller, self.calls = controller, []
 
-    def reset(self, env) -> None:
-        self.controller.reset(env.team_spec())
+    def reset(self, spec) -> None:
+        self.controller.reset(spec)
 
     def __call__(self, observations):
         start = time.perf_counter()
@@ -59,8 +59,8 @@ def episode(job: tuple[str, str, str, int]) -> dict:
     env = minik_env.parallel_env(tasks.reference_goal(goal), 3.0, max_steps=6000, **config)
     controller = Timed(make_controller(full_spec))
     record, _ = run_episode(env, controller, seed=0, initial_poses=tasks.reference_layout(layout))
-    inner = getattr(controller.controller, "controller", controller.controller)
-    plans = getattr(inner, "plans", 0)
+    members = [getattr(m, "controller", m) for m in controller.controller.members.values()]  # under discovery+
+    plans = sum(getattr(m, "plans", 0) for m in members)  # every leader's (one leader unless one fell silent)
     calls = np.array(controller.calls)
     heavy = np.argsort(calls)[len(calls) - plans:] if plans else np.array([], dtype=int)  # the planning calls
     return {"setting": setting, "controller": spec, "goal": goal, "layout": layout, "realized": record.realized,

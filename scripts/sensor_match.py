@@ -13,8 +13,8 @@ step under each sensor (N = 5, reference layout pos1, random actions, median of 
 each sensor (the planner on tree5 from pos1, as the suite runs it) and the distribution of the final errors of all
 episodes.
 
-Usage: ``python scripts/sensor_match.py [--out out/sensor_match] [--jobs 2] [--limit K] [--table PATH]
-[--plot PATH] [--allow-mixed]``
+Usage: ``python scripts/sensor_match.py [--out out/sensor_match] [--jobs 2] [--limit K] [--controllers A,B]
+[--table PATH] [--plot PATH] [--allow-mixed]``
 (about 45 min on 2 cores, nearly all of it the image pipeline).
 """
 
@@ -109,6 +109,8 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=Path("out/sensor_match"))
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--limit", type=int, default=None, help="only the first K layouts of every goal")
+    parser.add_argument("--controllers", default=",".join(CONTROLLERS),
+                        help="comma-separated specs (default: the law and the planner, both behind discovery)")
     parser.add_argument("--table", type=Path, default=None, help="markdown table (default: OUT/table.md)")
     parser.add_argument("--plot", type=Path, default=None, help="figure (default: OUT/sensor_match.png)")
     parser.add_argument("--allow-mixed", action="store_true",
@@ -116,14 +118,19 @@ def main() -> int:
     args = parser.parse_args()
     if args.jobs < 1 or (args.limit is not None and args.limit < 1):
         parser.error("--jobs and --limit must be >= 1")
+    controllers = [c for c in args.controllers.split(",") if c]
+    if not controllers:
+        parser.error("--controllers names no controller")
+    for spec in controllers:
+        make_controller(spec)  # a bad spec fails before any episode runs
     rows: dict[tuple[str, str], dict] = {}
     outcomes: dict[str, dict[tuple, bool]] = {}
     finals: dict[str, list[float]] = {}
     for sensor in SENSOR_LABELS:
-        results = run_suite("reference", list(CONTROLLERS), sensor=sensor, jobs=args.jobs, limit=args.limit,
+        results = run_suite("reference", controllers, sensor=sensor, jobs=args.jobs, limit=args.limit,
                             results_path=args.out / sensor / "results.json", progress=True,
                             allow_mixed=args.allow_mixed)
-        for controller in CONTROLLERS:
+        for controller in controllers:
             rows[controller, sensor] = summary([e for e in results.episodes if e["controller"] == controller])
         outcomes[sensor] = {(e["controller"], e["task"], e["layout"]): e["realized"] for e in results.episodes}
         finals[sensor] = [e["estimate_error"] for e in results.episodes if e["estimate_error"] is not None]
@@ -131,7 +138,7 @@ def main() -> int:
              "|---|---|---|---|---|---|"]
     verdicts = ["", "| controller | matched / image error | matched - image successes | same outcome | "
                     f"targets ({ERROR_TOLERANCE:.0%}, {SUCCESS_TOLERANCE} episode) |", "|---|---|---|---|---|"]
-    for controller in CONTROLLERS:
+    for controller in controllers:
         for sensor in SENSOR_LABELS:
             r = rows[controller, sensor]
             lines.append(f"| {controller} | {sensor} | {r['success']}/{r['episodes']} | {r['error']:.3f} | "

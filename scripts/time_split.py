@@ -5,7 +5,8 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
 
 - *known*: the first time every robot knows every other (``env.known_matrix()``);
 - *discovery*: the first time every robot has left the discovery motion (its ``Discovery.phases`` entry is
-  ``"task"``): at least one full turn (12 s), longer where the team must explore;
+  ``"task"``): for the law at least one full turn (12 s), for the planner as soon as it knows every other robot
+  (``RelabelPlanner.discovery_min_time``), longer where the team must explore;
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
 - for the planner, the *travel lower bound*: the largest displacement of the first plan (the leader's view at

@@ -199,6 +199,10 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
     assert hashes.main(["--write", str(other)]) == 0
     assert set(hashes.stored_sets(other)) == {"another CPU", here}
     assert hashes.stored_sets(other)["another CPU"] == stale
+    # a case dropped from this machine's set is named as not checked; the others still are
+    hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}, "gone": {**cases["random-5"], "steps": 20}}
+    assert hashes.main(["--check", str(other)]) == 0
+    assert "not stored for this machine, so not checked: gone" in capsys.readouterr().out
     assert hashes.main(["--check", str(other)]) == 0 and not list(tmp_path.glob("*.partial"))
     # a file that is not a hashes file, or a folder to write to, is refused before any episode runs
     hashes.cases = lambda: pytest.fail("ran episodes for a path it cannot use")
@@ -209,3 +213,22 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
         with pytest.raises(SystemExit) as refused:
             hashes.main(argv)
         assert refused.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_travel_floor_bounds_and_orders_the_farthest_travels():
+    floor = load_script("travel_floor")
+    A = np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]])
+    start = np.array([[0.0, 0.0], [5.0, 0.0], [5.0, 1.0]])  # the pair (0, 1) 2 m too far; (1, 2) 2 m too near
+    assert floor.pairwise_bound(A, start, 3.0) == pytest.approx(1.0)
+    assert floor.pairwise_bound(A, np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0]]), 3.0) == 0.0
+    task = floor.tasks.reference_task("cycle5")
+    start = floor.tasks.reference_layout(4)[:, :2]
+    travel = [floor.farthest(task.A, start, task.rho, task.collision_distance, c) for c in floor.CONFIGS.values()]
+    assert floor.pairwise_bound(task.A, start, task.rho) <= travel[2] <= travel[1] < travel[0]
+
+
+def test_planner_table_times_an_episode_and_counts_its_plans():
+    table = load_script("planner_table")
+    row = table.episode(("oracle", "planner", "tree5", 3))
+    assert row["realized"] and row["plans"] >= 1 and len(row["plan_ms"]) == row["plans"]
+    assert len(row["call_us"]) + row["plans"] == round(row["time_to_realize"] / 0.1)

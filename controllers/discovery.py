@@ -40,8 +40,9 @@ Phases, per robot and from its own observation only:
   takes the task controller's ``discovery_min_time`` where it has one, else one full turn, ``2 pi / |omega|``, so
   that the first estimates are refined from every direction before anyone moves: the law acts on them at once. The
   planner's is 0 (:class:`controllers.planner.RelabelPlanner`): it plans as soon as its robot knows every other and
-  plans again once its robots have settled on their targets, from the estimates refined on the way, so a full turn
-  would only delay it (on the reference suite its median time to realize fell from 36.5 s to 32.0 s).
+  plans again once its robots have settled where a view (refined on the way) does not realize the goal; its
+  targets clear every threshold by its margin, so a full turn would only delay it (on the reference suite its
+  median time to realize fell from 36.5 s to 32.0 s, and every on-board episode of the planner table planned once).
   The switch is latched for the episode (the estimators never un-know a robot). A robot the search finds hands
   over at once: the task's own motion brings it closer, where its estimates are refined faster than by turning
   4 m away.

@@ -574,7 +574,8 @@ class RelabelPlanner:
 
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
     hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
-    the planner's replan after settling does for it).
+    the planner does not need: its targets clear every threshold by ``margin``, and it replans after settling where
+    a refined view does not realize the goal).
     """
 
     discovery_min_time = 0.0

@@ -51,6 +51,14 @@ class Timed:
         self.calls.append((time.perf_counter() - start) * 1e6)
         return actions
 
+    # The planner's robots agree on a leader and its plan through these: a proxy without them leaves every robot
+    # alone, waiting out the leader's silence and planning for itself.
+    def outbox(self) -> dict:
+        return self.controller.outbox()
+
+    def inbox(self, messages: dict) -> None:
+        self.controller.inbox(messages)
+
 
 def episode(job: tuple[str, str, str, int]) -> dict:
     setting, spec, goal, layout = job

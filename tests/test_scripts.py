@@ -230,5 +230,6 @@ def test_travel_floor_bounds_and_orders_the_farthest_travels():
 def test_planner_table_times_an_episode_and_counts_its_plans():
     table = load_script("planner_table")
     row = table.episode(("oracle", "planner", "tree5", 3))
-    assert row["realized"] and row["plans"] >= 1 and len(row["plan_ms"]) == row["plans"]
+    # one leader plans for the team, which hears it through the proxy (alone, each of the 5 robots would plan)
+    assert row["realized"] and row["plans"] == 1 and len(row["plan_ms"]) == row["plans"]
     assert len(row["call_us"]) + row["plans"] == round(row["time_to_realize"] / 0.1)

@@ -127,12 +127,16 @@ def test_time_split_adds_up_to_the_time_to_realize():
     time_split = load_script("time_split")
     suite = load_suite("reference")
     task = next(t for t in suite.tasks if t.name == "tree5")
-    job = make_job(suite, task, "discovery+planner", layout=2, seed=0, sensor="onboard", noise=0.05)
-    row = time_split.split(job, "discovery+planner")
-    assert row["realized"] and row["known"] <= row["discovery"] < row["first"] < row["done"]
-    assert row["discovery"] >= 12.0 - 1e-9  # at least one full turn at pi/6 rad/s
-    assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
-    assert 0.0 < row["bound"] < 60.0  # metres of planned displacement at 0.2 m/s
+    rows = {}
+    for spec in ("discovery+planner", "discovery+law"):
+        job = make_job(suite, task, spec, layout=2, seed=0, sensor="onboard", noise=0.05)
+        rows[spec] = row = time_split.split(job, spec)
+        assert row["realized"] and row["known"] <= row["discovery"] < row["first"] < row["done"]
+        assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
+    planner, law = rows["discovery+planner"], rows["discovery+law"]
+    assert planner["known"] < 12.0 and planner["discovery"] <= planner["known"] + 0.1 + 1e-9  # hands over at once
+    assert law["discovery"] >= 12.0 - 1e-9  # the law turns at least one full turn at pi/6 rad/s
+    assert 0.0 < planner["bound"] < 60.0 and law["bound"] is None  # metres of planned displacement at 0.2 m/s
 
 
 def test_image_matched_fit_recovers_the_parameters_it_was_given():

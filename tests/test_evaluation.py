@@ -102,7 +102,7 @@ def test_shipped_suites_load():
     assert turtle.noise_levels == (0.1, 0.5, 1.0, 2.0) and turtle.controllers == ("law:k=3",)
 
 
-@pytest.mark.parametrize("name", ["holdout", "holdout2"])
+@pytest.mark.parametrize("name", ["holdout", "holdout2", "holdout3"])
 def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     """The holdout suites check the controllers away from the goals and starts the random-N figures were made on."""
     holdout = load_suite(name)

@@ -84,7 +84,9 @@ def test_faults_table_reads_the_fault_from_the_record():
 
 def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     out = tmp_path / "speed.json"
-    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--steps", "20", "--repeats", "1",
+    # one step: its medians are its own times, so the parts must add up to the step exactly, whatever the machine's
+    # load; a part timed twice (nested wrappers) would make the rest negative
+    subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--steps", "1", "--repeats", "1",
                     "--sizes", "3,4", "--skip", "peers,sampler,image,planning", "--json", str(out)], check=True,
                    capture_output=True, text=True, timeout=300)
     rows = json.loads(out.read_text())["scaling"]
@@ -92,8 +94,7 @@ def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     for r in rows:
         parts = [r[f"{p}_ms"] for p in ("physics", "sensing", "estimation", "observations")]
         assert all(p > 0 for p in parts) and r["discovery+law_ms_per_robot"] > 0
-        # medians per part need not add up exactly to the median total, but they must be of its size
-        assert 0.5 * r["total_ms"] < sum(parts) + r["rest of step_ms"] < 1.5 * r["total_ms"]
+        assert r["rest of step_ms"] >= 0.0 and sum(parts) + r["rest of step_ms"] == pytest.approx(r["total_ms"])
     bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--skip", "peer"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "unknown --skip parts ['peer']" in bad.stderr

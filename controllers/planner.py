@@ -11,7 +11,9 @@ argument is listed in the class docstring.
    planning robot in its ego frame, find a target configuration ``y`` (N, 2) that realizes the goal A *on robot
    indices* (the environment checks ``task.A`` on the true positions of robots 0..N-1) with a margin: adjacent pairs
    at ``<= rho - margin``, non-adjacent pairs at ``>= rho + margin``, every pair at ``>= collision_distance +
-   margin``; among those, the one with the least travel ``sum_r |y_r - b_r|^2``.
+   margin``; among those, the one with the least travel ``sum_r |y_r - b_r|^2``, then moved rigidly (rotation
+   and translation, every pair distance kept) to where its farthest robot travels least (:func:`place`, unless
+   ``PlanConfig.minimax`` is False).
    The descent that finds ``y`` (a squared-hinge penalty on those constraints plus a weak pull of each robot towards
    its own start) is local: started at ``b`` it stalls where the law does (cycle5 from a line, robots that would
    have to swap places). So it is started from every *relabelling* of the start: candidate pi starts robot r at the
@@ -278,7 +280,8 @@ def chiral_bend(b: np.ndarray) -> np.ndarray:
 
 def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_distance: float,
                  config: PlanConfig = PlanConfig()) -> Plan:
-    """The least-travel target configuration realizing A (robot indices) with the margin, from ``positions`` (N, 2).
+    """The least-travel target configuration realizing A (robot indices) with the margin, from ``positions`` (N, 2),
+    placed by :func:`place` (the minimax rigid motion) where ``config.minimax``.
 
     Every permutation is a start for ``N <= config.exhaustive_max``; beyond, a local search moves from the identity
     to the best of its transposition neighbours until none improves (at most N rounds); each round ranks all

@@ -120,6 +120,11 @@ class SafetyFilter:
         self._v_max, self._omega_max = spec.v_max, spec.omega_max
         self.blocked_steps = 0
 
+    @property
+    def discovery_min_time(self) -> float | None:
+        """The wrapped controller's (the barrier changes no plan): what ``discovery+safe+SPEC`` waits at least."""
+        return getattr(self.controller, "discovery_min_time", None)
+
     def outbox(self) -> dict[str, np.ndarray]:
         return getattr(self.controller, "outbox", dict)()
 

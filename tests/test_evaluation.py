@@ -112,6 +112,11 @@ def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
             random_goals = [t.task.A for t in load_suite(f"random-{n}").tasks]
             assert not any(np.array_equal(task.task.A, A) for A in random_goals), task.name
     assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
+    # nor a task (a goal at its rho) of another holdout; the same small graph may recur at another rho (holdout's
+    # u4-g2 is holdout2's star4)
+    for other in {"holdout", "holdout2", "holdout3"} - {name}:
+        tasks = [(t.task.A, t.task.rho) for t in load_suite(other).tasks]
+        assert not any(np.array_equal(t.task.A, A) and t.task.rho == rho for t in holdout.tasks for A, rho in tasks)
     # random starts come from the suite seed and the task name: none is a start of a random-N episode
     assert not episode_seeds(holdout) & set().union(*(episode_seeds(load_suite(f"random-{n}")) for n in range(3, 21)))
 

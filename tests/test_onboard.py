@@ -208,6 +208,8 @@ def test_discovery_waits_the_task_controllers_own_min_time():
     assert Discovery("law").min_time == pytest.approx(12.0)
     assert Discovery("planner").min_time == 0.0 and Discovery("planner", omega=math.pi / 3).min_time == 0.0
     assert Discovery("planner", min_time=3.0).min_time == 3.0
+    # the safety layer passes its controller's on, and has none of its own
+    assert Discovery("safe+planner").min_time == 0.0 and Discovery("safe+law").min_time == pytest.approx(12.0)
     late = _Forward()
     late.discovery_min_time = -1.0
     with pytest.raises(ValueError, match="min_time"):

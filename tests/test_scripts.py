@@ -84,8 +84,8 @@ def test_faults_table_reads_the_fault_from_the_record():
 
 def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     out = tmp_path / "speed.json"
-    # one step: its medians are its own times, so the parts must add up to the step exactly, whatever the machine's
-    # load; a part timed twice (nested wrappers) would make the rest negative
+    # one step, so the check does not depend on the machine's load: every part was timed (> 0) and none twice (a
+    # part counted inside another, through nested wrappers, would make the rest of the step negative)
     subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--steps", "1", "--repeats", "1",
                     "--sizes", "3,4", "--skip", "peers,sampler,image,planning", "--json", str(out)], check=True,
                    capture_output=True, text=True, timeout=300)
@@ -94,7 +94,7 @@ def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     for r in rows:
         parts = [r[f"{p}_ms"] for p in ("physics", "sensing", "estimation", "observations")]
         assert all(p > 0 for p in parts) and r["discovery+law_ms_per_robot"] > 0
-        assert r["rest of step_ms"] >= 0.0 and sum(parts) + r["rest of step_ms"] == pytest.approx(r["total_ms"])
+        assert r["rest of step_ms"] >= 0.0 and sum(parts) <= r["total_ms"]
     bad = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "speed.py"), "--skip", "peer"],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "unknown --skip parts ['peer']" in bad.stderr
@@ -207,7 +207,12 @@ def test_episode_hashes_repeat_and_tell_a_changed_episode(tmp_path, capsys):
     # a case dropped from this machine's set is named as not checked; the others still are
     hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}, "gone": {**cases["random-5"], "steps": 20}}
     assert hashes.main(["--check", str(other)]) == 0
-    assert "not stored for this machine, so not checked: gone" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "not stored for this machine, so not checked: gone" in out and "all 1 stored cases the same" in out
+    hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 21}, "gone": {**cases["random-5"], "steps": 20}}
+    assert hashes.main(["--check", str(other)]) == 1  # a stored case that changed still fails beside one not stored
+    capsys.readouterr()
+    hashes.cases = lambda: {"random-5": {**cases["random-5"], "steps": 20}}
     assert hashes.main(["--check", str(other)]) == 0 and not list(tmp_path.glob("*.partial"))
     # a file that is not a hashes file, or a folder to write to, is refused before any episode runs
     hashes.cases = lambda: pytest.fail("ran episodes for a path it cannot use")

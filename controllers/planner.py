@@ -309,12 +309,15 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
         score = np.where(feasible, travel, np.inf)
         return int(np.flatnonzero(score <= score.min() + TIE)[0])
 
+    def finished(plan: Plan) -> Plan:
+        """The winner, polished and placed."""
+        return place(polish(plan, A, rho, collision_distance, config), A, rho, collision_distance, config)
+
     if n <= config.exhaustive_max:
         perms = np.array(list(itertools.permutations(range(n))))  # (N!, N), identity first
         y, violation, travel = evaluate(perms)
         k = best(violation, travel)
-        return place(polish(Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms)), A, rho,
-                            collision_distance, config), A, rho, collision_distance, config)
+        return finished(Plan(perms[k], b, y[k], float(travel[k]), float(violation[k]), len(perms)))
 
     # local search: every round screens all transposition neighbours with a short descent and descends the most
     # promising screen_keep in full (the current permutation always among them)
@@ -351,8 +354,7 @@ def plan_targets(A: np.ndarray, positions: np.ndarray, rho: float, collision_dis
             break
         current = perms[keep[k]]
         descended = y[k:k + 1], violation[k:k + 1], travel[k:k + 1]
-    return place(polish(Plan(current, b, y[k], float(travel[k]), float(violation[k]), count), A, rho,
-                        collision_distance, config), A, rho, collision_distance, config)
+    return finished(Plan(current, b, y[k], float(travel[k]), float(violation[k]), count))
 
 
 def polish(plan: Plan, A: np.ndarray, rho: float, collision_distance: float, config: PlanConfig) -> Plan:

@@ -32,7 +32,6 @@ from minik_env import tasks  # noqa: E402
 from minik_env.config import EnvConfig  # noqa: E402
 from minik_env.task import upper_pairs  # noqa: E402
 
-GOALS = ("cycle5", "path5", "edge_plus_path3", "tree5")
 CONFIGS = {"least squares": PlanConfig(minimax=False), "minimax": PlanConfig(),
            "at the thresholds": PlanConfig(margin=0.0, slack=0.02, travel_weight=0.002, iterations=1500)}
 
@@ -58,7 +57,7 @@ def main() -> int:
     args = parser.parse_args()
     v_max = EnvConfig().v_max
     rows = []
-    for goal in GOALS:
+    for goal in tasks.REFERENCE_GOALS:
         task = tasks.reference_task(goal)
         for k in range(1, 11):
             start = tasks.reference_layout(k)[:, :2]

@@ -202,7 +202,9 @@ def resolved_spec(spec: str) -> dict[str, Any]:
     """What a spec builds, for the benchmark's resume key: ``{"name", "params"}`` with every constructor argument of
     the registered class, defaults filled in (``inspect.signature(...).bind`` + ``apply_defaults``); a wrapped
     controller (``wrapper+inner``, or a wrapper's default spec string) is resolved the same way, recursively; a
-    ``ppo`` spec adds ``model_sha1``, a hash of its ``policy.safetensors`` and ``config.json`` bytes. A bad spec
+    ``ppo`` spec adds ``model_sha1``, a hash of its ``policy.safetensors`` and ``config.json`` bytes; a class with a
+    ``resolve_deferred(params)`` fills in what its None defaults take from the task controller (the discovery's
+    turning rate and min_time), so that a change of those changes the key. A bad spec
     raises the error :func:`make_controller` raises for it."""
     try:
         head, plus, inner = spec.partition("+")
@@ -217,12 +219,25 @@ def resolved_spec(spec: str) -> dict[str, Any]:
         params = dict(list(bound.arguments.items())[1:])
         if isinstance(params.get("controller"), str):
             params["controller"] = resolved_spec(params["controller"])
+        if hasattr(cls, "resolve_deferred"):  # values the class takes from its task controller (discovery's omega)
+            params = cls.resolve_deferred(params)
         if name == "ppo":
             params["model_sha1"] = _model_sha1(Path(params["path"]))
     except (KeyError, TypeError, ValueError, OSError):
         make_controller(spec)  # the error a bad spec gets everywhere
         raise
     return {"name": name, "params": params}
+
+
+def declared(resolved: dict[str, Any], attribute: str) -> Any:
+    """A class attribute that a controller declares for its wrappers (``discovery_omega``), from a
+    :func:`resolved_spec` dict without building it: a wrapper that declares it as a property passes its controller's
+    on (:class:`controllers.safety.SafetyFilter`); None where no class declares it."""
+    value = inspect.getattr_static(_REGISTRY[resolved["name"]], attribute, None)
+    if isinstance(value, property):
+        inner = resolved["params"].get("controller")
+        return declared(inner, attribute) if isinstance(inner, dict) else None
+    return value
 
 
 def _model_sha1(path: Path) -> str:

@@ -65,12 +65,13 @@ import math
 
 import numpy as np
 
-from controllers.base import Controller, build_controller, check_bool, check_number, register
+from controllers.base import Controller, build_controller, check_bool, check_number, declared, register
 from minik_env.geometry import rotate, wrap_angle
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
 
 PHASES = ("turn", "explore", "task")
+DEFAULT_OMEGA = math.pi / 6  # rad/s: a full turn in 12 s, the law's turn before it moves
 ANCHOR = 0  # index of the robot the search is anchored on
 SEARCH_AFTER_TURNS = 2  # full turns before a robot that does not know the anchor searches
 FORMING_S = 1.0  # s: an unknown robot's estimate this fresh is forming (the searcher is being seen)
@@ -95,28 +96,54 @@ def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn:
 class Discovery:
     """Turn in place (and search) until every other robot is known, then hand over to ``controller``."""
 
-    def __init__(self, controller: Controller | str = "law", omega: float = math.pi / 6, min_time: float | None = None,
-                 max_time: float | None = None, explore: bool = True, spacing: float = 5.0) -> None:
+    def __init__(self, controller: Controller | str = "law", omega: float | None = None,
+                 min_time: float | None = None, max_time: float | None = None, explore: bool = True,
+                 spacing: float = 5.0) -> None:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`; omega: turning
-        rate in rad/s (sign = direction, not 0); min_time: stay in discovery at least this long (None: the
-        controller's ``discovery_min_time``, else one full turn); max_time: hand over after this many seconds
-        regardless; explore: search when a full turns did not find the anchor; spacing: metres between the turns of
-        a searcher's spiral (> 0). Numbers must be finite, not bools."""
+        rate in rad/s (sign = direction, not 0; None: the controller's ``discovery_omega``, else
+        :data:`DEFAULT_OMEGA`; a rate beyond the robots' ``omega_max`` turns at ``omega_max``, and the full turn is
+        timed at that rate); min_time: stay in discovery at least this long (None: the controller's
+        ``discovery_min_time``, else one full turn); max_time: hand over after this many seconds regardless;
+        explore: search when a full turns did not find the anchor; spacing: metres between the turns of a
+        searcher's spiral (> 0). Numbers must be finite, not bools."""
+        controller = build_controller(controller) if isinstance(controller, str) else controller
+        if omega is None:  # the task controller's own (the planner's: pi/3), else pi/6
+            omega = getattr(controller, "discovery_omega", None)
+        omega = DEFAULT_OMEGA if omega is None else omega
         if check_number("omega", omega) == 0:
             raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
-        full_turn = 2 * math.pi / abs(omega)
-        controller = build_controller(controller) if isinstance(controller, str) else controller
-        if min_time is None:  # the task controller's own (the planner's: 0), else one full turn
+        if min_time is None:  # the task controller's own (the planner's: 0), else one full turn (set at reset)
             min_time = getattr(controller, "discovery_min_time", None)
-        min_time = full_turn if min_time is None else check_number("min_time", min_time, low=0.0, none=True)
-        if max_time is not None and check_number("max_time", max_time, none=True) < min_time:
-            raise ValueError(f"max_time must be None or >= min_time ({min_time}), got {max_time!r}")
+        check_number("min_time", min_time, low=0.0, none=True)
+        bound = 2 * math.pi / abs(omega) if min_time is None else min_time  # the full turn is never shorter
+        if max_time is not None and check_number("max_time", max_time, none=True) < bound:
+            raise ValueError(f"max_time must be None or >= min_time ({bound}), got {max_time!r}")
         check_number("spacing", spacing, low=0.0, strict=True)
         explore = check_bool("explore", explore)
         self.controller = controller
-        self.omega, self.min_time, self.max_time = float(omega), float(min_time), max_time
-        self.explore, self.spacing, self.full_turn = explore, float(spacing), full_turn
+        self.omega, self.max_time = float(omega), max_time
+        self._min_time = None if min_time is None else float(min_time)
+        self.explore, self.spacing = explore, float(spacing)
+        self.full_turn, self.min_time = self._timing(abs(self.omega))
         self.phases: dict[str, str] = {}
+
+    @staticmethod
+    def resolve_deferred(params: dict) -> dict:
+        """The benchmark key's parameters (:func:`controllers.base.resolved_spec`) with omega and min_time resolved
+        as ``__init__`` resolves them from the task controller's declarations (min_time stays None where it is
+        one full turn, which omega and the env's omega_max fix)."""
+        inner = params["controller"]
+        resolved = dict(params)
+        if resolved["omega"] is None:
+            resolved["omega"] = declared(inner, "discovery_omega") or DEFAULT_OMEGA
+        if resolved["min_time"] is None:
+            resolved["min_time"] = declared(inner, "discovery_min_time")
+        return resolved
+
+    def _timing(self, rate: float) -> tuple[float, float]:
+        """(full turn, min_time) in seconds at the turning rate ``rate`` (rad/s)."""
+        full_turn = 2 * math.pi / rate
+        return full_turn, full_turn if self._min_time is None else self._min_time
 
     def reset(self, spec: TeamSpec) -> None:
         self.controller.reset(spec)
@@ -125,7 +152,9 @@ class Discovery:
         self._layout = spec.layout
         self._dt = spec.dt
         self._v_max = spec.v_max
-        self._turn = np.array([0.0, np.clip(self.omega / spec.omega_max, -1.0, 1.0)], dtype=np.float32)
+        rate = min(abs(self.omega), spec.omega_max)  # rad/s the robots can turn at
+        self._turn = np.array([0.0, math.copysign(rate / spec.omega_max, self.omega)], dtype=np.float32)
+        self.full_turn, self.min_time = self._timing(rate)
         self.phases = {agent: PHASES[0] for agent in spec.agents}
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
         self._paused_at: dict[str, float] = {}  # s, when a searcher stopped for an estimate forming

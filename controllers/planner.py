@@ -580,10 +580,15 @@ class RelabelPlanner:
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
     hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
     the planner does not need: its targets clear every threshold by ``margin``, and it replans after settling where
-    a refined view does not realize the goal).
+    a refined view does not realize the goal). ``discovery_omega`` (pi/3 rad/s, the reference robots' omega_max):
+    the rate it turns at, a full turn in 6 s; the law's pi/6 gives its first estimates 12 s of sightings from every
+    direction before it moves on them, while the planner moves only once its robot knows every other and plans
+    with a margin, so the faster turn only shortens the discovery (on the reference suite everyone knows everyone
+    after 5.4 s instead of 6.5 s, and the anchored search's turns, which set the time at N >= 7, take half as long).
     """
 
     discovery_min_time = 0.0
+    discovery_omega = math.pi / 3
     intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,

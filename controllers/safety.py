@@ -125,6 +125,11 @@ class SafetyFilter:
         """The wrapped controller's (the barrier changes no plan): what ``discovery+safe+SPEC`` waits at least."""
         return getattr(self.controller, "discovery_min_time", None)
 
+    @property
+    def discovery_omega(self) -> float | None:
+        """The wrapped controller's turning rate for ``discovery+safe+SPEC`` (rad/s), likewise."""
+        return getattr(self.controller, "discovery_omega", None)
+
     def outbox(self) -> dict[str, np.ndarray]:
         return getattr(self.controller, "outbox", dict)()
 

@@ -3,7 +3,9 @@
 Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board sensing at noise 0.05 of
 ``gaussian_relative``, behind the discovery motion), run step by step as the benchmark runs it, records:
 
-- *known*: the first time every robot knows every other (``env.known_matrix()``);
+- *first known*: the first time some robot knows some other (``env.known_matrix()``): before it, no observation
+  places any other robot (unknown slots hold zeros), so no controller can move towards anyone;
+- *known*: the first time every robot knows every other;
 - *discovery*: the first time every robot has left the discovery motion (its ``Discovery.phases`` entry is
   ``"task"``): for the law at least one full turn (12 s), for the planner as soon as it knows every other robot
   (``RelabelPlanner.discovery_min_time``), longer where the team must explore;
@@ -41,21 +43,24 @@ def split(job, spec: str) -> dict:
     obs, _ = env.reset(seed=job.episode_seed, options={"initial_poses": np.array(job.initial_poses)})
     team = make_controller(spec)
     team.reset(env.team_spec())
-    known = discovery = first_plan = None
+    first_known = known = discovery = first_plan = None
     planners = [getattr(m, "controller", m) for m in team.members.values()]
     while env.agents:
         actions = team(obs)
         send_messages(team, env.comm)
         obs, _, terms, _, infos = env.step(actions)
         receive_messages(team, infos)
-        if known is None and env.known_matrix().all():
+        known_now = env.known_matrix()  # (N, N), the diagonal True
+        if first_known is None and known_now.sum() > len(known_now):
+            first_known = env.time
+        if known is None and known_now.all():
             known = env.time
         if first_plan is None:
             first_plan = next((c.plan for c in planners if getattr(c, "plan", None) is not None), None)
         if discovery is None and all(isinstance(m, Discovery) and m.phases.get(a) == "task"
                                      for a, m in team.members.items()):
             discovery = env.time
-    row = {"realized": any(terms.values()), "known": known, "discovery": discovery,
+    row = {"realized": any(terms.values()), "first known": first_known, "known": known, "discovery": discovery,
            "first": env.time_first_realized, "done": env.time if any(terms.values()) else None, "bound": None}
     if first_plan is not None:  # the first plan: the largest displacement of the travel, at full speed
         row["bound"] = float(np.max(np.linalg.norm(first_plan.targets - first_plan.start, axis=1)) / env.config.v_max)
@@ -84,8 +89,8 @@ def main() -> int:
     if args.limit is not None and args.limit < 1:
         parser.error("--limit must be >= 1")
     suite = load_suite("reference")
-    lines = ["| controller | realized | all known [s] | discovery [s] | travel [s] | hold [s] | time to realize [s] | "
-             "travel lower bound [s] |", "|---" * 8 + "|"]
+    lines = ["| controller | realized | first known [s] | all known [s] | discovery [s] | travel [s] | hold [s] | "
+             "time to realize [s] | travel lower bound [s] |", "|---" * 9 + "|"]
     for spec in specs:
         rows = []
         for task in suite.tasks:
@@ -93,7 +98,8 @@ def main() -> int:
                 job = make_job(suite, task, spec, layout=layout, seed=0, sensor="onboard", noise=0.05)
                 rows.append(split(job, spec))
         done = [r for r in rows if r["realized"]]
-        lines.append(f"| `{spec}` | {len(done)}/{len(rows)} | {fmt(median(done, lambda r: r['known']))} | "
+        lines.append(f"| `{spec}` | {len(done)}/{len(rows)} | {fmt(median(done, lambda r: r['first known']))} | "
+                     f"{fmt(median(done, lambda r: r['known']))} | "
                      f"{fmt(median(done, lambda r: r['discovery']))} | "
                      f"{fmt(median(done, lambda r: r['first'] - r['discovery'] if r['discovery'] else None))} | "
                      f"{fmt(median(done, lambda r: r['done'] - r['first']))} | "

@@ -398,6 +398,25 @@ def test_job_key_and_episode_seed_are_stable():
     assert (onboard.key, onboard.episode_seed) == ("62603201965275a6", 2884663425)
 
 
+def test_job_key_follows_what_the_discovery_takes_from_its_task_controller(monkeypatch):
+    """discovery+planner turns at the planner's discovery_omega and waits its discovery_min_time (the discovery's
+    own defaults are None): a change of either is a new key (the law's is as before, when omega was pi/6: see
+    test_job_key_and_episode_seed_are_stable)."""
+    from controllers.planner import RelabelPlanner
+
+    suite = parse_suite(TINY)
+
+    def key(spec: str) -> str:
+        return make_job(suite, suite.tasks[1], spec, layout=2, seed=3, sensor="onboard", noise=0.05).key
+
+    planner, safe = key("discovery+planner"), key("discovery+safe+planner")
+    monkeypatch.setattr(RelabelPlanner, "discovery_omega", 0.5)
+    assert key("discovery+planner") != planner and key("discovery+safe+planner") != safe
+    monkeypatch.undo()
+    monkeypatch.setattr(RelabelPlanner, "discovery_min_time", 1.0)
+    assert key("discovery+planner") != planner
+
+
 def test_job_key_follows_resolved_defaults(monkeypatch):
     import dataclasses
 

@@ -216,6 +216,28 @@ def test_discovery_waits_the_task_controllers_own_min_time():
         Discovery(late)
 
 
+def test_discovery_turns_at_the_task_controllers_own_rate_clipped_to_the_robots():
+    """omega=None: the planner's pi/3 (a turn in 6 s), pi/6 for the law; an explicit omega wins; a rate beyond
+    omega_max turns at omega_max, and the full turn (the law's min_time, the search's clock) is timed at that rate."""
+    task = Task(np.ones((2, 2), dtype=int) - np.eye(2, dtype=int), 3.0)
+    reference = TeamSpec.from_task(task, EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
+    slow_robots = TeamSpec.from_task(task, EnvConfig(omega_max=math.pi / 4, v_max=0.2, dt=DT))
+    unknown = {"robot_0": _obs(2, 0, False)}  # a planner drives one robot
+    for spec_text, omega, spec, action, full_turn in (("planner", None, reference, 1.0, 6.0),
+                                                      ("safe+planner", None, reference, 1.0, 6.0),
+                                                      ("law", None, reference, 0.5, 12.0),
+                                                      ("planner", -math.pi / 6, reference, -0.5, 12.0),
+                                                      ("planner", None, slow_robots, 1.0, 8.0),
+                                                      ("law", -2.0, slow_robots, -1.0, 8.0)):
+        ctrl = Discovery(spec_text, omega=omega)
+        ctrl.reset(spec)
+        np.testing.assert_allclose(ctrl(unknown)["robot_0"], [0.0, action])
+        assert ctrl.full_turn == pytest.approx(full_turn)
+        assert ctrl.min_time == (pytest.approx(full_turn) if spec_text == "law" else 0.0)
+    with pytest.raises(ValueError, match="omega"):
+        Discovery("planner", omega=0.0)
+
+
 def _view_obs(known: np.ndarray, odometry: np.ndarray, i: int, age: np.ndarray | None = None,
               rel: np.ndarray | None = None) -> np.ndarray:
     from minik_env.observation import Estimates

@@ -132,7 +132,7 @@ def test_time_split_adds_up_to_the_time_to_realize():
     for spec in ("discovery+planner", "discovery+law"):
         job = make_job(suite, task, spec, layout=2, seed=0, sensor="onboard", noise=0.05)
         rows[spec] = row = time_split.split(job, spec)
-        assert row["realized"] and row["known"] <= row["discovery"] < row["first"] < row["done"]
+        assert row["realized"] and row["first known"] <= row["known"] <= row["discovery"] < row["first"] < row["done"]
         assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
     planner, law = rows["discovery+planner"], rows["discovery+law"]
     assert planner["known"] < 12.0 and planner["discovery"] <= planner["known"] + 0.1 + 1e-9  # hands over at once

@@ -2,13 +2,17 @@
 
 Card
 ----
-``Discovery(controller="law", omega=pi/6, min_time=None, max_time=None, explore=True, spacing=5.0)``,
+``Discovery(controller="law", omega=None, min_time=None, max_time=None, explore=True, spacing=5.0)``,
 registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
+``omega=None`` takes the task controller's ``discovery_omega`` where it has one (the planner's: pi/3 rad/s, the
+reference robots' omega_max, a turn in 6 s), else :data:`DEFAULT_OMEGA` (pi/6, a turn in 12 s: the law and the
+policies).
 
 Phases, per robot and from its own observation only:
 
 - ``"turn"``: zero linear velocity, constant angular velocity ``omega`` (rad/s; the action is ``omega / omega_max``,
-  clipped to [-1, 1]). Turning in place lets every robot see its neighbours and be seen by them, so Method 2 (or
+  clipped to [-1, 1]; a rate beyond ``omega_max`` turns at ``omega_max``, and every full turn below, ``2 pi /
+  |omega|``, is timed at the rate turned). Turning in place lets every robot see its neighbours and be seen by them, so Method 2 (or
   the least-squares fit) finds the transforms and chains complete the rest (the seed's discovery).
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
@@ -51,7 +55,9 @@ The wrapped controller is called at every step with all observations, so its own
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
-Version history: ``min_time=None`` takes the task controller's ``discovery_min_time`` (December 2026; before, one
+Version history: ``omega=None`` takes the task controller's ``discovery_omega`` (December 2026; before, pi/6 for
+every controller, and a rate beyond omega_max was clipped while the full turn was timed at the rate asked for).
+``min_time=None`` takes the task controller's ``discovery_min_time`` (December 2026; before, one
 full turn for every controller). The anchored spiral search (``spacing``, December 2026) replaced legs to the points
 of a sunflower spiral around each robot's start, with a full turn after each (``leg_length``), which connected 28 of
 the 30 teams of ``scripts/discovery_table.py`` within 300 s; then one searcher per group, the stop when seen and the

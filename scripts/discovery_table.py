@@ -1,8 +1,9 @@
 """How long the discovery motion takes to connect a team, by N and by the spread of the starts, against its bound.
 
 For each N and seed s: the goal ``random_feasible(N, 3.0, s)``, the env's random starts from ``reset(seed=s)``
-(on-board, calibrated noise; ``--start-extent`` widens the square of starts), and ``discovery+stop`` (the bare
-discovery motion: turn, then the anchored spiral search) until every robot knows every other
+(on-board, calibrated noise; ``--start-extent`` widens the square of starts), and ``discovery:omega=OMEGA+stop``
+(the bare discovery motion: turn, then the anchored spiral search; ``--omega``: pi/6 rad/s, the law's and the
+policies' turn, by default; 1.0471975511965976 is the planner's, pi/3) until every robot knows every other
 (``env.known_matrix()`` all True) or ``--limit-s`` passes (success never ends these episodes: ``hold_steps`` is set
 beyond the limit).
 
@@ -12,7 +13,7 @@ side of their bounding box); the largest ratio of a team's time to its bound,
 teams not connected, with the share of known robot pairs at the limit.
 
 Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s 300]
-[--start-extent M] [--out out/discovery_table.md]``.
+[--start-extent M] [--omega W] [--out out/discovery_table.md]``.
 """
 
 from __future__ import annotations
@@ -29,12 +30,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
-from controllers.discovery import connect_time_bound  # noqa: E402
+from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
 
-def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None) -> dict:
+def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None,
+            omega: float = DEFAULT_OMEGA) -> dict:
     """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``), its bound [s], and
     the share of known pairs at the end."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
@@ -42,7 +44,7 @@ def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None
     env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
     obs, _ = env.reset(seed=seed)
     spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
-    controller = make_controller("discovery+stop")
+    controller = make_controller(f"discovery:omega={omega!r}+stop")
     controller.reset(env.team_spec())
     search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
     bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
@@ -76,6 +78,7 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=25)
     parser.add_argument("--limit-s", type=float, default=300.0)
     parser.add_argument("--start-extent", type=float, default=None, help="side of the square of starts [m]")
+    parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
     args = parser.parse_args()
     try:
@@ -84,12 +87,14 @@ def main() -> int:
         parser.error(f"--sizes must be comma-separated integers, got {args.sizes!r}")
     if args.seeds < 1 or not args.limit_s > 0 or min(sizes) < 2:
         parser.error("--seeds >= 1, --limit-s > 0, --sizes >= 2")
+    if not (math.isfinite(args.omega) and args.omega != 0):
+        parser.error(f"--omega must be a finite non-zero turning rate, got {args.omega}")
     if args.start_extent is not None and not args.start_extent > 0:
         parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
     lines = ["| N | connected | median time to connect [s] | slowest [s] (spread of its starts) | largest time / "
              "bound | not connected: share of known pairs at the limit (spread) |", "|---|---|---|---|---|---|"]
     for n in sizes:
-        runs = [connect(n, seed, args.limit_s, args.start_extent) for seed in range(args.seeds)]
+        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega) for seed in range(args.seeds)]
         lines.append(row(n, runs))
         print(lines[-1], flush=True)
     write_lines(lines, args.out)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import importlib.util
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -119,6 +120,9 @@ def test_discovery_table_times_teams_within_their_bound():
     split = discovery.connect(3, 3, 120.0)
     assert split["time"] is not None and 12.0 < split["time"] <= split["bound"] and split["known"] == 1.0
     assert "| 3 | 2/2 |" in discovery.row(3, [in_sight, split])
+    # the planner's turn, pi/3: the same team connects sooner, within its own (shorter) bound
+    fast = discovery.connect(3, 3, 120.0, omega=math.pi / 3)
+    assert fast["bound"] < split["bound"] and fast["time"] is not None and fast["time"] <= fast["bound"]
 
 
 def test_time_split_adds_up_to_the_time_to_realize():

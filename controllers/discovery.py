@@ -12,8 +12,9 @@ Phases, per robot and from its own observation only:
 
 - ``"turn"``: zero linear velocity, constant angular velocity ``omega`` (rad/s; the action is ``omega / omega_max``,
   clipped to [-1, 1]; a rate beyond ``omega_max`` turns at ``omega_max``, and every full turn below, ``2 pi /
-  |omega|``, is timed at the rate turned). Turning in place lets every robot see its neighbours and be seen by them, so Method 2 (or
-  the least-squares fit) finds the transforms and chains complete the rest (the seed's discovery).
+  |omega|``, is timed at the rate turned). Turning in place lets every robot see its neighbours and be seen by
+  them, so Method 2 (or the least-squares fit) finds the transforms and chains complete the rest (the seed's
+  discovery).
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index

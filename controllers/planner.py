@@ -62,9 +62,12 @@ argument is listed in the class docstring.
    constraints by less than the margin (a packed goal: the search found none with the full margin) is driven to
    with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
    every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
-   targets, and the team replanned every ``replan_s`` without end. With that band the forward speed is bounded
+   targets, and the team replanned every ``replan_s`` without end. In every drive the forward speed is bounded
    too, so that the robot's centre, not only its look-ahead point, keeps the barrier's cap towards every neighbour
-   ahead or behind (:func:`controllers.safety.centre_speed_limits`).
+   ahead or behind (:func:`controllers.safety.centre_speed_limits`): the barrier caps the point's approach, and a
+   robot whose point swings aside can still drive its body into the neighbour ahead (random20-g5 with the fitted
+   band; holdout u12-g3 seed 101 with the full one, where a robot pinched between two neighbours pushed one for
+   7 s).
 4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
    current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
    ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
@@ -162,8 +165,7 @@ class Plan:
 
 @dataclass(frozen=True)
 class DriveConfig:
-    """Motion to the targets (see the class card of :class:`RelabelPlanner` for each field; ``guard_centre``: the
-    centre's approach bounded as well, which :func:`fitted_drive` turns on)."""
+    """Motion to the targets (see the class card of :class:`RelabelPlanner` for each field)."""
 
     v_max: float
     omega_max: float
@@ -174,7 +176,6 @@ class DriveConfig:
     safety_distance: float
     stop_distance: float
     bias: float
-    guard_centre: bool = False
 
 
 def violations(y: np.ndarray, A: np.ndarray, rho: float, collision_distance: float, margin: float) -> np.ndarray:
@@ -481,11 +482,8 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
     ``tolerance`` shrinks in proportion to the clearance, so that a robot stopping short cannot undo it, and the
     barrier's band ``[stop_distance, safety_distance]`` moves in by what the closest target pair lacks of
     ``collision_distance + margin`` (never below ``collision_distance``), so that the barrier does not hold robots
-    off targets the plan put closer (they would stall there and replan for ever). With the band that near contact
-    (0.42 m between centres), the drive also bounds each robot's forward speed so that its *centre* approaches no
-    neighbour faster than the barrier allows (``guard_centre``, :func:`controllers.safety.centre_speed_limits`): the
-    barrier caps the velocity of the look-ahead point, and a robot whose point swings aside still drove its body
-    into the neighbour ahead (random20-g5: 18 contact begins in 5 on-board episodes without it, none with it)."""
+    off targets the plan put closer (they would stall there and replan for ever). The drive bounds the centre's
+    approach within the band as well (:func:`drive`)."""
     shortfall = float(violations(targets[None], A, rho, collision_distance, margin)[0])  # m, <= 0 when feasible
     if shortfall <= 0.0:
         return config
@@ -494,11 +492,13 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
     shift = min(max(collision_distance + margin - closest, 0.0), max(config.stop_distance - collision_distance, 0.0))
     return dataclasses.replace(config, tolerance=config.tolerance * max(margin - shortfall, 0.0) / margin,
                                stop_distance=config.stop_distance - shift,
-                               safety_distance=config.safety_distance - shift, guard_centre=True)
+                               safety_distance=config.safety_distance - shift)
 
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:
-    """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame.
+    """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame: the
+    barrier-filtered velocity towards the target, mapped to (v, omega), with v bounded so that the centre too
+    approaches no neighbour faster than the barrier allows (:func:`controllers.safety.centre_speed_limits`).
 
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index.
     """
@@ -513,9 +513,10 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
         v, omega = near_identity_mapping(u, config.look_ahead, config.v_max, config.omega_max)
     else:
         v, omega = heading_error_mapping(u, config.v_max, config.omega_max)
-    if config.guard_centre:
-        lo, hi = centre_speed_limits(rel, own, config.v_max, config.safety_distance, config.stop_distance)
-        v = np.clip(v, lo, hi)
+    # the barrier caps the look-ahead point's approach; a unicycle's centre moves along its heading only, so bound
+    # its forward speed too, or a point that swings aside lets the body run into the neighbour ahead
+    lo, hi = centre_speed_limits(rel, own, config.v_max, config.safety_distance, config.stop_distance)
+    v = np.clip(v, lo, hi)
     arrived = distance < config.tolerance
     return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
 

@@ -9,7 +9,7 @@ right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead 
 
 :func:`centre_speed_limits` (pure): bounds on a robot's forward speed that keep its centre's own approach to every
 robot in the band within the same cap (the barrier caps a point's velocity; a unicycle's centre moves along its
-heading). The planner's drive to a plan short of its margin uses both (:func:`controllers.planner.fitted_drive`).
+heading). The planner's drive uses both (:func:`controllers.planner.drive`); ``SafetyFilter`` the barrier only.
 
 ``SafetyFilter(controller, safety_distance=1.0, stop_distance=0.7, bias=0.5, look_ahead=0.1)``, registered as
 ``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per

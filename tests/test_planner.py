@@ -116,6 +116,21 @@ def test_drive_filter_yields_to_the_right_and_stops_at_the_target():
     assert v[0] == omega[0] == 0.0 and distance[0] < 0.1
 
 
+def test_the_drive_does_not_carry_a_centre_towards_the_neighbours_it_is_pinched_between():
+    # holdout u12-g3 seed 101 at 13282ed, robot 9 at 121.4 s (its own view): robot 1 0.41 m ahead-right, robot 2
+    # 0.68 m ahead-left, robot 6 0.91 m behind, its target 4.1 m to the left. The barrier capped the look-ahead
+    # point's approach, but the point swung left while the centre drove on (v = +0.094 m/s without the centre's
+    # bound), and robot 9's body pushed robot 1 for 7 s
+    config = DriveConfig(0.2, math.pi / 3, "near_identity", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+    pinched = np.array([[[0.0, 0.0], [0.19, -0.36], [0.15, 0.66], [-0.90, 0.11]]])
+    v, omega, _ = drive(np.array([[-0.99, 4.01]]), pinched, np.array([0]), config)
+    assert v[0] == 0.0 and omega[0] != 0.0  # pinched front and back: it turns in place
+    # a neighbour passed 0.85 m to the right does not slow the centre: the bound binds only on an approach
+    ahead, passing = np.array([[5.0, 1.0]]), np.array([[[0.0, 0.0], [0.15, -0.84]]])
+    free = np.array([[[0.0, 0.0], [50.0, 50.0]]])
+    assert drive(ahead, passing, np.array([0]), config)[0][0] == drive(ahead, free, np.array([0]), config)[0][0] > 0
+
+
 def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
     A = tasks.reference_goal("cycle5")
     poses = tasks.reference_layout(5)
@@ -460,9 +475,7 @@ def test_fitted_drive_leaves_full_margin_plans_alone_and_fits_packed_ones():
     assert fitted.stop_distance < 0.75 < fitted.safety_distance  # the barrier lets the pair reach its targets
     crushed = np.array([[0.0, 0.0], [0.55, 0.0]])  # the band never moves below the collision distance
     assert math.isclose(fitted_drive(config, crushed, A, RHO, COLLISION, MARGIN).stop_distance, COLLISION)
-    assert fitted.guard_centre and not config.guard_centre
-    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0,
-                               guard_centre=False) == config
+    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0) == config
 
 
 def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypatch):

@@ -8,9 +8,10 @@ Usage::
 Each case runs one fixed-seed episode (random actions from a seeded generator, or a controller) and hashes, at every
 step, every agent's observation (float32 bytes), reward, the integer and boolean infos and the estimate error, the
 true poses, the contact counts and the estimate-error matrix. Cases: on-board and oracle at N = 5, the law and the
-planner on the reference task tree5 from layout pos2 at noise 0.05, a lossy delayed link at N = 7, the law at N = 10,
-N = 20 and 50, the image pipeline, the image-matched model (also at N = 20 with dropout and outliers), the stereo
-and uniform noise models at N = 20, and odometry noise with dropout and outliers.
+planner on the reference task tree5 from layout pos2 at noise 0.05, ``discovery+planner`` on cycle5 from pos7 (its
+turn at pi/3, and robots that pass within the barrier's band, where the centre bound acts), a lossy delayed link
+at N = 7, the law at N = 10, N = 20 and 50, the image pipeline, the image-matched model (also at N = 20 with
+dropout and outliers), the stereo and uniform noise models at N = 20, and odometry noise with dropout and outliers.
 
 The hashes are bit-exact, so they depend on the machine's maths library as well as on the code (numpy's SIMD
 kernels, OpenBLAS's by CPU): the file keeps one set per machine (``machine_line``), ``--write`` adds or replaces this
@@ -75,7 +76,7 @@ def episode_hash(A: np.ndarray, rho: float, steps: int, spec: str | None = None,
 
 
 def cases() -> dict[str, dict]:
-    tree5 = tasks.reference_task("tree5")
+    tree5, cycle5 = tasks.reference_task("tree5"), tasks.reference_task("cycle5")
     pos2 = tasks.reference_layout(2)
     return {
         "random-5": dict(A=tree5.A, rho=tree5.rho, steps=600),
@@ -84,6 +85,8 @@ def cases() -> dict[str, dict]:
                                noise_level=0.05),
         "planner-tree5-pos2": dict(A=tree5.A, rho=tree5.rho, steps=900, spec="planner", poses=pos2,
                                    noise_level=0.05),
+        "discovery-planner-cycle5-pos7": dict(A=cycle5.A, rho=cycle5.rho, steps=400, spec="discovery+planner",
+                                              poses=tasks.reference_layout(7), noise_level=0.05),
         "random-7-lossy": dict(A=tasks.path(7), rho=3.0, steps=500, comm_drop_rate=0.3, comm_delay_steps=3),
         "law-10": dict(A=tasks.path(10), rho=3.0, steps=500, spec="discovery+law"),
         "random-20": dict(A=tasks.path(20), rho=3.0, steps=200),

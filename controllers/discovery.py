@@ -47,7 +47,8 @@ Phases, per robot and from its own observation only:
   planner's is 0 (:class:`controllers.planner.RelabelPlanner`): it plans as soon as its robot knows every other and
   plans again once its robots have settled where a view (refined on the way) does not realize the goal; its
   targets clear every threshold by its margin, so a full turn would only delay it (on the reference suite its
-  median time to realize fell from 36.5 s to 32.0 s, and every on-board episode of the planner table planned once).
+  median time to realize fell from 36.5 s to 32.0 s, and every on-board episode of the planner table planned once;
+  30.1 s since it turns at pi/3 and bounds its centre's approach, 79 of those 80 episodes planning once).
   The switch is latched for the episode (the estimators never un-know a robot). A robot the search finds hands
   over at once: the task's own motion brings it closer, where its estimates are refined faster than by turning
   4 m away.

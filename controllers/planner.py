@@ -584,8 +584,11 @@ class RelabelPlanner:
     a refined view does not realize the goal). ``discovery_omega`` (pi/3 rad/s, the reference robots' omega_max):
     the rate it turns at, a full turn in 6 s; the law's pi/6 gives its first estimates 12 s of sightings from every
     direction before it moves on them, while the planner moves only once its robot knows every other and plans
-    with a margin, so the faster turn only shortens the discovery (on the reference suite everyone knows everyone
-    after 5.4 s instead of 6.5 s, and the anchored search's turns, which set the time at N >= 7, take half as long).
+    with a margin, so the faster turn shortens the discovery (on the reference suite everyone knows everyone after
+    5.4 s instead of 6.5 s, and the anchored search's turns, which set the time at N >= 7, take half as long). Over
+    the harshest links it costs: half the sightings per pass, and with 90 % of the messages lost or all of them 5 s
+    late, 3 of the communication table's 520 episodes miss that realize at pi/6 (``discovery:omega=0.5236+planner``,
+    the better choice there; docs/benchmark.md).
     """
 
     discovery_min_time = 0.0

@@ -81,6 +81,8 @@ def centre_speed_limits(rel: np.ndarray, own: np.ndarray, v_max: float, safety_d
     others[m, own] = np.inf
     d = np.linalg.norm(others, axis=2)  # (M, N)
     near = d < safety_distance  # False where d is inf or NaN (unknown robots)
+    if not near.any():  # the usual step of the planner's drive: nobody in the band, the bounds are +-v_max
+        return np.full(len(own), -float(v_max)), np.full(len(own), float(v_max))
     ahead = np.where(near, others[..., 0] / np.where(near, d, 1.0), 0.0)  # (M, N) cos(bearing)
     cap = v_max * (d - stop_distance) / (safety_distance - stop_distance)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -6,15 +6,18 @@ Card
 registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
 ``omega=None`` takes the task controller's ``discovery_omega`` where it has one (the planner's: pi/3 rad/s, the
 reference robots' omega_max, a turn in 6 s), else :data:`DEFAULT_OMEGA` (pi/6, a turn in 12 s: the law and the
-policies).
+policies); with it, the controller's ``discovery_poor_link_omega`` (the planner's: pi/6), at which a robot turns
+from the first call at which its controller says its link is poor (``poor_link``: the planner judges the statuses
+it hears; :class:`controllers.planner.RelabelPlanner`): over a link that loses most messages, or delivers them late,
+the estimator needs more sightings per pass.
 
 Phases, per robot and from its own observation only:
 
-- ``"turn"``: zero linear velocity, constant angular velocity ``omega`` (rad/s; the action is ``omega / omega_max``,
-  clipped to [-1, 1]; a rate beyond ``omega_max`` turns at ``omega_max``, and every full turn below, ``2 pi /
-  |omega|``, is timed at the rate turned). Turning in place lets every robot see its neighbours and be seen by
-  them, so Method 2 (or the least-squares fit) finds the transforms and chains complete the rest (the seed's
-  discovery).
+- ``"turn"``: zero linear velocity, constant angular velocity ``omega`` (rad/s, or the poor-link rate above; the
+  action is ``omega / omega_max``, clipped to [-1, 1]; a rate beyond ``omega_max`` turns at ``omega_max``, and
+  every full turn below, ``2 pi / |omega|``, is timed at the rate turned). Turning in place lets every robot see
+  its neighbours and be seen by them, so Method 2 (or the least-squares fit) finds the transforms and chains
+  complete the rest (the seed's discovery).
 - ``"explore"`` (beyond the seed, ``explore=True``): the seed assumes that every robot sees at least one other
   and that these sightings connect the team. With a camera of 4 m range that fails at the reference layouts pos9
   and pos10, whose robots form two groups more than 4 m apart. The search is anchored on the first agent (index
@@ -57,7 +60,10 @@ The wrapped controller is called at every step with all observations, so its own
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
-Version history: ``omega=None`` takes the task controller's ``discovery_omega`` (December 2026; before, pi/6 for
+Version history: a robot whose task controller judges its link poor turns at the controller's
+``discovery_poor_link_omega`` (December 2026: the planner's pi/3 turn had missed 3 of the communication table's 520
+episodes, at drop 0.9 and 5 s of delay, that realize at pi/6). ``omega=None`` takes the task controller's
+``discovery_omega`` (December 2026; before, pi/6 for
 every controller, and a rate beyond omega_max was clipped while the full turn was timed at the rate asked for).
 ``min_time=None`` takes the task controller's ``discovery_min_time`` (December 2026; before, one
 full turn for every controller). The anchored spiral search (``spacing``, December 2026) replaced legs to the points
@@ -115,6 +121,8 @@ class Discovery:
         explore: search when a full turns did not find the anchor; spacing: metres between the turns of a
         searcher's spiral (> 0). Numbers must be finite, not bools."""
         controller = build_controller(controller) if isinstance(controller, str) else controller
+        # a rate taken from the task controller comes with its rate for a poor link (the planner's: pi/6), if any
+        self._poor_link_omega = getattr(controller, "discovery_poor_link_omega", None) if omega is None else None
         if omega is None:  # the task controller's own (the planner's: pi/3), else pi/6
             omega = getattr(controller, "discovery_omega", None)
         omega = DEFAULT_OMEGA if omega is None else omega
@@ -144,6 +152,9 @@ class Discovery:
         resolved = dict(params)
         if resolved["omega"] is None:
             resolved["omega"] = declared(inner, "discovery_omega") or DEFAULT_OMEGA
+            poor_link_omega = declared(inner, "discovery_poor_link_omega")
+            if poor_link_omega is not None:  # only where declared, so that the other controllers' keys stand
+                resolved["poor_link_omega"] = poor_link_omega
         if resolved["min_time"] is None:
             resolved["min_time"] = declared(inner, "discovery_min_time")
         return resolved
@@ -161,9 +172,10 @@ class Discovery:
         self._dt = spec.dt
         self._v_max = spec.v_max
         rate = min(abs(self.omega), spec.omega_max)  # rad/s the robots can turn at
-        self._turn = np.array([0.0, math.copysign(rate / spec.omega_max, self.omega)], dtype=np.float32)
+        self._omega_max = spec.omega_max
         self.full_turn, self.min_time = self._timing(rate)
         self.phases = {agent: PHASES[0] for agent in spec.agents}
+        self._rate = {agent: rate for agent in spec.agents}  # rad/s each robot turns at (slower on a poor link)
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
         self._paused_at: dict[str, float] = {}  # s, when a searcher stopped for an estimate forming
         self._drive_until = {agent: 0.0 for agent in spec.agents}  # s, a searcher ignores forming estimates until
@@ -179,16 +191,31 @@ class Discovery:
                 continue
             i = self._index[agent]
             view = unpack(obs, self._layout, i)
-            if timed_out or (elapsed >= self.min_time and view.known.all()):
+            full_turn, min_time = self._timing(self._agent_rate(agent))
+            if timed_out or (elapsed >= min_time and view.known.all()):
                 self.phases[agent] = "task"
                 continue
             # the lowest-indexed robot of each group that has not found the anchor searches; the rest wait turning
-            searching = (self.explore and elapsed >= SEARCH_AFTER_TURNS * self.full_turn and i != ANCHOR
+            searching = (self.explore and elapsed >= SEARCH_AFTER_TURNS * full_turn and i != ANCHOR
                          and not view.known[:i].any())
             self.phases[agent] = "explore" if searching else "turn"
-            moving = searching and not self._pause(agent, view, elapsed)
-            actions[agent] = self._search(agent, view) if moving else self._turn.copy()
+            moving = searching and not self._pause(agent, view, elapsed, full_turn)
+            actions[agent] = self._search(agent, view) if moving else self._turn(agent)
         return actions
+
+    def _agent_rate(self, agent: str) -> float:
+        """The rate (rad/s) ``agent`` turns at: from the first call at which its task controller says its link is
+        poor (``poor_link``, the planner's judgement of the statuses it hears) on, the controller's
+        ``discovery_poor_link_omega`` where that is slower (only where the rate itself was taken from the
+        controller: an ``omega`` given is kept)."""
+        if (self._poor_link_omega is not None and getattr(self.controller, "poor_link", False)
+                and abs(self._poor_link_omega) < self._rate[agent]):
+            self._rate[agent] = min(abs(self._poor_link_omega), self._omega_max)
+        return self._rate[agent]
+
+    def _turn(self, agent: str) -> np.ndarray:
+        """The action that turns ``agent`` in place at its rate, in the direction of ``omega``."""
+        return np.array([0.0, math.copysign(self._rate[agent] / self._omega_max, self.omega)], dtype=np.float32)
 
     def outbox(self) -> dict[str, np.ndarray]:
         """The task controller's messages (it talks during the discovery too)."""
@@ -198,17 +225,17 @@ class Discovery:
         if hasattr(self.controller, "inbox"):
             self.controller.inbox(messages)
 
-    def _pause(self, agent: str, view, elapsed: float) -> bool:
+    def _pause(self, agent: str, view, elapsed: float, full_turn: float) -> bool:
         """Whether a searcher stops and turns. It stops when some robot it does not know has an estimate forming (a
         fit of the pair, fresh but not yet trusted: the unknown slot's age is at most FORMING_S), so it is being
         seen and passing on would lose the sightings before they are trusted; it stays for PAUSE_TURNS full turns
         (the cameras sweep past each other once a turn), unless it comes to know the anchor, then drives on for
         at least a full turn before it stops again."""
         if agent in self._paused_at:
-            if elapsed - self._paused_at[agent] < PAUSE_TURNS * self.full_turn:
+            if elapsed - self._paused_at[agent] < PAUSE_TURNS * full_turn:
                 return True
             del self._paused_at[agent]
-            self._drive_until[agent] = elapsed + self.full_turn
+            self._drive_until[agent] = elapsed + full_turn
             return False
         if elapsed >= self._drive_until[agent] and bool(np.any(~view.known & (view.age <= FORMING_S))):
             self._paused_at[agent] = elapsed
@@ -237,7 +264,7 @@ class Discovery:
             # turning call by the arc it would have driven, so that a carrot beyond a gap too narrow to pass is given up
             if np.any(close & (near[:, 0] > 0)):
                 self._spiral_angle[agent] = angle + self._arc_step(angle, self._v_max * self._dt)
-                return self._turn.copy()
+                return self._turn(agent)
             return np.array([1.0, 0.0], dtype=np.float32)
         known_xy = here + rotate(theta, near)  # (K, 2) in F^i(0)
         # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the spiral

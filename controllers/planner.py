@@ -117,6 +117,12 @@ INTENT_SIZE = 4
 # the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
 READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
 STATUS = 8
+# the link as a robot hears it during the discovery (every robot broadcasts a status every step): no status at all
+# in the first POOR_LINK_DELAY_S (a link that delays by more), or fewer than POOR_LINK_HEARD of the statuses sent
+# since the first one arrived, counted over at least POOR_LINK_SAMPLE_S, is a poor link (see ``poor_link``)
+POOR_LINK_DELAY_S = 3.0
+POOR_LINK_HEARD = 0.25
+POOR_LINK_SAMPLE_S = 2.0
 @dataclass(frozen=True)
 class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
@@ -587,12 +593,17 @@ class RelabelPlanner:
     with a margin, so the faster turn shortens the discovery (on the reference suite everyone knows everyone after
     5.4 s instead of 6.5 s, and the anchored search's turns, which set the time at N >= 7, take half as long). Over
     the harshest links it costs: half the sightings per pass, and with 90 % of the messages lost or all of them 5 s
-    late, 3 of the communication table's 520 episodes miss that realize at pi/6 (``discovery:omega=0.5236+planner``,
-    the better choice there; docs/benchmark.md).
+    late, 3 of the communication table's 520 episodes missed at that rate that realize at pi/6. So each robot
+    judges the link by what it hears of the others' statuses (one per robot per step): ``poor_link`` turns True,
+    for the episode, when no status arrived in the first ``POOR_LINK_DELAY_S`` (3 s: the link delays by more) or,
+    over at least ``POOR_LINK_SAMPLE_S`` (2 s) since the first one, it heard fewer than ``POOR_LINK_HEARD`` (a
+    quarter) of those sent; ``discovery+planner`` then turns that robot at ``discovery_poor_link_omega`` (pi/6)
+    instead. On a link that loses at most half the messages or delays them at most 2 s nothing changes.
     """
 
     discovery_min_time = 0.0
     discovery_omega = math.pi / 3
+    discovery_poor_link_omega = math.pi / 6
     intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
@@ -671,6 +682,9 @@ class RelabelPlanner:
         self._status[:, ARRIVED_STEP] = -1.0
         self._heard = np.zeros(self._n, dtype=int)  # step each robot was last heard (0: the grace of the start)
         self._plans_heard: dict[int, tuple[int, np.ndarray, np.ndarray, int]] = {}  # j -> (number, b, y, step)
+        self._statuses_heard = 0
+        self._first_heard_step: int | None = None  # the step at which the first status arrived
+        self.poor_link = False  # latched: see the class card
         self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
         self.infeasible = reason is not None
@@ -683,6 +697,9 @@ class RelabelPlanner:
 
     def inbox(self, messages: dict[str, list]) -> None:
         for _, received in messages.items():
+            if received and self._first_heard_step is None:
+                self._first_heard_step = self.step
+            self._statuses_heard += len(received)
             for sender, payload in received:
                 j = self._index[sender]
                 self._heard[j] = self.step
@@ -710,6 +727,8 @@ class RelabelPlanner:
         satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
         status = self._status[me]
         status[READY], status[SATISFIED] = ready, satisfied
+        if not self.poor_link:
+            self.poor_link = self._judge_link()
         if not self.infeasible:
             self._lead_or_follow(rel, odometry, ready)
         action = np.zeros(2, dtype=np.float32)
@@ -733,6 +752,19 @@ class RelabelPlanner:
         self.intent = {name: intent}
         self._compose(status)
         return {name: action}
+
+    def _judge_link(self) -> bool:
+        """Whether the statuses heard so far show a poor link (see the class card): none in the first
+        ``POOR_LINK_DELAY_S``, or too few of those sent since the first arrived."""
+        if self._n < 2:
+            return False
+        if self._first_heard_step is None:
+            return self.step * self._dt >= POOR_LINK_DELAY_S
+        # on a perfect link every inbox since the first that brought any (after call _first_heard_step) brings n - 1
+        inboxes = self.step - self._first_heard_step
+        if inboxes * self._dt < POOR_LINK_SAMPLE_S:
+            return False
+        return self._statuses_heard < POOR_LINK_HEARD * (self._n - 1) * inboxes
 
     def _stale_nearby(self, view: ObservationView) -> bool:
         """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""

@@ -132,6 +132,16 @@ class SafetyFilter:
         """The wrapped controller's turning rate for ``discovery+safe+SPEC`` (rad/s), likewise."""
         return getattr(self.controller, "discovery_omega", None)
 
+    @property
+    def discovery_poor_link_omega(self) -> float | None:
+        """The wrapped controller's turning rate on a poor link (rad/s), likewise."""
+        return getattr(self.controller, "discovery_poor_link_omega", None)
+
+    @property
+    def poor_link(self) -> bool:
+        """Whether the wrapped controller judges its link poor (the planner's ``poor_link``)."""
+        return getattr(self.controller, "poor_link", False)
+
     def outbox(self) -> dict[str, np.ndarray]:
         return getattr(self.controller, "outbox", dict)()
 

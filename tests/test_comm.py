@@ -129,3 +129,39 @@ def test_a_team_refuses_agents_it_was_not_reset_for():
     ctrl = make_controller("law")
     with pytest.raises(ValueError, match=r"no controller for \['robot_0'\]: call reset"):
         ctrl({"robot_0": np.zeros(11, dtype=np.float32)})
+
+
+@pytest.mark.parametrize("link, poor", [({}, False), ({"comm_drop_rate": 0.5}, False),
+                                        ({"comm_delay_steps": 20}, False), ({"comm_drop_rate": 0.9}, True),
+                                        ({"comm_delay_steps": 50}, True)])
+def test_the_planners_discovery_turns_slower_where_the_robot_hears_a_poor_link(link, poor):
+    # each robot judges the link from the statuses it hears: none in the first 3 s (a delay beyond), or under a
+    # quarter of those sent over 2 s, is poor, and its discovery turn drops from pi/3 to the planner's pi/6 (more
+    # sightings per pass for the estimator's rarer or later messages); a link that loses half or delays 2 s is not
+    from controllers.base import receive_messages, send_messages
+
+    env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, max_steps=60, **link)
+    ctrl = make_controller("discovery+planner")
+    obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(10)})  # pos10: two far groups
+    ctrl.reset(env.team_spec())
+    turning = []
+    while env.agents:
+        actions = ctrl(obs)
+        turning.append([actions[a][1] for a in env.agents if ctrl.members[a].phases[a] != "task"])
+        send_messages(ctrl, env.comm)
+        obs, _, _, _, infos = env.step(actions)
+        receive_messages(ctrl, infos)
+    assert [m.controller.poor_link for m in ctrl.members.values()] == [poor] * 5
+    assert turning[0] == [1.0] * 5  # everyone starts at pi/3 = omega_max
+    assert turning[-1] and set(turning[-1]) == {0.5 if poor else 1.0}  # the robots still turning, at pi/6 if poor
+    # an omega given is kept whatever the link
+    given = make_controller("discovery:omega=1.0+planner")
+    obs, _ = env.reset(seed=0, options={"initial_poses": tasks.reference_layout(10)})
+    given.reset(env.team_spec())
+    while env.agents:
+        actions = given(obs)
+        last = [actions[a][1] for a in env.agents if given.members[a].phases[a] != "task"]
+        send_messages(given, env.comm)
+        obs, _, _, _, infos = env.step(actions)
+        receive_messages(given, infos)
+    assert last and np.allclose(last, 1.0 / env.config.omega_max)

@@ -399,9 +399,9 @@ def test_job_key_and_episode_seed_are_stable():
 
 
 def test_job_key_follows_what_the_discovery_takes_from_its_task_controller(monkeypatch):
-    """discovery+planner turns at the planner's discovery_omega and waits its discovery_min_time (the discovery's
-    own defaults are None): a change of either is a new key (the law's is as before, when omega was pi/6: see
-    test_job_key_and_episode_seed_are_stable)."""
+    """discovery+planner turns at the planner's discovery_omega (its discovery_poor_link_omega on a poor link) and
+    waits its discovery_min_time (the discovery's own defaults are None): a change of any is a new key (the law's is
+    as before, when omega was pi/6: see test_job_key_and_episode_seed_are_stable)."""
     from controllers.planner import RelabelPlanner
 
     suite = parse_suite(TINY)
@@ -415,6 +415,9 @@ def test_job_key_follows_what_the_discovery_takes_from_its_task_controller(monke
     monkeypatch.undo()
     monkeypatch.setattr(RelabelPlanner, "discovery_min_time", 1.0)
     assert key("discovery+planner") != planner
+    monkeypatch.undo()
+    monkeypatch.setattr(RelabelPlanner, "discovery_poor_link_omega", 0.4)
+    assert key("discovery+planner") != planner and key("discovery+safe+planner") != safe
 
 
 def test_job_key_follows_resolved_defaults(monkeypatch):

@@ -9,17 +9,21 @@ right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead 
 
 :func:`centre_speed_limits` (pure): bounds on a robot's forward speed that keep its centre's own approach to every
 robot in the band within the same cap (the barrier caps a point's velocity; a unicycle's centre moves along its
-heading). The planner's drive uses both (:func:`controllers.planner.drive`); ``SafetyFilter`` the barrier only.
+heading). The planner's drive (:func:`controllers.planner.drive`) and ``SafetyFilter`` use both.
 
 ``SafetyFilter(controller, safety_distance=1.0, stop_distance=0.7, bias=0.5, look_ahead=0.1)``, registered as
 ``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per
 robot and from its own observation only, the wrapped controller's action ``(v, omega)`` is read as the velocity of
 the point ``look_ahead`` ahead of the robot, ``u = (v, look_ahead omega)`` in its body frame (the inverse of
 :func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against the robot's own
-estimates of the others (only those it knows), and mapped back; an action that the barrier does not block is sent
-unchanged. Messages pass through (a guided policy's planner keeps talking). A safety layer of this kind is how
-learned policies are usually deployed beside a certified filter; the benchmark names it in the controller spec, so
-a filtered policy is never reported as the bare one.
+estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
+:func:`centre_speed_limits` (the same robots); an action that neither changes is sent unchanged. Messages pass
+through (a guided policy's planner keeps talking). A safety layer of this kind is how learned policies are usually
+deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is never
+reported as the bare one.
+
+Version history: ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's
+only, as the planner's drive did before ``f681aba``).
 """
 
 from __future__ import annotations
@@ -66,19 +70,22 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
 
 
 def centre_speed_limits(rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
-                        stop_distance: float) -> tuple[np.ndarray, np.ndarray]:
+                        stop_distance: float, known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Bounds ``(lo, hi)`` ``(M,)`` on the forward speed v of each robot that keep its *centre's* approach to every
     robot nearer than ``safety_distance`` within the barrier's cap, ``v cos(bearing) <= v_max (d - stop_distance) /
     (safety_distance - stop_distance)``, clipped to ``[-v_max, v_max]``.
 
     Why: a unicycle's centre moves along its heading only, so a velocity the barrier allows for a point ahead of the
     robot (the near-identity mapping) can still carry the centre towards a neighbour while the point swings aside.
-    rel: ``(M, N, 2)`` every robot's position in each robot's body frame (x ahead); own: ``(M,)`` own index. Where the
-    bounds cross (a robot pinched front and back), both are 0.
+    rel: ``(M, N, 2)`` every robot's position in each robot's body frame (x ahead); own: ``(M,)`` own index; known:
+    ``(M, N)`` which robots the bounds may use (None: all). Where the bounds cross (a robot pinched front and back),
+    both are 0.
     """
     m = np.arange(len(own))
     others = np.array(rel, dtype=float)
     others[m, own] = np.inf
+    if known is not None:
+        others[~known] = np.inf
     d = np.linalg.norm(others, axis=2)  # (M, N)
     near = d < safety_distance  # False where d is inf or NaN (unknown robots)
     if not near.any():  # the usual step of the planner's drive: nobody in the band, the bounds are +-v_max
@@ -159,14 +166,19 @@ class SafetyFilter:
         action = np.stack([np.asarray(actions[name], dtype=float) for name in names])  # (M, 2) normalised
         v, omega = action[:, 0] * self._v_max, action[:, 1] * self._omega_max
         u = np.stack([v, self.look_ahead * omega], axis=1)  # (M, 2) velocity of the look-ahead point
-        filtered, blocked = barrier_filter(u, np.stack([view.rel for view in views]), own, self._v_max,
-                                           self.safety_distance, self.stop_distance, self.bias,
-                                           np.stack([view.known for view in views]))
+        rel, known = np.stack([view.rel for view in views]), np.stack([view.known for view in views])  # (M, N, ...)
+        filtered, blocked = barrier_filter(u, rel, own, self._v_max, self.safety_distance, self.stop_distance,
+                                           self.bias, known)
+        speed = np.linalg.norm(filtered, axis=1)
+        filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
+        v_safe, omega_safe = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
+        v_safe, omega_safe = np.where(blocked, v_safe, v), np.where(blocked, omega_safe, omega)
+        # the barrier caps the look-ahead point's approach; bound the centre's too, as the planner's drive does
+        lo, hi = centre_speed_limits(rel, own, self._v_max, self.safety_distance, self.stop_distance, known)
+        bounded = (v_safe < lo) | (v_safe > hi)
+        blocked |= bounded
         if blocked.any():
             self.blocked_steps += int(blocked.sum())
-            speed = np.linalg.norm(filtered, axis=1)
-            filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
-            v_safe, omega_safe = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
-            safe = to_action(v_safe, omega_safe, self._v_max, self._omega_max)
+            safe = to_action(np.clip(v_safe, lo, hi), omega_safe, self._v_max, self._omega_max)
             action = np.where(blocked[:, None], safe, action)
         return {name: action[k].astype(np.float32) for k, name in enumerate(names)}

@@ -16,7 +16,9 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
 Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K]
-[--out out/time_split.md]``. Medians are over the realized episodes.
+[--trust-floor M] [--out out/time_split.md]``. Medians are over the realized episodes. ``--trust-floor`` is an
+experiment, not an env setting: it replaces the estimator's floor on the trusted standard deviation
+(``minik_env.estimation._TRUST_FLOOR``, 0.07 m) for this run, to measure what a looser gate would give.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from controllers.discovery import Discovery  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
-from minik_env import parallel_env  # noqa: E402
+from minik_env import estimation, parallel_env  # noqa: E402
 
 
 def split(job, spec: str) -> dict:
@@ -81,8 +83,13 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--controllers", default="discovery+law,discovery+planner")
     parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
+    parser.add_argument("--trust-floor", type=float, help="m: the estimator's trust floor for this run (0.07 m)")
     parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
     args = parser.parse_args()
+    if args.trust_floor is not None:
+        if not args.trust_floor > 0:
+            parser.error("--trust-floor must be > 0 (metres)")
+        estimation._TRUST_FLOOR = args.trust_floor
     specs = [s for s in args.controllers.split(",") if s]
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs

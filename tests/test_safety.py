@@ -135,3 +135,32 @@ def test_centre_speed_limits_bound_the_centres_approach_ahead_and_behind():
     for v in (lo, hi):
         ok = (d >= 1.0) | (v[:, None] * cos <= 0.2 * (d - 0.5) / 0.5 + 1e-12) | (lo == hi)[:, None]
         assert ok.all()
+
+
+class TurnAway:
+    """Robot 0 drives ahead at full speed turning right as fast as it can; the others stand still."""
+
+    def reset(self, spec):
+        pass
+
+    def __call__(self, observations):
+        return {name: np.array([1.0, -1.0] if name == "robot_0" else [0.0, 0.0], dtype=np.float32)
+                for name in observations}
+
+
+def test_the_safety_layer_bounds_the_centres_approach_not_only_the_look_ahead_points():
+    # a neighbour 0.85 m away at 45 deg to the left, the robot turning right at full speed: the look-ahead point
+    # (0.1 m ahead) closes at cos45 (0.2 - 0.1 omega_max) = 0.067 m/s, under the barrier's cap 0.2 (0.85 - 0.7) / 0.3
+    # = 0.1, but the centre at cos45 0.2 = 0.141: its forward speed is bounded to 0.1 / cos45
+    env = minik_env.parallel_env([[0, 1], [1, 0]], 3.0, observation="oracle", arena=None)
+    gap = 0.85 / np.sqrt(2)
+    obs, _ = env.reset(seed=0, options={"initial_poses": [[0.0, 0.0, 0.0], [gap, gap, 0.0]]})
+    spec = env.team_spec()
+    safe = SafetyFilter(TurnAway())
+    safe.reset(spec)
+    action = safe(obs)
+    assert action["robot_0"][0] == pytest.approx(0.1 / np.cos(np.pi / 4) / spec.v_max, rel=1e-5)
+    assert action["robot_0"][1] == pytest.approx(-1.0) and safe.blocked_steps == 1
+    u = np.array([[spec.v_max, -0.1 * spec.omega_max]])  # what the barrier alone sees: not blocked
+    assert not barrier_filter(u, one_other([gap, gap]), np.array([0]), spec.v_max, SAFETY, STOP, BIAS)[1][0]
+    np.testing.assert_array_equal(action["robot_1"], [0.0, 0.0])

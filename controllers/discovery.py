@@ -76,6 +76,8 @@ place for good).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -106,6 +108,26 @@ def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn:
     return (SEARCH_AFTER_TURNS + PAUSE_TURNS) * full_turn + math.pi * radius**2 / (spacing * v_max)
 
 
+def from_task_controller(declaration: Callable[[str], Any], omega: float | None,
+                         min_time: float | None) -> dict[str, Any]:
+    """``omega`` and ``min_time`` as the discovery takes them, the None ones from its task controller's declarations
+    (``declaration(name)``: the attribute it declares, or None): omega=None takes ``discovery_omega`` (else
+    :data:`DEFAULT_OMEGA`) and with it ``discovery_poor_link_omega`` (the key ``"poor_link_omega"``, only where
+    declared, so that the benchmark keys of the controllers without one stand); min_time=None takes
+    ``discovery_min_time`` (None: one full turn, which omega and the robots' omega_max fix). The one rule for
+    :class:`Discovery` (from the controller) and the benchmark key (from its resolved spec)."""
+    taken: dict[str, Any] = {"omega": omega, "min_time": min_time}
+    if omega is None:  # the task controller's own (the planner's: pi/3, and pi/6 on a poor link), else pi/6
+        declared_omega = declaration("discovery_omega")
+        taken["omega"] = DEFAULT_OMEGA if declared_omega is None else declared_omega
+        poor_link_omega = declaration("discovery_poor_link_omega")
+        if poor_link_omega is not None:
+            taken["poor_link_omega"] = poor_link_omega
+    if min_time is None:  # the task controller's own (the planner's: 0), else one full turn (set at reset)
+        taken["min_time"] = declaration("discovery_min_time")
+    return taken
+
+
 @register("discovery")
 class Discovery:
     """Turn in place (and search) until every other robot is known, then hand over to ``controller``."""
@@ -121,15 +143,11 @@ class Discovery:
         explore: search when a full turns did not find the anchor; spacing: metres between the turns of a
         searcher's spiral (> 0). Numbers must be finite, not bools."""
         controller = build_controller(controller) if isinstance(controller, str) else controller
-        # a rate taken from the task controller comes with its rate for a poor link (the planner's: pi/6), if any
-        self._poor_link_omega = getattr(controller, "discovery_poor_link_omega", None) if omega is None else None
-        if omega is None:  # the task controller's own (the planner's: pi/3), else pi/6
-            omega = getattr(controller, "discovery_omega", None)
-        omega = DEFAULT_OMEGA if omega is None else omega
+        taken = from_task_controller(lambda name: getattr(controller, name, None), omega, min_time)
+        omega, min_time = taken["omega"], taken["min_time"]
+        self._poor_link_omega = taken.get("poor_link_omega")
         if check_number("omega", omega) == 0:
             raise ValueError(f"omega must be a finite non-zero turning rate, got {omega!r}")
-        if min_time is None:  # the task controller's own (the planner's: 0), else one full turn (set at reset)
-            min_time = getattr(controller, "discovery_min_time", None)
         check_number("min_time", min_time, low=0.0, none=True)
         bound = 2 * math.pi / abs(omega) if min_time is None else min_time  # the full turn is never shorter
         if max_time is not None and check_number("max_time", max_time, none=True) < bound:
@@ -146,18 +164,10 @@ class Discovery:
     @staticmethod
     def resolve_deferred(params: dict) -> dict:
         """The benchmark key's parameters (:func:`controllers.base.resolved_spec`) with omega and min_time resolved
-        as ``__init__`` resolves them from the task controller's declarations (min_time stays None where it is
-        one full turn, which omega and the env's omega_max fix)."""
+        as ``__init__`` resolves them, by :func:`from_task_controller` from the task controller's declarations."""
         inner = params["controller"]
-        resolved = dict(params)
-        if resolved["omega"] is None:
-            resolved["omega"] = declared(inner, "discovery_omega") or DEFAULT_OMEGA
-            poor_link_omega = declared(inner, "discovery_poor_link_omega")
-            if poor_link_omega is not None:  # only where declared, so that the other controllers' keys stand
-                resolved["poor_link_omega"] = poor_link_omega
-        if resolved["min_time"] is None:
-            resolved["min_time"] = declared(inner, "discovery_min_time")
-        return resolved
+        return {**params, **from_task_controller(lambda name: declared(inner, name), params["omega"],
+                                                 params["min_time"])}
 
     def _timing(self, rate: float) -> tuple[float, float]:
         """(full turn, min_time) in seconds at the turning rate ``rate`` (rad/s)."""

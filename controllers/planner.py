@@ -58,10 +58,7 @@ argument is listed in the class docstring.
    ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
-   it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has arrived
-   where its view misses the goal looks the same way while it waits for the next plan, which would otherwise be
-   made again and again from stale views (over a link that delays every message 5 s, a team replanned every 15 s
-   until the clock ran out). A plan that clears its
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. A plan that clears its
    constraints by less than the margin (a packed goal: the search found none with the full margin) is driven to
    with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
    every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
@@ -552,9 +549,8 @@ class RelabelPlanner:
             (centre to centre) and allows no approach at ``stop_distance``; ``0 < stop_distance < safety_distance``.
         bias: sideways push (fraction of v_max, to the right of a blocking robot) that breaks head-on deadlocks.
         hold_margin: a robot holds still while its own view realizes the goal with this margin.
-        look_after_s, look_range, look_omega: a holding robot (or one arrived at its target where its view misses
-            the goal) that places some robot within ``look_range`` (the camera's range) on an estimate older than
-            ``look_after_s`` turns in place at ``look_omega`` instead of
+        look_after_s, look_range, look_omega: a holding robot that places some robot within ``look_range`` (the
+            camera's range) on an estimate older than ``look_after_s`` turns in place at ``look_omega`` instead of
             standing still, until that robot is seen again (None: never look). Its centre stays put, so the goal's
             geometry is untouched; what it sees refreshes, or corrects, a view that may hold the goal only on a
             stale estimate (a searcher pushed at a wall whose odometry then drifted unseen).
@@ -746,13 +742,11 @@ class RelabelPlanner:
             arrived = distance[0] < self._plan_drive.tolerance
             status[ARRIVED_STEP] = (status[ARRIVED_STEP] if status[ARRIVED_STEP] >= 0 else self.step) if arrived \
                 else -1.0
-            if (satisfied or arrived) and self._stale_nearby(view):
-                # turn in place to see again whom it holds the goal with, or, arrived where its view misses the goal,
-                # whom the next plan will be made from (a stale view there is replanned on without end)
+            if not satisfied:  # hold still while its own view realizes the goal
+                action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
+            elif self._stale_nearby(view):  # ... or turn in place to see again whom it holds it with
                 action = to_action(np.zeros(1), np.full(1, self.look_omega), self._env_v_max,
                                    self._env_omega_max)[0]
-            elif not satisfied:  # hold still while its own view realizes the goal
-                action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
             intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
         status[GAVE_UP] = self.infeasible
         self.intent = {name: intent}

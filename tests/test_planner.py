@@ -211,43 +211,6 @@ def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
     assert not any(a.any() for a in actions(team("planner:look_after_s=60"), near).values())
 
 
-def test_an_arrived_robot_whose_view_misses_the_goal_turns_in_place_to_see_a_stale_neighbour_again():
-    # robot 1 stands on its target, but its view misses the goal (it places a neighbour 10 m off): with a fresh view
-    # it waits for the next plan, standing still; with a stale estimate of a robot within look_range it turns in place
-    # meanwhile, so that the next plan rests on new sightings (over a link that delays every message 5 s a team
-    # replanned on stale views every 15 s for 600 s: edge_plus_path3 pos7 in scripts/comm_table.py)
-    A = tasks.reference_goal("cycle5")
-    goal = plan_targets(A, tasks.reference_layout(5)[:, :2], RHO, COLLISION, PlanConfig()).targets  # (5, 2), margin
-    spec = fake_env(A)
-    rel = relative_positions(np.c_[goal, np.zeros(5)])  # (5, 5, 2)
-    linked = int(np.flatnonzero(A[1])[0])  # a neighbour of robot 1 in the goal
-    near = min((j for j in range(5) if j not in (1, linked)), key=lambda j: np.linalg.norm(goal[j] - goal[1]))
-    assert np.linalg.norm(goal[near] - goal[1]) <= 4.0
-
-    def actions(ctrl, *, missing: bool, stale: bool) -> dict[str, np.ndarray]:
-        view, age = rel.copy(), np.zeros((5, 5))
-        if missing:
-            view[1, linked] = [10.0, 0.0]  # robot 1's view breaks the edge (1, linked)
-        if stale:
-            age[1, near] = 30.0
-        obs = build_observations(np.zeros((5, 3)), Estimates(view, np.ones((5, 5), dtype=bool), age), A, RHO)
-        return talk(ctrl, {f"robot_{i}": obs[i] for i in range(5)})
-
-    def team():
-        ctrl = make_controller("planner")
-        ctrl.reset(spec)
-        for _ in range(3):  # plan (zero travel) and adopt it
-            held = actions(ctrl, missing=False, stale=False)
-        assert all(not a.any() for a in held.values()) and planning(ctrl).plans == 1
-        return ctrl
-
-    waiting = actions(team(), missing=True, stale=False)
-    assert not waiting["robot_1"].any()  # arrived: nothing to drive to
-    looking = actions(team(), missing=True, stale=True)
-    assert np.allclose(looking["robot_1"], [0.0, math.pi / 6 / spec.omega_max])
-    assert not any(looking[f"robot_{i}"].any() for i in (0, 2, 3, 4))
-
-
 def test_a_silent_leader_is_replaced():
     # robot 0's broadcasts never arrive: after silence_s robot 1 leads, robot 0 defers to its plan, all converge
     A = tasks.reference_goal("cycle5")

@@ -123,6 +123,8 @@ STATUS = 8
 POOR_LINK_DELAY_S = 3.0
 POOR_LINK_HEARD = 0.25
 POOR_LINK_SAMPLE_S = 2.0
+
+
 @dataclass(frozen=True)
 class PlanConfig:
     """Target search: margin (m), descent ``iterations`` and ``step``, ``travel_weight`` of the pull towards the
@@ -581,7 +583,8 @@ class RelabelPlanner:
     episode), ``target`` ((2,) in its F^i(0), NaN before a plan), ``best_distance``, ``infeasible`` and
     ``infeasible_reason`` (it gave up: see step 5 of the module card), ``intent`` (after each call, float32
     ``(INTENT_SIZE,)``: its target (x, y) in its ego frame, 1 when it has a target, 1 when its view holds the goal;
-    zeros while it has none: what a policy guided by the planner reads, see :mod:`controllers.ppo`). Until its first
+    zeros while it has none: what a policy guided by the planner reads, see :mod:`controllers.ppo`), ``poor_link``
+    (its judgement of the link, below). Until its first
     plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
 
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other

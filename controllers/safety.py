@@ -169,10 +169,12 @@ class SafetyFilter:
         rel, known = np.stack([view.rel for view in views]), np.stack([view.known for view in views])  # (M, N, ...)
         filtered, blocked = barrier_filter(u, rel, own, self._v_max, self.safety_distance, self.stop_distance,
                                            self.bias, known)
-        speed = np.linalg.norm(filtered, axis=1)
-        filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
-        v_safe, omega_safe = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
-        v_safe, omega_safe = np.where(blocked, v_safe, v), np.where(blocked, omega_safe, omega)
+        v_safe, omega_safe = v, omega
+        if blocked.any():  # map back only what the barrier changed (most steps nothing is near)
+            speed = np.linalg.norm(filtered, axis=1)
+            filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
+            mapped_v, mapped_omega = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
+            v_safe, omega_safe = np.where(blocked, mapped_v, v), np.where(blocked, mapped_omega, omega)
         # the barrier caps the look-ahead point's approach; bound the centre's too, as the planner's drive does
         lo, hi = centre_speed_limits(rel, own, self._v_max, self.safety_distance, self.stop_distance, known)
         bounded = (v_safe < lo) | (v_safe > hi)

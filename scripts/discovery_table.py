@@ -4,15 +4,16 @@ For each N and seed s: the goal ``random_feasible(N, 3.0, s)``, the env's random
 (on-board, calibrated noise; ``--start-extent`` widens the square of starts), and ``discovery:omega=OMEGA+stop``
 (the bare discovery motion: turn, then the anchored spiral search; ``--omega``: pi/6 rad/s, the law's and the
 policies' turn, by default; 1.0471975511965976 is the planner's, pi/3) until every robot knows every other
-(``env.known_matrix()`` all True) or ``--limit-s`` passes (success never ends these episodes: ``hold_steps`` is set
-beyond the limit).
+(``env.known_matrix()`` all True) or the team's time runs out: by default its own bound,
+``controllers.discovery.connect_time_bound(sqrt(2) * spread, ...)`` for the spread of its starts, so that a team
+counted as connected is one connected within its bound; with ``--limit-s``, that many seconds for every team
+(success never ends these episodes: ``hold_steps`` is set beyond the limit).
 
 Columns: teams connected; the median and the slowest time to connect (with the spread of its starts, the larger
-side of their bounding box); the largest ratio of a team's time to its bound,
-``controllers.discovery.connect_time_bound(sqrt(2) * spread, ...)`` (at most 1: every team within its bound); the
-teams not connected, with the share of known robot pairs at the limit.
+side of their bounding box); the largest ratio of a team's time to its bound (at most 1: every team within its
+bound); the teams not connected, with the share of known robot pairs when their time ran out.
 
-Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s 300]
+Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s S]
 [--start-extent M] [--omega W] [--out out/discovery_table.md]``.
 """
 
@@ -34,13 +35,15 @@ from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E40
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
+CLOCK_S = 3600.0  # s, the env's clock where each team is given its bound (starts across the 20 m arena: 3,025 s)
 
-def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None,
+
+def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float | None = None,
             omega: float = DEFAULT_OMEGA) -> dict:
-    """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``), its bound [s], and
-    the share of known pairs at the end."""
+    """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or within its bound
+    where ``limit_s`` is None), its bound [s], and the share of known pairs at the end."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
-    steps = max(1, round(limit_s / minik_env.EnvConfig.dt))
+    steps = max(1, round((CLOCK_S if limit_s is None else limit_s) / minik_env.EnvConfig.dt)) + 1
     env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
     obs, _ = env.reset(seed=seed)
     spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
@@ -48,10 +51,15 @@ def connect(n: int, seed: int, limit_s: float, start_extent: float | None = None
     controller.reset(env.team_spec())
     search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
     bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
+    if limit_s is None and bound > CLOCK_S:
+        raise ValueError(f"team of {n}, seed {seed}: its bound, {bound:.0f} s, exceeds the {CLOCK_S:.0f} s clock")
+    limit = bound if limit_s is None else limit_s
     time = None
     while env.agents:
         if env.known_matrix().all():
             time = env.time
+            break
+        if env.time >= limit - 1e-9:
             break
         actions = controller(obs)
         send_messages(controller, env.comm)
@@ -76,7 +84,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="3,5,7,10,15,20")
     parser.add_argument("--seeds", type=int, default=25)
-    parser.add_argument("--limit-s", type=float, default=300.0)
+    parser.add_argument("--limit-s", type=float, default=None,
+                        help="seconds every team is given (default: each team its own bound)")
     parser.add_argument("--start-extent", type=float, default=None, help="side of the square of starts [m]")
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
@@ -85,14 +94,15 @@ def main() -> int:
         sizes = [int(x) for x in args.sizes.split(",")]
     except ValueError:
         parser.error(f"--sizes must be comma-separated integers, got {args.sizes!r}")
-    if args.seeds < 1 or not args.limit_s > 0 or min(sizes) < 2:
+    if args.seeds < 1 or (args.limit_s is not None and not args.limit_s > 0) or min(sizes) < 2:
         parser.error("--seeds >= 1, --limit-s > 0, --sizes >= 2")
     if not (math.isfinite(args.omega) and args.omega != 0):
         parser.error(f"--omega must be a finite non-zero turning rate, got {args.omega}")
     if args.start_extent is not None and not args.start_extent > 0:
         parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
     lines = ["| N | connected | median time to connect [s] | slowest [s] (spread of its starts) | largest time / "
-             "bound | not connected: share of known pairs at the limit (spread) |", "|---|---|---|---|---|---|"]
+             "bound | not connected: share of known pairs when its time ran out (spread) |",
+             "|---|---|---|---|---|---|"]
     for n in sizes:
         runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega) for seed in range(args.seeds)]
         lines.append(row(n, runs))

@@ -116,6 +116,7 @@ def test_discovery_table_times_teams_within_their_bound():
     discovery = load_script("discovery_table")
     in_sight = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m, connected by the first turn
     assert in_sight["spread"] < 4.0 and in_sight["time"] < 15.0 and in_sight["known"] == 1.0
+    assert discovery.connect(3, 1) == in_sight  # by default a team is given its own bound, here far beyond 15 s
     # random-3 seed 3: one robot 5 m from the other two; the search before the anchored one never connected it
     split = discovery.connect(3, 3, 120.0)
     assert split["time"] is not None and 12.0 < split["time"] <= split["bound"] and split["known"] == 1.0

@@ -94,6 +94,8 @@ FORMING_S = 1.0  # s: an unknown robot's estimate this fresh is forming (the sea
 PAUSE_TURNS = 2  # full turns a searcher stops for a forming estimate
 CLEARANCE = 1.0  # m: a searcher keeps this far from the robots it knows, and so does its carrot
 LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
+SPIRAL_RADIUS = 15.0  # m: a spiral this wide has run along walls, where encoder odometry fails; legs follow
+LEG_LENGTH = 10.0  # m of odometry per straight leg beyond the spiral, each in a random direction
 
 
 def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float) -> float:
@@ -187,6 +189,8 @@ class Discovery:
         self.phases = {agent: PHASES[0] for agent in spec.agents}
         self._rate = {agent: rate for agent in spec.agents}  # rad/s each robot turns at (slower on a poor link)
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
+        self._leg: dict[str, tuple[np.ndarray, float]] = {}  # a searcher's leg beyond the spiral: start, heading
+        self._leg_rng = {agent: np.random.default_rng(i) for agent, i in spec.index.items()}  # its legs' directions
         self._paused_at: dict[str, float] = {}  # s, when a searcher stopped for an estimate forming
         self._drive_until = {agent: 0.0 for agent in spec.agents}  # s, a searcher ignores forming estimates until
         self._calls = 0
@@ -260,8 +264,24 @@ class Discovery:
         """The angle step that moves a point of the spiral at ``angle`` about ``length`` metres along it."""
         return length / max(self.spacing * angle / (2 * math.pi), 0.1)
 
+    def _leg_end(self, agent: str, here: np.ndarray) -> np.ndarray:
+        """The end (in F^i(0)) of the straight leg ``agent`` drives beyond its spiral: LEG_LENGTH metres of odometry
+        from where the leg began, in a direction drawn at random (the robot's own generator, seeded by its index:
+        a walk of random legs spreads over any bounded arena, where fixed turns would circle one spot). Wheel
+        encoders count on while a wall holds the robot, so a leg into a wall ends after its time and the next may
+        lead away; the legs need no odometry but along one leg, which wall contacts have spoiled by then."""
+        if agent in self._leg:
+            start, heading = self._leg[agent]
+            end = start + LEG_LENGTH * np.array([math.cos(heading), math.sin(heading)])
+            if np.hypot(*(end - here)) >= LOOKAHEAD:
+                return end
+        heading = float(self._leg_rng[agent].uniform(-math.pi, math.pi))
+        self._leg[agent] = (here, heading)
+        return here + LEG_LENGTH * np.array([math.cos(heading), math.sin(heading)])
+
     def _search(self, agent: str, view) -> np.ndarray:
-        """The action that drives ``agent`` along its spiral, around the robots it knows."""
+        """The action that drives ``agent`` along its spiral, around the robots it knows, and beyond the spiral's
+        SPIRAL_RADIUS in straight legs."""
         x, y, theta = view.odometry
         here = np.array([x, y])
         others = np.delete(np.arange(self._n), self._index[agent])
@@ -276,16 +296,19 @@ class Discovery:
                 self._spiral_angle[agent] = angle + self._arc_step(angle, self._v_max * self._dt)
                 return self._turn(agent)
             return np.array([1.0, 0.0], dtype=np.float32)
-        known_xy = here + rotate(theta, near)  # (K, 2) in F^i(0)
-        # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the spiral
-        # that come within CLEARANCE of a known robot (so the searcher goes round its own group)
-        while True:
-            carrot = self._spiral_point(angle)
-            if (np.hypot(*(carrot - here)) >= LOOKAHEAD
-                    and not np.any(np.hypot(*(known_xy - carrot).T) < CLEARANCE)):
-                break
-            angle += self._arc_step(angle)
-        self._spiral_angle[agent] = angle
+        if self.spacing * angle / (2 * math.pi) >= SPIRAL_RADIUS:
+            carrot = self._leg_end(agent, here)
+        else:
+            known_xy = here + rotate(theta, near)  # (K, 2) in F^i(0)
+            # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the
+            # spiral that come within CLEARANCE of a known robot (so the searcher goes round its own group)
+            while True:
+                carrot = self._spiral_point(angle)
+                if (np.hypot(*(carrot - here)) >= LOOKAHEAD
+                        and not np.any(np.hypot(*(known_xy - carrot).T) < CLEARANCE)):
+                    break
+                angle += self._arc_step(angle)
+            self._spiral_angle[agent] = angle
         to_carrot = rotate(-theta, carrot - here)  # ego frame
         delta = float(wrap_angle(math.atan2(to_carrot[1], to_carrot[0])))
         forward = max(math.cos(delta), 0.0) if abs(delta) < math.pi / 4 else 0.0  # turn first, then drive

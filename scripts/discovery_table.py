@@ -1,20 +1,22 @@
 """How long the discovery motion takes to connect a team, by N and by the spread of the starts, against its bound.
 
 For each N and seed s: the goal ``random_feasible(N, 3.0, s)``, the env's random starts from ``reset(seed=s)``
-(on-board, calibrated noise; ``--start-extent`` widens the square of starts), and ``discovery:omega=OMEGA+stop``
-(the bare discovery motion: turn, then the anchored spiral search; ``--omega``: pi/6 rad/s, the law's and the
-policies' turn, by default; 1.0471975511965976 is the planner's, pi/3) until every robot knows every other
-(``env.known_matrix()`` all True) or the team's time runs out: by default its own bound,
-``controllers.discovery.connect_time_bound(sqrt(2) * spread, ...)`` for the spread of its starts, so that a team
-counted as connected is one connected within its bound; with ``--limit-s``, that many seconds for every team
-(success never ends these episodes: ``hold_steps`` is set beyond the limit).
+(on-board, calibrated noise; ``--start-extent`` widens the square of starts; ``--corners``: the anchor at the
+arena's centre and the other robots in its corners, :func:`corner_starts`, where every spiral meets the walls),
+and ``discovery:omega=OMEGA+stop`` (the bare discovery motion: turn, then the anchored spiral search; ``--omega``:
+pi/6 rad/s, the law's and the policies' turn, by default; 1.0471975511965976 is the planner's, pi/3) until every
+robot knows every other (``env.known_matrix()`` all True) or the team's time runs out: by default LIMIT_FACTOR
+times its bound, ``controllers.discovery.connect_time_bound(sqrt(2) * spread, ...)`` for the spread of its starts;
+with ``--limit-s``, that many seconds for every team (success never ends these episodes: ``hold_steps`` is set
+beyond the limit).
 
-Columns: teams connected; the median and the slowest time to connect (with the spread of its starts, the larger
-side of their bounding box); the largest ratio of a team's time to its bound (at most 1: every team within its
-bound); the teams not connected, with the share of known robot pairs when their time ran out.
+Columns: teams connected; of them, those connected within their bound; the median and the slowest time to connect
+(with the spread of its starts, the larger side of their bounding box); the largest ratio of a team's time to its
+bound (at most 1: every team within its bound); the teams not connected, with the share of known robot pairs when
+their time ran out.
 
 Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s S]
-[--start-extent M] [--omega W] [--out out/discovery_table.md]``.
+[--start-extent M | --corners] [--omega W] [--out out/discovery_table.md]``.
 """
 
 from __future__ import annotations
@@ -35,25 +37,48 @@ from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E40
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
-CLOCK_S = 3600.0  # s, the env's clock where each team is given its bound (starts across the 20 m arena: 3,025 s)
+CORNER_M = 3.0  # m, side of the squares in the arena's corners that --corners starts robots in
+LIMIT_FACTOR = 2.0  # a team is given this many times its bound, so that the table shows by how much one exceeds it
+CLOCK_S = 6100.0  # s, the env's clock then (the bound of starts across the 20 m arena: 3,025 s)
+
+
+def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
+    """``(n, 3)`` starts that put the search against the walls: robot 0 (the anchor) at the arena's centre, heading
+    0, the others in the arena's corners in turn, each at random in the square of side CORNER_M in its corner (no
+    closer than 0.3 m to the walls or 0.6 m to each other), at random headings (generator ``seed``)."""
+    rng = np.random.default_rng(seed)
+    xmin, xmax, ymin, ymax = config.arena
+    poses = [np.array([(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])]
+    for k in range(n - 1):
+        corner_x, corner_y = (xmin, xmax)[k % 2], (ymin, ymax)[(k // 2) % 2]
+        while True:
+            offset = rng.uniform(0.3, CORNER_M, size=2)
+            xy = np.array([corner_x + offset[0] if corner_x == xmin else corner_x - offset[0],
+                           corner_y + offset[1] if corner_y == ymin else corner_y - offset[1]])
+            if all(np.hypot(*(xy - pose[:2])) >= 0.6 for pose in poses):
+                break
+        poses.append(np.array([*xy, rng.uniform(-math.pi, math.pi)]))
+    return np.array(poses)
 
 
 def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float | None = None,
-            omega: float = DEFAULT_OMEGA) -> dict:
-    """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or within its bound
-    where ``limit_s`` is None), its bound [s], and the share of known pairs at the end."""
+            omega: float = DEFAULT_OMEGA, corners: bool = False) -> dict:
+    """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or LIMIT_FACTOR times
+    its bound where ``limit_s`` is None), its bound [s], and the share of known pairs at the end. ``corners``: the
+    starts of :func:`corner_starts` instead of the env's random ones."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
     steps = max(1, round((CLOCK_S if limit_s is None else limit_s) / minik_env.EnvConfig.dt)) + 1
     env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
-    obs, _ = env.reset(seed=seed)
+    options = {"initial_poses": corner_starts(n, seed, env.config)} if corners else None
+    obs, _ = env.reset(seed=seed, options=options)
     spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
     controller = make_controller(f"discovery:omega={omega!r}+stop")
     controller.reset(env.team_spec())
     search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
     bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
-    if limit_s is None and bound > CLOCK_S:
-        raise ValueError(f"team of {n}, seed {seed}: its bound, {bound:.0f} s, exceeds the {CLOCK_S:.0f} s clock")
-    limit = bound if limit_s is None else limit_s
+    limit = LIMIT_FACTOR * bound if limit_s is None else limit_s
+    if limit > steps * env.config.dt:
+        raise ValueError(f"team of {n}, seed {seed}: its time, {limit:.0f} s, exceeds the {CLOCK_S:.0f} s clock")
     time = None
     while env.agents:
         if env.known_matrix().all():
@@ -72,12 +97,13 @@ def row(n: int, runs: list[dict]) -> str:
     done = [r for r in runs if r["time"] is not None]
     missed = ", ".join(f"{r['known']:.2f} ({r['spread']:.1f} m)" for r in runs if r["time"] is None) or "-"
     if not done:
-        return f"| {n} | 0/{len(runs)} | - | - | - | {missed} |"
+        return f"| {n} | 0/{len(runs)} | 0 | - | - | - | {missed} |"
+    within = sum(r["time"] <= r["bound"] for r in done)
     slowest = max(done, key=lambda r: r["time"])
     ratio = max(r["time"] / r["bound"] for r in done)
     median = float(np.median([r["time"] for r in done]))
-    return (f"| {n} | {len(done)}/{len(runs)} | {median:.1f} | {slowest['time']:.1f} ({slowest['spread']:.1f} m) "
-            f"| {ratio:.2f} | {missed} |")
+    return (f"| {n} | {len(done)}/{len(runs)} | {within} | {median:.1f} | {slowest['time']:.1f} "
+            f"({slowest['spread']:.1f} m) | {ratio:.2f} | {missed} |")
 
 
 def main() -> int:
@@ -85,9 +111,11 @@ def main() -> int:
     parser.add_argument("--sizes", default="3,5,7,10,15,20")
     parser.add_argument("--seeds", type=int, default=25)
     parser.add_argument("--limit-s", type=float, default=None,
-                        help="seconds every team is given (default: each team its own bound)")
+                        help="seconds every team is given (default: LIMIT_FACTOR times its own bound)")
     parser.add_argument("--start-extent", type=float, default=None, help="side of the square of starts [m]")
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
+    parser.add_argument("--corners", action="store_true",
+                        help="the anchor at the arena's centre, the others in its corners (corner_starts)")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
     args = parser.parse_args()
     try:
@@ -100,11 +128,12 @@ def main() -> int:
         parser.error(f"--omega must be a finite non-zero turning rate, got {args.omega}")
     if args.start_extent is not None and not args.start_extent > 0:
         parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
-    lines = ["| N | connected | median time to connect [s] | slowest [s] (spread of its starts) | largest time / "
-             "bound | not connected: share of known pairs when its time ran out (spread) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| N | connected | within its bound | median time to connect [s] | slowest [s] (spread of its starts) | "
+             "largest time / bound | not connected: share of known pairs when its time ran out (spread) |",
+             "|---|---|---|---|---|---|---|"]
     for n in sizes:
-        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega) for seed in range(args.seeds)]
+        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega, args.corners)
+                for seed in range(args.seeds)]
         lines.append(row(n, runs))
         print(lines[-1], flush=True)
     write_lines(lines, args.out)

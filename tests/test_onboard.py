@@ -313,6 +313,35 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
     assert ctrl.phases["robot_2"] == "turn"
 
 
+def test_a_searcher_whose_spiral_runs_along_the_walls_finds_the_anchor_on_straight_legs():
+    """A searcher in a corner of the arena, the anchor at its centre, 13.2 m away: its spiral runs along the walls,
+    where the wheel encoders count on while a wall holds the robot, and its odometry drifts by metres; before the
+    straight legs beyond SPIRAL_RADIUS it slid round the walls and never came within the anchor's camera range
+    (not connected after 2,500 s)."""
+    from controllers import make_controller
+    from controllers.base import receive_messages, send_messages
+    from controllers.discovery import LEG_LENGTH, SPIRAL_RADIUS, connect_time_bound
+
+    env = minik_env.parallel_env(np.array([[0, 1], [1, 0]]), 3.0, max_steps=20_000, hold_steps=20_001)
+    obs, _ = env.reset(seed=0, options={"initial_poses": np.array([(-4.0, 0.0, 0.0), (5.3, -9.3, 3.0)])})
+    team = make_controller(f"discovery:omega={math.pi / 3!r}+stop")
+    team.reset(env.team_spec())
+    searcher = team.members["robot_1"]
+    while not env.known_matrix().all() and env.time < 2000.0:
+        actions = team(obs)
+        send_messages(team, env.comm)
+        obs, _, _, _, infos = env.step(actions)
+        receive_messages(team, infos)
+    assert env.known_matrix().all(), env.world.poses
+    assert "robot_1" in searcher._leg  # found on a leg, beyond the spiral
+    assert searcher.spacing * searcher._spiral_angle["robot_1"] / (2 * math.pi) >= SPIRAL_RADIUS
+    # the spiral to SPIRAL_RADIUS (about pi 15^2 / 5 m = 141 m, 707 s) and the turns, then at most a few legs
+    spiral_s = math.pi * SPIRAL_RADIUS**2 / (searcher.spacing * 0.2) + 4 * searcher.full_turn
+    assert spiral_s < env.time < spiral_s + 3 * LEG_LENGTH / 0.2
+    # 3 % past connect_time_bound for its distance, which assumes a spiral in free space (docs/estimation.md)
+    assert env.time < 1.1 * connect_time_bound(13.2, searcher.spacing, 0.2, searcher.full_turn)
+
+
 @pytest.mark.parametrize("estimator", ["seed", "lsq"])
 def test_discovery_in_the_env_completes_every_transform(estimator):
     env = minik_env.parallel_env(tasks.reference_goal("tree5"), 3.0, observation="onboard", noise_model="none",

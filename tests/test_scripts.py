@@ -113,14 +113,25 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
 
 
 def test_discovery_table_times_teams_within_their_bound():
+    from minik_env.config import EnvConfig
+
     discovery = load_script("discovery_table")
     in_sight = discovery.connect(3, 1, 60.0)  # random-3 seed 1: starts within 4 m, connected by the first turn
     assert in_sight["spread"] < 4.0 and in_sight["time"] < 15.0 and in_sight["known"] == 1.0
-    assert discovery.connect(3, 1) == in_sight  # by default a team is given its own bound, here far beyond 15 s
+    assert discovery.connect(3, 1) == in_sight  # by default a team is given twice its bound, here far beyond 15 s
     # random-3 seed 3: one robot 5 m from the other two; the search before the anchored one never connected it
     split = discovery.connect(3, 3, 120.0)
     assert split["time"] is not None and 12.0 < split["time"] <= split["bound"] and split["known"] == 1.0
-    assert "| 3 | 2/2 |" in discovery.row(3, [in_sight, split])
+    assert "| 3 | 2/2 | 2 |" in discovery.row(3, [in_sight, split])
+    assert "| 3 | 2/2 | 1 |" in discovery.row(3, [in_sight, {**split, "bound": split["time"] - 1.0}])
+    # --corners: the anchor at the arena's centre, the others in the four corners in turn, 0.3-3 m from the walls
+    config = EnvConfig()
+    starts = discovery.corner_starts(5, 0, config)
+    xmin, xmax, ymin, ymax = config.arena
+    np.testing.assert_allclose(starts[0], [(xmin + xmax) / 2, (ymin + ymax) / 2, 0.0])
+    corners = np.array([(xmin, ymin), (xmax, ymin), (xmin, ymax), (xmax, ymax)])
+    gaps = np.abs(starts[1:, :2] - corners)
+    assert np.all((gaps >= 0.3) & (gaps <= discovery.CORNER_M))
     # the planner's turn, pi/3: the same team connects sooner, within its own (shorter) bound
     fast = discovery.connect(3, 3, 120.0, omega=math.pi / 3)
     assert fast["bound"] < split["bound"] and fast["time"] is not None and fast["time"] <= fast["bound"]

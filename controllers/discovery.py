@@ -37,11 +37,18 @@ Phases, per robot and from its own observation only:
     at ``v_max`` while it turns, so it gives up a stretch of spiral beyond a gap too narrow to pass);
   - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
     fit of the pair, fresh, not yet trusted) stops and turns for two turns, since driving on would lose the
-    sightings before they are trusted; once it knows the anchor it is a beacon.
+    sightings before they are trusted; once it knows the anchor it is a beacon;
+  - a spiral SPIRAL_RADIUS (15 m) wide has run along the arena's walls, and there the odometry fails: the wheel
+    encoders count on while a wall holds the robot (``odometry="encoder"``), so that a searcher in a corner of the
+    arena, sliding round the walls, drifted by metres and never came within the camera range of an anchor at the
+    centre. Beyond that radius the searcher drives straight legs of LEG_LENGTH (10 m) of odometry, each in a
+    random direction (its own generator, seeded by its index): a walk that needs no odometry beyond one leg and
+    spreads over any bounded arena.
 
   Searchers close in on still beacons, so the time to connect is bounded by the search of a disc
-  (:func:`connect_time_bound`). The earlier search, spirals around every robot's own start, had moving robots
-  look for moving robots and left some teams split for good.
+  (:func:`connect_time_bound`; of a disc in free space: where walls bend the spiral and the legs take over, the
+  time is measured, ``scripts/discovery_table.py --corners``). The earlier search, spirals around every robot's
+  own start, had moving robots look for moving robots and left some teams split for good.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``) and at least ``min_time`` seconds
   have passed, or once ``max_time`` seconds have passed (None: never by time, as in the seed). ``min_time=None``
@@ -60,7 +67,9 @@ The wrapped controller is called at every step with all observations, so its own
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
-Version history: a robot whose task controller judges its link poor turns at the controller's
+Version history: straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
+started in a corner with the anchor at the centre never connected, its spiral slid round the walls). A robot whose
+task controller judges its link poor turns at the controller's
 ``discovery_poor_link_omega`` (December 2026: the planner's pi/3 turn had missed 3 of the communication table's 520
 episodes, at drop 0.9 and 5 s of delay, that realize at pi/6). ``omega=None`` takes the task controller's
 ``discovery_omega`` (December 2026; before, pi/6 for
@@ -190,6 +199,8 @@ class Discovery:
         self._rate = {agent: rate for agent in spec.agents}  # rad/s each robot turns at (slower on a poor link)
         self._spiral_angle = {agent: 0.0 for agent in spec.agents}  # rad, how far along its spiral a searcher is
         self._leg: dict[str, tuple[np.ndarray, float]] = {}  # a searcher's leg beyond the spiral: start, heading
+        self._handed_over: set[str] = set()  # robots handed over to the task (they search again only when lost)
+        self._centre: dict[str, np.ndarray | None] = {agent: np.zeros(2) for agent in spec.agents}  # spiral's, F^i(0)
         self._leg_rng = {agent: np.random.default_rng(i) for agent, i in spec.index.items()}  # its legs' directions
         self._paused_at: dict[str, float] = {}  # s, when a searcher stopped for an estimate forming
         self._drive_until = {agent: 0.0 for agent in spec.agents}  # s, a searcher ignores forming estimates until
@@ -201,13 +212,26 @@ class Discovery:
         timed_out = self.max_time is not None and elapsed >= self.max_time
         self._calls += 1
         for agent, obs in observations.items():
-            if self.phases[agent] == "task":
+            lost = getattr(self.controller, "lost", False)
+            if self.phases[agent] == "task" and not lost:
                 continue
             i = self._index[agent]
             view = unpack(obs, self._layout, i)
+            if agent in self._handed_over:  # its task controller is lost (it sees nobody): search until it sees one
+                self.phases[agent] = "explore" if lost else "task"
+                if lost:
+                    if self._centre[agent] is None:  # a new spiral, around where it is now
+                        self._centre[agent], self._spiral_angle[agent] = view.odometry[:2].copy(), 0.0
+                        self._leg.pop(agent, None)
+                    actions[agent] = self._search(agent, view)
+                else:
+                    self._centre[agent] = None
+                continue
             full_turn, min_time = self._timing(self._agent_rate(agent))
             if timed_out or (elapsed >= min_time and view.known.all()):
                 self.phases[agent] = "task"
+                self._handed_over.add(agent)
+                self._centre[agent] = None
                 continue
             # the lowest-indexed robot of each group that has not found the anchor searches; the rest wait turning
             searching = (self.explore and elapsed >= SEARCH_AFTER_TURNS * full_turn and i != ANCHOR
@@ -256,9 +280,9 @@ class Discovery:
             return True
         return False
 
-    def _spiral_point(self, angle: float) -> np.ndarray:
-        """The point of the spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""
-        return self.spacing * angle / (2 * math.pi) * np.array([math.cos(angle), math.sin(angle)])
+    def _spiral_point(self, agent: str, angle: float) -> np.ndarray:
+        """The point of ``agent``'s spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""
+        return self._centre[agent] + self.spacing * angle / (2 * math.pi) * np.array([math.cos(angle), math.sin(angle)])
 
     def _arc_step(self, angle: float, length: float = 0.1) -> float:
         """The angle step that moves a point of the spiral at ``angle`` about ``length`` metres along it."""
@@ -303,7 +327,7 @@ class Discovery:
             # pure pursuit on a carrot that moves on in steps of about 0.1 m of arc, past the stretches of the
             # spiral that come within CLEARANCE of a known robot (so the searcher goes round its own group)
             while True:
-                carrot = self._spiral_point(angle)
+                carrot = self._spiral_point(agent, angle)
                 if (np.hypot(*(carrot - here)) >= LOOKAHEAD
                         and not np.any(np.hypot(*(known_xy - carrot).T) < CLEARANCE)):
                     break

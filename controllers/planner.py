@@ -123,6 +123,7 @@ STATUS = 8
 POOR_LINK_DELAY_S = 3.0
 POOR_LINK_HEARD = 0.25
 POOR_LINK_SAMPLE_S = 2.0
+LOST_AFTER_TURNS = 2  # full look turns that see nobody at all before a holding robot is lost (``lost``)
 
 
 @dataclass(frozen=True)
@@ -688,6 +689,8 @@ class RelabelPlanner:
         self._statuses_heard = 0
         self._first_heard_step: int | None = None  # the step at which the first status arrived
         self.poor_link = False  # latched: see the class card
+        self.lost = False  # latched until it sees someone again: see the class card
+        self._alone_since: int | None = None  # step since which it has looked and seen nobody
         self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
         self.infeasible = reason is not None
@@ -745,11 +748,13 @@ class RelabelPlanner:
             arrived = distance[0] < self._plan_drive.tolerance
             status[ARRIVED_STEP] = (status[ARRIVED_STEP] if status[ARRIVED_STEP] >= 0 else self.step) if arrived \
                 else -1.0
+            looking = satisfied and self._stale_nearby(view)
             if not satisfied:  # hold still while its own view realizes the goal
                 action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
-            elif self._stale_nearby(view):  # ... or turn in place to see again whom it holds it with
+            elif looking:  # ... or turn in place to see again whom it holds it with
                 action = to_action(np.zeros(1), np.full(1, self.look_omega), self._env_v_max,
                                    self._env_omega_max)[0]
+            self._judge_lost(view, looking)
             intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
         status[GAVE_UP] = self.infeasible
         self.intent = {name: intent}
@@ -768,6 +773,20 @@ class RelabelPlanner:
         if inboxes * self._dt < POOR_LINK_SAMPLE_S:
             return False
         return self._statuses_heard < POOR_LINK_HEARD * (self._n - 1) * inboxes
+
+    def _judge_lost(self, view: ObservationView, looking: bool) -> None:
+        """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale
+        estimate) for LOST_AFTER_TURNS full turns and seen nobody at all (every other robot's estimate older than
+        ``look_after_s``): its view is wrong, not old; latched until some other robot's estimate is fresh again."""
+        others = np.arange(self._n) != self._me
+        seen = bool((view.age[others] <= self.look_after_s).any()) if self.look_after_s is not None else True
+        if seen or not (looking or self.lost):
+            self.lost, self._alone_since = False, None
+            return
+        if self._alone_since is None:
+            self._alone_since = self.step
+        turns = (self.step - self._alone_since) * self._dt * self.look_omega / (2 * math.pi)
+        self.lost = self.lost or turns >= LOST_AFTER_TURNS
 
     def _stale_nearby(self, view: ObservationView) -> bool:
         """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""

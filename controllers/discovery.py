@@ -59,16 +59,19 @@ Phases, per robot and from its own observation only:
   targets clear every threshold by its margin, so a full turn would only delay it (on the reference suite its
   median time to realize fell from 36.5 s to 32.0 s, and every on-board episode of the planner table planned once;
   30.1 s since it turns at pi/3 and bounds its centre's approach, 79 of those 80 episodes planning once).
-  The switch is latched for the episode (the estimators never un-know a robot). A robot the search finds hands
-  over at once: the task's own motion brings it closer, where its estimates are refined faster than by turning
-  4 m away.
+  The switch is latched for the episode (the estimators never un-know a robot), with one exception: a robot whose
+  task controller says it is ``lost`` (the planner's: it looked for two turns and saw nobody, so its view is wrong)
+  is in ``"explore"`` again, on a new spiral centred where it stands, until the controller no longer says so. A
+  robot the search finds hands over at once: the task's own motion brings it closer, where its estimates are
+  refined faster than by turning 4 m away.
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
 Version history: straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
-started in a corner with the anchor at the centre never connected, its spiral slid round the walls). A robot whose
+started in a corner with the anchor at the centre never connected, its spiral slid round the walls); a lost task
+controller's robot searches again (December 2026, the ``anywhere`` suite). A robot whose
 task controller judges its link poor turns at the controller's
 ``discovery_poor_link_omega`` (December 2026: the planner's pi/3 turn had missed 3 of the communication table's 520
 episodes, at drop 0.9 and 5 s of delay, that realize at pi/6). ``omega=None`` takes the task controller's

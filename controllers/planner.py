@@ -58,9 +58,11 @@ argument is listed in the class docstring.
    ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
-   it), and then every view agrees, nobody replans, and only a new sighting can show it. A plan that clears its
-   constraints by less than the margin (a packed goal: the search found none with the full margin) is driven to
-   with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has looked
+   for LOST_AFTER_TURNS full turns and seen nobody at all is ``lost`` (latched until some other robot's estimate is
+   fresh again): ``discovery+planner`` then searches with it again (:mod:`controllers.discovery`). A plan that
+   clears its constraints by less than the margin (a packed goal: the search found none with the full margin) is
+   driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
    every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
    targets, and the team replanned every ``replan_s`` without end. In every drive the forward speed is bounded
    too, so that the robot's centre, not only its look-ahead point, keeps the barrier's cap towards every neighbour

@@ -149,6 +149,11 @@ class SafetyFilter:
         """Whether the wrapped controller judges its link poor (the planner's ``poor_link``)."""
         return getattr(self.controller, "poor_link", False)
 
+    @property
+    def lost(self) -> bool:
+        """Whether the wrapped controller is lost (the planner's ``lost``: it looked and saw nobody)."""
+        return getattr(self.controller, "lost", False)
+
     def outbox(self) -> dict[str, np.ndarray]:
         return getattr(self.controller, "outbox", dict)()
 

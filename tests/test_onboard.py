@@ -313,6 +313,34 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
     assert ctrl.phases["robot_2"] == "turn"
 
 
+def test_a_robot_whose_task_controller_is_lost_searches_again_around_where_it_is():
+    # robot_1 has handed over to its task (it knows everyone); when its task controller says it is lost (the
+    # planner's ``lost``: it looked and saw nobody) it drives a new spiral centred where it stands, and hands back
+    # to the task once the controller is no longer lost
+    n = 2
+    spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
+                              EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
+    inner = _Forward()
+    inner.lost = False
+    ctrl = Discovery(inner, min_time=0.0)
+    ctrl.reset(spec)
+    known = np.ones((n, n), dtype=bool)
+    odometry = np.zeros((n, 3))
+    odometry[1] = (3.0, -2.0, 0.5)  # where robot_1 stands in its F^1(0) when it is lost
+    rel = np.zeros((n, n, 2))
+    rel[1, 0] = rel[0, 1] = (5.0, 5.0)  # robot_0 where robot_1's view places it, out of the way
+    obs = {f"robot_{i}": _view_obs(known, odometry, i, age=np.full((n, n), 40.0), rel=rel) for i in range(n)}
+    assert np.allclose(ctrl(obs)["robot_1"], [1.0, 0.0]) and ctrl.phases["robot_1"] == "task"
+    inner.lost = True
+    searching = ctrl(obs)
+    assert ctrl.phases["robot_1"] == "explore" and not np.allclose(searching["robot_1"], [1.0, 0.0])
+    np.testing.assert_allclose(ctrl._centre["robot_1"], [3.0, -2.0])  # the new spiral's centre: here
+    assert ctrl._spiral_angle["robot_1"] > 0.0 and np.hypot(*(ctrl._spiral_point("robot_1", 0.0) - [3.0, -2.0])) == 0
+    inner.lost = False
+    assert np.allclose(ctrl(obs)["robot_1"], [1.0, 0.0]) and ctrl.phases["robot_1"] == "task"
+    assert ctrl._centre["robot_1"] is None  # the next time it is lost, it starts a spiral from where it is then
+
+
 def test_a_searcher_whose_spiral_runs_along_the_walls_finds_the_anchor_on_straight_legs():
     """A searcher in a corner of the arena, the anchor at its centre, 13.2 m away: its spiral runs along the walls,
     where the wheel encoders count on while a wall holds the robot, and its odometry drifts by metres; before the

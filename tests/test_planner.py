@@ -13,6 +13,7 @@ import pytest
 import minik_env
 from controllers import RelabelPlanner, make_controller
 from controllers.planner import (
+    LOST_AFTER_TURNS,
     POLISH_FRACTION,
     SCREEN_FRACTION,
     TIE,
@@ -209,6 +210,45 @@ def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
     assert not any(a.any() for a in actions(team(f"planner:look_range={0.9 * distance}"), near).values())
     assert not any(a.any() for a in actions(team("planner:look_after_s=none"), near).values())
     assert not any(a.any() for a in actions(team("planner:look_after_s=60"), near).values())
+
+
+def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_someone():
+    # a team on a realization of the goal in its views; robot 0 has had no news of anyone for 30 s (its view holds
+    # the goal on stale estimates only): it looks, and after LOST_AFTER_TURNS full look turns it is lost; the
+    # others, who see each other, look for it (their estimates of robot 0 are as old) but are never lost
+    A = tasks.reference_goal("cycle5")
+    goal = plan_targets(A, tasks.reference_layout(5)[:, :2], RHO, COLLISION, PlanConfig()).targets  # (5, 2), margin
+    spec = fake_env(A)
+
+    def observe(age: np.ndarray) -> dict[str, np.ndarray]:
+        obs = build_observations(np.zeros((5, 3)), Estimates(relative_positions(np.c_[goal, np.zeros(5)]),
+                                                             np.ones((5, 5), dtype=bool), age), A, RHO)
+        return {f"robot_{i}": obs[i] for i in range(5)}
+
+    ctrl = make_controller("planner")
+    ctrl.reset(spec)
+    for _ in range(3):  # plan (zero travel) and adopt it
+        talk(ctrl, observe(np.zeros((5, 5))))
+    alone = np.zeros((5, 5))
+    alone[0, 1:] = alone[1:, 0] = 30.0
+    turn_steps = round(2 * math.pi / (math.pi / 6) / spec.dt)  # one full turn at the default look_omega
+    members = [ctrl.members[f"robot_{i}"] for i in range(5)]
+    for step in range(LOST_AFTER_TURNS * turn_steps + 1):
+        assert not members[0].lost, step
+        talk(ctrl, observe(alone))
+    assert members[0].lost and not any(m.lost for m in members[1:])
+    talk(ctrl, observe(alone + 30.0))  # older still: it stays lost (latched) ...
+    assert members[0].lost
+    seen = alone.copy()
+    seen[0, 2] = 0.5  # ... until some robot's estimate is fresh again
+    talk(ctrl, observe(seen))
+    assert not members[0].lost
+    # a robot that sees one of its neighbours while it looks for another is never lost
+    one_stale = np.zeros((5, 5))
+    one_stale[0, 1] = one_stale[1, 0] = 30.0
+    for _ in range(LOST_AFTER_TURNS * turn_steps + 10):
+        talk(ctrl, observe(one_stale))
+    assert not any(m.lost for m in members)
 
 
 def test_a_silent_leader_is_replaced():

@@ -164,3 +164,17 @@ def test_the_safety_layer_bounds_the_centres_approach_not_only_the_look_ahead_po
     u = np.array([[spec.v_max, -0.1 * spec.omega_max]])  # what the barrier alone sees: not blocked
     assert not barrier_filter(u, one_other([gap, gap]), np.array([0]), spec.v_max, SAFETY, STOP, BIAS)[1][0]
     np.testing.assert_array_equal(action["robot_1"], [0.0, 0.0])
+
+
+def test_the_safety_layer_passes_on_what_the_discovery_asks_its_controller():
+    # discovery+safe+planner: the discovery reads the planner's link judgement and whether it is lost through the
+    # safety layer (one robot's layer wraps one robot's planner)
+    from controllers.planner import RelabelPlanner
+    from controllers.safety import SafetyFilter
+
+    planner = RelabelPlanner()
+    layer = SafetyFilter(planner)
+    assert (layer.poor_link, layer.lost) == (False, False)
+    planner.poor_link, planner.lost = True, True
+    assert (layer.poor_link, layer.lost) == (True, True)
+    assert layer.discovery_poor_link_omega == planner.discovery_poor_link_omega

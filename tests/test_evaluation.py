@@ -121,6 +121,20 @@ def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     assert not episode_seeds(holdout) & set().union(*(episode_seeds(load_suite(f"random-{n}")) for n in range(3, 21)))
 
 
+def test_a_robot_left_metres_off_by_a_searchers_wall_slide_is_found_again():
+    """anywhere a3-g1 seed 532 (starts over the whole arena): a searcher slid along walls after fitting its pair with
+    a robot of its group, every view placed that robot metres off, the team realized the goal in its views only, and
+    that robot ended out of camera range of the others: not realized in 3,600 s before the planner's lost rule. Now
+    the robot, having looked two turns and seen nobody, searches again and the goal is realized (580.6 s at
+    4f23ec9, AMD EPYC)."""
+    suite = load_suite("anywhere")
+    task = next(t for t in suite.tasks if t.name == "a3-g1")
+    job = make_job(suite, task, "discovery+planner", layout=None, seed=532, sensor="onboard", noise=0.05)
+    episode, _ = execute(job, code={})
+    assert episode["realized"] and episode["time_to_realize"] < 900.0, episode["time_to_realize"]
+    assert not episode["realized_on_estimates_not_truth"]
+
+
 def episode_seeds(suite) -> set[int]:
     """The episode seeds (random starts and noise) of every task and seed of a suite."""
     return {make_job(suite, t, "law", layout=None, seed=s).episode_seed for t in suite.tasks for s in suite.seeds}

@@ -779,9 +779,12 @@ class RelabelPlanner:
     def _judge_lost(self, view: ObservationView, looking: bool) -> None:
         """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale
         estimate) for LOST_AFTER_TURNS full turns and seen nobody at all (every other robot's estimate older than
-        ``look_after_s``): its view is wrong, not old; latched until some other robot's estimate is fresh again."""
+        ``look_after_s``): its view is wrong, not old; latched until some other robot's estimate is fresh again.
+        Never on a link it judges poor (``poor_link``): there the ages show late and lost messages as much as what
+        the camera saw (at a 5 s delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
         others = np.arange(self._n) != self._me
         seen = bool((view.age[others] <= self.look_after_s).any()) if self.look_after_s is not None else True
+        seen = seen or self.poor_link
         if seen or not (looking or self.lost):
             self.lost, self._alone_since = False, None
             return

@@ -249,6 +249,15 @@ def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_
     for _ in range(LOST_AFTER_TURNS * turn_steps + 10):
         talk(ctrl, observe(one_stale))
     assert not any(m.lost for m in members)
+    # on a link it judges poor the ages show late and lost messages as much as the camera: never lost there
+    ctrl = make_controller("planner")
+    ctrl.reset(spec)
+    for _ in range(3):
+        talk(ctrl, observe(np.zeros((5, 5))))
+    ctrl.members["robot_0"].poor_link = True
+    for _ in range(LOST_AFTER_TURNS * turn_steps + 10):
+        talk(ctrl, observe(alone))
+    assert not ctrl.members["robot_0"].lost
 
 
 def test_a_silent_leader_is_replaced():

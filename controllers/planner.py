@@ -727,6 +727,7 @@ class RelabelPlanner:
         (name, obs), = observations.items()
         if self.agent is None:
             self.agent, self._me = name, self._index[name]
+            self._others = np.arange(self._n) != self._me  # (N,) every robot but this one
         self.step += 1
         me = self._me
         view = unpack(obs, self._layout, me)
@@ -782,8 +783,7 @@ class RelabelPlanner:
         ``look_after_s``): its view is wrong, not old; latched until some other robot's estimate is fresh again.
         Never on a link it judges poor (``poor_link``): there the ages show late and lost messages as much as what
         the camera saw (at a 5 s delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
-        others = np.arange(self._n) != self._me
-        seen = bool((view.age[others] <= self.look_after_s).any()) if self.look_after_s is not None else True
+        seen = bool((view.age[self._others] <= self.look_after_s).any()) if self.look_after_s is not None else True
         seen = seen or self.poor_link
         if seen or not (looking or self.lost):
             self.lost, self._alone_since = False, None

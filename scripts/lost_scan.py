@@ -59,7 +59,8 @@ def main() -> int:
         parser.error(f"--jobs must be >= 1, got {args.jobs}")
     planned = []
     for arg in args.suites:  # every suite is read (and checked) before any episode runs
-        name, _, limit = arg.rpartition(":") if arg.rpartition(":")[2].isdigit() else (arg, "", "")
+        head, _, tail = arg.rpartition(":")
+        name, limit = (head, tail) if tail.isdigit() else (arg, "")
         try:
             suite = load_suite(name)
         except (OSError, ValueError) as exc:

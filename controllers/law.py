@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.base import check_bool, check_number, register, to_action
-from controllers.mapping import MAPPINGS, heading_error_mapping, near_identity_mapping
+from controllers.mapping import MAPPINGS, to_unicycle
 from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
 from minik_env.observation import unpack_all
 from minik_env.spec import TeamSpec
@@ -21,7 +21,8 @@ class RealizationLaw:
             normalised by the spec's limits, so a smaller value here makes the law slower.
         mapping: ``"heading"`` (reference: v = v_max cos(delta), omega = omega_max sin(delta), delta the angle of
             -grad phi in the ego frame; backs up when delta is beyond pi/2) or ``"near_identity"`` (look-ahead point
-            driven with velocity v_max * unit(-grad phi)); see controllers.mapping.
+            driven with velocity v_max * unit(-grad phi)) or ``"reversible"`` (forwards or backwards, whichever end
+            faces -grad phi; the planner's); see controllers.mapping.
         eta_dt: Euler step of the slack dynamics eta' = -d phi / d eta; None takes the spec's dt (reference:
             0.1 s). The true, unscaled slack gradient is integrated, as in the reference: it is about 1e-13 away from
             the goal, so the slacks keep their initial values (rho -+ rho_ij) until the robots are near the goal,
@@ -110,10 +111,7 @@ class RealizationLaw:
             self.realized_steps[moving_idx] = np.where(realized, self.realized_steps[moving_idx] + 1, 0)
             holding[sees_all] = self.stop_when_realized & (self.realized_steps[moving_idx] > self._hold_steps)
 
-        if self.mapping == "heading":
-            v, omega = heading_error_mapping(own, self._v, self._omega)
-        else:
-            v, omega = near_identity_mapping(own * self._v, self.look_ahead, self._v, self._omega)
+        v, omega = to_unicycle(self.mapping, own * self._v, self._v, self._omega, self.look_ahead)
         moving = sees_all & ~holding
         actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
                             self._env_v_max, self._env_omega_max)  # (M, 2)

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-#: The mappings from a direction or velocity in the body frame to (v, omega) that controllers accept.
-MAPPINGS = ("heading", "near_identity")
+#: The mappings from a direction or velocity in the body frame to (v, omega) that controllers accept
+#: (:func:`to_unicycle` applies one by name).
+MAPPINGS = ("heading", "near_identity", "reversible")
 
 
 def heading_error_mapping(direction_xy: np.ndarray, v_max: float, omega_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -42,3 +43,40 @@ def near_identity_mapping(velocity_xy: np.ndarray, look_ahead: float, v_max: flo
     with np.errstate(divide="ignore"):
         factor = np.minimum(1.0, np.minimum(v_max / np.abs(v), omega_max / np.abs(omega)))  # inf where zero
     return v * factor, omega * factor
+
+
+REVERSIBLE_GAIN_ANGLE = 0.2  # rad: below this heading error the turn rate is proportional, beyond it omega_max
+
+
+def reversible_mapping(velocity_xy: np.ndarray, v_max: float, omega_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """Drive forwards or backwards, whichever end of the robot faces the desired velocity ``u`` (m/s, body frame)
+    more nearly: with ``e`` the heading error of that end (|e| <= pi/2), ``v = +-|u| cos(e)`` and
+    ``omega = omega_max clip(e / REVERSIBLE_GAIN_ANGLE, -1, 1)``.
+
+    Why: a robot whose target lies behind it would otherwise turn by up to pi at omega_max (3 s at the reference
+    robots' pi/3 rad/s) before it moves; this one turns by at most pi/2 and moves while it turns. The turn always
+    carries the error away from pi/2, so the choice of end does not flip back and forth.
+    """
+    velocity_xy = np.asarray(velocity_xy, dtype=float)
+    x, y = velocity_xy[..., 0], velocity_xy[..., 1]
+    speed = np.hypot(x, y)  # (N,)
+    backwards = x < 0.0
+    error = np.arctan2(np.where(backwards, -y, y), np.abs(x))  # (N,) in [-pi/2, pi/2]: of the end that leads
+    v = np.where(backwards, -1.0, 1.0) * np.minimum(speed, v_max) * np.cos(error)
+    omega = omega_max * np.clip(error / REVERSIBLE_GAIN_ANGLE, -1.0, 1.0)
+    moving = speed > 0.0
+    return np.where(moving, v, 0.0), np.where(moving, omega, 0.0)
+
+
+def to_unicycle(mapping: str, velocity_xy: np.ndarray, v_max: float, omega_max: float,
+                look_ahead: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(v, omega)`` from a desired velocity ``(N, 2)`` (m/s, body frame) by the mapping named ``mapping`` (one of
+    :data:`MAPPINGS`; ``look_ahead`` serves the near-identity mapping only, the heading mapping reads only the
+    direction)."""
+    if mapping == "near_identity":
+        return near_identity_mapping(velocity_xy, look_ahead, v_max, omega_max)
+    if mapping == "reversible":
+        return reversible_mapping(velocity_xy, v_max, omega_max)
+    if mapping == "heading":
+        return heading_error_mapping(velocity_xy, v_max, omega_max)
+    raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")

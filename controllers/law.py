@@ -111,7 +111,10 @@ class RealizationLaw:
             self.realized_steps[moving_idx] = np.where(realized, self.realized_steps[moving_idx] + 1, 0)
             holding[sees_all] = self.stop_when_realized & (self.realized_steps[moving_idx] > self._hold_steps)
 
-        v, omega = to_unicycle(self.mapping, own * self._v, self._v, self._omega, self.look_ahead)
+        # the heading mapping reads the direction alone: given ``own`` itself, as ever, its bits (and the law's
+        # episodes) stay the same; a scaled copy rounds differently
+        velocity = own if self.mapping == "heading" else own * self._v
+        v, omega = to_unicycle(self.mapping, velocity, self._v, self._omega, self.look_ahead)
         moving = sees_all & ~holding
         actions = to_action(np.where(moving, v, 0.0), np.where(moving, omega, 0.0),
                             self._env_v_max, self._env_omega_max)  # (M, 2)

@@ -9,16 +9,23 @@ For each of the 40 reference starts (4 goals x pos1..pos10, the true start posit
 - *at the thresholds*: the same search with no margin (``margin=0``, ``slack=0.02``, a pull ten times weaker and
   1500 descent steps, so that pairs end at the thresholds themselves): a configuration that realizes the goal with
   nothing to spare, what no margin-keeping plan can beat by much, but not a proof of a floor;
+- *least at the thresholds*: the least farthest travel of any configuration that realizes the goal with no margin
+  that SLSQP finds (``scipy.optimize``: minimise t subject to every constraint and ``|y_r - b_r| <= t``), started
+  from every relabelling's descent at the thresholds and from the plan at the thresholds: the floor of every
+  controller that drives straight at full speed from the start, as far as a local search from 121 starts can tell
+  (not a proof either, but below the column before it wherever the descent's pull left travel to spare);
 - *pairwise bound* (a proof): every adjacent pair at distance ``d > rho`` must close ``d - rho``, every other pair
   at ``d < rho`` must open ``rho - d``, so one of the two robots travels at least half of it.
 
 Divided by v_max (0.2 m/s) each is the time the team needs at full speed, the travel part of the time to realize
-(``scripts/time_split.py``). Usage: ``python scripts/travel_floor.py [--out out/travel_floor.md]`` (about 5 s).
+(``scripts/time_split.py``). Usage: ``python scripts/travel_floor.py [--out out/travel_floor.md]`` (about 3 min;
+the SLSQP column needs scipy, which the ``bench`` extra installs).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 from pathlib import Path
 
@@ -26,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from controllers.planner import PlanConfig, plan_targets  # noqa: E402
+from controllers.planner import PlanConfig, chiral_bend, descend, plan_targets  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 from minik_env.config import EnvConfig  # noqa: E402
@@ -45,10 +52,52 @@ def pairwise_bound(A: np.ndarray, start: np.ndarray, rho: float) -> float:
 
 
 def farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: float, config: PlanConfig) -> float:
+    return float(np.linalg.norm(checked_plan(A, start, rho, collision, config) - start, axis=1).max())
+
+
+def checked_plan(A: np.ndarray, start: np.ndarray, rho: float, collision: float, config: PlanConfig) -> np.ndarray:
+    """The targets ``(N, 2)`` of the planner's plan with ``config``; an error where it misses its margin."""
     plan = plan_targets(A, start, rho, collision, config)
     if plan.violation > 0.0:
         raise RuntimeError(f"a plan misses its margin by {plan.violation:.3f} m: the figures would not be comparable")
-    return float(np.linalg.norm(plan.targets - start, axis=1).max())
+    return plan.targets
+
+
+def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: float, guesses: np.ndarray) -> float:
+    """The least ``max_r |y_r - b_r|`` (m) of a configuration y that realizes A with no margin, by SLSQP from each of
+    ``guesses`` ``(B, N, 2)`` (the variables: y and the bound t; minimise t): the best feasible end, inf if none."""
+    try:
+        from scipy.optimize import minimize
+    except ImportError as missing:
+        raise SystemExit("travel_floor.py needs scipy for its SLSQP column: pip install -e '.[bench]'") from missing
+    n = len(start)
+    i, j = upper_pairs(n)
+    adjacent = A[i, j] == 1  # (P,)
+
+    def constraints(x: np.ndarray) -> np.ndarray:
+        """>= 0 where feasible: each pair on its side of rho and beyond the collision distance, each travel <= t."""
+        y, t = x[:-1].reshape(n, 2), x[-1]
+        d2 = ((y[i] - y[j]) ** 2).sum(axis=1)  # (P,)
+        side = np.where(adjacent, rho ** 2 - d2, d2 - rho ** 2)
+        return np.concatenate([side, d2 - collision ** 2, t ** 2 - ((y - start) ** 2).sum(axis=1)])
+
+    best = np.inf
+    for y0 in guesses:
+        x0 = np.append(y0.ravel(), np.linalg.norm(y0 - start, axis=1).max())
+        result = minimize(lambda x: x[-1], x0, method="SLSQP", constraints=[{"type": "ineq", "fun": constraints}],
+                          options={"maxiter": 300, "ftol": 1e-9})
+        if constraints(result.x).min() >= -1e-6:
+            best = min(best, float(np.linalg.norm(result.x[:-1].reshape(n, 2) - start, axis=1).max()))
+    return best
+
+
+def threshold_guesses(A: np.ndarray, start: np.ndarray, rho: float, collision: float) -> np.ndarray:
+    """SLSQP's starts ``(N! + 1, N, 2)``: every relabelling's descent at the thresholds, and the plan there."""
+    config = CONFIGS["at the thresholds"]
+    perms = np.array(list(itertools.permutations(range(len(start)))))
+    bent = start + config.perturbation * chiral_bend(start)
+    descended = descend(bent[perms], start, A, rho, collision, config)
+    return np.concatenate([descended, checked_plan(A, start, rho, collision, config)[None]])
 
 
 def main() -> int:
@@ -62,10 +111,14 @@ def main() -> int:
         for k in range(1, 11):
             start = tasks.reference_layout(k)[:, :2]
             row = [farthest(task.A, start, task.rho, task.collision_distance, c) for c in CONFIGS.values()]
+            guesses = threshold_guesses(task.A, start, task.rho, task.collision_distance)
+            row.append(least_farthest(task.A, start, task.rho, task.collision_distance, guesses))
             rows.append(row + [pairwise_bound(task.A, start, task.rho)])
             print(f"{goal} pos{k}: " + ", ".join(f"{v:.2f}" for v in rows[-1]), flush=True)
     medians = np.median(np.array(rows), axis=0)
-    lines = ["| over the 40 reference starts | " + " | ".join(CONFIGS) + " | pairwise bound |", "|---" * 5 + "|",
+    columns = [*CONFIGS, "least at the thresholds", "pairwise bound"]
+    lines = ["| over the 40 reference starts | " + " | ".join(columns) + " |",
+             "|---" * 6 + "|",
              "| median farthest travel (m) | " + " | ".join(f"{m:.2f}" for m in medians) + " |",
              f"| at v_max = {v_max:g} m/s (s) | " + " | ".join(f"{m / v_max:.1f}" for m in medians) + " |"]
     print("\n".join(lines))

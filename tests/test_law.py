@@ -11,7 +11,7 @@ import pytest
 
 from controllers import Controller, RandomController, RealizationLaw, available, make_controller
 from controllers.base import Team, build_controller, to_action
-from controllers.mapping import heading_error_mapping, near_identity_mapping
+from controllers.mapping import heading_error_mapping, near_identity_mapping, reversible_mapping, to_unicycle
 from controllers.navigation import initial_slacks
 from minik_env.geometry import relative_positions, wrap_angle
 from minik_env.observation import Estimates, build_observations, obs_size
@@ -91,6 +91,37 @@ def test_near_identity_mapping() -> None:
     assert np.any(np.isclose(np.abs(v), V_MAX) | np.isclose(np.abs(omega), OMEGA_MAX))
     with pytest.raises(ValueError, match="look_ahead"):
         near_identity_mapping(big, 0.0, V_MAX, OMEGA_MAX)
+
+
+def test_reversible_mapping_drives_the_end_that_faces_the_velocity() -> None:
+    u = np.array([[0.2, 0.0], [-0.2, 0.0], [-0.17, 0.1], [0.17, -0.1], [0.0, 0.2], [0.0, 0.0], [-0.001, 0.0]])
+    v, omega = reversible_mapping(u, V_MAX, OMEGA_MAX)
+    np.testing.assert_allclose(v[:2], [V_MAX, -V_MAX])  # straight ahead or behind: full speed, no turn
+    np.testing.assert_allclose(omega[:2], [0.0, 0.0])
+    assert v[2] < 0 and omega[2] < 0  # behind-left: backs up, its rear turning (clockwise) towards it
+    assert v[3] > 0 and omega[3] < 0  # ahead-right: forwards, turning right
+    assert abs(v[4]) < 1e-12 and omega[4] == OMEGA_MAX  # square to the side: turns in place, left
+    assert v[5] == omega[5] == 0.0 and v[6] == pytest.approx(-0.001)
+    assert np.all(np.abs(v) <= V_MAX + 1e-15) and np.all(np.abs(omega) <= OMEGA_MAX + 1e-15)
+    # the turn carries the leading end towards the velocity, whichever it is: the error never grows
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(200, 2)) * 0.2
+    v, omega = reversible_mapping(u, V_MAX, OMEGA_MAX)
+    lead = np.where(v[:, None] < 0, -1.0, 1.0) * np.stack([np.ones(200), np.zeros(200)], axis=1)  # (200, 2)
+    before = np.abs(np.arctan2(lead[:, 0] * u[:, 1] - lead[:, 1] * u[:, 0], (lead * u).sum(1)))
+    turned = omega * DT  # the velocity seen from the body after the turn: rotated by -turned
+    after = np.abs(wrap_angle(np.arctan2(u[:, 1], u[:, 0]) - turned - np.where(v < 0, np.pi, 0.0)))
+    assert np.all(before <= np.pi / 2 + 1e-12) and np.all(after <= before + 1e-12)
+
+
+def test_to_unicycle_applies_each_mapping_by_name() -> None:
+    u = np.array([[0.1, 0.05], [-0.15, -0.1]])
+    for name, mapped in (("heading", heading_error_mapping(u, V_MAX, OMEGA_MAX)),
+                         ("near_identity", near_identity_mapping(u, 0.1, V_MAX, OMEGA_MAX)),
+                         ("reversible", reversible_mapping(u, V_MAX, OMEGA_MAX))):
+        np.testing.assert_array_equal(np.stack(to_unicycle(name, u, V_MAX, OMEGA_MAX, 0.1)), np.stack(mapped))
+    with pytest.raises(ValueError, match="mapping must be one of"):
+        to_unicycle("tank", u, V_MAX, OMEGA_MAX, 0.1)
 
 
 # --- registry -------------------------------------------------------------------------------------------------

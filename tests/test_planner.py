@@ -132,6 +132,25 @@ def test_the_drive_does_not_carry_a_centre_towards_the_neighbours_it_is_pinched_
     assert drive(ahead, passing, np.array([0]), config)[0][0] == drive(ahead, free, np.array([0]), config)[0][0] > 0
 
 
+def test_the_reversible_drive_backs_towards_a_target_behind_instead_of_turning_round():
+    def time_to_reach(mapping: str, target: np.ndarray) -> float:
+        """A unicycle from the origin, heading 0, driven to ``target`` (kinematic, no neighbours)."""
+        config = DriveConfig(0.2, math.pi / 3, mapping, 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+        xy, heading, far = np.zeros(2), 0.0, np.array([[[0.0, 0.0], [50.0, 50.0]]])
+        for step in range(1, 400):
+            v, omega, distance = drive(rotate(-heading, target - xy)[None], far, np.array([0]), config)
+            if distance[0] < config.tolerance:
+                return step * 0.1
+            xy = xy + 0.1 * v[0] * np.array([math.cos(heading), math.sin(heading)])
+            heading += 0.1 * omega[0]
+        return math.inf
+
+    behind_left = np.array([-2.0, 1.0])  # 2.24 m away: 11.2 s at v_max
+    reversible, near_identity = time_to_reach("reversible", behind_left), time_to_reach("near_identity", behind_left)
+    assert reversible <= 12.0 and reversible <= near_identity - 1.0  # 11.5 s against 13.1 s
+    assert time_to_reach("reversible", np.array([2.0, 0.0])) == time_to_reach("near_identity", np.array([2.0, 0.0]))
+
+
 def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():
     A = tasks.reference_goal("cycle5")
     poses = tasks.reference_layout(5)

@@ -251,6 +251,12 @@ def test_travel_floor_bounds_and_orders_the_farthest_travels():
     start = floor.tasks.reference_layout(4)[:, :2]
     travel = [floor.farthest(task.A, start, task.rho, task.collision_distance, c) for c in floor.CONFIGS.values()]
     assert floor.pairwise_bound(task.A, start, task.rho) <= travel[2] <= travel[1] < travel[0]
+    pytest.importorskip("scipy")  # the SLSQP column's (the bench extra)
+    at_thresholds = floor.checked_plan(task.A, start, task.rho, task.collision_distance,
+                                       floor.CONFIGS["at the thresholds"])
+    least = floor.least_farthest(task.A, start, task.rho, task.collision_distance, at_thresholds[None])
+    # from the plan at the thresholds SLSQP ends below it (3.38 m) and above the pairwise bound
+    assert floor.pairwise_bound(task.A, start, task.rho) < least < travel[2] - 0.02
 
 
 def test_planner_table_times_an_episode_and_counts_its_plans():

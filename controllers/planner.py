@@ -28,24 +28,24 @@ argument is listed in the class docstring.
    symmetry of collinear starts (gradients cannot leave a line, and no cycle of 5 is realizable on one) while
    keeping the plan rotation/translation-equivariant (up to the float32 rounding of the descent, ~1e-5 m).
    Deterministic: fixed iterations, ties on travel broken by the lowest permutation index.
-2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link
-   model of ``comm_delay_steps`` and ``comm_drop_rate``). Every robot broadcasts, every step, a status of
-   ``STATUS`` numbers: ready (its own view knows every other robot), satisfied (its view realizes the goal with
-   ``hold_margin``), the plan it follows (leader, number), the step it last made ``progress`` towards its target, the
-   step it arrived, and whether it gave up. **Leader**: the lowest-index robot heard within ``silence_s`` (every
-   robot counts as heard during the first ``silence_s``), itself included; a robot that would lead but hears
-   another robot's plan defers to the lowest such planner (that one cannot hear it). So a leader whose messages
-   are lost or who stops talking is replaced after ``silence_s``, and no robot is a leader that cannot fail. The
-   leader plans from its own view once every robot it hears is ready, and broadcasts its view ``b^l`` and the
-   targets ``y^l`` (both in its ego frame, 4 N numbers) with every status until it replans; lost copies are made up
-   by the next ones. Robot i adopts each new plan of its leader once: it fits the rotation R_i that best maps ``b^l``
-   onto its own view ``b^i`` (2-D Kabsch on the centred points, no reflection: every ego frame is right-handed) and
-   takes as its target its own position plus ``R_i (y^l_i - b^l_i)``: it travels the displacement the leader planned
-   for it. Broadcasting the targets rather than only the permutation keeps the robots in agreement up to their
-   estimate errors even where the descent's outcome is sensitive to the start (near ties between permutations).
-   The target is stored in the robot's initial frame F^i(0) (through its odometry pose), so that it stays put while
-   the robot moves. A robot that hears nobody at all leads itself and plans from its own view (the plan is
-   rotation/translation-equivariant to float32 rounding, so on agreeing views the plans agree).
+2. **Share** (every robot runs its own planner; they talk only through the env's radio, ``env.comm``, on the link model
+   of ``comm_delay_steps`` and ``comm_drop_rate``). Every robot broadcasts, every step, a status of ``STATUS`` numbers:
+   ready (its own view knows every other robot), satisfied (its view realizes the goal with ``hold_margin``), the plan
+   it follows (leader, number), the step it last made ``progress`` towards its target, the step it arrived, whether it
+   gave up, and whether it is ``lost`` (below). **Leader**: the lowest-index robot heard within ``silence_s`` (every
+   robot counts as heard during the first ``silence_s``), itself included; a robot that would lead but hears another
+   robot's plan defers to the lowest such planner (that one cannot hear it). So a leader whose messages are lost or who
+   stops talking is replaced after ``silence_s``, and no robot is a leader that cannot fail. The leader plans from its
+   own view once every robot it hears is ready, and broadcasts its view ``b^l`` and the targets ``y^l`` (both in its ego
+   frame, 4 N numbers) with every status until it replans; lost copies are made up by the next ones. Robot i adopts each
+   new plan of its leader once: it fits the rotation R_i that best maps ``b^l`` onto its own view ``b^i`` (2-D Kabsch on
+   the centred points, no reflection: every ego frame is right-handed) and takes as its target its own position plus
+   ``R_i (y^l_i - b^l_i)``: it travels the displacement the leader planned for it. Broadcasting the targets rather than
+   only the permutation keeps the robots in agreement up to their estimate errors even where the descent's outcome is
+   sensitive to the start (near ties between permutations). The target is stored in the robot's initial frame F^i(0)
+   (through its odometry pose), so that it stays put while the robot moves. A robot that hears nobody at all leads
+   itself and plans from its own view (the plan is rotation/translation-equivariant to float32 rounding, so on agreeing
+   views the plans agree).
 3. **Drive** (per robot, from its own observation only). A single-integrator velocity towards the target, at
    ``v_max`` beyond ``slow_radius`` and proportional inside; a barrier-style filter
    (:func:`controllers.safety.barrier_filter`) caps the velocity component
@@ -61,9 +61,11 @@ argument is listed in the class docstring.
    ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
-   it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has looked
-   for LOST_AFTER_TURNS full turns and seen nobody at all is ``lost`` (latched until some other robot's estimate is
-   fresh again): ``discovery+planner`` then searches with it again (:mod:`controllers.discovery`). A plan that
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has looked for
+   LOST_AFTER_TURNS full turns and seen nobody at all, or for CUT_OFF_AFTER_TURNS and seen only its own group (none of
+   its fresh estimates reaches the anchor, robot 0, which does not say it is lost itself) as that group's lowest-indexed
+   robot, is ``lost`` (latched while that lasts): ``discovery+planner`` then searches with it again
+   (:mod:`controllers.discovery`). A plan that
    clears its constraints by less than the margin (a packed goal: the search found none with the full margin) is
    driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
    every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
@@ -99,6 +101,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.base import check_bool, check_int, check_number, register, to_action
+from controllers.discovery import ANCHOR
 from controllers.mapping import MAPPINGS, to_unicycle
 from controllers.safety import barrier_filter, centre_speed_limits
 from minik_env.geometry import rotate
@@ -120,15 +123,18 @@ POLISH_FRACTION = 2  # a winner that misses the margin: iterations / POLISH_FRAC
 #: ``intent`` per robot: its target (x, y) in its ego frame, whether it has one, whether its view holds the goal
 INTENT_SIZE = 4
 # the status every robot broadcasts each step (then, from the leader, its plan: start (N, 2) and targets (N, 2))
-READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER = range(8)
-STATUS = 8
+READY, SATISFIED, FOLLOW_LEADER, FOLLOW_NUMBER, PROGRESS_STEP, ARRIVED_STEP, GAVE_UP, PLAN_NUMBER, LOST = range(9)
+STATUS = 9
 # the link as a robot hears it during the discovery (every robot broadcasts a status every step): no status at all
 # in the first POOR_LINK_DELAY_S (a link that delays by more), or fewer than POOR_LINK_HEARD of the statuses sent
 # since the first one arrived, counted over at least POOR_LINK_SAMPLE_S, is a poor link (see ``poor_link``)
 POOR_LINK_DELAY_S = 3.0
 POOR_LINK_HEARD = 0.25
 POOR_LINK_SAMPLE_S = 2.0
-LOST_AFTER_TURNS = 2  # full look turns that see nobody at all before a holding robot is lost (``lost``)
+LOST_AFTER_TURNS = 2  # full look turns that see nobody at all before a robot is ``lost``
+# ... and that see only a group cut off from the anchor: a turn longer, so that an anchor that is lost itself (it
+# sees nobody, and its group is the others) says so first, and that group waits as its beacons
+CUT_OFF_AFTER_TURNS = LOST_AFTER_TURNS + 1
 
 
 @dataclass(frozen=True)
@@ -695,7 +701,7 @@ class RelabelPlanner:
         self._statuses_heard = 0
         self._first_heard_step: int | None = None  # the step at which the first status arrived
         self.poor_link = False  # latched: see the class card
-        self.lost = False  # latched until it sees someone again: see the class card
+        self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
         self._alone_since: int | None = None  # step since which it has looked and seen nobody
         self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
@@ -763,7 +769,7 @@ class RelabelPlanner:
                                    self._env_omega_max)[0]
             self._judge_lost(view, looking)
             intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
-        status[GAVE_UP] = self.infeasible
+        status[GAVE_UP], status[LOST] = self.infeasible, self.lost
         self.intent = {name: intent}
         self._compose(status)
         return {name: action}
@@ -783,19 +789,28 @@ class RelabelPlanner:
 
     def _judge_lost(self, view: ObservationView, looking: bool) -> None:
         """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale
-        estimate) for LOST_AFTER_TURNS full turns and seen nobody at all (every other robot's estimate older than
-        ``look_after_s``): its view is wrong, not old; latched until some other robot's estimate is fresh again.
-        Never on a link it judges poor (``poor_link``): there the ages show late and lost messages as much as what
-        the camera saw (at a 5 s delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
-        seen = bool((view.age[self._others] <= self.look_after_s).any()) if self.look_after_s is not None else True
-        seen = seen or self.poor_link
-        if seen or not (looking or self.lost):
+        estimate) for LOST_AFTER_TURNS full turns and either seen nobody at all (every other robot's estimate older than
+        ``look_after_s``) or, for CUT_OFF_AFTER_TURNS, it is the lowest-indexed robot of a group cut off from the anchor
+        (the robots its view places on fresh estimates do not include robot ANCHOR, and the anchor's latest status does
+        not say that it is lost itself): its view is wrong, not old; latched while either holds. Never on a link it
+        judges poor (``poor_link``): there the ages show late and lost messages as much as what the camera saw (at a 5 s
+        delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
+        if self.look_after_s is None or self.poor_link:
+            self.lost, self._alone_since = False, None
+            return
+        fresh = view.age <= self.look_after_s  # (N,) the robots its view places on fresh estimates, itself included
+        alone = not fresh[self._others].any()
+        # a group whose fresh estimates do not reach the anchor (a team split for good, each group holding the goal
+        # on stale estimates of the other): its lowest-indexed robot searches, the anchor's group waits as beacons
+        cut_off = (not fresh[ANCHOR] and self._me == int(np.flatnonzero(fresh)[0])
+                   and not self._status[ANCHOR, LOST])
+        if not (alone or cut_off) or not (looking or self.lost):
             self.lost, self._alone_since = False, None
             return
         if self._alone_since is None:
             self._alone_since = self.step
         turns = (self.step - self._alone_since) * self._dt * self.look_omega / (2 * math.pi)
-        self.lost = self.lost or turns >= LOST_AFTER_TURNS
+        self.lost = self.lost or turns >= (LOST_AFTER_TURNS if alone else CUT_OFF_AFTER_TURNS)
 
     def _stale_nearby(self, view: ObservationView) -> bool:
         """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""

@@ -13,6 +13,7 @@ import pytest
 import minik_env
 from controllers import RelabelPlanner, make_controller
 from controllers.planner import (
+    CUT_OFF_AFTER_TURNS,
     LOST_AFTER_TURNS,
     POLISH_FRACTION,
     SCREEN_FRACTION,
@@ -256,6 +257,9 @@ def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_
         assert not members[0].lost, step
         talk(ctrl, observe(alone))
     assert members[0].lost and not any(m.lost for m in members[1:])
+    for _ in range(turn_steps):  # the others, a group cut off from the anchor, hear that the anchor is lost: they
+        talk(ctrl, observe(alone))  # wait as its beacons, a turn after it and beyond
+    assert members[0].lost and not any(m.lost for m in members[1:])
     talk(ctrl, observe(alone + 30.0))  # older still: it stays lost (latched) ...
     assert members[0].lost
     seen = alone.copy()
@@ -277,6 +281,55 @@ def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_
     for _ in range(LOST_AFTER_TURNS * turn_steps + 10):
         talk(ctrl, observe(alone))
     assert not ctrl.members["robot_0"].lost
+
+
+def test_the_lowest_robot_of_a_group_cut_off_from_the_anchor_is_lost():
+    # anywhere a5-g2 seed 530 at 9a7d59e: the team split into {0, 1, 4} and {2, 3}, 5 m apart (beyond the cameras),
+    # each group holding the goal on estimates of the other that were metres off and aged for good: robot 2, the
+    # lowest of the group that does not reach the anchor, is lost after CUT_OFF_AFTER_TURNS look turns (and searches);
+    # robot 3, and the anchor's group, wait as beacons
+    A = tasks.reference_goal("cycle5")
+    goal = plan_targets(A, tasks.reference_layout(5)[:, :2], RHO, COLLISION, PlanConfig()).targets  # (5, 2), margin
+    spec = fake_env(A)
+    turn_steps = round(2 * math.pi / (math.pi / 6) / spec.dt)  # one full turn at the default look_omega
+
+    def observe(age: np.ndarray) -> dict[str, np.ndarray]:
+        obs = build_observations(np.zeros((5, 3)), Estimates(relative_positions(np.c_[goal, np.zeros(5)]),
+                                                             np.ones((5, 5), dtype=bool), age), A, RHO)
+        return {f"robot_{i}": obs[i] for i in range(5)}
+
+    def stale_between(*groups: list[int]) -> np.ndarray:
+        """Ages (5, 5): 30 s between robots of different groups, 0 within one."""
+        age = np.full((5, 5), 30.0)
+        for group in groups:
+            age[np.ix_(group, group)] = 0.0
+        return age
+
+    def team():
+        ctrl = make_controller("planner")
+        ctrl.reset(spec)
+        for _ in range(3):  # plan (zero travel) and adopt it
+            talk(ctrl, observe(np.zeros((5, 5))))
+        return ctrl, [ctrl.members[f"robot_{i}"] for i in range(5)]
+
+    ctrl, members = team()
+    split = stale_between([0, 1, 4], [2, 3])
+    for step in range(CUT_OFF_AFTER_TURNS * turn_steps + 1):
+        assert not any(m.lost for m in members), step
+        talk(ctrl, observe(split))
+    assert [m.lost for m in members] == [False, False, True, False, False]
+    for _ in range(turn_steps):  # latched while its group alone is fresh ...
+        talk(ctrl, observe(split))
+    assert members[2].lost
+    joined = split.copy()
+    joined[2, 0] = 0.5  # ... until a chain to the anchor is fresh again (its search found the anchor's group)
+    talk(ctrl, observe(joined))
+    assert not members[2].lost
+    # an anchor that is lost itself says so: the groups cut off from it wait as its beacons (it searches)
+    ctrl, members = team()
+    for _ in range(CUT_OFF_AFTER_TURNS * turn_steps + 10):
+        talk(ctrl, observe(stale_between([0], [1, 4], [2, 3])))
+    assert [m.lost for m in members] == [True, False, False, False, False]
 
 
 def test_a_silent_leader_is_replaced():

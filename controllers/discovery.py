@@ -60,8 +60,9 @@ Phases, per robot and from its own observation only:
   median time to realize fell from 36.5 s to 32.0 s, and every on-board episode of the planner table planned once;
   30.1 s since it turns at pi/3 and bounds its centre's approach, 79 of those 80 episodes planning once).
   The switch is latched for the episode (the estimators never un-know a robot), with one exception: a robot whose
-  task controller says it is ``lost`` (the planner's: it looked for two turns and saw nobody, so its view is wrong)
-  is in ``"explore"`` again, on a new spiral centred where it stands, until the controller no longer says so. A
+  task controller says it is ``lost`` (the planner's: it looked and saw nobody, or only a group cut off from the anchor,
+  so its view is wrong) is in ``"explore"`` again, on a new spiral centred where it stands, until the controller no
+  longer says so. A
   robot the search finds hands over at once: the task's own motion brings it closer, where its estimates are
   refined faster than by turning 4 m away.
 
@@ -220,7 +221,7 @@ class Discovery:
                 continue
             i = self._index[agent]
             view = unpack(obs, self._layout, i)
-            if agent in self._handed_over:  # its task controller is lost (it sees nobody): search until it sees one
+            if agent in self._handed_over:  # its task controller is lost: search until it is not
                 self.phases[agent] = "explore" if lost else "task"
                 if lost:
                     if self._centre[agent] is None:  # a new spiral, around where it is now

@@ -553,7 +553,7 @@ class RelabelPlanner:
         mapping: ``"reversible"`` (the default: forwards or backwards, whichever end of the robot faces the
             velocity towards the target, which it turns to at up to omega_max while it moves; a robot whose target
             lies behind it turns by at most pi/2 instead of pi: the reference suite's median time to realize fell
-            from 30.1 s to 29.4 s), ``"near_identity"`` (the velocity towards the target drives the point
+            from 30.1 s to 29.5 s), ``"near_identity"`` (the velocity towards the target drives the point
             ``look_ahead`` ahead of the robot; the centre still converges to the target: the default before
             December 2026) or ``"heading"`` (v = v_max cos(delta), omega = omega_max sin(delta), delta the
             direction of that velocity).
@@ -791,9 +791,10 @@ class RelabelPlanner:
         """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale
         estimate) for LOST_AFTER_TURNS full turns and either seen nobody at all (every other robot's estimate older than
         ``look_after_s``) or, for CUT_OFF_AFTER_TURNS, it is the lowest-indexed robot of a group cut off from the anchor
-        (the robots its view places on fresh estimates do not include robot ANCHOR, and the anchor's latest status does
-        not say that it is lost itself): its view is wrong, not old; latched while either holds. Never on a link it
-        judges poor (``poor_link``): there the ages show late and lost messages as much as what the camera saw (at a 5 s
+        (the robots its view places on fresh estimates do not include robot ANCHOR, and the anchor, heard within
+        ``silence_s``, does not say that it is lost itself): its view is wrong, not old; latched while either holds.
+        Never on a link it judges poor (``poor_link``): there the ages show late and lost messages as much as what the
+        camera saw (at a 5 s
         delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
         if self.look_after_s is None or self.poor_link:
             self.lost, self._alone_since = False, None
@@ -802,8 +803,8 @@ class RelabelPlanner:
         alone = not fresh[self._others].any()
         # a group whose fresh estimates do not reach the anchor (a team split for good, each group holding the goal
         # on stale estimates of the other): its lowest-indexed robot searches, the anchor's group waits as beacons
-        cut_off = (not fresh[ANCHOR] and self._me == int(np.flatnonzero(fresh)[0])
-                   and not self._status[ANCHOR, LOST])
+        anchor_lost = self._status[ANCHOR, LOST] and self.step - self._heard[ANCHOR] <= self._silence_steps
+        cut_off = not fresh[ANCHOR] and self._me == int(np.flatnonzero(fresh)[0]) and not anchor_lost
         if not (alone or cut_off) or not (looking or self.lost):
             self.lost, self._alone_since = False, None
             return

@@ -151,7 +151,8 @@ class SafetyFilter:
 
     @property
     def lost(self) -> bool:
-        """Whether the wrapped controller is lost (the planner's ``lost``: it looked and saw nobody)."""
+        """Whether the wrapped controller is lost (the planner's ``lost``: it looked and saw nobody, or only a group cut
+        off from the anchor)."""
         return getattr(self.controller, "lost", False)
 
     def outbox(self) -> dict[str, np.ndarray]:

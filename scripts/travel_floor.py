@@ -84,8 +84,9 @@ def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: floa
     best = np.inf
     for y0 in guesses:
         x0 = np.append(y0.ravel(), np.linalg.norm(y0 - start, axis=1).max())
-        result = minimize(lambda x: x[-1], x0, method="SLSQP", constraints=[{"type": "ineq", "fun": constraints}],
-                          options={"maxiter": 300, "ftol": 1e-9})
+        bounds = [(None, None)] * (2 * n) + [(0.0, None)]  # t >= 0: t^2 >= travel^2 alone admits any t <= -travel
+        result = minimize(lambda x: x[-1], x0, method="SLSQP", bounds=bounds,
+                          constraints=[{"type": "ineq", "fun": constraints}], options={"maxiter": 300, "ftol": 1e-9})
         if constraints(result.x).min() >= -1e-6:
             best = min(best, float(np.linalg.norm(result.x[:-1].reshape(n, 2) - start, axis=1).max()))
     return best

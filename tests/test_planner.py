@@ -266,10 +266,11 @@ def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_
     seen[0, 2] = 0.5  # ... until some robot's estimate is fresh again
     talk(ctrl, observe(seen))
     assert not members[0].lost
-    # a robot that sees one of its neighbours while it looks for another is never lost
+    # a robot that sees one of its neighbours while it looks for another (and whose fresh estimates reach the anchor)
+    # is never lost: robot 0 looks for robot 1, whose own view of robot 0 is fresh (its estimates chain through 2-4)
     one_stale = np.zeros((5, 5))
-    one_stale[0, 1] = one_stale[1, 0] = 30.0
-    for _ in range(LOST_AFTER_TURNS * turn_steps + 10):
+    one_stale[0, 1] = 30.0
+    for _ in range(CUT_OFF_AFTER_TURNS * turn_steps + 10):
         talk(ctrl, observe(one_stale))
     assert not any(m.lost for m in members)
     # on a link it judges poor the ages show late and lost messages as much as the camera: never lost there

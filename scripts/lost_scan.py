@@ -33,7 +33,8 @@ CONTROLLER = "discovery+planner"
 
 
 def lost_in(job: Job) -> dict:
-    """One episode: whether it was realized, and when (s) a robot first became lost (None: never)."""
+    """One episode: whether it was realized, and when (s) a robot first became lost (None: never); its robot-robot
+    contact begins."""
     env = minik_env.parallel_env(job.A, job.rho, job.collision_distance, **job.env)
     team = make_controller(job.controller)
     first: list[float] = []
@@ -46,7 +47,8 @@ def lost_in(job: Job) -> dict:
     record, _ = run_episode(env, team, seed=job.episode_seed, initial_poses=job.initial_poses, progress=poll)
     env.close()
     return {"task": job.task, "layout": job.layout, "seed": job.seed, "realized": record.realized,
-            "time_to_realize": record.time_to_realize, "lost_at": first[0] if first else None}
+            "time_to_realize": record.time_to_realize, "lost_at": first[0] if first else None,
+            "collisions": record.collisions}
 
 
 def main() -> int:

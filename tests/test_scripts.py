@@ -265,3 +265,13 @@ def test_planner_table_times_an_episode_and_counts_its_plans():
     # one leader plans for the team, which hears it through the proxy (alone, each of the 5 robots would plan)
     assert row["realized"] and row["plans"] == 1 and len(row["plan_ms"]) == row["plans"]
     assert len(row["call_us"]) + row["plans"] == round(row["time_to_realize"] / 0.1)
+
+
+def test_lost_scan_reports_an_episode_with_no_robot_lost():
+    scan = load_script("lost_scan")
+    suite = scan.load_suite("reference")
+    job = next(j for j in scan.plan(suite, [scan.CONTROLLER], sensor="onboard", noise_levels=[0.05])
+               if j.task == "tree5" and j.layout == 3)
+    result = scan.lost_in(job)
+    assert result["realized"] and result["lost_at"] is None and result["collisions"] == 0
+    assert (result["task"], result["layout"]) == ("tree5", 3) and 10.0 < result["time_to_realize"] < 60.0

@@ -703,6 +703,7 @@ class RelabelPlanner:
         self.poor_link = False  # latched: see the class card
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
         self._alone_since: int | None = None  # step since which it has looked and seen nobody
+        self._lost_cut_off = False  # why it is lost: cut off from the anchor (True) or alone
         self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
         self.infeasible = reason is not None
@@ -789,13 +790,15 @@ class RelabelPlanner:
 
     def _judge_lost(self, view: ObservationView, looking: bool) -> None:
         """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale
-        estimate) for LOST_AFTER_TURNS full turns and either seen nobody at all (every other robot's estimate older than
-        ``look_after_s``) or, for CUT_OFF_AFTER_TURNS, it is the lowest-indexed robot of a group cut off from the anchor
+        estimate) for LOST_AFTER_TURNS full turns and seen nobody at all (every other robot's estimate older than
+        ``look_after_s``), or for CUT_OFF_AFTER_TURNS as the lowest-indexed robot of a group cut off from the anchor
         (the robots its view places on fresh estimates do not include robot ANCHOR, and the anchor, heard within
-        ``silence_s``, does not say that it is lost itself): its view is wrong, not old; latched while either holds.
-        Never on a link it judges poor (``poor_link``): there the ages show late and lost messages as much as what the
-        camera saw (at a 5 s
-        delay a robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
+        ``silence_s``, does not say that it is lost itself): its view is wrong, not old. Latched while its cause
+        lasts: a robot lost alone until it sees someone (as before the cut-off case: anywhere a3-g1 seed 530 found a
+        robot of its own group, and kept searching for the anchor's for 800 s more when the latch waited for that), one
+        cut off until a fresh chain reaches the anchor (or it sees nobody). Never on a link it judges poor
+        (``poor_link``): there the ages show late and lost messages as much as what the camera saw (at a 5 s delay a
+        robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
         if self.look_after_s is None or self.poor_link:
             self.lost, self._alone_since = False, None
             return
@@ -805,13 +808,19 @@ class RelabelPlanner:
         # on stale estimates of the other): its lowest-indexed robot searches, the anchor's group waits as beacons
         anchor_lost = self._status[ANCHOR, LOST] and self.step - self._heard[ANCHOR] <= self._silence_steps
         cut_off = not fresh[ANCHOR] and self._me == int(np.flatnonzero(fresh)[0]) and not anchor_lost
-        if not (alone or cut_off) or not (looking or self.lost):
-            self.lost, self._alone_since = False, None
+        if self.lost:
+            self.lost = alone or (self._lost_cut_off and cut_off)
+            if not self.lost:
+                self._alone_since = None
+            return
+        if not (alone or cut_off) or not looking:
+            self._alone_since = None
             return
         if self._alone_since is None:
             self._alone_since = self.step
         turns = (self.step - self._alone_since) * self._dt * self.look_omega / (2 * math.pi)
-        self.lost = self.lost or turns >= (LOST_AFTER_TURNS if alone else CUT_OFF_AFTER_TURNS)
+        if turns >= (LOST_AFTER_TURNS if alone else CUT_OFF_AFTER_TURNS):
+            self.lost, self._lost_cut_off = True, not alone
 
     def _stale_nearby(self, view: ObservationView) -> bool:
         """Whether its view places a robot within ``look_range`` on an estimate older than ``look_after_s``."""

@@ -326,6 +326,14 @@ def test_the_lowest_robot_of_a_group_cut_off_from_the_anchor_is_lost():
     joined[2, 0] = 0.5  # ... until a chain to the anchor is fresh again (its search found the anchor's group)
     talk(ctrl, observe(joined))
     assert not members[2].lost
+    # a robot lost alone is no longer lost once it sees someone, even a robot of a group cut off from the anchor (its
+    # latch waits for its own cause only: anywhere a3-g1 seed 530 searched for 800 s more when it waited for both)
+    ctrl, members = team()
+    for _ in range(LOST_AFTER_TURNS * turn_steps + 1):
+        talk(ctrl, observe(stale_between([0, 1, 4], [2], [3])))
+    assert [m.lost for m in members] == [False, False, True, True, False]
+    talk(ctrl, observe(split))
+    assert not any(m.lost for m in members)
     # an anchor that is lost itself says so: the groups cut off from it wait as its beacons (it searches)
     ctrl, members = team()
     for _ in range(CUT_OFF_AFTER_TURNS * turn_steps + 10):

@@ -62,9 +62,8 @@ Phases, per robot and from its own observation only:
   The switch is latched for the episode (the estimators never un-know a robot), with one exception: a robot whose
   task controller says it is ``lost`` (the planner's: it looked and saw nobody, or only a group cut off from the anchor,
   so its view is wrong) is in ``"explore"`` again, on a new spiral centred where it stands, until the controller no
-  longer says so. A
-  robot the search finds hands over at once: the task's own motion brings it closer, where its estimates are
-  refined faster than by turning 4 m away.
+  longer says so. A robot the search finds hands over at once: the task's own motion brings it closer, where its
+  estimates are refined faster than by turning 4 m away.
 
 The wrapped controller is called at every step with all observations, so its own state (slacks, hold counters) runs
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the

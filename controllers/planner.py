@@ -56,9 +56,8 @@ argument is listed in the class docstring.
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.
-   A robot stops
-   when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the goal with
-   ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
+   A robot stops when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the
+   goal with ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
    it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has looked for

@@ -701,7 +701,7 @@ class RelabelPlanner:
         self._first_heard_step: int | None = None  # the step at which the first status arrived
         self.poor_link = False  # latched: see the class card
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
-        self._alone_since: int | None = None  # step since which it has looked and seen nobody
+        self._astray_since: int | None = None  # step since which it has looked, alone or cut off
         self._lost_cut_off = False  # why it is lost: cut off from the anchor (True) or alone
         self._outgoing: np.ndarray | None = None
         reason = infeasibility(self._A)  # cheap proof first: no plan is searched for a goal that has none
@@ -799,7 +799,10 @@ class RelabelPlanner:
         (``poor_link``): there the ages show late and lost messages as much as what the camera saw (at a 5 s delay a
         robot of cycle5 layout 2 was lost, searched, and the goal was missed)."""
         if self.look_after_s is None or self.poor_link:
-            self.lost, self._alone_since = False, None
+            self.lost, self._astray_since = False, None
+            return
+        if not (looking or self.lost):  # the usual step: nothing to judge
+            self._astray_since = None
             return
         fresh = view.age <= self.look_after_s  # (N,) the robots its view places on fresh estimates, itself included
         alone = not fresh[self._others].any()
@@ -810,14 +813,14 @@ class RelabelPlanner:
         if self.lost:
             self.lost = alone or (self._lost_cut_off and cut_off)
             if not self.lost:
-                self._alone_since = None
+                self._astray_since = None
             return
-        if not (alone or cut_off) or not looking:
-            self._alone_since = None
+        if not (alone or cut_off):
+            self._astray_since = None
             return
-        if self._alone_since is None:
-            self._alone_since = self.step
-        turns = (self.step - self._alone_since) * self._dt * self.look_omega / (2 * math.pi)
+        if self._astray_since is None:
+            self._astray_since = self.step
+        turns = (self.step - self._astray_since) * self._dt * self.look_omega / (2 * math.pi)
         if turns >= (LOST_AFTER_TURNS if alone else CUT_OFF_AFTER_TURNS):
             self.lost, self._lost_cut_off = True, not alone
 

@@ -16,7 +16,9 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
 Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K]
-[--trust-floor M] [--out out/time_split.md]``. Medians are over the realized episodes. ``--trust-floor`` is an
+[--trust-floor M] [--out out/time_split.md] [--episodes PATH]``. Medians are over the realized episodes;
+``--episodes`` also writes every episode's row (controller, goal, layout and the times above, None where an event
+did not happen) as one JSON line each, to see which episodes set the median. ``--trust-floor`` is an
 experiment, not an env setting: it replaces the estimator's floor on the trusted standard deviation
 (``minik_env.estimation._TRUST_FLOOR``, 0.07 m) for this run, to measure what a looser gate would give.
 """
@@ -24,6 +26,7 @@ experiment, not an env setting: it replaces the estimator's floor on the trusted
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -85,6 +88,7 @@ def main() -> int:
     parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
     parser.add_argument("--trust-floor", type=float, help="m: the estimator's trust floor for this run (0.07 m)")
     parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
+    parser.add_argument("--episodes", type=Path, help="also write every episode's row here (JSON lines)")
     args = parser.parse_args()
     if args.trust_floor is not None:
         if not args.trust_floor > 0:
@@ -96,6 +100,7 @@ def main() -> int:
     if args.limit is not None and args.limit < 1:
         parser.error("--limit must be >= 1")
     suite = load_suite("reference")
+    episodes: list[str] = []
     lines = ["| controller | realized | first known [s] | all known [s] | discovery [s] | travel [s] | hold [s] | "
              "time to realize [s] | travel lower bound [s] |", "|---" * 9 + "|"]
     for spec in specs:
@@ -104,6 +109,7 @@ def main() -> int:
             for layout in range(1, len(task.layouts) + 1)[: args.limit]:
                 job = make_job(suite, task, spec, layout=layout, seed=0, sensor="onboard", noise=0.05)
                 rows.append(split(job, spec))
+                episodes.append(json.dumps({"controller": spec, "task": task.name, "layout": layout, **rows[-1]}))
         done = [r for r in rows if r["realized"]]
         lines.append(f"| `{spec}` | {len(done)}/{len(rows)} | {fmt(median(done, lambda r: r['first known']))} | "
                      f"{fmt(median(done, lambda r: r['known']))} | "
@@ -113,6 +119,8 @@ def main() -> int:
                      f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
         print(lines[-1], flush=True)
     write_lines(lines, args.out)
+    if args.episodes is not None:
+        write_lines(episodes, args.episodes)
     return 0
 
 

@@ -156,6 +156,25 @@ def test_time_split_adds_up_to_the_time_to_realize():
     assert 0.0 < planner["bound"] < 60.0 and law["bound"] is None  # metres of planned displacement at 0.2 m/s
 
 
+def test_time_split_writes_every_episode_row(tmp_path, monkeypatch):
+    """--episodes: one JSON line per episode, with its goal and layout, whose times are the table's inputs."""
+    import json
+    import sys
+
+    time_split = load_script("time_split")
+    table, episodes = tmp_path / "split.md", tmp_path / "episodes.jsonl"
+    monkeypatch.setattr(sys, "argv", ["time_split.py", "--controllers", "discovery+planner", "--limit", "1",
+                                      "--out", str(table), "--episodes", str(episodes)])
+    assert time_split.main() == 0
+    rows = [json.loads(line) for line in episodes.read_text().splitlines()]
+    assert [(r["task"], r["layout"]) for r in rows] == [("cycle5", 1), ("path5", 1), ("edge_plus_path3", 1),
+                                                        ("tree5", 1)]
+    assert all(r["controller"] == "discovery+planner" and r["realized"] for r in rows)
+    done = sorted(r["done"] for r in rows)
+    row = table.read_text().splitlines()[2].split("|")  # the planner's row; its 8th column: time to realize
+    assert row[8].strip() == f"{(done[1] + done[2]) / 2:.1f}"
+
+
 def test_image_matched_fit_recovers_the_parameters_it_was_given():
     """fit_image_matched on synthetic samples drawn from the image-matched model's own formulas (not from renders)."""
     from minik_env.config import CameraConfig

@@ -52,7 +52,11 @@ argument is listed in the class docstring.
    towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
    stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the velocity
    component to the right of that robot at ``>= bias v_max`` -- the same rule for everyone, so that head-on pairs
-   pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. The
+   pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. Round
+   a robot whose status says it stands still (arrived at its target, or holding the goal) it passes on the side its
+   velocity leans to, at that velocity's speed: sent round a parked robot on the right at half speed, a robot took
+   13-14 s to pass (path5 and tree5 from pos1 of the reference suite; 28.7 s median time to realize there, from
+   29.5 s). The
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.
@@ -514,17 +518,20 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
                                safety_distance=config.safety_distance - shift)
 
 
-def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig) -> tuple[np.ndarray, ...]:
+def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig,
+          still: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame: the
     barrier-filtered velocity towards the target, mapped to (v, omega), with v bounded so that the centre too
     approaches no neighbour faster than the barrier allows (:func:`controllers.safety.centre_speed_limits`).
 
-    target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index.
+    target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index; still: ``(M, N)`` the
+    robots that stand still (parked at their targets), which the barrier passes on the nearer side.
     """
     distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
     u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
 
-    u, _ = barrier_filter(u, rel, own, config.v_max, config.safety_distance, config.stop_distance, config.bias)
+    u, _ = barrier_filter(u, rel, own, config.v_max, config.safety_distance, config.stop_distance, config.bias,
+                          still=still)
     speed = np.linalg.norm(u, axis=1)
     u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
 
@@ -754,7 +761,10 @@ class RelabelPlanner:
         intent = np.zeros(INTENT_SIZE, dtype=np.float32)
         if not self.infeasible and np.isfinite(self.target).all():
             target = rotate(-odometry[2], self.target - odometry[:2])  # own target, F^i(0) -> ego frame
-            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive)
+            # robots whose statuses say they stand still: arrived at their targets, or holding the goal
+            still = (self._status[:, ARRIVED_STEP] >= 0) | (self._status[:, SATISFIED] > 0)
+            still[me] = False
+            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None])
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step

@@ -5,7 +5,9 @@ Card
 :func:`barrier_filter` (a pure function, the planner's drive uses it too): caps the velocity component of a robot
 towards every other robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
 stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the component to the
-right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking). Nearest robot first.
+right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking); round a robot the caller
+says stands still (``still``, the planner's parked neighbours), on the side the velocity leans to, at no less than its
+speed. Nearest robot first.
 
 :func:`centre_speed_limits` (pure): bounds on a robot's forward speed that keep its centre's own approach to every
 robot in the band within the same cap (the barrier caps a point's velocity; a unicycle's centre moves along its
@@ -37,11 +39,15 @@ from minik_env.spec import TeamSpec
 
 
 def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
-                   stop_distance: float, bias: float, known: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   stop_distance: float, bias: float, known: np.ndarray | None = None,
+                   still: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Velocities ``(M, 2)`` after the barrier (see the module card) and whether it blocked anything ``(M,)``.
 
     u: ``(M, 2)`` desired velocities in each robot's ego frame; rel: ``(M, N, 2)`` every robot's position in that
-    frame; own: ``(M,)`` own index; known: ``(M, N)`` which robots the barrier may use (None: all).
+    frame; own: ``(M,)`` own index; known: ``(M, N)`` which robots the barrier may use (None: all); still: ``(M, N)``
+    robots known to stand still (None: none). Round a still robot the push goes to the side the velocity already
+    leans to, at no less than the desired speed: the pass-on-the-right rule is for robots that both move, and round
+    a parked one it sent a robot the long way at half speed (14 s round a neighbour 0.72 m away on tree5 pos1).
     """
     m = np.arange(len(own))
     others = np.array(rel, dtype=float)
@@ -61,10 +67,15 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
         n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
         excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
         blocking = (d_j < safety_distance) & (excess > 0.0)
-        right = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # n_j turned by -90 deg
-        # keep right of a blocking robot at >= bias v_max: a wish to pass on its left cannot cancel the push
-        push = np.maximum(bias * v_max - (u * right).sum(axis=1), 0.0)  # (M,)
-        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * right
+        side = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # (M, 2) n_j turned by -90 deg: its right
+        floor = np.full(len(own), bias * v_max)
+        if still is not None:  # round a still robot: the side the wish leans to, at the wish's speed
+            parked = still[m, j]
+            side = np.where((parked & ((u * side).sum(axis=1) < 0.0))[:, None], -side, side)
+            floor = np.where(parked, np.maximum(floor, np.linalg.norm(u, axis=1)), floor)
+        # keep to that side of a blocking robot at >= floor: a wish to pass on the other cannot cancel the push
+        push = np.maximum(floor - (u * side).sum(axis=1), 0.0)  # (M,)
+        u = u - np.where(blocking, excess, 0.0)[:, None] * n_j + np.where(blocking, push, 0.0)[:, None] * side
         blocked |= blocking
     return u, blocked
 

@@ -32,6 +32,21 @@ def test_the_barrier_caps_the_approach_and_pushes_right():
     assert not blocked[0] and np.array_equal(u, towards)  # a robot it does not know is not a barrier
 
 
+def test_the_barrier_passes_a_still_robot_on_the_nearer_side_at_the_wish_speed():
+    """Round a robot that stands still the push follows the side the wish leans to (here its left) at the wish's
+    speed; round a moving one it keeps right at bias v_max (the roundabout)."""
+    wish = np.array([[V_MAX * np.cos(0.3), V_MAX * np.sin(0.3)]])  # ahead and a little to the left
+    ahead, own = one_other([0.8, 0.0]), np.array([0])
+    cap = V_MAX * (0.8 - STOP) / (SAFETY - STOP)
+    moving, _ = barrier_filter(wish, ahead, own, V_MAX, SAFETY, STOP, BIAS, still=np.array([[False, False]]))
+    assert moving[0] == pytest.approx([cap, -BIAS * V_MAX])
+    parked, blocked = barrier_filter(wish, ahead, own, V_MAX, SAFETY, STOP, BIAS, still=np.array([[False, True]]))
+    assert blocked[0] and parked[0] == pytest.approx([cap, V_MAX])
+    behind_right = np.array([[V_MAX * np.cos(0.3), -V_MAX * np.sin(0.3)]])
+    parked, _ = barrier_filter(behind_right, ahead, own, V_MAX, SAFETY, STOP, BIAS, still=np.array([[False, True]]))
+    assert parked[0] == pytest.approx([cap, -V_MAX])
+
+
 class Forward:
     """Every robot drives straight ahead at full speed."""
 

@@ -24,8 +24,10 @@ through (a guided policy's planner keeps talking). A safety layer of this kind i
 deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is never
 reported as the bare one.
 
-Version history: ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's
-only, as the planner's drive did before ``f681aba``).
+Version history: ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
+the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are unchanged);
+``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as the
+planner's drive did before ``f681aba``).
 """
 
 from __future__ import annotations

@@ -55,8 +55,8 @@ argument is listed in the class docstring.
    pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. Round
    a robot whose status says it stands still (arrived at its target, or holding the goal) it passes on the side its
    velocity leans to, at that velocity's speed: sent round a parked robot on the right at half speed, a robot took
-   13-14 s to pass (path5 and tree5 from pos1 of the reference suite; 28.7 s median time to realize there, from
-   29.5 s). The
+   13-14 s to pass (path5 and tree5 from pos1 of the reference suite, whose median time to realize fell from 29.5
+   to 28.7 s). The
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.

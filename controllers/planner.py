@@ -51,8 +51,14 @@ argument is listed in the class docstring.
    (:func:`controllers.safety.barrier_filter`) caps the velocity component
    towards every robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
    stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the velocity
-   component to the right of that robot at ``>= bias v_max`` -- the same rule for everyone, so that head-on pairs
-   pass each other (a roundabout) instead of blocking, and a wish to pass on the left cannot cancel the push. Round
+   component to one side of that robot at ``>= bias v_max``, so that head-on pairs pass each other (a roundabout)
+   instead of blocking, and a wish to pass on the other side cannot cancel the push. The side is the one that turns
+   the pair round each other the way the plan turns it, from the start to the targets (:func:`pass_senses`: on the
+   right where that is counter-clockwise or a straight swap, on the left where it is clockwise); both robots read it
+   from the same broadcast plan, so they agree. With the right-hand rule for every pair, crossing robots whose plan
+   turns them clockwise went round each other the long way at half speed (tree5 pos6: 228 deg instead of 132 deg, 6 s
+   without progress); the sense took 8 of the reference suite's 40 on-board episodes 0.3-6.3 s faster and none
+   slower (median 28.7 -> 28.5 s). Round
    a robot whose status says it stands still (arrived at its target, or holding the goal) it passes on the side its
    velocity leans to, at that velocity's speed: sent round a parked robot on the right at half speed, a robot took
    13-14 s to pass (path5 and tree5 from pos1 of the reference suite, whose median time to realize fell from 29.5
@@ -518,20 +524,40 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
                                safety_distance=config.safety_distance - shift)
 
 
+def pass_senses(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """``(N, N)`` +1 or -1: the way each pair turns round each other between a plan's ``start`` and ``targets``
+    (N, 2), the sign of the angle from ``b_j - b_i`` to ``y_j - y_i`` (+1 counter-clockwise, and where it is 0), for
+    :func:`controllers.safety.barrier_filter`'s ``sense``.
+
+    Why: on straight paths the gap vector of two robots sweeps that angle, so passing that way round follows the
+    plan, while the pass-on-the-right rule sends half the crossing pairs the long way (tree5 pos6: 228 deg round at
+    half speed instead of 132 deg, 6 s without progress). Computed from the plan as broadcast (float32, as on the
+    air), so that the two robots of a pair, each from its own copy, get the same sign: a sign read from their own
+    estimates could differ near 0, and then they sidestep together.
+    """
+    b = np.asarray(start, dtype=np.float32).astype(np.float64)  # (N, 2)
+    y = np.asarray(targets, dtype=np.float32).astype(np.float64)
+    gap_start, gap_end = b[None] - b[:, None], y[None] - y[:, None]  # (N, N, 2): j's position minus i's
+    # (N, N), symmetric bit for bit: (-a) x (-b) = a x b in floating point too
+    cross = gap_start[..., 0] * gap_end[..., 1] - gap_start[..., 1] * gap_end[..., 0]
+    return np.where(cross < 0.0, -1.0, 1.0)
+
+
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig,
-          still: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+          still: np.ndarray | None = None, sense: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame: the
     barrier-filtered velocity towards the target, mapped to (v, omega), with v bounded so that the centre too
     approaches no neighbour faster than the barrier allows (:func:`controllers.safety.centre_speed_limits`).
 
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index; still: ``(M, N)`` the
-    robots that stand still (parked at their targets), which the barrier passes on the nearer side.
+    robots that stand still (parked at their targets), which the barrier passes on the nearer side; sense: ``(M, N)``
+    the way round each other robot that moves (:func:`pass_senses`; None: on the right).
     """
     distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
     u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
 
     u, _ = barrier_filter(u, rel, own, config.v_max, config.safety_distance, config.stop_distance, config.bias,
-                          still=still)
+                          still=still, sense=sense)
     speed = np.linalg.norm(u, axis=1)
     u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
 
@@ -698,6 +724,7 @@ class RelabelPlanner:
         self.follow: tuple[int, int] | None = None  # (leader, plan number) of the plan it drives to
         self.target = np.full(2, np.nan)  # its target in its own F^i(0)
         self._plan_drive = self._drive  # the drive to the current target (fitted_drive)
+        self._sense = np.ones(self._n)  # (N,) the way round each other robot on the current plan (pass_senses)
         self.best_distance = math.inf
         self._status = np.zeros((self._n, STATUS))  # the latest status heard from each robot (its own: current)
         self._status[:, FOLLOW_LEADER] = -1.0
@@ -764,7 +791,8 @@ class RelabelPlanner:
             # robots whose statuses say they stand still: arrived at their targets, or holding the goal
             still = (self._status[:, ARRIVED_STEP] >= 0) | (self._status[:, SATISFIED] > 0)
             still[me] = False
-            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None])
+            v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
+                                       self._sense[None])
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step
@@ -865,7 +893,7 @@ class RelabelPlanner:
         if heard is not None and ready and self.follow != (leader, heard[0]):
             number, start, targets, _ = heard
             angle = kabsch_angle(start, rel)  # the leader's ego frame at planning -> this robot's ego frame
-            self._adopt(rotate(angle, targets[me] - start[me]), odometry, (leader, number), targets)
+            self._adopt(rotate(angle, targets[me] - start[me]), odometry, (leader, number), start, targets)
 
     def _stalled(self) -> bool:
         """A deadlock or a settled team that misses the goal, from the robots' latest statuses."""
@@ -893,15 +921,18 @@ class RelabelPlanner:
                 f"{self.plan_config.margin:g} m by {self.plan.violation:.3f} m)")
             return
         me = self._me
-        self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans), self.plan.targets)
+        self._adopt(self.plan.targets[me] - self.plan.start[me], odometry, (me, self.plans), self.plan.start,
+                    self.plan.targets)
 
-    def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int],
+    def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int], start: np.ndarray,
                targets: np.ndarray) -> None:
         """Drive to ``displacement`` (ego frame) from here, stored in F^i(0) so that it stays put as the robot moves,
-        with the drive fitted to the plan's ``targets`` (N, 2) (:func:`fitted_drive`)."""
+        with the drive fitted to the plan's ``targets`` (N, 2) (:func:`fitted_drive`) and its passes to the plan's
+        ``start`` and ``targets`` (:func:`pass_senses`)."""
         self.target = rotate(odometry[2], displacement) + odometry[:2]
         self._plan_drive = fitted_drive(self._drive, targets, self._A, self._rho, self._collision,
                                         self.plan_config.margin)
+        self._sense = pass_senses(start, targets)[self._me]
         self.follow = key
         self.best_distance = math.inf
         status = self._status[self._me]

@@ -5,9 +5,10 @@ Card
 :func:`barrier_filter` (a pure function, the planner's drive uses it too): caps the velocity component of a robot
 towards every other robot nearer than ``safety_distance`` at ``v_max (d - stop_distance) / (safety_distance -
 stop_distance)`` (negative inside ``stop_distance``: it backs away) and, while it blocks, keeps the component to the
-right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking); round a robot the caller
-says stands still (``still``, the planner's parked neighbours), on the side the velocity leans to, at no less than its
-speed. Nearest robot first.
+right of that robot at ``>= bias v_max`` (head-on pairs pass each other instead of blocking), or to its left where the
+caller's ``sense`` says the pair turns clockwise round each other (the planner's: the way its plan turns the pair);
+round a robot the caller says stands still (``still``, the planner's parked neighbours), on the side the velocity
+leans to, at no less than its speed. Nearest robot first.
 
 :func:`centre_speed_limits` (pure): bounds on a robot's forward speed that keep its centre's own approach to every
 robot in the band within the same cap (the barrier caps a point's velocity; a unicycle's centre moves along its
@@ -24,7 +25,8 @@ through (a guided policy's planner keeps talking). A safety layer of this kind i
 deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is never
 reported as the bare one.
 
-Version history: ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
+Version history: ``barrier_filter`` takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan;
+``SafetyFilter`` passes none and keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
 the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are unchanged);
 ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as the
 planner's drive did before ``f681aba``).
@@ -42,14 +44,17 @@ from minik_env.spec import TeamSpec
 
 def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
                    stop_distance: float, bias: float, known: np.ndarray | None = None,
-                   still: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   still: np.ndarray | None = None, sense: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Velocities ``(M, 2)`` after the barrier (see the module card) and whether it blocked anything ``(M,)``.
 
     u: ``(M, 2)`` desired velocities in each robot's ego frame; rel: ``(M, N, 2)`` every robot's position in that
     frame; own: ``(M,)`` own index; known: ``(M, N)`` which robots the barrier may use (None: all); still: ``(M, N)``
-    robots known to stand still (None: none). Round a still robot the push goes to the side the velocity already
-    leans to, at no less than the desired speed: the pass-on-the-right rule is for robots that both move, and round
-    a parked one it sent a robot the long way at half speed (14 s round a neighbour 0.72 m away on tree5 pos1).
+    robots known to stand still (None: none); sense: ``(M, N)`` +1 or -1, the way each pair of moving robots turns
+    round each other (+1 counter-clockwise: each passes the other on its right, the rule when None; -1 clockwise, on
+    its left). Both robots of a pair must be given the same sense, or they sidestep together instead of passing.
+    Round a still robot the push goes to the side the velocity already leans to, at no less than the desired speed:
+    the pass-on-the-right rule is for robots that both move, and round a parked one it sent a robot the long way at
+    half speed (14 s round a neighbour 0.72 m away on tree5 pos1).
     """
     m = np.arange(len(own))
     others = np.array(rel, dtype=float)
@@ -70,6 +75,8 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
         excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
         blocking = (d_j < safety_distance) & (excess > 0.0)
         side = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # (M, 2) n_j turned by -90 deg: its right
+        if sense is not None:  # passing on the right turns the pair counter-clockwise; -1 passes on the left
+            side = side * sense[m, j][:, None]
         floor = np.full(len(own), bias * v_max)
         if still is not None:  # round a still robot: the side the wish leans to, at the wish's speed
             parked = still[m, j]

@@ -29,6 +29,7 @@ from controllers.planner import (
     fitted_drive,
     kabsch_angle,
     minimax_placement,
+    pass_senses,
     plan_targets,
     polish,
     violations,
@@ -150,6 +151,40 @@ def test_the_reversible_drive_backs_towards_a_target_behind_instead_of_turning_r
     reversible, near_identity = time_to_reach("reversible", behind_left), time_to_reach("near_identity", behind_left)
     assert reversible <= 12.0 and reversible <= near_identity - 1.0  # 11.5 s against 13.1 s
     assert time_to_reach("reversible", np.array([2.0, 0.0])) == time_to_reach("near_identity", np.array([2.0, 0.0]))
+
+
+def test_a_crossing_pair_passes_round_the_way_its_plan_turns_it():
+    """tree5 pos6 of the reference suite (robots 0 and 3 at 89e9511): their gap vector turns clockwise from the
+    plan's start to its targets, but the pass-on-the-right rule sent them counter-clockwise round each other, the long
+    way (228 deg at half speed instead of 132 deg): 6 s without progress. Kinematic unicycles, one drive each."""
+    starts, targets = np.array([[-6.0, 0.0], [-4.0, 2.0]]), np.array([[-4.22, 1.38], [-4.72, -0.14]])
+    senses = pass_senses(starts, targets)
+    assert np.array_equal(senses, [[1, -1], [-1, 1]])  # each robot gets the same sign from its own copy
+
+    def time_to_arrive(sense: np.ndarray | None) -> tuple[float, float]:
+        config = DriveConfig(0.2, math.pi / 3, "reversible", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+        xy, heading, closest = starts.copy(), np.zeros(2), math.inf
+        for step in range(1, 400):
+            arrived = []
+            for i in range(2):
+                rel = rotate(-heading[i], xy - xy[i])[None]  # (1, 2, 2) both robots in i's ego frame
+                v, omega, distance = drive(rotate(-heading[i], targets[i] - xy[i])[None], rel, np.array([i]), config,
+                                           None, None if sense is None else sense[i][None])
+                arrived.append(distance[0] < config.tolerance)
+                xy[i] = xy[i] + 0.1 * v[0] * np.array([math.cos(heading[i]), math.sin(heading[i])])
+                heading[i] += 0.1 * omega[0]
+            closest = min(closest, float(np.linalg.norm(xy[0] - xy[1])))
+            if all(arrived):
+                return step * 0.1, closest
+        return math.inf, closest
+
+    (with_plan, closest_with), (on_the_right, closest_right) = time_to_arrive(senses), time_to_arrive(None)
+    assert with_plan < 14.0 and on_the_right > 19.0  # 13.3 s against 19.8 s
+    assert min(closest_with, closest_right) > 0.7  # both keep the barrier's stop distance
+    # a plan that turns a pair counter-clockwise, and a head-on swap (angle pi, cross 0), keep the rule on the right
+    assert np.array_equal(pass_senses(starts[::-1], targets[::-1]), senses)
+    assert pass_senses(np.array([[0.0, 0.0], [2.0, 0.0]]), np.array([[0.0, 0.5], [2.0, 1.0]]))[0, 1] == 1.0
+    assert pass_senses(np.array([[0.0, 0.0], [2.0, 0.0]]), np.array([[2.0, 0.0], [0.0, 0.0]]))[0, 1] == 1.0
 
 
 def test_decentralised_targets_agree_in_the_world_and_actions_are_bounded():

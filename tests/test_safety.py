@@ -47,6 +47,15 @@ def test_the_barrier_passes_a_still_robot_on_the_nearer_side_at_the_wish_speed()
     assert parked[0] == pytest.approx([cap, -V_MAX])
 
 
+def test_the_barrier_passes_a_moving_robot_the_way_the_sense_says():
+    """sense +1 (or None) keeps right of a moving robot ahead, -1 keeps left, each at bias v_max."""
+    towards, ahead, own = np.array([[V_MAX, 0.0]]), one_other([0.8, 0.0]), np.array([0])
+    cap = V_MAX * (0.8 - STOP) / (SAFETY - STOP)
+    for sense, sideways in ((None, -1.0), (np.array([[1.0, 1.0]]), -1.0), (np.array([[1.0, -1.0]]), 1.0)):
+        u, blocked = barrier_filter(towards, ahead, own, V_MAX, SAFETY, STOP, BIAS, sense=sense)
+        assert blocked[0] and u[0] == pytest.approx([cap, sideways * BIAS * V_MAX])
+
+
 class Forward:
     """Every robot drives straight ahead at full speed."""
 

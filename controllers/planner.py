@@ -76,14 +76,16 @@ argument is listed in the class docstring.
    robot, is ``lost`` (latched while that lasts): ``discovery+planner`` then searches with it again
    (:mod:`controllers.discovery`). A plan that
    clears its constraints by less than the margin (a packed goal: the search found none with the full margin) is
-   driven to with a smaller ``tolerance`` and a barrier band moved in to the plan's closest pair (:func:`fitted_drive`;
-   every robot fits it from the broadcast targets): with the full drive the barrier held such robots off their
-   targets, and the team replanned every ``replan_s`` without end. In every drive the forward speed is bounded
-   too, so that the robot's centre, not only its look-ahead point, keeps the barrier's cap towards every neighbour
-   ahead or behind (:func:`controllers.safety.centre_speed_limits`): the barrier caps the point's approach, and a
-   robot whose point swings aside can still drive its body into the neighbour ahead (random20-g5 with the fitted
-   band; holdout u12-g3 seed 101 with the full one, where a robot pinched between two neighbours pushed one for
-   7 s).
+   driven to with a smaller ``tolerance`` (:func:`fitted_drive`) and, for each pair whose targets the plan put closer
+   than ``collision_distance + margin``, the barrier band moved in by what they lack (:func:`pair_bands`; every robot
+   fits both from the broadcast targets; before ``pair_bands`` the whole team's band moved in to the plan's closest
+   pair, and two robots with targets 4.2 m apart touched in passing on random20-g5): with the full drive the barrier
+   held such robots off their targets, and the team replanned every ``replan_s`` without end. In every drive the
+   forward speed is bounded too, so that the robot's centre, not only its look-ahead point, keeps the barrier's cap
+   towards every neighbour ahead or behind (:func:`controllers.safety.centre_speed_limits`): the barrier caps the
+   point's approach, and a robot whose point swings aside can still drive its body into the neighbour ahead
+   (random20-g5 with the fitted band; holdout u12-g3 seed 101 with the full one, where a robot pinched between two
+   neighbours pushed one for 7 s).
 4. **Replan**: while some robot's status says its view does not realize the goal, the leader plans again from its
    current view when no robot that follows its plan reported progress for ``replan_s`` seconds (a deadlock), or
    ``settle_s`` seconds after every one arrived (the first plan of an on-board episode rests on the first, rough
@@ -508,20 +510,27 @@ def fitted_drive(config: DriveConfig, targets: np.ndarray, A: np.ndarray, rho: f
                  margin: float) -> DriveConfig:
     """The drive to ``targets`` (N, 2): ``config`` itself when they clear every constraint by ``margin``; for a plan
     that clears them by less (a packed goal, for which the search found none with the full margin), the stop
-    ``tolerance`` shrinks in proportion to the clearance, so that a robot stopping short cannot undo it, and the
-    barrier's band ``[stop_distance, safety_distance]`` moves in by what the closest target pair lacks of
-    ``collision_distance + margin`` (never below ``collision_distance``), so that the barrier does not hold robots
-    off targets the plan put closer (they would stall there and replan for ever). The drive bounds the centre's
-    approach within the band as well (:func:`drive`)."""
+    ``tolerance`` shrinks in proportion to the clearance, so that a robot stopping short cannot undo it. The barrier's
+    band is fitted pair by pair (:func:`pair_bands`)."""
     shortfall = float(violations(targets[None], A, rho, collision_distance, margin)[0])  # m, <= 0 when feasible
     if shortfall <= 0.0:
         return config
-    i, j = upper_pairs(len(targets))
-    closest = float(np.linalg.norm(targets[i] - targets[j], axis=1).min())
-    shift = min(max(collision_distance + margin - closest, 0.0), max(config.stop_distance - collision_distance, 0.0))
-    return dataclasses.replace(config, tolerance=config.tolerance * max(margin - shortfall, 0.0) / margin,
-                               stop_distance=config.stop_distance - shift,
-                               safety_distance=config.safety_distance - shift)
+    return dataclasses.replace(config, tolerance=config.tolerance * max(margin - shortfall, 0.0) / margin)
+
+
+def pair_bands(config: DriveConfig, targets: np.ndarray, collision_distance: float,
+               margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(stop, safety)``, each ``(N, N)``: the barrier's band ``[stop_distance, safety_distance]`` for every pair of
+    a plan's ``targets`` (N, 2), moved in by what that pair's targets lack of ``collision_distance + margin`` (never
+    below ``collision_distance``), so that the barrier does not hold robots off targets the plan put closer (they
+    would stall there and replan for ever); every other pair keeps the full band.
+
+    Why pair by pair: with one band for the whole team, moved in to the plan's closest pair, two robots whose targets
+    lie 4.2 m apart passed each other at a stop distance of 0.5 m on random20-g5 (seed 4), and estimates 0.1 m long
+    let their bodies touch (0.42 m)."""
+    gap = np.linalg.norm(targets[:, None] - targets[None], axis=2)  # (N, N), 0 on the diagonal
+    shift = np.clip(collision_distance + margin - gap, 0.0, max(config.stop_distance - collision_distance, 0.0))
+    return config.stop_distance - shift, config.safety_distance - shift
 
 
 def pass_senses(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -544,27 +553,29 @@ def pass_senses(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig,
-          still: np.ndarray | None = None, sense: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+          still: np.ndarray | None = None, sense: np.ndarray | None = None,
+          band: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, ...]:
     """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame: the
     barrier-filtered velocity towards the target, mapped to (v, omega), with v bounded so that the centre too
     approaches no neighbour faster than the barrier allows (:func:`controllers.safety.centre_speed_limits`).
 
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index; still: ``(M, N)`` the
     robots that stand still (parked at their targets), which the barrier passes on the nearer side; sense: ``(M, N)``
-    the way round each other robot that moves (:func:`pass_senses`; None: on the right).
+    the way round each other robot that moves (:func:`pass_senses`; None: on the right); band: ``(stop, safety)``,
+    each ``(M, N)``, the barrier's band towards each robot (:func:`pair_bands`; None: the config's).
     """
     distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
     u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
 
-    u, _ = barrier_filter(u, rel, own, config.v_max, config.safety_distance, config.stop_distance, config.bias,
-                          still=still, sense=sense)
+    stop, safety = (config.stop_distance, config.safety_distance) if band is None else band
+    u, _ = barrier_filter(u, rel, own, config.v_max, safety, stop, config.bias, still=still, sense=sense)
     speed = np.linalg.norm(u, axis=1)
     u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
 
     v, omega = to_unicycle(config.mapping, u, config.v_max, config.omega_max, config.look_ahead)
     # the barrier caps the look-ahead point's approach; a unicycle's centre moves along its heading only, so bound
     # its forward speed too, or a point that swings aside lets the body run into the neighbour ahead
-    lo, hi = centre_speed_limits(rel, own, config.v_max, config.safety_distance, config.stop_distance)
+    lo, hi = centre_speed_limits(rel, own, config.v_max, safety, stop)
     v = np.clip(v, lo, hi)
     arrived = distance < config.tolerance
     return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
@@ -725,6 +736,7 @@ class RelabelPlanner:
         self.target = np.full(2, np.nan)  # its target in its own F^i(0)
         self._plan_drive = self._drive  # the drive to the current target (fitted_drive)
         self._sense = np.ones(self._n)  # (N,) the way round each other robot on the current plan (pass_senses)
+        self._band = (np.full(self._n, self._drive.stop_distance), np.full(self._n, self._drive.safety_distance))
         self.best_distance = math.inf
         self._status = np.zeros((self._n, STATUS))  # the latest status heard from each robot (its own: current)
         self._status[:, FOLLOW_LEADER] = -1.0
@@ -792,7 +804,7 @@ class RelabelPlanner:
             still = (self._status[:, ARRIVED_STEP] >= 0) | (self._status[:, SATISFIED] > 0)
             still[me] = False
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
-                                       self._sense[None])
+                                       self._sense[None], (self._band[0][None], self._band[1][None]))
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step
@@ -927,12 +939,14 @@ class RelabelPlanner:
     def _adopt(self, displacement: np.ndarray, odometry: np.ndarray, key: tuple[int, int], start: np.ndarray,
                targets: np.ndarray) -> None:
         """Drive to ``displacement`` (ego frame) from here, stored in F^i(0) so that it stays put as the robot moves,
-        with the drive fitted to the plan's ``targets`` (N, 2) (:func:`fitted_drive`) and its passes to the plan's
-        ``start`` and ``targets`` (:func:`pass_senses`)."""
+        with the drive fitted to the plan's ``targets`` (N, 2) (:func:`fitted_drive`, :func:`pair_bands`) and its
+        passes to the plan's ``start`` and ``targets`` (:func:`pass_senses`)."""
         self.target = rotate(odometry[2], displacement) + odometry[:2]
         self._plan_drive = fitted_drive(self._drive, targets, self._A, self._rho, self._collision,
                                         self.plan_config.margin)
         self._sense = pass_senses(start, targets)[self._me]
+        stop, safety = pair_bands(self._drive, targets, self._collision, self.plan_config.margin)
+        self._band = (stop[self._me], safety[self._me])  # (N,) each: towards every robot
         self.follow = key
         self.best_distance = math.inf
         status = self._status[self._me]

@@ -26,10 +26,11 @@ deployed beside a certified filter; the benchmark names it in the controller spe
 reported as the bare one.
 
 Version history: ``barrier_filter`` takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan;
-``SafetyFilter`` passes none and keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
-the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are unchanged);
-``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as the
-planner's drive did before ``f681aba``).
+``SafetyFilter`` passes none and keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's
+parked neighbours, passed on the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are
+unchanged); ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as
+the planner's drive did before ``f681aba``); ``barrier_filter`` and ``centre_speed_limits`` take a band per pair
+(December 2026: the planner's ``pair_bands``).
 """
 
 from __future__ import annotations
@@ -48,7 +49,9 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
     """Velocities ``(M, 2)`` after the barrier (see the module card) and whether it blocked anything ``(M,)``.
 
     u: ``(M, 2)`` desired velocities in each robot's ego frame; rel: ``(M, N, 2)`` every robot's position in that
-    frame; own: ``(M,)`` own index; known: ``(M, N)`` which robots the barrier may use (None: all); still: ``(M, N)``
+    frame; own: ``(M,)`` own index; safety_distance, stop_distance: floats, or ``(M, N)`` a band towards each robot
+    (the planner's :func:`controllers.planner.pair_bands`); known: ``(M, N)`` which robots the barrier may use (None:
+    all); still: ``(M, N)``
     robots known to stand still (None: none); sense: ``(M, N)`` +1 or -1, the way each pair of moving robots turns
     round each other (+1 counter-clockwise: each passes the other on its right, the rule when None; -1 clockwise, on
     its left). Both robots of a pair must be given the same sense, or they sidestep together instead of passing.
@@ -64,16 +67,17 @@ def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float
     d = np.linalg.norm(others, axis=2)  # (M, N)
     finite = np.isfinite(d)
     normal = np.where(finite[..., None], others / np.where(finite, d, 1.0)[..., None], 0.0)
-    allowed = v_max * (d - stop_distance) / (safety_distance - stop_distance)
+    stop, safety = np.broadcast_to(stop_distance, d.shape), np.broadcast_to(safety_distance, d.shape)  # (M, N)
+    allowed = v_max * (d - stop) / (safety - stop)
     u = np.array(u, dtype=float)
     blocked = np.zeros(len(own), dtype=bool)
     order = np.argsort(d, axis=1)  # (M, N) nearest robot first
     # a robot at or beyond safety_distance never blocks, so only the rounds up to the most robots near any one count
-    rounds = int((d < safety_distance).sum(axis=1).max(initial=0))
+    rounds = int((d < safety).sum(axis=1).max(initial=0))
     for j in order[:, :rounds].T:  # (M,) per round
         n_j, d_j, cap = normal[m, j], d[m, j], allowed[m, j]  # (M, 2), (M,), (M,)
         excess = (u * n_j).sum(axis=1) - cap  # (M,) approach speed beyond the barrier's cap
-        blocking = (d_j < safety_distance) & (excess > 0.0)
+        blocking = (d_j < safety[m, j]) & (excess > 0.0)
         side = np.stack([n_j[:, 1], -n_j[:, 0]], axis=1)  # (M, 2) n_j turned by -90 deg: its right
         if sense is not None:  # passing on the right turns the pair counter-clockwise; -1 passes on the left
             side = side * sense[m, j][:, None]
@@ -97,8 +101,9 @@ def centre_speed_limits(rel: np.ndarray, own: np.ndarray, v_max: float, safety_d
 
     Why: a unicycle's centre moves along its heading only, so a velocity the barrier allows for a point ahead of the
     robot (the near-identity mapping) can still carry the centre towards a neighbour while the point swings aside.
-    rel: ``(M, N, 2)`` every robot's position in each robot's body frame (x ahead); own: ``(M,)`` own index; known:
-    ``(M, N)`` which robots the bounds may use (None: all). Where the bounds cross (a robot pinched front and back),
+    rel: ``(M, N, 2)`` every robot's position in each robot's body frame (x ahead); own: ``(M,)`` own index;
+    safety_distance, stop_distance: floats or ``(M, N)`` (as in :func:`barrier_filter`); known: ``(M, N)`` which
+    robots the bounds may use (None: all). Where the bounds cross (a robot pinched front and back),
     both are 0.
     """
     m = np.arange(len(own))
@@ -111,7 +116,7 @@ def centre_speed_limits(rel: np.ndarray, own: np.ndarray, v_max: float, safety_d
     if not near.any():  # the usual step of the planner's drive: nobody in the band, the bounds are +-v_max
         return np.full(len(own), -float(v_max)), np.full(len(own), float(v_max))
     ahead = np.where(near, others[..., 0] / np.where(near, d, 1.0), 0.0)  # (M, N) cos(bearing)
-    cap = v_max * (d - stop_distance) / (safety_distance - stop_distance)
+    cap = v_max * (d - stop_distance) / np.subtract(safety_distance, stop_distance)
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = cap / ahead  # (M, N) v at which the approach meets the cap
     hi = np.where(near & (ahead > 0.0), bound, np.inf).min(axis=1, initial=np.inf)

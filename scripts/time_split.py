@@ -1,7 +1,8 @@
 """Where the time to realize goes: discovery, travel and the hold, per controller, on the reference suite.
 
 Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board sensing at noise 0.05 of
-``gaussian_relative``, behind the discovery motion), run step by step as the benchmark runs it, records:
+``gaussian_relative`` unless ``--noise`` says otherwise, behind the discovery motion), run step by step as the
+benchmark runs it, records:
 
 - *first known*: the first time some robot knows some other (``env.known_matrix()``): before it, no observation
   places any other robot (unknown slots hold zeros), so no controller can move towards anyone;
@@ -15,7 +16,7 @@ Every episode of the ``reference`` suite (4 goals x 10 layouts, seed 0, on-board
   planning time) divided by v_max: the time its farthest robot needs to reach its target. The goal can be realized
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
-Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K]
+Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K] [--noise S]
 [--trust-floor M] [--out out/time_split.md] [--episodes PATH]``. Medians are over the realized episodes;
 ``--episodes`` also writes every episode's row (controller, goal, layout and the times above, None where an event
 did not happen) as one JSON line each, to see which episodes set the median. ``--trust-floor`` is an
@@ -86,10 +87,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--controllers", default="discovery+law,discovery+planner")
     parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
+    parser.add_argument("--noise", type=float, default=0.05,
+                        help="the on-board sensor's gaussian_relative level s (0.05, the suite's hardest)")
     parser.add_argument("--trust-floor", type=float, help="m: the estimator's trust floor for this run (0.07 m)")
     parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
     parser.add_argument("--episodes", type=Path, help="also write every episode's row here (JSON lines)")
     args = parser.parse_args()
+    if not (np.isfinite(args.noise) and args.noise >= 0):
+        parser.error(f"--noise must be a finite level >= 0, got {args.noise}")
     if args.trust_floor is not None:
         if not args.trust_floor > 0:
             parser.error("--trust-floor must be > 0 (metres)")
@@ -107,7 +112,7 @@ def main() -> int:
         rows = []
         for task in suite.tasks:
             for layout in range(1, len(task.layouts) + 1)[: args.limit]:
-                job = make_job(suite, task, spec, layout=layout, seed=0, sensor="onboard", noise=0.05)
+                job = make_job(suite, task, spec, layout=layout, seed=0, sensor="onboard", noise=args.noise)
                 rows.append(split(job, spec))
                 episodes.append(json.dumps({"controller": spec, "task": task.name, "layout": layout, **rows[-1]}))
         done = [r for r in rows if r["realized"]]

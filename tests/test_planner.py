@@ -29,6 +29,7 @@ from controllers.planner import (
     fitted_drive,
     kabsch_angle,
     minimax_placement,
+    pair_bands,
     pass_senses,
     plan_targets,
     polish,
@@ -636,11 +637,28 @@ def test_fitted_drive_leaves_full_margin_plans_alone_and_fits_packed_ones():
     packed = np.array([[0.0, 0.0], [0.75, 0.0]])  # clears the collision floor of 0.9 by -0.15: 0.25 of margin left
     fitted = fitted_drive(config, packed, A, RHO, COLLISION, MARGIN)
     assert math.isclose(fitted.tolerance, 0.1 * 0.25 / 0.4)
-    assert math.isclose(fitted.stop_distance, 0.7 - 0.15) and math.isclose(fitted.safety_distance, 1.0 - 0.15)
-    assert fitted.stop_distance < 0.75 < fitted.safety_distance  # the barrier lets the pair reach its targets
-    crushed = np.array([[0.0, 0.0], [0.55, 0.0]])  # the band never moves below the collision distance
-    assert math.isclose(fitted_drive(config, crushed, A, RHO, COLLISION, MARGIN).stop_distance, COLLISION)
-    assert dataclasses.replace(fitted, tolerance=0.1, stop_distance=0.7, safety_distance=1.0) == config
+    assert dataclasses.replace(fitted, tolerance=0.1) == config  # the band is fitted pair by pair (pair_bands)
+
+
+def test_pair_bands_move_in_only_for_the_pairs_the_plan_puts_close():
+    """random20-g5 seed 4 at 9dde4a3: one band for the team, moved in to its closest target pair (0.68 m), let two
+    robots whose targets lie 4.2 m apart pass at a stop distance of 0.5 m, and estimates 0.1 m long let them touch."""
+    config = DriveConfig(0.2, math.pi / 3, "near_identity", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+    targets = np.array([[0.0, 0.0], [0.75, 0.0], [4.0, 0.0], [0.0, 0.55]])  # 0-1 at 0.75 m, 0-3 at 0.55 m
+    stop, safety = pair_bands(config, targets, COLLISION, MARGIN)
+    assert stop.shape == safety.shape == (4, 4) and np.array_equal(stop, stop.T)
+    assert stop[0, 1] == pytest.approx(0.7 - 0.15) and safety[0, 1] == pytest.approx(1.0 - 0.15)
+    assert stop[0, 1] < 0.75 < safety[0, 1]  # the barrier lets the pair reach its targets
+    assert stop[0, 3] == pytest.approx(COLLISION)  # never below the collision distance
+    assert stop[0, 2] == stop[1, 2] == 0.7 and safety[2, 3] == 1.0  # pairs with room keep the full band
+    # a robot passing another whose target is far keeps the full cap, whatever other pairs the plan packs
+    rel = np.array([[[0.0, 0.0], [5.0, 5.0], [0.6, 0.0], [5.0, -5.0]]])  # robot 2 0.6 m ahead of robot 0
+    towards = np.array([[0.2, 0.0]])
+    v, _, _ = drive(towards, rel, np.array([0]), config, band=(stop[[0]], safety[[0]]))
+    assert v[0] <= 0.0  # inside robot 2's full stop distance (0.7 m): no approach
+    v_team_band, _, _ = drive(towards, rel, np.array([0]), dataclasses.replace(config, stop_distance=0.5,
+                                                                              safety_distance=0.8))
+    assert v_team_band[0] > 0.0  # the team's band moved in to 0.5 m would let it close in
 
 
 def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypatch):
@@ -660,9 +678,11 @@ def test_leader_and_followers_drive_a_packed_plan_with_the_fitted_drive(monkeypa
     ctrl.reset(fake_env(A))
     for _ in range(3):
         talk(ctrl, observations(tasks.reference_layout(1), A))
-    stops = [member._plan_drive.stop_distance for member in ctrl.members.values()]
-    assert all(member.follow == (0, 1) for member in ctrl.members.values())
-    assert stops == pytest.approx([0.7 - 0.15] * 5)  # 0.9 - 0.75 short of collision_distance + margin
+    members = list(ctrl.members.values())
+    assert all(member.follow == (0, 1) for member in members)
+    assert members[0]._band[0][1] == members[1]._band[0][0] == pytest.approx(0.7 - 0.15)  # 0.15 short of 0.9
+    assert members[0]._band[0][2:] == pytest.approx([0.7] * 3)
+    assert np.delete(members[2]._band[0], 2) == pytest.approx([0.7] * 4)  # its own entry is never used
 
 
 def test_the_fitted_drive_realizes_a_packed_goal_that_the_full_drive_does_not_without_contact():

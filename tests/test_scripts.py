@@ -175,6 +175,18 @@ def test_time_split_writes_every_episode_row(tmp_path, monkeypatch):
     assert row[8].strip() == f"{(done[1] + done[2]) / 2:.1f}"
 
 
+def test_time_split_refuses_a_bad_noise_level_before_any_episode(monkeypatch, capsys):
+    import sys
+
+    time_split = load_script("time_split")
+    monkeypatch.setattr(time_split, "split", lambda *a: pytest.fail("an episode ran"))
+    for bad in ("-0.01", "nan", "inf"):
+        monkeypatch.setattr(sys, "argv", ["time_split.py", "--noise", bad])
+        with pytest.raises(SystemExit) as exit_info:
+            time_split.main()
+        assert exit_info.value.code == 2 and "--noise must be a finite level >= 0" in capsys.readouterr().err
+
+
 def test_image_matched_fit_recovers_the_parameters_it_was_given():
     """fit_image_matched on synthetic samples drawn from the image-matched model's own formulas (not from renders)."""
     from minik_env.config import CameraConfig

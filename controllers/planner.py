@@ -538,9 +538,10 @@ def pass_senses(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
     (N, 2), the sign of the angle from ``b_j - b_i`` to ``y_j - y_i`` (+1 counter-clockwise, and where it is 0), for
     :func:`controllers.safety.barrier_filter`'s ``sense``.
 
-    Why: on straight paths the gap vector of two robots sweeps that angle, so passing that way round follows the
-    plan, while the pass-on-the-right rule sends half the crossing pairs the long way (tree5 pos6: 228 deg round at
-    half speed instead of 132 deg, 6 s without progress). Computed from the plan as broadcast (float32, as on the
+    Why: on straight paths at one speed the gap vector of two robots sweeps that angle, so passing that way round
+    follows the plan, while the pass-on-the-right rule turns every pair counter-clockwise and sends a pair whose plan
+    turns it clockwise the long way (tree5 pos6: 228 deg round at half speed instead of 132 deg, 6 s without
+    progress). Computed from the plan as broadcast (float32, as on the
     air), so that the two robots of a pair, each from its own copy, get the same sign: a sign read from their own
     estimates could differ near 0, and then they sidestep together.
     """

@@ -187,6 +187,29 @@ def test_time_split_refuses_a_bad_noise_level_before_any_episode(monkeypatch, ca
         assert exit_info.value.code == 2 and "--noise must be a finite level >= 0" in capsys.readouterr().err
 
 
+def test_trust_gate_errors_reach_the_looser_gates_first_and_refuse_bad_gates(tmp_path, monkeypatch, capsys):
+    """One layout per goal: every pair that reaches the estimator's own gate (0.07 m) reached the looser ones no
+    later, with finite errors; bad gates are refused before any episode runs."""
+    import sys
+
+    script = load_script("trust_gate_errors")
+    table = tmp_path / "gates.md"
+    monkeypatch.setattr(sys, "argv", ["trust_gate_errors.py", "--limit", "1", "--out", str(table)])
+    assert script.main() == 0
+    rows = [line.split("|")[1:-1] for line in table.read_text().splitlines()[2:]]
+    (loose, mid, strict) = [(float(r[0]), int(r[1]), float(r[2]), float(r[5])) for r in rows]
+    assert loose[0] == 0.1 and strict[0] == 0.07
+    assert strict[1] > 0 and loose[1] >= mid[1] >= strict[1]  # a pair under 0.07 m passed 0.085 and 0.10 m
+    assert loose[2] <= mid[2] <= strict[2] < 8.0  # and no later (median time, s)
+    assert all(0.0 < r[3] < 0.5 for r in (loose, mid, strict))  # 90th percentile of the errors, m
+    monkeypatch.setattr(script, "first_passes", lambda *a: pytest.fail("an episode ran"))
+    for bad in ("0.1,x", "0,0.07", "-0.1", "nan"):
+        monkeypatch.setattr(sys, "argv", ["trust_gate_errors.py", "--gates", bad])
+        with pytest.raises(SystemExit) as exit_info:
+            script.main()
+        assert exit_info.value.code == 2 and "--gates must be" in capsys.readouterr().err
+
+
 def test_image_matched_fit_recovers_the_parameters_it_was_given():
     """fit_image_matched on synthetic samples drawn from the image-matched model's own formulas (not from renders)."""
     from minik_env.config import CameraConfig

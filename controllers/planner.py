@@ -70,7 +70,12 @@ argument is listed in the class docstring.
    goal with ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
    estimate that is metres off (a searcher pushed at a wall, whose odometry then counted turns that did not move
-   it), and then every view agrees, nobody replans, and only a new sighting can show it. A robot that has looked for
+   it), and then every view agrees, nobody replans, and only a new sighting can show it. Over a link it judges poor
+   (``poor_link``), a robot parked at its target whose view does not hold the goal looks the same way (before
+   December 2026 it stood still: at 5 s of link delay the leader of path5 pos4 replanned every 10 s for 560 s from
+   views 43-115 s old, the parked robots seeing nobody new; it now realizes at 46.3 s). Over a good link it stands
+   still: there the look cost random-20 21 s of its median time to realize (141.4 -> 162.6 s; random20-g2 seed 2
+   161.0 -> 250.3 s, 194.3 s where the parked look did not count towards ``lost``). A robot that has looked for
    LOST_AFTER_TURNS full turns and seen nobody at all, or for CUT_OFF_AFTER_TURNS and seen only its own group (none of
    its fresh estimates reaches the anchor, robot 0, which does not say it is lost itself) as that group's lowest-indexed
    robot, is ``lost`` (latched while that lasts): ``discovery+planner`` then searches with it again
@@ -608,9 +613,10 @@ class RelabelPlanner:
             (centre to centre) and allows no approach at ``stop_distance``; ``0 < stop_distance < safety_distance``.
         bias: sideways push (fraction of v_max, to the right of a blocking robot) that breaks head-on deadlocks.
         hold_margin: a robot holds still while its own view realizes the goal with this margin.
-        look_after_s, look_range, look_omega: a holding robot that places some robot within ``look_range`` (the
-            camera's range) on an estimate older than ``look_after_s`` turns in place at ``look_omega`` instead of
-            standing still, until that robot is seen again (None: never look). Its centre stays put, so the goal's
+        look_after_s, look_range, look_omega: a holding robot (or, over a poor link, one parked at its target) that
+            places some robot within ``look_range`` (the camera's range) on an estimate older than ``look_after_s``
+            turns in place at ``look_omega`` instead of standing still, until that robot is seen again (None: never
+            look). Its centre stays put, so the goal's
             geometry is untouched; what it sees refreshes, or corrects, a view that may hold the goal only on a
             stale estimate (a searcher pushed at a wall whose odometry then drifted unseen).
         replan_s: replan when no robot got ``progress`` nearer its target for this long while some view does not
@@ -812,12 +818,14 @@ class RelabelPlanner:
             arrived = distance[0] < self._plan_drive.tolerance
             status[ARRIVED_STEP] = (status[ARRIVED_STEP] if status[ARRIVED_STEP] >= 0 else self.step) if arrived \
                 else -1.0
-            looking = satisfied and self._stale_nearby(view)
-            if not satisfied:  # hold still while its own view realizes the goal
-                action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
-            elif looking:  # ... or turn in place to see again whom it holds it with
+            # held, or parked at its target over a poor link, where its view places a near robot on a stale
+            # estimate: look round
+            looking = (satisfied or (arrived and self.poor_link)) and self._stale_nearby(view)
+            if looking:  # turn in place to see again whom it holds the goal with, or whom the next plan moves
                 action = to_action(np.zeros(1), np.full(1, self.look_omega), self._env_v_max,
                                    self._env_omega_max)[0]
+            elif not satisfied:  # hold still while its own view realizes the goal
+                action = to_action(v, omega, self._env_v_max, self._env_omega_max)[0]
             self._judge_lost(view, looking)
             intent = np.array([*target, 1.0, satisfied], dtype=np.float32)
         status[GAVE_UP], status[LOST] = self.infeasible, self.lost

@@ -268,6 +268,47 @@ def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
     assert not any(a.any() for a in actions(team("planner:look_after_s=60"), near).values())
 
 
+def test_over_a_poor_link_a_robot_parked_at_its_target_looks_round_where_its_view_misses_the_goal():
+    # the communication table's path5 pos4 at 5 s of delay (f8f2b4b): robots parked at their targets whose views did
+    # not hold the goal stood still, saw nobody new, and the leader replanned every 10 s for 560 s from views 43-115 s
+    # old. Over a link it judges poor, a parked robot that places a near robot on a stale estimate now looks round,
+    # held or not; over a good link it stands still as before (at N = 20 the look cost 21 s of the median)
+    A = tasks.reference_goal("cycle5")
+    goal = plan_targets(A, tasks.reference_layout(5)[:, :2], RHO, COLLISION, PlanConfig()).targets  # (5, 2), margin
+    spec = fake_env(A)
+    near = int(np.argmin(np.linalg.norm(goal[1:] - goal[0], axis=1))) + 1  # robot 0's nearest neighbour
+    far = next(k for k in range(1, 5) if k != near)
+    missed = goal.copy()
+    missed[far] += [10.0, 0.0]  # the views place robot `far` 10 m off: its adjacent pairs miss the goal
+
+    def actions(ctrl, where: np.ndarray, stale: int | None) -> dict[str, np.ndarray]:
+        age = np.zeros((5, 5))
+        if stale is not None:
+            age[0, stale] = 30.0
+        obs = build_observations(np.zeros((5, 3)), Estimates(relative_positions(np.c_[where, np.zeros(5)]),
+                                                             np.ones((5, 5), dtype=bool), age), A, RHO)
+        return talk(ctrl, {f"robot_{i}": obs[i] for i in range(5)})
+
+    def parked_team(poor_link: bool):
+        ctrl = make_controller("planner")
+        ctrl.reset(spec)
+        for _ in range(3):  # plan (zero travel: everyone stands on its target) and adopt it
+            actions(ctrl, goal, None)
+        assert planning(ctrl).plans == 1 and not any(m.poor_link for m in ctrl.members.values())
+        for member in ctrl.members.values():
+            member.poor_link = poor_link  # latched: as if it had heard too few statuses
+        return ctrl
+
+    poor = parked_team(poor_link=True)
+    assert not any(a.any() for a in actions(poor, missed, None).values())  # every estimate fresh: all stand still
+    looking = actions(poor, missed, near)  # robot 0 places its nearest neighbour on a 30 s old estimate: it looks
+    assert np.allclose(looking["robot_0"], [0.0, math.pi / 6 / spec.omega_max])
+    assert not any(looking[f"robot_{i}"].any() for i in range(1, 5))
+    good = parked_team(poor_link=False)
+    actions(good, missed, None)
+    assert not any(a.any() for a in actions(good, missed, near).values())
+
+
 def test_a_robot_that_looks_for_two_turns_and_sees_nobody_is_lost_until_it_sees_someone():
     # a team on a realization of the goal in its views; robot 0 has had no news of anyone for 30 s (its view holds
     # the goal on stale estimates only): it looks, and after LOST_AFTER_TURNS full look turns it is lost; the

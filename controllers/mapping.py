@@ -48,10 +48,13 @@ def near_identity_mapping(velocity_xy: np.ndarray, look_ahead: float, v_max: flo
 REVERSIBLE_GAIN_ANGLE = 0.2  # rad: below this heading error the turn rate is proportional, beyond it omega_max
 
 
-def reversible_mapping(velocity_xy: np.ndarray, v_max: float, omega_max: float) -> tuple[np.ndarray, np.ndarray]:
+def reversible_mapping(velocity_xy: np.ndarray, v_max: float, omega_max: float,
+                       forward_only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Drive forwards or backwards, whichever end of the robot faces the desired velocity ``u`` (m/s, body frame)
     more nearly: with ``e`` the heading error of that end (|e| <= pi/2), ``v = +-|u| cos(e)`` and
-    ``omega = omega_max clip(e / REVERSIBLE_GAIN_ANGLE, -1, 1)``.
+    ``omega = omega_max clip(e / REVERSIBLE_GAIN_ANGLE, -1, 1)``. ``forward_only`` ``(N,)`` bool: robots that may
+    not back up (the camera looks forwards; the planner's blind rear); they lead with the front, ``e`` of up to pi,
+    and ``v = |u| max(cos(e), 0)``: a velocity behind them turns them in place until it lies ahead.
 
     Why: a robot whose target lies behind it would otherwise turn by up to pi at omega_max (3 s at the reference
     robots' pi/3 rad/s) before it moves; this one turns by at most pi/2 and moves while it turns. The turn always
@@ -61,22 +64,25 @@ def reversible_mapping(velocity_xy: np.ndarray, v_max: float, omega_max: float) 
     x, y = velocity_xy[..., 0], velocity_xy[..., 1]
     speed = np.hypot(x, y)  # (N,)
     backwards = x < 0.0
-    error = np.arctan2(np.where(backwards, -y, y), np.abs(x))  # (N,) in [-pi/2, pi/2]: of the end that leads
-    v = np.where(backwards, -1.0, 1.0) * np.minimum(speed, v_max) * np.cos(error)
+    front = np.zeros_like(backwards) if forward_only is None else np.asarray(forward_only, dtype=bool)
+    backwards &= ~front
+    error = np.where(front, np.arctan2(y, x),  # (N,) of the end that leads: in [-pi/2, pi/2], at the front [-pi, pi]
+                     np.arctan2(np.where(backwards, -y, y), np.abs(x)))
+    v = np.where(backwards, -1.0, 1.0) * np.minimum(speed, v_max) * np.maximum(np.cos(error), 0.0)
     omega = omega_max * np.clip(error / REVERSIBLE_GAIN_ANGLE, -1.0, 1.0)
     moving = speed > 0.0
     return np.where(moving, v, 0.0), np.where(moving, omega, 0.0)
 
 
 def to_unicycle(mapping: str, velocity_xy: np.ndarray, v_max: float, omega_max: float,
-                look_ahead: float) -> tuple[np.ndarray, np.ndarray]:
+                look_ahead: float, forward_only: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(v, omega)`` from a desired velocity ``(N, 2)`` (m/s, body frame) by the mapping named ``mapping`` (one of
-    :data:`MAPPINGS`; ``look_ahead`` serves the near-identity mapping only, the heading mapping reads only the
-    direction)."""
+    :data:`MAPPINGS`; ``look_ahead`` serves the near-identity mapping only, ``forward_only`` the reversible one only,
+    the heading mapping reads only the direction)."""
     if mapping == "near_identity":
         return near_identity_mapping(velocity_xy, look_ahead, v_max, omega_max)
     if mapping == "reversible":
-        return reversible_mapping(velocity_xy, v_max, omega_max)
+        return reversible_mapping(velocity_xy, v_max, omega_max, forward_only)
     if mapping == "heading":
         return heading_error_mapping(velocity_xy, v_max, omega_max)
     raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")

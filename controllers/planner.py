@@ -66,6 +66,12 @@ argument is listed in the class docstring.
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.
+   A robot whose view places a robot behind it, within ``blind_range`` (2 m), on an estimate older than
+   ``blind_after_s`` (60 s) does not back up (:func:`blind_behind`): it turns to face its way, so that its camera
+   sees what it approaches. At ``f8f2b4b`` two robots of random20-g5 seed 1 met at 0.42 m, one backing towards the
+   other, each placing the other 1.3 m away on an estimate 134 s old (a searcher's wall slide had spoiled a pair
+   fit); with the rule every random-20 episode is contact-free, at a cost of 141.4 -> 150.1 s in random-20's median
+   time to realize (with 30 s: 162.6 s, and two reference episodes 1.6 and 17.7 s slower).
    A robot stops when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the
    goal with ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
@@ -560,7 +566,8 @@ def pass_senses(start: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveConfig,
           still: np.ndarray | None = None, sense: np.ndarray | None = None,
-          band: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, ...]:
+          band: tuple[np.ndarray, np.ndarray] | None = None,
+          forward_only: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """(v, omega, distance to target) of each robot from its target and its view, all in its ego frame: the
     barrier-filtered velocity towards the target, mapped to (v, omega), with v bounded so that the centre too
     approaches no neighbour faster than the barrier allows (:func:`controllers.safety.centre_speed_limits`).
@@ -568,7 +575,8 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
     target: ``(M, 2)``; rel: ``(M, N, 2)`` every robot's position; own: ``(M,)`` own index; still: ``(M, N)`` the
     robots that stand still (parked at their targets), which the barrier passes on the nearer side; sense: ``(M, N)``
     the way round each other robot that moves (:func:`pass_senses`; None: on the right); band: ``(stop, safety)``,
-    each ``(M, N)``, the barrier's band towards each robot (:func:`pair_bands`; None: the config's).
+    each ``(M, N)``, the barrier's band towards each robot (:func:`pair_bands`; None: the config's); forward_only:
+    ``(M,)`` the robots that may not back up (:func:`blind_behind`; the reversible mapping only).
     """
     distance = np.linalg.norm(target, axis=1)  # (M,) of the centre: the margin of the plan is spent on centres
     u = target * (config.v_max / np.maximum(distance, config.slow_radius))[:, None]  # (M, 2) saturated at v_max
@@ -578,13 +586,21 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
     speed = np.linalg.norm(u, axis=1)
     u = u * np.minimum(1.0, config.v_max / np.maximum(speed, 1e-12))[:, None]
 
-    v, omega = to_unicycle(config.mapping, u, config.v_max, config.omega_max, config.look_ahead)
+    v, omega = to_unicycle(config.mapping, u, config.v_max, config.omega_max, config.look_ahead, forward_only)
     # the barrier caps the look-ahead point's approach; a unicycle's centre moves along its heading only, so bound
     # its forward speed too, or a point that swings aside lets the body run into the neighbour ahead
     lo, hi = centre_speed_limits(rel, own, config.v_max, safety, stop)
     v = np.clip(v, lo, hi)
     arrived = distance < config.tolerance
     return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
+
+
+def blind_behind(rel: np.ndarray, stale: np.ndarray, reach: float) -> np.ndarray:
+    """``(M,)`` whether each robot's view places a robot on a stale estimate behind it (ego x < 0) within ``reach``
+    (m): backing up, its camera would face away from what it may run into. rel: ``(M, N, 2)`` everyone in each
+    robot's ego frame; stale: ``(M, N)`` bool (a robot's own slot, at the origin, is never behind it)."""
+    behind = (rel[..., 0] < 0.0) & (np.hypot(rel[..., 0], rel[..., 1]) <= reach)  # (M, N)
+    return (behind & stale).any(axis=-1)
 
 
 @register("planner")
@@ -626,6 +642,9 @@ class RelabelPlanner:
         progress: the progress that counts (m).
         silence_s: a robot not heard for this long no longer leads (the next lowest index takes over); it should
             exceed the link's delay.
+        blind_after_s, blind_range: a robot whose view places a robot behind it, within ``blind_range``, on an
+            estimate older than ``blind_after_s`` does not back up (the reversible mapping turns it to face its way,
+            so that its camera sees what it approaches; None: it always may).
         minimax: move each plan's targets rigidly to where the farthest robot travels least
             (:func:`minimax_placement`; False: the descent's least summed squared travel, as before December 2026).
         v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
@@ -679,6 +698,7 @@ class RelabelPlanner:
                  hold_margin: float = 0.1, look_after_s: float | None = 10.0, look_range: float = 4.0,
                  look_omega: float = math.pi / 6, replan_s: float | None = 10.0, settle_s: float = 1.0,
                  progress: float = 0.05, silence_s: float = 10.0, minimax: bool = True,
+                 blind_after_s: float | None = 60.0, blind_range: float = 2.0,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
@@ -689,7 +709,7 @@ class RelabelPlanner:
         for name, value in (("step", step), ("look_ahead", look_ahead), ("tolerance", tolerance),
                             ("slow_radius", slow_radius), ("stop_distance", stop_distance), ("progress", progress),
                             ("settle_s", settle_s), ("silence_s", silence_s), ("look_range", look_range),
-                            ("look_omega", look_omega)):
+                            ("look_omega", look_omega), ("blind_range", blind_range)):
             check_number(name, value, low=0.0, strict=True)
         for name, value, high in (("iterations", iterations, MAX_ITERATIONS), ("exhaustive_max", exhaustive_max,
                                                                               MAX_EXHAUSTIVE)):
@@ -699,6 +719,7 @@ class RelabelPlanner:
             raise ValueError(f"safety_distance must exceed stop_distance ({stop_distance}), got {safety_distance!r}")
         check_number("replan_s", replan_s, low=0.0, strict=True, none=True)
         check_number("look_after_s", look_after_s, low=0.0, strict=True, none=True)
+        check_number("blind_after_s", blind_after_s, low=0.0, strict=True, none=True)
         for name, value in (("v_max", v_max), ("omega_max", omega_max)):
             check_number(name, value, low=0.0, strict=True, none=True)
         self.plan_config = PlanConfig(float(margin), iterations, float(step), float(travel_weight), exhaustive_max,
@@ -709,6 +730,8 @@ class RelabelPlanner:
         self.hold_margin, self.progress = float(hold_margin), float(progress)
         self.look_after_s = None if look_after_s is None else float(look_after_s)
         self.look_range, self.look_omega = float(look_range), float(look_omega)
+        self.blind_after_s = math.inf if blind_after_s is None else float(blind_after_s)
+        self.blind_range = float(blind_range)
         self.replan_s = None if replan_s is None else float(replan_s)
         self.settle_s = float(settle_s)
         self.silence_s = float(silence_s)
@@ -810,8 +833,10 @@ class RelabelPlanner:
             # robots whose statuses say they stand still: arrived at their targets, or holding the goal
             still = (self._status[:, ARRIVED_STEP] >= 0) | (self._status[:, SATISFIED] > 0)
             still[me] = False
+            stale = view.known & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
-                                       self._sense[None], (self._band[0][None], self._band[1][None]))
+                                       self._sense[None], (self._band[0][None], self._band[1][None]),
+                                       blind_behind(rel[None], stale[None], self.blind_range))
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step

@@ -114,6 +114,25 @@ def test_reversible_mapping_drives_the_end_that_faces_the_velocity() -> None:
     assert np.all(before <= np.pi / 2 + 1e-12) and np.all(after <= before + 1e-12)
 
 
+def test_a_reversible_robot_that_may_not_back_up_turns_to_face_its_way() -> None:
+    u = np.array([[-0.2, 0.0], [-0.17, 0.1], [0.17, -0.1], [-0.1, 0.17]])  # behind, behind-left, ahead-right, left
+    free_v, free_omega = reversible_mapping(u, V_MAX, OMEGA_MAX)
+    assert free_v[0] < 0 and free_v[1] < 0 and free_v[3] < 0  # free to, it backs up
+    v, omega = reversible_mapping(u, V_MAX, OMEGA_MAX, forward_only=np.ones(4, dtype=bool))
+    assert v[0] == 0.0 and omega[0] == OMEGA_MAX  # straight behind: turns in place (pi: to the left)
+    assert v[1] == 0.0 and omega[1] == OMEGA_MAX  # behind-left: turns its front left, towards it, in place
+    assert v[3] == 0.0 and omega[3] == OMEGA_MAX  # behind the side: turns, does not creep back
+    assert v[2] == free_v[2] and omega[2] == free_omega[2]  # ahead: as ever
+    # only the robots flagged are held to their front; the others' commands are the same bits
+    v, omega = reversible_mapping(u, V_MAX, OMEGA_MAX, forward_only=np.array([False, True, False, False]))
+    np.testing.assert_array_equal(np.delete(v, 1), np.delete(free_v, 1))
+    np.testing.assert_array_equal(np.delete(omega, 1), np.delete(free_omega, 1))
+    assert v[1] == 0.0
+    front = np.ones(4, dtype=bool)
+    np.testing.assert_array_equal(np.stack(to_unicycle("reversible", u, V_MAX, OMEGA_MAX, 0.1, front)),
+                                  np.stack(reversible_mapping(u, V_MAX, OMEGA_MAX, front)))
+
+
 def test_to_unicycle_applies_each_mapping_by_name() -> None:
     u = np.array([[0.1, 0.05], [-0.15, -0.1]])
     for name, mapped in (("heading", heading_error_mapping(u, V_MAX, OMEGA_MAX)),

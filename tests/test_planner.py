@@ -21,6 +21,7 @@ from controllers.planner import (
     VIOLATION_STEP,
     DriveConfig,
     PlanConfig,
+    blind_behind,
     chiral_bend,
     circumcircle,
     descend,
@@ -152,6 +153,27 @@ def test_the_reversible_drive_backs_towards_a_target_behind_instead_of_turning_r
     reversible, near_identity = time_to_reach("reversible", behind_left), time_to_reach("near_identity", behind_left)
     assert reversible <= 12.0 and reversible <= near_identity - 1.0  # 11.5 s against 13.1 s
     assert time_to_reach("reversible", np.array([2.0, 0.0])) == time_to_reach("near_identity", np.array([2.0, 0.0]))
+
+
+def test_a_robot_does_not_back_up_towards_a_robot_it_has_long_not_seen():
+    """random20-g5 seed 1 at f8f2b4b: a robot backed towards one its view placed 1.3 m away on a 134 s old estimate
+    (truly 0.4 m: a searcher's wall slide had spoiled a pair fit), its camera facing away, and they touched."""
+    rel = np.array([[[0.0, 0.0], [-1.5, 0.3]], [[0.0, 0.0], [1.5, 0.3]], [[0.0, 0.0], [-2.5, 0.0]]])  # (3, 2, 2)
+    stale = np.array([[False, True]] * 3)
+    np.testing.assert_array_equal(blind_behind(rel, stale, 2.0), [True, False, False])  # behind / ahead / too far
+    assert not blind_behind(rel[:1], ~stale[:1], 2.0)[0]  # a fresh estimate behind: it may back up
+    config = DriveConfig(0.2, math.pi / 3, "reversible", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
+    target = np.array([[-1.0, -1.0]])  # behind-right, clear of the robot behind
+    v_free, _, _ = drive(target, rel[:1], np.array([0]), config)
+    v_blind, omega_blind, _ = drive(target, rel[:1], np.array([0]), config, forward_only=blind_behind(rel[:1],
+                                                                                                   stale[:1], 2.0))
+    assert v_free[0] < 0 and v_blind[0] == 0.0 and omega_blind[0] < 0  # turns right, its camera round to the target
+
+    assert RelabelPlanner().blind_after_s == 60.0 and RelabelPlanner(blind_after_s=None).blind_after_s == math.inf
+    with pytest.raises(ValueError, match="blind_range"):
+        RelabelPlanner(blind_range=0.0)
+    with pytest.raises(ValueError, match="blind_after_s"):
+        RelabelPlanner(blind_after_s=-1.0)
 
 
 def test_a_crossing_pair_passes_round_the_way_its_plan_turns_it():

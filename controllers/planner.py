@@ -71,7 +71,7 @@ argument is listed in the class docstring.
    sees what it approaches. At ``f8f2b4b`` two robots of random20-g5 seed 1 met at 0.42 m, one backing towards the
    other, each placing the other 1.3 m away on an estimate 134 s old (a searcher's wall slide had spoiled a pair
    fit); with the rule every random-20 episode is contact-free, at a cost of 141.4 -> 150.1 s in random-20's median
-   time to realize (with 30 s: 162.6 s, and two reference episodes 1.6 and 17.7 s slower).
+   time to realize (with 30 s: 162.6 s).
    A robot stops when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the
    goal with ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale

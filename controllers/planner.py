@@ -79,7 +79,7 @@ argument is listed in the class docstring.
    it), and then every view agrees, nobody replans, and only a new sighting can show it. Over a link it judges poor
    (``poor_link``), a robot parked at its target whose view does not hold the goal looks the same way (before
    December 2026 it stood still: at 5 s of link delay the leader of path5 pos4 replanned every 10 s for 560 s from
-   views 43-115 s old, the parked robots seeing nobody new; it now realizes at 46.3 s). Over a good link it stands
+   views 43-115 s old, the parked robots seeing nobody new; it now realizes at 56.2 s). Over a good link it stands
    still: there the look cost random-20 21 s of its median time to realize (141.4 -> 162.6 s; random20-g2 seed 2
    161.0 -> 250.3 s, 194.3 s where the parked look did not count towards ``lost``). A robot that has looked for
    LOST_AFTER_TURNS full turns and seen nobody at all, or for CUT_OFF_AFTER_TURNS and seen only its own group (none of

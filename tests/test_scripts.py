@@ -112,6 +112,16 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
     assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
 
 
+def test_estimate_health_refuses_a_bad_trust_floor_before_any_episode(tmp_path, monkeypatch):
+    health = load_script("estimate_health")
+    out = tmp_path / "health.md"
+    for bad in ("0", "-0.1", "nan"):
+        monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--trust-floor", bad, "--out", str(out)])
+        with pytest.raises(SystemExit) as stop:
+            health.main()
+        assert stop.value.code == 2 and not out.exists()
+
+
 def test_discovery_table_times_teams_within_their_bound():
     from minik_env.config import EnvConfig
 

@@ -59,6 +59,10 @@ _OUTLIER_FLOOR = 3.0  # ... and past 3 nominal sigmas
 # otherwise keep its pairs untrusted for a turn or more; with 7 cm the median completed-position error of
 # scripts/estimate_health.py stays under 0.1 m on every step the team sees itself
 _TRUST_FLOOR = 0.07
+# m: Weighting.lever_arm of the env's weightings (Weighting.from_sensor reads it at each call;
+# scripts/estimator_knobs.py sets it for experiments). A smaller lever trusts pairs sooner: 1.5 m made everyone known
+# at noise 0.05 as soon as at 0.01, and broke the 0.1 m median error target at N = 3 (docs/benchmark.md, trust gate)
+_LEVER_ARM = 3.0
 
 
 def _time_key(t: float) -> int:
@@ -207,7 +211,7 @@ class Weighting:
     sigma1: float = 0.02
     sigma2: float = 0.0
     heading_sigma: float | None = 0.05
-    lever_arm: float = 3.0
+    lever_arm: float = _LEVER_ARM
     drift_rate: float = 1e-5
     trust_sightings: float | None = 2.0
 
@@ -242,7 +246,7 @@ class Weighting:
         elif config.noise_model == "stereo":
             sigma2 = level / (config.camera.fx * config.camera.stereo_baseline)  # depth error ~ r^2 / (f b)
         heading = max(config.heading_noise, 0.005) if use_headings else None
-        return cls(sigma0, sigma1, sigma2, heading)
+        return cls(sigma0, sigma1, sigma2, heading, lever_arm=_LEVER_ARM)
 
     def position_sigma(self, distance: np.ndarray) -> np.ndarray:
         return self.sigma0 + distance * (self.sigma1 + self.sigma2 * distance)

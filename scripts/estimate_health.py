@@ -13,10 +13,10 @@ For each N and controller, one episode of ``random-N``'s goal K from ``reset(see
   fresh one was wrong.
 
 Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers discovery+law,discovery+planner,
-discovery+random:seed=0] [--goal 0] [--steps 1500] [--trust-floor M] [--out out/estimate_health.md]``.
-``--trust-floor`` is an experiment, not an env setting (as in ``scripts/time_split.py``): it replaces the estimator's
-floor on the trusted standard deviation (``minik_env.estimation._TRUST_FLOOR``, 0.07 m) for this run, to see
-whether the error target still holds under a looser gate.
+discovery+random:seed=0] [--goal 0] [--steps 1500] [--trust-floor M] [--lever-arm M] [--out
+out/estimate_health.md]``. ``--trust-floor`` and ``--lever-arm`` are experiments, not env settings
+(``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the estimator's trust gate for this
+run, to see whether the error target still holds under it.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from controllers import make_controller  # noqa: E402
 from controllers.base import receive_messages, send_messages  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
-from minik_env import estimation  # noqa: E402
+from scripts import estimator_knobs  # noqa: E402
 
 WRONG = 0.3  # m: an estimate this far off is wrong
 TARGET = 0.1  # m: the median error while connected by sight
@@ -99,13 +99,9 @@ def main() -> int:
     parser.add_argument("--controllers", default="discovery+law,discovery+planner,discovery+random:seed=0")
     parser.add_argument("--goal", type=int, default=0, help="index of the random-N goal (0..4)")
     parser.add_argument("--steps", type=int, default=1500, help="episode limit (steps of 0.1 s)")
-    parser.add_argument("--trust-floor", type=float, help="m: the estimator's trust floor for this run (0.07 m)")
+    estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/estimate_health.md"))
     args = parser.parse_args()
-    if args.trust_floor is not None:
-        if not (np.isfinite(args.trust_floor) and args.trust_floor > 0):
-            parser.error(f"--trust-floor must be a finite number > 0 (metres), got {args.trust_floor}")
-        estimation._TRUST_FLOOR = args.trust_floor
     try:
         sizes = [int(x) for x in args.sizes.split(",")]
     except ValueError:
@@ -115,6 +111,7 @@ def main() -> int:
         make_controller(spec)  # a bad spec fails before any episode runs
     if not 0 <= args.goal <= 4 or args.steps < 1 or not all(3 <= n <= 10 for n in sizes):
         parser.error("--goal in 0..4, --steps >= 1, --sizes in 3..10")
+    estimator_knobs.apply(parser, args)
     lines = [f"| N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
              f"share of them over {TARGET} m | estimates off by > {WRONG} m (robot-pair-steps) | of them fresh "
              f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 11 + "|"]

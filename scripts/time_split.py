@@ -17,11 +17,11 @@ benchmark runs it, records:
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
 Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K] [--noise S]
-[--trust-floor M] [--out out/time_split.md] [--episodes PATH]``. Medians are over the realized episodes;
-``--episodes`` also writes every episode's row (controller, goal, layout and the times above, None where an event
-did not happen) as one JSON line each, to see which episodes set the median. ``--trust-floor`` is an
-experiment, not an env setting: it replaces the estimator's floor on the trusted standard deviation
-(``minik_env.estimation._TRUST_FLOOR``, 0.07 m) for this run, to measure what a looser gate would give.
+[--trust-floor M] [--lever-arm M] [--out out/time_split.md] [--episodes PATH]``. Medians are over the realized
+episodes; ``--episodes`` also writes every episode's row (controller, goal, layout and the times above, None where
+an event did not happen) as one JSON line each, to see which episodes set the median. ``--trust-floor`` and
+``--lever-arm`` are experiments, not env settings (``scripts/estimator_knobs.py``): they loosen the estimator's trust
+gate for this run, to measure what it would give.
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ from controllers.discovery import Discovery  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
-from minik_env import estimation, parallel_env  # noqa: E402
+from minik_env import parallel_env  # noqa: E402
+from scripts import estimator_knobs  # noqa: E402
 
 
 def split(job, spec: str) -> dict:
@@ -89,21 +90,18 @@ def main() -> int:
     parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
     parser.add_argument("--noise", type=float, default=0.05,
                         help="the on-board sensor's gaussian_relative level s (0.05, the suite's hardest)")
-    parser.add_argument("--trust-floor", type=float, help="m: the estimator's trust floor for this run (0.07 m)")
+    estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
     parser.add_argument("--episodes", type=Path, help="also write every episode's row here (JSON lines)")
     args = parser.parse_args()
     if not (np.isfinite(args.noise) and args.noise >= 0):
         parser.error(f"--noise must be a finite level >= 0, got {args.noise}")
-    if args.trust_floor is not None:
-        if not args.trust_floor > 0:
-            parser.error("--trust-floor must be > 0 (metres)")
-        estimation._TRUST_FLOOR = args.trust_floor
     specs = [s for s in args.controllers.split(",") if s]
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs
     if args.limit is not None and args.limit < 1:
         parser.error("--limit must be >= 1")
+    estimator_knobs.apply(parser, args)
     suite = load_suite("reference")
     episodes: list[str] = []
     lines = ["| controller | realized | first known [s] | all known [s] | discovery [s] | travel [s] | hold [s] | "

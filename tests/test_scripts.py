@@ -112,14 +112,40 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
     assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
 
 
-def test_estimate_health_refuses_a_bad_trust_floor_before_any_episode(tmp_path, monkeypatch):
-    health = load_script("estimate_health")
-    out = tmp_path / "health.md"
-    for bad in ("0", "-0.1", "nan"):
-        monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--trust-floor", bad, "--out", str(out)])
-        with pytest.raises(SystemExit) as stop:
-            health.main()
-        assert stop.value.code == 2 and not out.exists()
+@pytest.mark.parametrize("script", ["estimate_health", "time_split"])
+def test_the_gate_experiments_refuse_a_bad_knob_before_any_episode(script, tmp_path, monkeypatch):
+    from minik_env import estimation
+
+    module = load_script(script)
+    out = tmp_path / "out.md"
+    gate = estimation._TRUST_FLOOR, estimation._LEVER_ARM
+    for knob in ("--trust-floor", "--lever-arm"):
+        for bad in ("0", "-0.1", "nan", "inf"):
+            monkeypatch.setattr(sys, "argv", [f"{script}.py", knob, bad, "--out", str(out)])
+            with pytest.raises(SystemExit) as stop:
+                module.main()
+            assert stop.value.code == 2 and not out.exists()
+    assert (estimation._TRUST_FLOOR, estimation._LEVER_ARM) == gate
+
+
+def test_the_gate_knobs_set_the_weighting_the_env_builds(monkeypatch):
+    import argparse
+
+    from minik_env import estimation
+    from minik_env.config import SensorConfig
+
+    monkeypatch.setattr(estimation, "_TRUST_FLOOR", estimation._TRUST_FLOOR)  # restored after the test
+    monkeypatch.setattr(estimation, "_LEVER_ARM", estimation._LEVER_ARM)
+    knobs = load_script("estimator_knobs")
+    parser = argparse.ArgumentParser()
+    knobs.add_arguments(parser)
+    assert estimation.Weighting.from_sensor(SensorConfig()).lever_arm == 3.0  # the env's default
+    knobs.apply(parser, parser.parse_args(["--lever-arm", "1.5", "--trust-floor", "0.1"]))
+    weighting = estimation.Weighting.from_sensor(SensorConfig())
+    assert weighting.lever_arm == 1.5 and weighting.trusted_variance() == pytest.approx(0.1 ** 2)
+    with pytest.raises(SystemExit):  # one bad knob: neither is set
+        knobs.apply(parser, parser.parse_args(["--lever-arm", "2", "--trust-floor", "0"]))
+    assert estimation._LEVER_ARM == 1.5 and estimation._TRUST_FLOOR == 0.1
 
 
 def test_discovery_table_times_teams_within_their_bound():

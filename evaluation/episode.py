@@ -9,6 +9,7 @@ that forwards attributes runs too.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -57,6 +58,27 @@ class EpisodeTrace:
     frames: list[np.ndarray]
 
 
+def start_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, initial_poses=None) -> dict:
+    """Reset ``env`` (``seed``; ``initial_poses`` ``(N, 2)`` or ``(N, 3)``, or None for random starts) and then
+    ``controller`` on its ``team_spec()``; returns the first observations."""
+    options = {"initial_poses": initial_poses} if initial_poses is not None else None
+    observations, _ = env.reset(seed=seed, options=options)
+    controller.reset(env.team_spec())
+    return observations
+
+
+def step_episode(env: MinikParallelEnv, controller, observations: dict) -> Iterator[tuple[dict, dict, dict]]:
+    """Step ``controller`` in ``env`` from ``observations`` until the episode ends, its messages routed through
+    ``env.comm``; yields ``(terminations, truncations, infos)`` after every step, so that a caller can read the env
+    between steps (or stop early) while every episode is stepped the one way."""
+    while env.agents:
+        actions = controller(observations)
+        send_messages(controller, env.comm)  # what the robots broadcast goes through the env's link
+        observations, _, terms, truncs, infos = env.step(actions)
+        receive_messages(controller, infos)
+        yield terms, truncs, infos
+
+
 def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, initial_poses=None,
                 record_frames: bool = False, frame_every: int = 5, progress=None) -> tuple[EpisodeRecord, EpisodeTrace]:
     """Run ``controller`` in ``env`` until termination or truncation.
@@ -70,19 +92,13 @@ def run_episode(env: MinikParallelEnv, controller, *, seed: int | None = None, i
         record_frames: keep an RGB frame every ``frame_every`` steps (for a GIF).
         progress: optional callable ``progress(step, max_steps, realized_now)`` called every step.
     """
-    options = {"initial_poses": initial_poses} if initial_poses is not None else None
-    observations, _ = env.reset(seed=seed, options=options)
-    controller.reset(env.team_spec())
+    observations = start_episode(env, controller, seed=seed, initial_poses=initial_poses)
     poses = [env.true_poses()]
     errors = [_median_error(env)]
     frames = [env.render_frame()] if record_frames else []
     terminated = truncated = False
     infos: dict[str, dict] = {}
-    while env.agents:
-        actions = controller(observations)
-        send_messages(controller, env.comm)  # what the robots broadcast goes through the env's link
-        observations, _, terms, truncs, infos = env.step(actions)
-        receive_messages(controller, infos)
+    for terms, truncs, infos in step_episode(env, controller, observations):  # noqa: B007 (infos: read after)
         terminated, truncated = any(terms.values()), any(truncs.values())
         poses.append(env.true_poses())
         errors.append(_median_error(env))

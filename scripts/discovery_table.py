@@ -32,8 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from controllers.base import receive_messages, send_messages  # noqa: E402
 from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E402
+from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
 
@@ -69,27 +69,19 @@ def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float
     A, _ = tasks.random_feasible(n, 3.0, seed)
     steps = max(1, round((CLOCK_S if limit_s is None else limit_s) / minik_env.EnvConfig.dt)) + 1
     env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
-    options = {"initial_poses": corner_starts(n, seed, env.config)} if corners else None
-    obs, _ = env.reset(seed=seed, options=options)
-    spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
     controller = make_controller(f"discovery:omega={omega!r}+stop")
-    controller.reset(env.team_spec())
+    starts = corner_starts(n, seed, env.config) if corners else None
+    obs = start_episode(env, controller, seed=seed, initial_poses=starts)
+    spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
     search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
     bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
     limit = LIMIT_FACTOR * bound if limit_s is None else limit_s
     if limit > steps * env.config.dt:
         raise ValueError(f"team of {n}, seed {seed}: its time, {limit:.0f} s, exceeds the {CLOCK_S:.0f} s clock")
-    time = None
-    while env.agents:
-        if env.known_matrix().all():
-            time = env.time
-            break
-        if env.time >= limit - 1e-9:
-            break
-        actions = controller(obs)
-        send_messages(controller, env.comm)
-        obs, _, _, _, infos = env.step(actions)
-        receive_messages(controller, infos)
+    stepping = step_episode(env, controller, obs)
+    while not env.known_matrix().all() and env.time < limit - 1e-9 and next(stepping, None) is not None:
+        pass  # one step per test, until every robot knows every other, the time runs out or the episode ends
+    time = env.time if env.known_matrix().all() else None
     return {"spread": spread, "time": time, "bound": bound, "known": float(env.known_matrix().mean())}
 
 

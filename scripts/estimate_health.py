@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from controllers.base import receive_messages, send_messages  # noqa: E402
+from evaluation.episode import step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 from scripts import estimator_knobs  # noqa: E402
@@ -68,11 +68,7 @@ def episode(n: int, spec: str, goal: int, steps: int) -> dict:
     controller.reset(env.team_spec())
     window, off = env.config.window_s, ~np.eye(n, dtype=bool)
     connected_medians, wrong_ages, fresh_wrong_times = [], [], []
-    while env.agents:
-        actions = controller(obs)
-        send_messages(controller, env.comm)
-        obs, _, _, _, infos = env.step(actions)
-        receive_messages(controller, infos)
+    for _ in step_episode(env, controller, obs):
         errors, age = env.estimate_errors(), env.provider.estimates().age  # (N, N) each
         if np.isfinite(errors[off]).all() and connected(env.time - last_seen <= window):
             connected_medians.append(float(np.median(errors[off])))

@@ -36,8 +36,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers import make_controller  # noqa: E402
-from controllers.base import receive_messages, send_messages  # noqa: E402
 from controllers.discovery import Discovery  # noqa: E402
+from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
@@ -47,16 +47,12 @@ from scripts import estimator_knobs  # noqa: E402
 
 def split(job, spec: str) -> dict:
     env = parallel_env(np.array(job.A), job.rho, job.collision_distance, **job.env)
-    obs, _ = env.reset(seed=job.episode_seed, options={"initial_poses": np.array(job.initial_poses)})
     team = make_controller(spec)
-    team.reset(env.team_spec())
+    obs = start_episode(env, team, seed=job.episode_seed, initial_poses=np.array(job.initial_poses))
     first_known = known = discovery = first_plan = None
     planners = [getattr(m, "controller", m) for m in team.members.values()]
-    while env.agents:
-        actions = team(obs)
-        send_messages(team, env.comm)
-        obs, _, terms, _, infos = env.step(actions)
-        receive_messages(team, infos)
+    terms: dict = {}
+    for terms, _, _ in step_episode(env, team, obs):  # noqa: B007 (terms: read after the loop)
         known_now = env.known_matrix()  # (N, N), the diagonal True
         if first_known is None and known_now.sum() > len(known_now):
             first_known = env.time

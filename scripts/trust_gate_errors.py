@@ -25,7 +25,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers import make_controller  # noqa: E402
-from controllers.base import receive_messages, send_messages  # noqa: E402
+from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
@@ -39,25 +39,22 @@ def first_passes(job, gates: list[float], seconds: float) -> dict[float, list[tu
     """gate -> [(time, claimed std, actual error)] for every pair whose claimed std reached the gate."""
     env = parallel_env(np.array(job.A), job.rho, job.collision_distance, **job.env)
     starts = np.array(job.initial_poses)  # (N, 3)
-    obs, _ = env.reset(seed=job.episode_seed, options={"initial_poses": starts})
     team = make_controller(SPEC)
-    team.reset(env.team_spec())
+    obs = start_episode(env, team, seed=job.episode_seed, initial_poses=starts)
     solver = env.provider._estimators[0]._solver
     a, b = solver.pair_a, solver.pair_b  # (P,)
     truth = np.stack([rotate(-starts[i, 2], starts[j, :2] - starts[i, :2]) for i, j in zip(a, b)])  # (P, 2)
     passed = {gate: np.zeros(len(a), dtype=bool) for gate in gates}
     rows: dict[float, list[tuple[float, float, float]]] = {gate: [] for gate in gates}
-    while env.agents and env.time < seconds:
-        actions = team(obs)
-        send_messages(team, env.comm)
-        obs, _, _, _, infos = env.step(actions)
-        receive_messages(team, infos)
+    for _ in step_episode(env, team, obs):
         std = np.sqrt(solver.var)  # (P,), inf where never fitted
         error = np.linalg.norm(solver.d - truth, axis=1)  # (P,)
         for gate in gates:
             new = solver.estimated & (std <= gate) & ~passed[gate]
             rows[gate] += [(env.time, float(std[p]), float(error[p])) for p in np.flatnonzero(new)]
             passed[gate] |= new
+        if env.time >= seconds:
+            break
     return rows
 
 

@@ -17,7 +17,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 import minik_env
 from controllers import make_controller
 from evaluation.cli import resolve_specs, split_specs
-from evaluation.episode import run_episode
+from evaluation.episode import run_episode, start_episode, step_episode
 from evaluation.metrics import markdown_table, summarize, table_rows, wilson_interval
 from evaluation.plots import plot_episode_trajectories, plot_name
 from evaluation.runner import episode_settings, execute, load_results, make_job, plan, run_suite
@@ -50,6 +50,33 @@ def tiny_path(tmp_path):
     return path
 
 
+def test_the_scripts_step_an_episode_the_way_the_benchmark_does():
+    # start_episode + step_episode (what the scripts use) and run_episode (the benchmark) step the same episode:
+    # the planner's messages through the radio, the same poses at every step; a caller may stop between steps
+    from minik_env import tasks
+
+    def make():
+        env = minik_env.parallel_env(tasks.path(3), 2.0, observation="oracle", max_steps=600)
+        return env, make_controller("planner")
+
+    env, controller = make()
+    record, trace = run_episode(env, controller, seed=4)
+    env, controller = make()
+    obs = start_episode(env, controller, seed=4)
+    poses = [env.true_poses()]
+    ends = []  # whether each step ended the episode by success
+    for terms, _, _ in step_episode(env, controller, obs):
+        poses.append(env.true_poses())
+        ends.append(any(terms.values()))
+    assert record.realized and ends[-1] and not any(ends[:-1]) and env.time == record.sim_time
+    np.testing.assert_array_equal(np.stack(poses), trace.trajectory)
+    env, controller = make()
+    stepping = step_episode(env, controller, start_episode(env, controller, seed=4))
+    for _ in range(10):
+        next(stepping)
+    assert env.step_count == 10 and env.agents  # stopped between steps, mid-episode
+
+
 # --- metrics -----------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("successes, n, low, high", [
     (81, 263, 0.2553, 0.3662),  # Newcombe (1998), Statistics in Medicine 17:857, method 3
@@ -58,6 +85,8 @@ def tiny_path(tmp_path):
     (1, 29, 0.0061, 0.1718),
     (10, 10, 0.7225, 1.0),
 ])
+
+
 def test_wilson_interval_known_values(successes, n, low, high):
     lo, hi = wilson_interval(successes, n)
     assert lo == pytest.approx(low, abs=1e-4) and hi == pytest.approx(high, abs=1e-4)

@@ -1,7 +1,7 @@
 """Do the on-board estimates stay right while the team sees itself, and are wrong ones marked stale?
 
-For each N and controller, one episode of ``random-N``'s goal K from ``reset(seed=0)`` (on-board, noise 0.05 of
-``gaussian_relative``, encoder odometry), step by step:
+For each N and controller, one episode of ``random-N``'s goal K from ``reset(seed=S)`` (S = 0 unless ``--seed``;
+on-board, noise 0.05 of ``gaussian_relative``, encoder odometry), step by step:
 
 - *connected by sight*: the graph of the pairs in which one robot detected the other within the last ``window_s``
   (the true detections of the camera model) connects the team, and every robot knows every other;
@@ -13,7 +13,7 @@ For each N and controller, one episode of ``random-N``'s goal K from ``reset(see
   fresh one was wrong.
 
 Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers discovery+law,discovery+planner,
-discovery+random:seed=0] [--goal 0] [--steps 1500] [--trust-floor M] [--lever-arm M] [--out
+discovery+random:seed=0] [--goal 0] [--seed 0] [--steps 1500] [--trust-floor M] [--lever-arm M] [--out
 out/estimate_health.md]``. ``--trust-floor`` and ``--lever-arm`` are experiments, not env settings
 (``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the estimator's trust gate for this
 run, to see whether the error target still holds under it.
@@ -51,10 +51,10 @@ def connected(adjacency: np.ndarray) -> bool:
     return bool(reached.all())
 
 
-def episode(n: int, spec: str, goal: int, steps: int) -> dict:
+def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0) -> dict:
     task = load_suite(f"random-{n}").tasks[goal].task
     env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=steps, noise_level=0.05)
-    obs, _ = env.reset(seed=0)
+    obs, _ = env.reset(seed=seed)
     last_seen = np.full((n, n), -np.inf)
     detector = env.provider._detector
 
@@ -94,6 +94,7 @@ def main() -> int:
     parser.add_argument("--sizes", default="3,5,7,10")
     parser.add_argument("--controllers", default="discovery+law,discovery+planner,discovery+random:seed=0")
     parser.add_argument("--goal", type=int, default=0, help="index of the random-N goal (0..4)")
+    parser.add_argument("--seed", type=int, default=0, help="reset seed: the starts and the sensor noise")
     parser.add_argument("--steps", type=int, default=1500, help="episode limit (steps of 0.1 s)")
     estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/estimate_health.md"))
@@ -105,15 +106,15 @@ def main() -> int:
     specs = [s for s in args.controllers.split(",") if s]
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs
-    if not 0 <= args.goal <= 4 or args.steps < 1 or not all(3 <= n <= 10 for n in sizes):
-        parser.error("--goal in 0..4, --steps >= 1, --sizes in 3..10")
+    if not 0 <= args.goal <= 4 or args.steps < 1 or args.seed < 0 or not all(3 <= n <= 10 for n in sizes):
+        parser.error("--goal in 0..4, --seed >= 0, --steps >= 1, --sizes in 3..10")
     estimator_knobs.apply(parser, args)
     lines = [f"| N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
              f"share of them over {TARGET} m | estimates off by > {WRONG} m (robot-pair-steps) | of them fresh "
              f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 11 + "|"]
     for n in sizes:
         for spec in specs:
-            r = episode(n, spec, args.goal, args.steps)
+            r = episode(n, spec, args.goal, args.steps, args.seed)
             lines.append(f"| {n} | `{spec}` | {r['steps']} | {'yes' if r['realized'] else 'no'} | "
                          f"{r['connected_steps']} | {fmt(r['max_median'], '.3f')} | {fmt(r['share_over'], '.2f')} | "
                          f"{r['wrong']} | {r['wrong_fresh']} | {fmt(r['wrong_median_age'], '.1f')} | "

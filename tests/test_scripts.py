@@ -128,6 +128,15 @@ def test_the_gate_experiments_refuse_a_bad_knob_before_any_episode(script, tmp_p
     assert (estimation._TRUST_FLOOR, estimation._LEVER_ARM) == gate
 
 
+def test_estimate_health_refuses_a_negative_seed_before_any_episode(tmp_path, monkeypatch):
+    health = load_script("estimate_health")
+    out = tmp_path / "health.md"
+    monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--seed", "-1", "--out", str(out)])
+    with pytest.raises(SystemExit) as stop:
+        health.main()
+    assert stop.value.code == 2 and not out.exists()
+
+
 def test_the_gate_knobs_set_the_weighting_the_env_builds(monkeypatch):
     import argparse
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from evaluation.episode import step_episode  # noqa: E402
+from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 from scripts import estimator_knobs  # noqa: E402
@@ -54,7 +54,8 @@ def connected(adjacency: np.ndarray) -> bool:
 def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0) -> dict:
     task = load_suite(f"random-{n}").tasks[goal].task
     env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=steps, noise_level=0.05)
-    obs, _ = env.reset(seed=seed)
+    controller = make_controller(spec)
+    obs = start_episode(env, controller, seed=seed)
     last_seen = np.full((n, n), -np.inf)
     detector = env.provider._detector
 
@@ -64,8 +65,6 @@ def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0) -> dict:
         return batch
 
     env.provider._detector = watched
-    controller = make_controller(spec)
-    controller.reset(env.team_spec())
     window, off = env.config.window_s, ~np.eye(n, dtype=bool)
     connected_medians, wrong_ages, fresh_wrong_times = [], [], []
     for _ in step_episode(env, controller, obs):

@@ -63,6 +63,11 @@ _TRUST_FLOOR = 0.07
 # scripts/estimator_knobs.py sets it for experiments). A smaller lever trusts pairs sooner: 1.5 m made everyone known
 # at noise 0.05 as soon as at 0.01, and broke the 0.1 m median error target at N = 3 (docs/benchmark.md, trust gate)
 _LEVER_ARM = 3.0
+# m: Weighting.rank_lever. Fits are ranked (which of a pair's fits is kept, which of the others' is adopted, which
+# chain is followed) by their error at a point this far from their data: a team spread over the arena places robots
+# 10 m from a pair's data, where a fit's rotation error of 0.026 rad is 0.26 m (random-7, reset(seed=1), whose
+# chains followed such a fit at the gate's 3 m and went 0.3 m wrong; docs/estimation.md)
+_RANK_LEVER = 10.0
 
 
 def _time_key(t: float) -> int:
@@ -116,13 +121,15 @@ class Message:
 @dataclass(frozen=True, eq=False)
 class PairFits:
     """Trusted pair estimates T_ab (F pairs, a < b) as a robot passes them on: ``a``, ``b`` ``(F,)`` int, theta
-    ``(F,)``, d ``(F, 2)``, their variances ``(F,)`` (m^2) and the times of their newest data ``(F,)`` (s)."""
+    ``(F,)``, d ``(F, 2)``, the variances of their data centroid ``(F,)`` (m^2, per axis summed) and of their
+    rotation ``(F,)`` (rad^2), and the times of their newest data ``(F,)`` (s)."""
 
     a: np.ndarray
     b: np.ndarray
     theta: np.ndarray
     d: np.ndarray
-    var: np.ndarray
+    var_centroid: np.ndarray
+    var_rotation: np.ndarray
     updated: np.ndarray
 
     def __post_init__(self) -> None:
@@ -130,14 +137,14 @@ class PairFits:
         if a.shape != b.shape or a.ndim != 1 or np.any(a >= b) or np.any(a < 0):
             raise ValueError(f"PairFits needs pairs a < b of non-negative indices, got a={a.tolist()}, "
                              f"b={b.tolist()}")
-        for array in (self.a, self.b, self.theta, self.d, self.var, self.updated):
+        for array in (self.a, self.b, self.theta, self.d, self.var_centroid, self.var_rotation, self.updated):
             array.setflags(write=False)  # one message reaches many receivers: none may change it
 
     @classmethod
     def concatenate(cls, fits: list[PairFits]) -> PairFits:
         """The fits of several messages as one, in message order."""
         return cls(*(np.concatenate([getattr(f, name) for f in fits])
-                     for name in ("a", "b", "theta", "d", "var", "updated")))
+                     for name in ("a", "b", "theta", "d", "var_centroid", "var_rotation", "updated")))
 
 
 class MessageBus:
@@ -195,10 +202,14 @@ class Weighting:
     """Noise model of the detections, for the least-squares weights.
 
     A detected position at range r has per-axis std ``sigma0 + sigma1 r + sigma2 r^2`` (m); a detected heading has
-    std ``heading_sigma`` (rad), or headings are ignored when it is None. ``lever_arm`` (m) turns the rotation
-    uncertainty into a position variance (of a point that far from the data); ``drift_rate`` (m^2/s) is how fast an
-    estimate's variance grows with its age (odometry drift). A pair's new fit replaces its estimate only if its
-    variance is at most the old one's grown with age, and chains minimise the sum of the grown variances.
+    std ``heading_sigma`` (rad), or headings are ignored when it is None. A fit's uncertainty is the variance of its
+    data centroid and that of its rotation; a lever turns the two into the position variance of a point that far
+    from the data, ``var_centroid + lever^2 var_rotation`` (:meth:`variance`). ``lever_arm`` (m) is the trust gate's
+    lever (below); ``rank_lever`` (m) ranks the fits: a pair's new fit replaces its estimate only if its ranked
+    variance is at most the old one's grown with age, an adopted fit must beat the own one the same way, and chains
+    minimise the sum of the grown ranked variances. ``drift_rate`` (m^2/s) is how fast that variance grows with
+    age (odometry drift). The rank lever is longer than the gate's because a team spread over the arena places
+    robots that far from a pair's data, so a chain should follow the fits with the surest rotation.
 
     ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance is
     at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 / trust_sightings``, or
@@ -212,10 +223,16 @@ class Weighting:
     sigma2: float = 0.0
     heading_sigma: float | None = 0.05
     lever_arm: float = _LEVER_ARM
+    rank_lever: float = _RANK_LEVER
     drift_rate: float = 1e-5
     trust_sightings: float | None = 2.0
 
     def __post_init__(self) -> None:
+        for name in ("lever_arm", "rank_lever"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
+                                                                                       and value > 0):
+                raise ValueError(f"{name} must be a finite number of metres > 0, got {value!r}")
         if self.trust_sightings is not None and (isinstance(self.trust_sightings, bool) or not isinstance(
                 self.trust_sightings, (int, float)) or not math.isfinite(self.trust_sightings)
                 or self.trust_sightings <= 0):
@@ -246,10 +263,19 @@ class Weighting:
         elif config.noise_model == "stereo":
             sigma2 = level / (config.camera.fx * config.camera.stereo_baseline)  # depth error ~ r^2 / (f b)
         heading = max(config.heading_noise, 0.005) if use_headings else None
-        return cls(sigma0, sigma1, sigma2, heading, lever_arm=_LEVER_ARM)
+        return cls(sigma0, sigma1, sigma2, heading, lever_arm=_LEVER_ARM, rank_lever=_RANK_LEVER)
 
     def position_sigma(self, distance: np.ndarray) -> np.ndarray:
         return self.sigma0 + distance * (self.sigma1 + self.sigma2 * distance)
+
+    @staticmethod
+    def variance(var_centroid: np.ndarray, var_rotation: np.ndarray, lever: float) -> np.ndarray:
+        """Position variance (m^2) of a point ``lever`` metres from a fit's data."""
+        return var_centroid + lever**2 * var_rotation
+
+    def ranked(self, var_centroid: np.ndarray, var_rotation: np.ndarray) -> np.ndarray:
+        """The variance that ranks fits: at ``rank_lever``."""
+        return self.variance(var_centroid, var_rotation, self.rank_lever)
 
 
 @dataclass(frozen=True)
@@ -586,7 +612,9 @@ class _LsqSolver:
         # per-pair estimates
         self.theta = np.zeros(npairs)
         self.d = np.zeros((npairs, 2))
-        self.var = np.full(npairs, np.inf)  # m^2, ranks chains
+        self.var_centroid = np.full(npairs, np.inf)  # m^2, of the data centroid
+        self.var_rotation = np.full(npairs, np.inf)  # rad^2
+        self.var = np.full(npairs, np.inf)  # m^2, the two at the rank lever (Weighting.ranked): ranks fits and chains
         self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
         self.trusted_variance = weighting.trusted_variance()
@@ -630,7 +658,8 @@ class _LsqSolver:
         keep = ~pairs[self.rows_pair]
         for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
             setattr(self, name, getattr(self, name)[keep])
-        self.theta[pairs], self.d[pairs], self.var[pairs] = 0.0, 0.0, np.inf
+        self.theta[pairs], self.d[pairs] = 0.0, 0.0
+        self.var_centroid[pairs] = self.var_rotation[pairs] = self.var[pairs] = np.inf
         self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
         self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = -np.inf
         self.solved[team] = -np.inf
@@ -641,18 +670,21 @@ class _LsqSolver:
     def member_fits(self, index: int) -> PairFits:
         """The trusted estimates of the pairs robot ``index`` is in."""
         p = np.flatnonzero(self.trusted & ((self.pair_a == index) | (self.pair_b == index)))  # (F,)
-        return PairFits(self.pair_a[p], self.pair_b[p], self.theta[p], self.d[p], self.var[p], self.updated[p])
+        return PairFits(self.pair_a[p], self.pair_b[p], self.theta[p], self.d[p], self.var_centroid[p],
+                        self.var_rotation[p], self.updated[p])
 
     def adopt(self, t: float, fits: PairFits) -> None:
-        """Take the others' trusted pair estimates where they are more certain than this robot's own, both grown
-        with their age (the rule by which a new fit replaces an old one); an adopted pair is trusted. Of several
-        estimates of one pair the most certain counts (the first of equals), as if adopted one after another."""
+        """Take the others' trusted pair estimates where they are more certain than this robot's own (ranked
+        variances, both grown with their age: the rule by which a new fit replaces an old one); an adopted pair is
+        trusted. Of several estimates of one pair the most certain counts (the first of equals), as if adopted one
+        after another."""
         if not fits.a.size:
             return
         if fits.b.max() >= self.n:
             raise ValueError(f"pair fits name robots up to {int(fits.b.max())}, the team has {self.n}")
         drift = self.weighting.drift_rate
-        aged = fits.var + drift * (t - fits.updated)  # (F,)
+        ranked = self.weighting.ranked(fits.var_centroid, fits.var_rotation)  # (F,)
+        aged = ranked + drift * (t - fits.updated)
         p = self.pair_id[fits.a, fits.b]  # (F,)
         order = np.lexsort((aged, p))  # by pair, the most certain first (stable: the first of equals)
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]  # (G,) the best estimate of each pair
@@ -661,8 +693,9 @@ class _LsqSolver:
         if not take.any():
             return
         p, best = p[take], first[take]
-        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[best], fits.d[best], fits.var[best],
+        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[best], fits.d[best], ranked[best],
                                                                   fits.updated[best])
+        self.var_centroid[p], self.var_rotation[p] = fits.var_centroid[best], fits.var_rotation[best]
         self.estimated[p] = self.trusted[p] = True
         self.solved[self.pair_team[p]] = t  # the estimates changed now: chain costs age from here, as after a fit
         self._edges = None
@@ -723,15 +756,18 @@ class _LsqSolver:
         heading_info = np.bincount(g, wr, groups)
         rot_info = spread2 / inflation + heading_info  # (G,) 1 / var(theta)
         with np.errstate(divide="ignore", invalid="ignore"):
-            var = inflation / weight + self.weighting.lever_arm ** 2 / rot_info
+            var_centroid, var_rotation = inflation / weight, 1.0 / rot_info
+            var = self.weighting.ranked(var_centroid, var_rotation)
+            gated = self.weighting.variance(var_centroid, var_rotation, self.weighting.lever_arm)
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
         now = t if np.ndim(t) == 0 else t[pairs]
         aged_var = self.var[pairs] + self.weighting.drift_rate * (now - self.updated[pairs])  # inf: never estimated
         good = (weight > 0) & pinned & (var <= aged_var)  # (G,)
         p = pairs[good]
         self.theta[p], self.d[p], self.var[p] = theta[good], d[good], var[good]
+        self.var_centroid[p], self.var_rotation[p] = var_centroid[good], var_rotation[good]
         self.estimated[p] = True
-        self.trusted[p] |= var[good] <= self.trusted_variance
+        self.trusted[p] |= gated[good] <= self.trusted_variance
         self.updated[p] = self.newest[p]
         self.dirty[pairs] = False
         self.fitted[pairs] = now
@@ -777,7 +813,7 @@ class _LsqSolver:
         the team): cost ``(K, M, M)`` (inf where no edge), theta_uv ``(K, M, M)``, d_uv ``(K, M, M, 2)`` and the time
         of the newest data ``(K, M, M)``.
 
-        cost: the pair's variance grown with its age at its team's last solve or adoption (``drift_rate``).
+        cost: the pair's ranked variance grown with its age at its team's last solve or adoption (``drift_rate``).
         """
         k, m, p = self.teams, self.team_size, np.flatnonzero(self.trusted)
         team, a, b = self.pair_team[p], self.pair_a[p] % m, self.pair_b[p] % m

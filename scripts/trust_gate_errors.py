@@ -5,8 +5,9 @@ at ``gaussian_relative`` 0.05, behind the discovery motion of ``discovery+planne
 of each episode. At every step, every direct pair fit (a, b) of the shared estimator (a perfect link: one estimator
 serves every robot) is compared with the truth: the error of ``d^a_b``, robot b's start in robot a's start frame,
 which is where b stands while it turns in place. For each gate G the script records the first step at which the
-fit's claimed standard deviation (the square root of its variance, which the estimator's trust gate compares with
-``max(sigma(1 m)^2 / trust_sightings, TRUST_FLOOR^2)``) is at most G, and the actual error then.
+fit's claimed standard deviation (the square root of its variance at the gate's lever arm, ``Weighting.lever_arm``,
+which the estimator's trust gate compares with ``max(sigma(1 m)^2 / trust_sightings, TRUST_FLOOR^2)``) is at most G,
+and the actual error then.
 
 Usage: ``python scripts/trust_gate_errors.py [--gates 0.10,0.085,0.07] [--limit K] [--seconds 8] [--out PATH]``.
 Prints (and writes to ``--out``) one row per gate: pairs that reached it, the median time, the median claimed
@@ -47,7 +48,8 @@ def first_passes(job, gates: list[float], seconds: float) -> dict[float, list[tu
     passed = {gate: np.zeros(len(a), dtype=bool) for gate in gates}
     rows: dict[float, list[tuple[float, float, float]]] = {gate: [] for gate in gates}
     for _ in step_episode(env, team, obs):
-        std = np.sqrt(solver.var)  # (P,), inf where never fitted
+        std = np.sqrt(solver.weighting.variance(solver.var_centroid, solver.var_rotation,
+                                                solver.weighting.lever_arm))  # (P,), the gate's; inf where never fitted
         error = np.linalg.norm(solver.d - truth, axis=1)  # (P,)
         for gate in gates:
             new = solver.estimated & (std <= gate) & ~passed[gate]

@@ -464,7 +464,8 @@ def test_a_robot_adopts_a_more_certain_shared_pair_fit_and_trusts_it():
     np.testing.assert_array_equal(d[1], want[1][1])
     assert age[1] == pytest.approx(want[3][1] + t - member.time)  # the sender's data, aged to now: no fresher
     # a less certain fit of the same pair does not replace it
-    worse = dataclasses.replace(fits, theta=fits.theta + 1.0, var=fits.var * 10)
+    worse = dataclasses.replace(fits, theta=fits.theta + 1.0, var_centroid=fits.var_centroid * 10,
+                                var_rotation=fits.var_rotation * 10)
     outsider.update(t + 0.1, [Message(1, t, np.zeros(3), np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0),
                                       worse)])
     np.testing.assert_array_equal(outsider.transforms(root=0)[0][1], want[0][1])
@@ -500,13 +501,14 @@ def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts(
     from minik_env.estimation import PairFits
 
     with pytest.raises(ValueError, match="pairs a < b"):
-        PairFits(np.array([1]), np.array([1]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.zeros(1))
+        PairFits(np.array([1]), np.array([1]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1))
 
-    def fits(theta, var):
-        return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([var]),
-                        np.array([1.0]))
+    def fits(theta, var_centroid, var_rotation):
+        return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([var_centroid]),
+                        np.array([var_rotation]), np.array([1.0]))
 
-    good, better = fits(0.1, 1e-3), fits(0.2, 1e-4)
+    # ranked at the rank lever (10 m): the surer rotation wins though its centroid is ten times rougher
+    good, better = fits(0.1, 1e-4, 2e-5), fits(0.2, 1e-3, 1e-6)  # at 3 m the first would win
     with pytest.raises(ValueError, match="read-only"):
         good.theta[0] = 1.0
     empty = np.zeros(0, dtype=int)
@@ -517,7 +519,31 @@ def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts(
         assert receiver.transforms(root=0)[0][1] == pytest.approx(0.2)
     with pytest.raises(ValueError, match="team has 3"):
         receiver.update(2.1, [Message(0, 2.1, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), PairFits(
-            np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.zeros(1)))])
+            np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1)))])
+
+
+def test_chains_follow_the_surer_rotation_at_the_rank_lever():
+    """The direct fit (0, 2) has the surer centroid, the chain 0-1-2 the surer rotations: ranked at the gate's 3 m the
+    direct fit wins (0.0010 against 2 x 0.0009 m^2), at the default 10 m the chain (0.0101 against 2 x 0.0010)."""
+    from minik_env.estimation import PairFits
+
+    def fit(a, b, theta, var_centroid, var_rotation):
+        return PairFits(np.array([a]), np.array([b]), np.array([theta]), np.zeros((1, 2)), np.array([var_centroid]),
+                        np.array([var_rotation]), np.array([1.0]))
+
+    shared = PairFits.concatenate([fit(0, 2, 0.3, 1e-4, 1e-4), fit(0, 1, 0.1, 9e-4, 1e-6), fit(1, 2, 0.1, 9e-4, 1e-6)])
+    empty = np.zeros(0, dtype=int)
+    for weighting, through in ((Weighting(rank_lever=3.0), 0.3), (Weighting(), 0.2)):
+        estimator = FrameEstimator(0, 3, EstimatorConfig(), weighting)
+        estimator.update(2.0, [Message(1, 2.0, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), shared)])
+        theta, _, known, _ = estimator.transforms(root=0)
+        assert known.all() and theta[2] == pytest.approx(through)
+    assert Weighting().rank_lever == 10.0
+    for bad in (0.0, -1.0, math.nan, math.inf, True, "10"):
+        with pytest.raises(ValueError, match="rank_lever must be a finite number of metres > 0"):
+            Weighting(rank_lever=bad)
+        with pytest.raises(ValueError, match="lever_arm must be a finite number of metres > 0"):
+            Weighting(lever_arm=bad)
 
 
 def test_group_median_is_the_lower_median_of_each_group():

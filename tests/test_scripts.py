@@ -112,6 +112,14 @@ def test_estimates_stay_right_while_a_small_team_sees_itself():
     assert result["max_median"] < health.TARGET and result["share_over"] == 0.0
 
 
+def test_estimates_stay_right_while_a_team_of_seven_in_random_motion_sees_itself():
+    # the case the rank lever fixed: random-7 from reset(seed=1). With fits ranked at the gate's 3 m the chains
+    # followed a fresh fit 0.026 rad off in rotation and the median error reached 0.117 m on 94 % of the 83 steps
+    # connected by sight (0.060 m at most with the 10 m rank lever)
+    result = load_script("estimate_health").episode(7, "discovery+random:seed=0", 0, 1500, seed=1)
+    assert result["connected_steps"] > 50 and result["max_median"] < 0.1 and result["wrong_fresh"] == 0
+
+
 @pytest.mark.parametrize("script", ["estimate_health", "time_split"])
 def test_the_gate_experiments_refuse_a_bad_knob_before_any_episode(script, tmp_path, monkeypatch):
     from minik_env import estimation

@@ -110,6 +110,10 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v4``: on-board, pair fits are ranked (kept, adopted, chained) by their error 10 m from their data
+  (``Weighting.rank_lever``), no longer at the trust gate's 3 m: a team spread over the arena no longer follows a
+  fresh fit whose rotation is rough. Estimates, and so observations, differ from ``minik_v3`` once a pair has
+  more than one fit; dynamics, rewards and the observation layout are unchanged.
 - ``minik_v3``: on-board, a robot is known only through trusted pair estimates (``Weighting.trust_sightings``):
   the known flags come on a few seconds later, and a first far sighting is no longer reported as knowledge.
   Dynamics, rewards and the observation layout are unchanged.
@@ -170,7 +174,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v3",
+        "name": "minik_v4",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

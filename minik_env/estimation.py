@@ -23,9 +23,10 @@ Methods (``EstimatorConfig.method``)
   Method 2 overwrites Method 1, completion fills a missing transform from the first chain found and never revises it.
 - ``"lsq"``: every correspondence of a pair in the window enters a weighted closed-form 2-D rigid alignment
   (weights 1/sigma(r)^2, sigma growing with the detection range r), measured headings add rotation constraints,
-  outliers are rejected and the fit repeated; each pair keeps an uncertainty, and chains follow the most certain path
-  (Dijkstra on the summed variances, vectorised over the roots) through the *trusted* pairs: those whose variance
-  has once been at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge).
+  outliers are rejected and the fit repeated; each pair keeps an uncertainty (centroid and rotation variances), and
+  chains follow the most certain path (Dijkstra on the summed variances at ``Weighting.rank_lever``, vectorised over
+  the roots) through the *trusted* pairs: those whose variance at the gate's ``Weighting.lever_arm`` has once been
+  at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge).
 
 Lossy links: every message also carries the sender's trusted estimates of its own pairs (:class:`PairFits`), which a
 receiver adopts where they are more certain than its own (both grown with age); with a drop rate p a robot outside a

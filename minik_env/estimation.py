@@ -122,7 +122,7 @@ class Message:
 @dataclass(frozen=True, eq=False)
 class PairFits:
     """Trusted pair estimates T_ab (F pairs, a < b) as a robot passes them on: ``a``, ``b`` ``(F,)`` int, theta
-    ``(F,)``, d ``(F, 2)``, the variances of their data centroid ``(F,)`` (m^2, per axis summed) and of their
+    ``(F,)``, d ``(F, 2)``, the variances of their data centroid ``(F,)`` (m^2, per axis) and of their
     rotation ``(F,)`` (rad^2), and the times of their newest data ``(F,)`` (s)."""
 
     a: np.ndarray
@@ -212,10 +212,10 @@ class Weighting:
     age (odometry drift). The rank lever is longer than the gate's because a team spread over the arena places
     robots that far from a pair's data, so a chain should follow the fits with the surest rotation.
 
-    ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance is
-    at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 / trust_sightings``, or
-    ``(0.07 m)^2`` if that is larger (:meth:`trusted_variance`): a first sighting at 4 m, off by tenths of a
-    metre, is not reported as knowledge, and the gate scales with the noise model. None trusts every fit (the
+    ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance at
+    ``lever_arm`` is at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 /
+    trust_sightings``, or ``(0.07 m)^2`` if that is larger (:meth:`trusted_variance`): a first sighting at 4 m, off
+    by tenths of a metre, is not reported as knowledge, and the gate scales with the noise model. None trusts every fit (the
     behaviour before December 2026), as does a weighting without headings.
     """
 

@@ -215,8 +215,8 @@ class Weighting:
     ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance at
     ``lever_arm`` is at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 /
     trust_sightings``, or ``(0.07 m)^2`` if that is larger (:meth:`trusted_variance`): a first sighting at 4 m, off
-    by tenths of a metre, is not reported as knowledge, and the gate scales with the noise model. None trusts every fit (the
-    behaviour before December 2026), as does a weighting without headings.
+    by tenths of a metre, is not reported as knowledge, and the gate scales with the noise model. None trusts every
+    fit (the behaviour before December 2026), as does a weighting without headings.
     """
 
     sigma0: float = 0.01

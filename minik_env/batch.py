@@ -75,6 +75,7 @@ from gymnasium import spaces
 
 from minik_env.config import EnvConfig
 from minik_env.env import check_initial_poses, check_reset_options, check_start_area, random_poses
+from minik_env.estimation import heading_drift_rate
 from minik_env.geometry import world_to_body
 from minik_env.observation import Estimates, ObservationLayout, OracleProvider, build_observations
 from minik_env.odometry import Odometry
@@ -128,7 +129,8 @@ class BatchedEnv:
         self.world = World(k * n, config, teams=self._teams)
         self.provider = (OracleProvider(config.oracle_noise, teams=k) if config.observation == "oracle" else
                          OnboardProvider(k * n, config.sensor_config(), config.estimator_config(), config.sensor,
-                                         teams=k))
+                                         heading_drift=heading_drift_rate(config.odometry_noise, config.omega_max,
+                                                                          config.dt), teams=k))
         self._upper = np.triu_indices(n, 1)
         self._rngs: list[np.random.Generator] = [np.random.default_rng() for _ in range(k)]
         self.goals = np.repeat(task.A[None], k, axis=0)  # (K, N, N) each copy's A (the task's unless a source's)

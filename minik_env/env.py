@@ -113,7 +113,10 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 - ``minik_v4``: on-board, pair fits are ranked (kept, adopted, chained) by their error 10 m from their data
   (``Weighting.rank_lever``), no longer at the trust gate's 3 m: a team spread over the arena no longer follows a
   fresh fit whose rotation is rough. Estimates, and so observations, differ from ``minik_v3`` once a pair has
-  more than one fit; dynamics, rewards and the observation layout are unchanged.
+  more than one fit; dynamics, rewards and the observation layout are unchanged. Later, the same observations
+  with exact odometry (``odometry_noise=0``, the default): with noisy odometry a fit's rotation variance grows
+  with its age by ``minik_env.estimation.heading_drift_rate`` (the frames turn apart), so fresh fits replace old
+  ones sooner.
 - ``minik_v3``: on-board, a robot is known only through trusted pair estimates (``Weighting.trust_sightings``):
   the known flags come on a few seconds later, and a first far sighting is no longer reported as knowledge.
   Dynamics, rewards and the observation layout are unchanged.
@@ -418,10 +421,12 @@ class MinikParallelEnv(ParallelEnv):
     def _make_provider(self) -> ObservationProvider:
         if self.config.observation == "oracle":
             return OracleProvider(self.config.oracle_noise)
+        from minik_env.estimation import heading_drift_rate
         from minik_env.onboard import OnboardProvider
 
         return OnboardProvider(self.task.n, self.config.sensor_config(), self.config.estimator_config(),
-                               sensor=self.config.sensor)
+                               sensor=self.config.sensor, heading_drift=heading_drift_rate(
+                                   self.config.odometry_noise, self.config.omega_max, self.config.dt))
 
     def _observations(self, estimates: Estimates) -> dict[str, np.ndarray]:
         obs = build_observations(self.odometry.poses, estimates, self.task.A, self.task.rho, self.layout,

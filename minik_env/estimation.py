@@ -208,9 +208,11 @@ class Weighting:
     from the data, ``var_centroid + lever^2 var_rotation`` (:meth:`variance`). ``lever_arm`` (m) is the trust gate's
     lever (below); ``rank_lever`` (m) ranks the fits: a pair's new fit replaces its estimate only if its ranked
     variance is at most the old one's grown with age, an adopted fit must beat the own one the same way, and chains
-    minimise the sum of the grown ranked variances. ``drift_rate`` (m^2/s) is how fast that variance grows with
-    age (odometry drift). The rank lever is longer than the gate's because a team spread over the arena places
-    robots that far from a pair's data, so a chain should follow the fits with the surest rotation.
+    minimise the sum of the grown ranked variances. ``drift_rate`` (m^2/s) and ``heading_drift_rate`` (rad^2/s) are
+    how fast a fit's position and rotation variances grow with its age (odometry drift); the ranked variance grows
+    by :meth:`aging_rate`. ``heading_drift_rate`` is 0 unless the odometry is noisy (:func:`heading_drift_rate`).
+    The rank lever is longer than the gate's because a team spread over the arena places robots that far from a
+    pair's data, so a chain should follow the fits with the surest rotation.
 
     ``trust_sightings``: a pair enters the chains (its robots become known to each other) only once its variance at
     ``lever_arm`` is at most that of the mean position of this many sightings at 1 m, ``sigma(1 m)^2 /
@@ -226,6 +228,7 @@ class Weighting:
     lever_arm: float = _LEVER_ARM
     rank_lever: float = _RANK_LEVER
     drift_rate: float = 1e-5
+    heading_drift_rate: float = 0.0
     trust_sightings: float | None = 2.0
 
     def __post_init__(self) -> None:
@@ -249,8 +252,9 @@ class Weighting:
         return max(float(self.position_sigma(1.0)) ** 2 / self.trust_sightings, _TRUST_FLOOR**2)
 
     @classmethod
-    def from_sensor(cls, config: SensorConfig, use_headings: bool = True) -> Weighting:
-        """The weighting matching a sensor config's noise model (floors keep every weight finite).
+    def from_sensor(cls, config: SensorConfig, use_headings: bool = True, heading_drift: float = 0.0) -> Weighting:
+        """The weighting matching a sensor config's noise model (floors keep every weight finite); heading_drift:
+        its ``heading_drift_rate`` (rad^2/s, :func:`heading_drift_rate` of the odometry's noise).
 
         The heading noise of a marker's normal also moves the centre derived from it by about
         ``marker_offset * heading_noise``, which sets the floor of sigma0.
@@ -264,7 +268,8 @@ class Weighting:
         elif config.noise_model == "stereo":
             sigma2 = level / (config.camera.fx * config.camera.stereo_baseline)  # depth error ~ r^2 / (f b)
         heading = max(config.heading_noise, 0.005) if use_headings else None
-        return cls(sigma0, sigma1, sigma2, heading, lever_arm=_LEVER_ARM, rank_lever=_RANK_LEVER)
+        return cls(sigma0, sigma1, sigma2, heading, lever_arm=_LEVER_ARM, rank_lever=_RANK_LEVER,
+                   heading_drift_rate=heading_drift)
 
     def position_sigma(self, distance: np.ndarray) -> np.ndarray:
         return self.sigma0 + distance * (self.sigma1 + self.sigma2 * distance)
@@ -277,6 +282,18 @@ class Weighting:
     def ranked(self, var_centroid: np.ndarray, var_rotation: np.ndarray) -> np.ndarray:
         """The variance that ranks fits: at ``rank_lever``."""
         return self.variance(var_centroid, var_rotation, self.rank_lever)
+
+    def aging_rate(self) -> float:
+        """m^2/s: how fast a fit's ranked variance grows with its age."""
+        return float(self.variance(self.drift_rate, self.heading_drift_rate, self.rank_lever))
+
+
+def heading_drift_rate(odometry_noise: float, omega_max: float, dt: float) -> float:
+    """rad^2/s: how fast the relative heading of two robots' odometry frames drifts under the multiplicative
+    odometry noise of :mod:`minik_env.odometry` (each step scales omega by ``1 + noise N(0, 1)``, so a robot turning
+    at omega gains ``(noise omega dt)^2`` of heading variance per step): ``2 noise^2 omega_max^2 dt`` for a pair,
+    at the turn rate's bound."""
+    return 2.0 * odometry_noise**2 * omega_max**2 * dt
 
 
 @dataclass(frozen=True)
@@ -683,7 +700,7 @@ class _LsqSolver:
             return
         if fits.b.max() >= self.n:
             raise ValueError(f"pair fits name robots up to {int(fits.b.max())}, the team has {self.n}")
-        drift = self.weighting.drift_rate
+        drift = self.weighting.aging_rate()
         ranked = self.weighting.ranked(fits.var_centroid, fits.var_rotation)  # (F,)
         aged = ranked + drift * (t - fits.updated)
         p = self.pair_id[fits.a, fits.b]  # (F,)
@@ -762,7 +779,7 @@ class _LsqSolver:
             gated = self.weighting.variance(var_centroid, var_rotation, self.weighting.lever_arm)
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
         now = t if np.ndim(t) == 0 else t[pairs]
-        aged_var = self.var[pairs] + self.weighting.drift_rate * (now - self.updated[pairs])  # inf: never estimated
+        aged_var = self.var[pairs] + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never estimated
         good = (weight > 0) & pinned & (var <= aged_var)  # (G,)
         p = pairs[good]
         self.theta[p], self.d[p], self.var[p] = theta[good], d[good], var[good]
@@ -814,14 +831,15 @@ class _LsqSolver:
         the team): cost ``(K, M, M)`` (inf where no edge), theta_uv ``(K, M, M)``, d_uv ``(K, M, M, 2)`` and the time
         of the newest data ``(K, M, M)``.
 
-        cost: the pair's ranked variance grown with its age at its team's last solve or adoption (``drift_rate``).
+        cost: the pair's ranked variance grown with its age at its team's last solve or adoption
+        (:meth:`Weighting.aging_rate`).
         """
         k, m, p = self.teams, self.team_size, np.flatnonzero(self.trusted)
         team, a, b = self.pair_team[p], self.pair_a[p] % m, self.pair_b[p] % m
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
         cost = np.full((k, m, m), np.inf)
         theta, d, updated = np.zeros((k, m, m)), np.zeros((k, m, m, 2)), np.full((k, m, m), -np.inf)
-        cost[team, a, b] = cost[team, b, a] = self.var[p] + self.weighting.drift_rate * (self.solved[team]
+        cost[team, a, b] = cost[team, b, a] = self.var[p] + self.weighting.aging_rate() * (self.solved[team]
                                                                                          - self.updated[p])
         theta[team, a, b], theta[team, b, a] = self.theta[p], inv_theta
         d[team, a, b], d[team, b, a] = self.d[p], inv_d

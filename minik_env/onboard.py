@@ -55,10 +55,12 @@ class OnboardProvider(ObservationProvider):
 
     def __init__(self, n: int, sensor_config: SensorConfig, estimator_config: EstimatorConfig,
                  sensor: str = "marker", *, weighting: Weighting | None = None, detector: Detector | None = None,
-                 share_estimators: bool = True, teams: int | None = None) -> None:
+                 share_estimators: bool = True, teams: int | None = None, heading_drift: float = 0.0) -> None:
         """weighting: least-squares noise model (default: from the sensor config); detector: replaces the camera
         model named by ``sensor``; share_estimators: one estimator for all robots when the bus is perfect; teams: K
-        independent teams of ``n / K`` robots (module card; None: one team, no team axis)."""
+        independent teams of ``n / K`` robots (module card; None: one team, no team axis); heading_drift (rad^2/s):
+        the default weighting's ``heading_drift_rate``, from the odometry noise (the env passes
+        ``minik_env.estimation.heading_drift_rate``)."""
         if sensor not in SENSORS:
             raise ValueError(f"sensor must be one of {list(SENSORS)}, got {sensor!r}")
         if teams is not None and not (type(teams) is int and teams >= 1 and n % teams == 0):
@@ -73,7 +75,7 @@ class OnboardProvider(ObservationProvider):
                 raise ValueError(f"teams need the lsq estimator, got {estimator_config.method!r}")
         self.n, self.sensor_config, self.estimator_config, self.sensor = n, sensor_config, estimator_config, sensor
         self.teams = teams
-        self.weighting = weighting or Weighting.from_sensor(sensor_config)
+        self.weighting = weighting or Weighting.from_sensor(sensor_config, heading_drift=heading_drift)
         self._detector = detector
         self._share = share_estimators
         self._estimates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None

@@ -546,6 +546,36 @@ def test_chains_follow_the_surer_rotation_at_the_rank_lever():
             Weighting(lever_arm=bad)
 
 
+def test_fits_age_with_the_odometry_heading_drift_at_the_rank_lever():
+    """Noisy odometry turns the robots' frames apart, so an old fit's rotation is worth less: with the heading drift
+    of odometry noise 0.05 a fresh, rougher fit of a pair replaces a sure one 29 s old; without it, it does not."""
+    import minik_env
+    from minik_env import tasks
+    from minik_env.estimation import PairFits, heading_drift_rate
+
+    assert heading_drift_rate(0.0, 1.0, 0.1) == 0.0
+    assert heading_drift_rate(0.05, 2.0, 0.1) == pytest.approx(2 * 0.05**2 * 2.0**2 * 0.1)
+    assert Weighting().aging_rate() == Weighting().drift_rate  # exact odometry: the ageing of before
+    drift = heading_drift_rate(0.05, math.pi / 3, 0.1)
+    assert Weighting(heading_drift_rate=drift).aging_rate() == pytest.approx(1e-5 + 100 * drift)
+
+    def fit(theta, var_rotation, updated):
+        return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([1e-4]),
+                        np.array([var_rotation]), np.array([updated]))
+
+    empty = np.zeros(0, dtype=int)
+    for weighting, kept in ((Weighting(), 0.1), (Weighting(heading_drift_rate=drift), 0.2)):
+        estimator = FrameEstimator(2, 3, EstimatorConfig(), weighting)
+        for t, shared in ((1.0, fit(0.1, 1e-6, 1.0)), (30.0, fit(0.2, 1e-4, 29.9))):
+            estimator.update(t, [Message(0, t, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), shared)])
+        assert estimator.transforms(root=0)[0][1] == pytest.approx(kept)
+    task = tasks.reference_task("tree5")
+    for noise, expected in ((0.0, 0.0), (0.05, drift)):
+        env = minik_env.parallel_env(task.A, task.rho, odometry_noise=noise)
+        env.reset(seed=0)
+        assert env.provider.weighting.heading_drift_rate == pytest.approx(expected)
+
+
 def test_group_median_is_the_lower_median_of_each_group():
     """The padded-table median equals a straightforward per-group sort (NaN last, lower median, empty groups NaN),
     on random groups with ties and NaNs."""

@@ -237,6 +237,11 @@ class Weighting:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
                                                                                        and value > 0):
                 raise ValueError(f"{name} must be a finite number of metres > 0, got {value!r}")
+        for name in ("drift_rate", "heading_drift_rate"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
+                                                                                       and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.trust_sightings is not None and (isinstance(self.trust_sightings, bool) or not isinstance(
                 self.trust_sightings, (int, float)) or not math.isfinite(self.trust_sightings)
                 or self.trust_sightings <= 0):

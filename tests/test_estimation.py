@@ -556,6 +556,10 @@ def test_fits_age_with_the_odometry_heading_drift_at_the_rank_lever():
     assert heading_drift_rate(0.0, 1.0, 0.1) == 0.0
     assert heading_drift_rate(0.05, 2.0, 0.1) == pytest.approx(2 * 0.05**2 * 2.0**2 * 0.1)
     assert Weighting().aging_rate() == Weighting().drift_rate  # exact odometry: the ageing of before
+    for name in ("drift_rate", "heading_drift_rate"):
+        for bad in (-1e-5, math.nan, math.inf, True, "0"):
+            with pytest.raises(ValueError, match=f"{name} must be a finite number >= 0"):
+                Weighting(**{name: bad})
     drift = heading_drift_rate(0.05, math.pi / 3, 0.1)
     assert Weighting(heading_drift_rate=drift).aging_rate() == pytest.approx(1e-5 + 100 * drift)
 

@@ -637,7 +637,6 @@ class _LsqSolver:
         self.d = np.zeros((npairs, 2))
         self.var_centroid = np.full(npairs, np.inf)  # m^2, of the data centroid
         self.var_rotation = np.full(npairs, np.inf)  # rad^2
-        self.var = np.full(npairs, np.inf)  # m^2, the two at the rank lever (Weighting.ranked): ranks fits and chains
         self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
         self.trusted_variance = weighting.trusted_variance()
@@ -682,13 +681,17 @@ class _LsqSolver:
         for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
             setattr(self, name, getattr(self, name)[keep])
         self.theta[pairs], self.d[pairs] = 0.0, 0.0
-        self.var_centroid[pairs] = self.var_rotation[pairs] = self.var[pairs] = np.inf
+        self.var_centroid[pairs] = self.var_rotation[pairs] = np.inf
         self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
         self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = -np.inf
         self.solved[team] = -np.inf
         self._edges = None
         self._chains.clear()
         self._all_chains = None
+
+    def _ranked(self, pairs: np.ndarray) -> np.ndarray:
+        """The ranked variances of ``pairs`` (m^2; inf where never fitted): they rank fits and chains."""
+        return self.weighting.ranked(self.var_centroid[pairs], self.var_rotation[pairs])
 
     def member_fits(self, index: int) -> PairFits:
         """The trusted estimates of the pairs robot ``index`` is in."""
@@ -712,12 +715,11 @@ class _LsqSolver:
         order = np.lexsort((aged, p))  # by pair, the most certain first (stable: the first of equals)
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]  # (G,) the best estimate of each pair
         p = p[first]
-        take = aged[first] < self.var[p] + drift * (t - self.updated[p])  # own: inf where never estimated
+        take = aged[first] < self._ranked(p) + drift * (t - self.updated[p])  # own: inf where never estimated
         if not take.any():
             return
         p, best = p[take], first[take]
-        self.theta[p], self.d[p], self.var[p], self.updated[p] = (fits.theta[best], fits.d[best], ranked[best],
-                                                                  fits.updated[best])
+        self.theta[p], self.d[p], self.updated[p] = fits.theta[best], fits.d[best], fits.updated[best]
         self.var_centroid[p], self.var_rotation[p] = fits.var_centroid[best], fits.var_rotation[best]
         self.estimated[p] = self.trusted[p] = True
         self.solved[self.pair_team[p]] = t  # the estimates changed now: chain costs age from here, as after a fit
@@ -784,10 +786,10 @@ class _LsqSolver:
             gated = self.weighting.variance(var_centroid, var_rotation, self.weighting.lever_arm)
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
         now = t if np.ndim(t) == 0 else t[pairs]
-        aged_var = self.var[pairs] + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never estimated
+        aged_var = self._ranked(pairs) + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never fitted
         good = (weight > 0) & pinned & (var <= aged_var)  # (G,)
         p = pairs[good]
-        self.theta[p], self.d[p], self.var[p] = theta[good], d[good], var[good]
+        self.theta[p], self.d[p] = theta[good], d[good]
         self.var_centroid[p], self.var_rotation[p] = var_centroid[good], var_rotation[good]
         self.estimated[p] = True
         self.trusted[p] |= gated[good] <= self.trusted_variance
@@ -844,7 +846,7 @@ class _LsqSolver:
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
         cost = np.full((k, m, m), np.inf)
         theta, d, updated = np.zeros((k, m, m)), np.zeros((k, m, m, 2)), np.full((k, m, m), -np.inf)
-        cost[team, a, b] = cost[team, b, a] = self.var[p] + self.weighting.aging_rate() * (self.solved[team]
+        cost[team, a, b] = cost[team, b, a] = self._ranked(p) + self.weighting.aging_rate() * (self.solved[team]
                                                                                          - self.updated[p])
         theta[team, a, b], theta[team, b, a] = self.theta[p], inv_theta
         d[team, a, b], d[team, b, a] = self.d[p], inv_d

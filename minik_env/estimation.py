@@ -232,16 +232,12 @@ class Weighting:
     trust_sightings: float | None = 2.0
 
     def __post_init__(self) -> None:
-        for name in ("lever_arm", "rank_lever"):
+        for name, positive, bound in (("lever_arm", True, "of metres > 0"), ("rank_lever", True, "of metres > 0"),
+                                      ("drift_rate", False, ">= 0"), ("heading_drift_rate", False, ">= 0")):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                                       and value > 0):
-                raise ValueError(f"{name} must be a finite number of metres > 0, got {value!r}")
-        for name in ("drift_rate", "heading_drift_rate"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value)
-                                                                                       and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and (value > 0 if positive else value >= 0)):
+                raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
         if self.trust_sightings is not None and (isinstance(self.trust_sightings, bool) or not isinstance(
                 self.trust_sightings, (int, float)) or not math.isfinite(self.trust_sightings)
                 or self.trust_sightings <= 0):

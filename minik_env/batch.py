@@ -62,6 +62,7 @@ even then, since every autoreset starts at random); returns ``(observations, inf
 
 **Version history**
 
+- ``minik_batch_v2``: observations of ``minik_v5`` (a new fit that falsifies a pair's estimate replaces it).
 - ``minik_batch_v1``: observations of ``minik_v4`` (fits ranked at ``Weighting.rank_lever``).
 - ``minik_batch_v0``: first release (observations of ``minik_v3``).
 """
@@ -92,7 +93,7 @@ EpisodeSource = Callable[[int], tuple[np.ndarray, np.random.Generator]]
 class BatchedEnv:
     """K copies of one task, stepped as arrays (see the module card)."""
 
-    metadata = {"name": "minik_batch_v1", "render_modes": []}
+    metadata = {"name": "minik_batch_v2", "render_modes": []}
 
     def __init__(self, task: Task, config: EnvConfig | None = None, num_envs: int = 8,
                  episodes: EpisodeSource | None = None) -> None:

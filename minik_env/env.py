@@ -110,6 +110,11 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v5``: on-board, a new fit of a pair that places its data more than 5 standard deviations from where the
+  pair's estimate places them replaces the estimate however certain that was, and the other estimates of both
+  robots age by the jump (``minik_env.estimation._FALSIFIED_SIGMAS``): a robot that a wall pushed sideways unseen
+  (encoder odometry) is placed by its new sightings, not by an old sure fit. Observations differ from ``minik_v4``
+  only after such a jump; dynamics, rewards and the observation layout are unchanged.
 - ``minik_v4``: on-board, pair fits are ranked (kept, adopted, chained) by their error 10 m from their data
   (``Weighting.rank_lever``), no longer at the trust gate's 3 m: a team spread over the arena no longer follows a
   fresh fit whose rotation is rough. Estimates, and so observations, differ from ``minik_v3`` once a pair has
@@ -177,7 +182,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v4",
+        "name": "minik_v5",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

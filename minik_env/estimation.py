@@ -26,7 +26,10 @@ Methods (``EstimatorConfig.method``)
   outliers are rejected and the fit repeated; each pair keeps an uncertainty (centroid and rotation variances), and
   chains follow the most certain path (Dijkstra on the summed variances at ``Weighting.rank_lever``, vectorised over
   the roots) through the *trusted* pairs: those whose variance at the gate's ``Weighting.lever_arm`` has once been
-  at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge).
+  at most ``Weighting.trusted_variance()`` (a first far sighting is not yet knowledge). A new fit that places its
+  data more than ``_FALSIFIED_SIGMAS`` (5) standard deviations from where the pair's estimate places them shows that
+  a robot of the pair moved unseen (a wall slide under encoder odometry): it replaces the estimate however certain
+  that was, and the other estimates of both robots age by the jump (their centroid variance grows by its square).
 
 Lossy links: every message also carries the sender's trusted estimates of its own pairs (:class:`PairFits`), which a
 receiver adopts where they are more certain than its own (both grown with age); with a drop rate p a robot outside a
@@ -69,6 +72,9 @@ _LEVER_ARM = 3.0
 # 10 m from a pair's data, where a fit's rotation error of 0.026 rad is 0.26 m (random-7, reset(seed=1), whose
 # chains followed such a fit at the gate's 3 m and went 0.3 m wrong; docs/estimation.md)
 _RANK_LEVER = 10.0
+# a new fit falsifies a pair's old estimate when it places its data centroid farther from the old estimate's
+# placement than this many standard deviations of the two (the old at the rank lever, grown with age)
+_FALSIFIED_SIGMAS = 5.0
 
 
 def _time_key(t: float) -> int:
@@ -641,6 +647,7 @@ class _LsqSolver:
         self.newest = np.full(npairs, -np.inf)  # newest correspondence time per pair
         self.dirty = np.zeros(npairs, dtype=bool)  # new correspondences since the pair's last fit
         self.fitted = np.full(npairs, -np.inf)  # time of the pair's last fit
+        self.valid_after = np.full(npairs, -np.inf)  # fits with older data are not adopted (a robot jumped since)
         # per team: time of its last solve or adoption (its chain costs age from it)
         self.solved = np.full(teams, -np.inf)
         self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
@@ -679,7 +686,7 @@ class _LsqSolver:
         self.theta[pairs], self.d[pairs] = 0.0, 0.0
         self.var_centroid[pairs] = self.var_rotation[pairs] = np.inf
         self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
-        self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = -np.inf
+        self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = self.valid_after[pairs] = -np.inf
         self.solved[team] = -np.inf
         self._edges = None
         self._chains.clear()
@@ -712,6 +719,7 @@ class _LsqSolver:
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]  # (G,) the best estimate of each pair
         p = p[first]
         take = aged[first] < self._ranked(p) + drift * (t - self.updated[p])  # own: inf where never estimated
+        take &= fits.updated[first] >= self.valid_after[p]
         if not take.any():
             return
         p, best = p[take], first[take]
@@ -783,7 +791,18 @@ class _LsqSolver:
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
         now = t if np.ndim(t) == 0 else t[pairs]
         aged_var = self._ranked(pairs) + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never fitted
-        good = (weight > 0) & pinned & (var <= aged_var)  # (G,)
+        fit = (weight > 0) & pinned  # (G,)
+        # a new fit that places its own data where the old estimate cannot (beyond _FALSIFIED_SIGMAS of both) shows
+        # that a robot of the pair moved unseen (a wall slide of encoder odometry): it replaces the old estimate
+        # however certain that was, and the pairs' other estimates of both robots age by the jump
+        centre_b = _weighted_mean(g, pb, w, weight)  # (G, 2) the data centroid in F^b(0)
+        jump2 = np.sum((rotate(theta, centre_b) + d - rotate(self.theta[pairs], centre_b) - self.d[pairs]) ** 2,
+                       axis=1)  # (G,) m^2
+        with np.errstate(invalid="ignore"):
+            falsified = fit & np.isfinite(aged_var) & (jump2 > _FALSIFIED_SIGMAS**2 * (aged_var + var_centroid))
+        good = fit & ((var <= aged_var) | falsified)  # (G,)
+        if falsified.any():
+            self._age_jumped(pairs[falsified], jump2[falsified], now if np.ndim(now) == 0 else now[falsified])
         p = pairs[good]
         self.theta[p], self.d[p] = theta[good], d[good]
         self.var_centroid[p], self.var_rotation[p] = var_centroid[good], var_rotation[good]
@@ -793,6 +812,22 @@ class _LsqSolver:
         self.dirty[pairs] = False
         self.fitted[pairs] = now
         self.solved[self.pair_team[pairs]] = now
+
+    def _age_jumped(self, jumped: np.ndarray, jump2: np.ndarray, now: float | np.ndarray) -> None:
+        """Pairs ``jumped`` ``(J,)`` were falsified by jumps of ``jump2`` ``(J,)`` m^2: either robot of each may have
+        moved unseen, so every other estimated pair of those robots has its centroid variance grown by the largest
+        jump of its robots, and no fit of it made before ``now`` (the detection) may be adopted from the others."""
+        robot_jump2 = np.zeros(self.n)
+        np.maximum.at(robot_jump2, self.pair_a[jumped], jump2)
+        np.maximum.at(robot_jump2, self.pair_b[jumped], jump2)
+        grow = np.maximum(robot_jump2[self.pair_a], robot_jump2[self.pair_b])  # (P,)
+        grow[jumped] = 0.0  # their new fit replaces them
+        hit = np.flatnonzero((grow > 0) & self.estimated)
+        self.var_centroid[hit] += grow[hit]
+        detected = np.full(self.n, -np.inf)  # (N,) when each robot's jump was detected
+        np.maximum.at(detected, self.pair_a[jumped], now)
+        np.maximum.at(detected, self.pair_b[jumped], now)
+        self.valid_after = np.maximum(self.valid_after, np.maximum(detected[self.pair_a], detected[self.pair_b]))
 
     def transforms(self, root: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if self.all_roots:

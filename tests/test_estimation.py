@@ -597,3 +597,54 @@ def test_group_median_is_the_lower_median_of_each_group():
             if values:
                 expected[k] = values[(len(values) - 1) // 2]
         np.testing.assert_array_equal(_group_median(g, x, groups), expected)
+
+
+@pytest.mark.parametrize("falsify", [True, False])
+def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_sure_fit(falsify, monkeypatch):
+    """Robot 1 circles robot 0 at 1 m; at 30 s it jumps to 3 m and turns in place there, and its odometry misses 1 m
+    of the jump (a wall pushing it sideways under encoder odometry). Robot 0 keeps seeing it (it no longer sees robot
+    0); robots 1 and 2 no longer see each other. The new fit of pair 0-1 places its data 1 m from the old, sure one:
+    it replaces it, and pair 1-2's fit, which no sighting renews, ages by the jump, so robot 2 follows 2-0-1. Without
+    the test the old fit of pair 0-1 stays, for the one-way sightings at 3 m of a robot turning in place are never as
+    certain, and robot 1 is placed 1 m off."""
+    from minik_env import estimation
+
+    if not falsify:
+        monkeypatch.setattr(estimation, "_FALSIFIED_SIGMAS", math.inf)
+    steps, jump_step = 600, 300
+    t = DT * np.arange(steps)
+    trajectory = np.zeros((steps, 3, 3))  # (T, N, 3) world poses
+    trajectory[:, 0, 2] = 0.2 * t  # robot 0 turns in place at the origin, robot 2 at (-1.5, 0)
+    trajectory[:, 1] = np.column_stack([np.cos(0.3 * t), np.sin(0.3 * t), 0.3 * t + math.pi / 2])
+    trajectory[jump_step:, 1, :2] = [0.0, 3.0]
+    trajectory[:, 2] = np.column_stack([np.full(steps, -1.5), np.zeros(steps), -0.2 * t])
+    origins = np.repeat(trajectory[0][None], steps, axis=0)  # (T, N, 3) each robot's odometry origin in the world
+    jump = trajectory[jump_step, 1, :2] - trajectory[jump_step - 1, 1, :2]
+    origins[jump_step:, 1, :2] += jump / np.linalg.norm(jump)  # 1 m of the jump is not in robot 1's odometry
+    seen = np.repeat(ALL_SEEN[None], steps, axis=0)
+    seen[jump_step:, 1, 2] = seen[jump_step:, 2, 1] = seen[jump_step:, 1, 0] = False
+    rng = np.random.default_rng(0)
+    estimator = FrameEstimator(0, 3, EstimatorConfig(), Weighting(), all_roots=True)
+    for k in range(steps):
+        rel = relative_positions(trajectory[k])
+        rel = rel + 0.02 * np.linalg.norm(rel, axis=-1, keepdims=True) * rng.standard_normal((3, 3, 2))
+        heading = wrap_angle(trajectory[k, None, :, 2] - trajectory[k, :, None, 2] + 0.05 * rng.standard_normal((3, 3)))
+        estimator.update_perfect(k * DT, odometry(origins[k], trajectory[k]), seen[k], rel, heading)
+    truth = truth_in_initial_frames(origins[-1], trajectory[-1])  # in the odometry frames, slide included
+    odo = odometry(origins[-1], trajectory[-1])
+    errors = np.array([np.linalg.norm(estimator.positions(odo, root=i)[0] - truth[i], axis=-1) for i in range(3)])
+    if not falsify:
+        assert errors[0, 1] > 0.5 and errors[2, 1] > 0.5
+        return
+    assert np.nanmax(errors) < 0.1
+    # on a lossy link the others' sure fit of pair 1-2 from before the slide is not adopted back
+    from minik_env.estimation import PairFits
+    from minik_env.geometry import compose, invert
+
+    start = trajectory[0]
+    theta, d = compose(invert((start[1, 2], start[1, :2])), (start[2, 2], start[2, :2]))  # T_12 before the slide
+    stale = PairFits(np.array([1]), np.array([2]), np.array([theta]), np.array([d]), np.array([1e-8]),
+                     np.array([1e-10]), np.array([29.0]))
+    estimator.update(steps * DT, [Message(1, steps * DT, odo[1], np.zeros(0, dtype=int), np.zeros((0, 2)),
+                                          np.zeros(0), stale)])
+    assert np.linalg.norm(estimator.positions(odo, root=2)[0][1] - truth[2, 1]) < 0.1

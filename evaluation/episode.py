@@ -38,7 +38,7 @@ class EpisodeRecord:
     wall_contacts: int
     min_separation: float  # m, smallest centre distance over the episode
     final_satisfied_fraction: float  # fraction of goal pairs satisfied at the end
-    estimate_error: float | None  # m, median completed-position error at the end (on-board sensing)
+    estimate_error: float | None  # m, median placement error at the end (on-board sensing)
     estimate_error_max: float | None
     realized_on_estimates_not_truth: bool  # every robot's estimates satisfy the goal, the true positions do not
     known_fraction: float  # fraction of ordered pairs (i, j), i != j, in which i knows j at the end (oracle: 1)
@@ -54,7 +54,7 @@ class EpisodeTrace:
 
     trajectory: np.ndarray
     times: np.ndarray
-    estimate_error: np.ndarray  # (T + 1,) median completed-position error (NaN where not applicable)
+    estimate_error: np.ndarray  # (T + 1,) median placement error (NaN where not applicable)
     frames: list[np.ndarray]
 
 

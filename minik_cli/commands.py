@@ -44,7 +44,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(f"collisions: {record.collisions} robot-robot, {record.wall_contacts} wall; "
           f"min separation {record.min_separation:.2f} m")
     if record.estimate_error is not None:
-        print(f"completed-position error at the end: median {record.estimate_error:.3f} m, "
+        print(f"placement error at the end: median {record.estimate_error:.3f} m, "
               f"max {record.estimate_error_max:.3f} m")
     print(f"wrote {gif} and {png}")
     return 0 if record.realized else 1

@@ -39,7 +39,8 @@ the env's own functions). :class:`training.vec_env.BatchedVecEnv` uses it to sam
 **Infos** (a dict of arrays, one row per copy): ``time`` ``(K,)`` s of the episode (of the ended one where an
 episode ended this step), ``hold`` ``(K,)``, ``realized`` ``(K,)``, ``collisions`` and ``wall_contacts`` ``(K, N)``
 (contact begins so far), ``known`` ``(K, N)`` (how many robots each knows), on board ``estimate_error`` ``(K, N)``
-(mean error of its completed positions of the robots it knows, m; NaN while it knows nobody); where an episode ended:
+(mean error of where it places the robots it knows relative to itself, m, as ``estimate_errors()`` of the env;
+NaN while it knows nobody); where an episode ended:
 ``end_reason`` ``(K,)`` (``"realized"``, ``"max_steps"``, ``"unconnected"``; ``""`` for the others) and
 ``final_observation`` ``(K, N, D)`` (zeros for the others).
 
@@ -62,7 +63,8 @@ even then, since every autoreset starts at random); returns ``(observations, inf
 
 **Version history**
 
-- ``minik_batch_v2``: observations of ``minik_v5`` (a new fit that falsifies a pair's estimate replaces it).
+- ``minik_batch_v2``: observations of ``minik_v5`` (a new fit that falsifies a pair's estimate replaces it); the
+  ``estimate_error`` info measures placements relative to each robot, as ``minik_v5``'s.
 - ``minik_batch_v1``: observations of ``minik_v4`` (fits ranked at ``Weighting.rank_lever``).
 - ``minik_batch_v0``: first release (observations of ``minik_v3``).
 """
@@ -77,7 +79,7 @@ from gymnasium import spaces
 from minik_env.config import EnvConfig
 from minik_env.env import check_initial_poses, check_reset_options, check_start_area, random_poses
 from minik_env.estimation import heading_drift_rate
-from minik_env.geometry import world_to_body
+from minik_env.geometry import placement_errors
 from minik_env.observation import Estimates, ObservationLayout, OracleProvider, build_observations
 from minik_env.odometry import Odometry
 from minik_env.onboard import OnboardProvider
@@ -289,8 +291,8 @@ class BatchedEnv:
                  "wall_contacts": self.world.wall_contacts.reshape(k, n), "known": known}
         estimated = self.provider.initial_frame_positions()  # (K, N, N, 2); None with oracle observations
         if estimated is not None:
-            truth = world_to_body(self.initial_poses[:, :, None, :], self.true_poses()[:, None, :, :2])
-            errors = np.linalg.norm(estimated - truth, axis=-1)  # (K, N, N), NaN where unknown
+            odometry = self.odometry.poses.reshape(k, n, 3)
+            errors = placement_errors(estimated, odometry, self.true_poses())  # (K, N, N), NaN where unknown
             errors[:, np.arange(n), np.arange(n)] = np.nan
             finite = np.isfinite(errors)
             with np.errstate(invalid="ignore"):

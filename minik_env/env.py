@@ -48,9 +48,8 @@ satisfied; one read-only array per step, the same object in every agent's info, 
 not O(N^3): copy it before changing it; a new array every step, so one kept from an earlier step stays as it was),
 ``time`` (s), ``known`` (how many robots it knows), on the last step ``end_reason`` (``"realized"``,
 ``"max_steps"`` or ``"unconnected"``; ``"unconnected"`` wins when both limits fall on one step), and with on-board
-sensing ``estimate_error``
-(mean error of this robot's completed positions of the robots it knows, m; ``None`` while it knows nobody, so that
-infos compare equal across identically seeded runs, which NaN never does).
+sensing ``estimate_error`` (mean error of where this robot places the robots it knows relative to itself, m;
+``None`` while it knows nobody, so that infos compare equal across identically seeded runs, which NaN never does).
 
 **Read-only state** (what the benchmark harness measures, so that it never reaches into ``world`` or
 ``provider``; public methods, so wrappers that forward attributes pass them through; each returns a copy, as of the
@@ -58,10 +57,12 @@ last reset/step): ``true_poses()`` ``(N, 3)`` true x, y, theta (float64, unlike 
 ``(N, N)`` robot-robot contact begins since reset (symmetric, zero diagonal); ``wall_contacts()`` ``(N,)``
 robot-wall contact begins since reset; ``known_matrix()`` ``(N, N)`` bool, whether robot i knows robot j (diagonal
 True); ``estimated_views()`` ``(N, N, 2)``, where robot i believes robot j is, in i's current body frame (zeros
-where unknown and on the diagonal); ``estimate_errors()`` ``(N, N)`` error of i's completed position of j (m, NaN
-where unknown; None with oracle observations). Attributes: ``realized``, ``step_count``, ``time``, ``hold``,
-``time_first_realized``, ``path_length`` ``(N,)``, ``min_separation``. ``np_random`` is the generator that
-``reset(seed=...)`` re-seeds (start poses, sensor and odometry noise); PettingZoo's wrappers read it.
+where unknown and on the diagonal); ``estimate_errors()`` ``(N, N)`` error of where i places j relative to itself
+(m, NaN where unknown; None with oracle observations; :func:`minik_env.geometry.placement_errors`: i's completed
+position of j taken into i's body frame through i's odometry, against the truth). Attributes: ``realized``,
+``step_count``, ``time``, ``hold``, ``time_first_realized``, ``path_length`` ``(N,)``, ``min_separation``.
+``np_random`` is the generator that ``reset(seed=...)`` re-seeds (start poses, sensor and odometry noise);
+PettingZoo's wrappers read it.
 
 **Arguments** of ``parallel_env(A, rho, collision_distance=0.5, **config)``, all fields of
 :class:`minik_env.config.EnvConfig`:
@@ -114,7 +115,10 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
   pair's estimate places them replaces the estimate however certain that was, and the other estimates of both
   robots age by the jump (``minik_env.estimation._FALSIFIED_SIGMAS``): a robot that a wall pushed sideways unseen
   (encoder odometry) is placed by its new sightings, not by an old sure fit. Observations differ from ``minik_v4``
-  only after such a jump; dynamics, rewards and the observation layout are unchanged.
+  only after such a jump; dynamics, rewards and the observation layout are unchanged. ``estimate_errors()``
+  (and the ``estimate_error`` info) now measure where i places j relative to itself: the error of i's completed
+  position of j in i's true initial frame (v4 and before) also counted i's own odometry jump, which no estimator can
+  see; with exact odometry the two are the same.
 - ``minik_v4``: on-board, pair fits are ranked (kept, adopted, chained) by their error 10 m from their data
   (``Weighting.rank_lever``), no longer at the trust gate's 3 m: a team spread over the arena no longer follows a
   fresh fit whose rotation is rough. Estimates, and so observations, differ from ``minik_v3`` once a pair has
@@ -159,7 +163,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from minik_env.comm import CommChannel
 from minik_env.config import EnvConfig
-from minik_env.geometry import pairwise_distances, world_to_body, wrap_angle
+from minik_env.geometry import pairwise_distances, placement_errors, wrap_angle
 from minik_env.observation import (
     BOUND,
     Estimates,
@@ -361,7 +365,8 @@ class MinikParallelEnv(ParallelEnv):
         return self._estimates
 
     def estimate_errors(self) -> np.ndarray | None:
-        """``(N, N)`` error (m) of each robot's completed position of each other robot, NaN where unknown.
+        """``(N, N)`` error (m) of where each robot places each other robot relative to itself, NaN where unknown
+        (:func:`minik_env.geometry.placement_errors`).
 
         None for providers without initial-frame estimates (oracle). Evaluated once per reset/step.
         """
@@ -371,8 +376,7 @@ class MinikParallelEnv(ParallelEnv):
         estimated = self.provider.initial_frame_positions()
         if estimated is None:
             return None
-        truth = world_to_body(self.initial_poses[:, None, :], self.world.poses[None, :, :2])  # (N, N, 2)
-        errors = np.linalg.norm(estimated - truth, axis=-1)
+        errors = placement_errors(estimated, self.odometry.poses, self.world.poses)  # (N, N)
         np.fill_diagonal(errors, np.nan)
         return errors
 

@@ -5,8 +5,9 @@ on-board, noise 0.05 of ``gaussian_relative``, encoder odometry), step by step:
 
 - *connected by sight*: the graph of the pairs in which one robot detected the other within the last ``window_s``
   (the true detections of the camera model) connects the team, and every robot knows every other;
-- the median over pairs of the completed-position error (``env.estimate_errors()``: robot j's estimated position in
-  robot i's initial frame against the truth) on those steps: its largest value, and the share of those steps on
+- the median over pairs of the placement error (``env.estimate_errors()``: where robot i places robot j relative to
+  itself, against the truth; with exact odometry the error of j's completed position in i's initial frame) on those
+  steps: its largest value, and the share of those steps on
   which it exceeds 0.1 m;
 - the estimates off by more than 0.3 m (robot-pair-steps, connected or not) and how many of them were *fresh*
   (``age <= window_s`` in the observation): a wrong estimate should be stale, not confident; and the last time a

@@ -5,7 +5,7 @@ Runs (or resumes) ``minik bench --suite faults --controllers discovery+law,disco
 calibrated noise, with no fault and with detection dropout, detection outliers, message drop, message delay and
 odometry noise at two levels each (``evaluation/suites/faults.json``). Then prints (and writes to
 ``OUT/faults_table.md``) a markdown table: per fault setting and controller the successes per goal and pooled, the
-robot-robot contact begins per episode and the median completed-position error at the end.
+robot-robot contact begins per episode and the median placement error at the end.
 
 The fault setting of an episode is read from its record (``settings``, see ``evaluation.runner.episode_settings``),
 not from the task name.

@@ -3,7 +3,7 @@
 Runs ``discovery+law`` on one reference goal from every layout, at gaussian_relative noise s (default 0.05, the
 reference's noise05, where its on-board mode realized tree5 in 1/10 layouts), once with each frame estimator
 (``seed``: the seed's Methods 1/2 and first-found chains; ``lsq``: weighted least squares with outlier rejection and
-most-certain chains), and plots the median completed-position error of all robot pairs over time.
+most-certain chains), and plots the median placement error of all robot pairs over time.
 
 Usage: ``python scripts/onboard_noise_study.py [--goal tree5] [--noise 0.05] [--seed 0] [--out out/figures]``
 Writes ``OUT/img/onboard_noise_<goal>.png`` and ``OUT/data/onboard_noise_<goal>.json`` (OUT defaults to
@@ -83,7 +83,7 @@ def plot(runs: dict[str, list[dict]], args: argparse.Namespace, path: Path) -> N
         ax.set_xlabel("time [s]")
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("median completed-position error [m]")
+    axes[0].set_ylabel("median placement error [m]")
     fig.suptitle(f"discovery+law on {args.goal}, pos1-pos10, on-board, gaussian_relative s = {args.noise} "
                  f"(green: realized, red: not)")
     fig.tight_layout()

@@ -5,11 +5,11 @@ discovery motion, as ``minik bench`` runs it, under ``--sensor aruco_image`` (re
 ``matched`` (the fast model with the image-matched terms, ``minik_env.sensing.fast.IMAGE_MATCHED``) and ``onboard``
 (the default fast model), into ``OUT/<sensor>/results.json`` (resumable: a rerun computes only missing episodes).
 Then it tabulates, per controller and sensor: successes, the median over episodes of the final median
-completed-position error (the benchmark's ``estimate_error``), contacts per episode and the median time to realize;
+placement error (the benchmark's ``estimate_error``), contacts per episode and the median time to realize;
 per controller, the two prediction targets of the fast model (its error within 25 % of the image pipeline's, its
 success count within one episode) and in how many episodes the two sensors end the same way; and the env's time per
 step under each sensor (N = 5, reference layout pos1, random actions, median of 3 runs of 100 steps). The plot
-(``--plot``, default ``OUT/sensor_match.png``) shows one episode's median completed-position error over time under
+(``--plot``, default ``OUT/sensor_match.png``) shows one episode's median placement error over time under
 each sensor (the planner on tree5 from pos1, as the suite runs it) and the distribution of the final errors of all
 episodes.
 
@@ -73,7 +73,7 @@ def step_ms(sensor: str, steps: int = 100, repeats: int = 3) -> float:
 
 def error_trace(sensor: str, controller: str = "discovery+planner", task: str = "tree5",
                 layout: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Times (s) and the median completed-position error (m) at every step of one suite episode under ``sensor``."""
+    """Times (s) and the median placement error (m) at every step of one suite episode under ``sensor``."""
     suite = load_suite("reference")
     job = make_job(suite, next(t for t in suite.tasks if t.name == task), controller, layout=layout, seed=0,
                    sensor=sensor)
@@ -92,9 +92,9 @@ def plot(finals: dict[str, list[float]], path: Path) -> None:
         over_time.plot(times, errors, label=sensor)
         values = np.sort(finals[sensor])
         spread.plot(values, np.arange(1, len(values) + 1) / len(values), label=f"{sensor} ({len(values)} episodes)")
-    over_time.set(xlabel="time (s)", ylabel="median completed-position error (m)", yscale="log",
+    over_time.set(xlabel="time (s)", ylabel="median placement error (m)", yscale="log",
                   title="discovery+planner, tree5 from pos1")
-    spread.set(xlabel="final median completed-position error (m)", ylabel="share of episodes", xscale="log",
+    spread.set(xlabel="final median placement error (m)", ylabel="share of episodes", xscale="log",
                title="reference suite, law and planner")
     for ax in (over_time, spread):
         ax.grid(alpha=0.3)

@@ -116,3 +116,27 @@ def test_encoder_and_exact_odometry_agree_in_free_space():
         assert not env.contacts().any()
         runs.append((env.odometry.poses, obs))
     np.testing.assert_allclose(runs[0][0], runs[1][0], atol=1e-9)
+
+
+def test_placement_errors_count_a_jump_of_a_robots_own_odometry_only_where_it_misplaces_the_others():
+    """Robot 0's odometry missed a 1 m push. Placed through its odometry, its correct initial-frame estimate of robot 1
+    is 1 m off relative to itself, while an estimate refitted in its jumped odometry frame is right; with exact
+    odometry the placement error is the error of the position in the initial frame."""
+    from minik_env.geometry import body_to_world, placement_errors
+
+    rng = np.random.default_rng(0)
+    poses = np.column_stack([rng.uniform(-5, 5, (3, 2)), rng.uniform(-np.pi, np.pi, 3)])  # (N, 3) true, now
+    starts = np.column_stack([rng.uniform(-5, 5, (3, 2)), rng.uniform(-np.pi, np.pi, 3)])  # true initial frames
+    truth = world_to_body(starts[:, None, :], poses[None, :, :2])  # (N, N, 2) j in F^i(0)
+    exact = np.column_stack([world_to_body(starts, poses[:, :2]), wrap_angle(poses[:, 2] - starts[:, 2])])
+    off = np.array([[0.0, 0.05], [0.0, 0.0], [0.02, 0.0]])  # estimate errors in the initial frames
+    np.testing.assert_allclose(placement_errors(truth + off[:, None, :], exact, poses),
+                               np.repeat(np.linalg.norm(off, axis=1)[:, None], 3, axis=1), atol=1e-12)
+    jumped = exact.copy()
+    jumped[0, :2] += [0.6, 0.8]  # robot 0 thinks it is 1 m from where it is in F^0(0)
+    errors = placement_errors(truth, jumped, poses)
+    assert errors[0, 1] == pytest.approx(1.0) and errors[1, 0] == pytest.approx(0.0, abs=1e-12)
+    frame = starts[0].copy()  # robot 0's odometry frame after the push: F^0(0) moved by the push
+    frame[:2] = body_to_world(starts[0], np.array([-0.6, -0.8]))
+    refit = world_to_body(frame, poses[:, :2])  # (N, 2) its estimates refitted in that frame
+    assert placement_errors(refit[None].repeat(3, 0), jumped, poses)[0, 1] == pytest.approx(0.0, abs=1e-12)

@@ -103,7 +103,7 @@ def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
 
 def test_estimates_stay_right_while_a_small_team_sees_itself():
     # issue target on a small case: while the team is connected by sight within window_s, the median
-    # completed-position error stays under 0.1 m at every step (random-3's first goal, the planner, noise 0.05)
+    # placement error stays under 0.1 m at every step (random-3's first goal, the planner, noise 0.05)
     health = load_script("estimate_health")
     assert health.connected(np.array([[0, 1, 0], [1, 0, 0], [0, 0, 0]], dtype=bool)) is False
     assert health.connected(np.array([[0, 1, 0], [1, 0, 1], [0, 1, 0]], dtype=bool)) is True

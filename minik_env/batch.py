@@ -289,11 +289,8 @@ class BatchedEnv:
         infos = {"time": self.step_count * self.config.dt, "hold": self.hold.copy(), "realized": self._realized.copy(),
                  "collisions": self.world.total_contacts.sum(axis=1).reshape(k, n),
                  "wall_contacts": self.world.wall_contacts.reshape(k, n), "known": known}
-        estimated = self.provider.initial_frame_positions()  # (K, N, N, 2); None with oracle observations
-        if estimated is not None:
-            odometry = self.odometry.poses.reshape(k, n, 3)
-            errors = placement_errors(estimated, odometry, self.true_poses())  # (K, N, N), NaN where unknown
-            errors[:, np.arange(n), np.arange(n)] = np.nan
+        if self.provider.initial_frame_positions() is not None:  # None with oracle observations
+            errors = placement_errors(estimates.rel, estimates.known, self.true_poses())  # (K, N, N), NaN: unknown
             finite = np.isfinite(errors)
             with np.errstate(invalid="ignore"):
                 infos["estimate_error"] = np.where(finite, errors, 0.0).sum(axis=-1) / finite.sum(axis=-1)

@@ -258,9 +258,9 @@ class MinikParallelEnv(ParallelEnv):
         self.min_separation = float(pair_d.min())
         self._margins = self.task.margins_from_distances(pair_d)
         self._realized = bool(self.task.satisfied_margins(self._margins).all())
-        self._errors = self._compute_estimate_errors()
-        self._view = None
         estimates = self._estimates = self.provider.estimates()
+        self._errors = self._compute_estimate_errors(estimates)
+        self._view = None
         return self._observations(estimates), self._infos(estimates, {a: [] for a in self.agents})
 
     def step(self, actions: dict):
@@ -284,7 +284,9 @@ class MinikParallelEnv(ParallelEnv):
 
         prev_margins, self._margins = self._margins, self.task.margins_from_distances(pair_d)
         realized = self._realized = bool(self.task.satisfied_margins(self._margins).all())
-        self._errors = self._compute_estimate_errors()
+        # once per step: observations, infos, errors and the read-only accessors share it
+        estimates = self._estimates = self.provider.estimates()
+        self._errors = self._compute_estimate_errors(estimates)
         self.hold = self.hold + 1 if realized else 0
         if realized and self.time_first_realized is None:
             self.time_first_realized = self.time
@@ -295,8 +297,6 @@ class MinikParallelEnv(ParallelEnv):
                              closeness(pair_d, 2.0 * self.config.radius, self.config.proximity_margin)
                              if self.config.proximity_penalty else 0.0)
         agents = self.agents
-        # once per step: observations, infos and the read-only accessors share it
-        estimates = self._estimates = self.provider.estimates()
         limit = self.config.connect_limit_s
         unconnected = (limit is not None and self.time >= limit - 1e-9  # step_count * dt may round below it
                        and not (estimates.known | np.eye(self.task.n, dtype=bool)).all())
@@ -372,13 +372,10 @@ class MinikParallelEnv(ParallelEnv):
         """
         return None if self._errors is None else self._errors.copy()
 
-    def _compute_estimate_errors(self) -> np.ndarray | None:
-        estimated = self.provider.initial_frame_positions()
-        if estimated is None:
+    def _compute_estimate_errors(self, estimates: Estimates) -> np.ndarray | None:
+        if self.provider.initial_frame_positions() is None:  # oracle observations: nothing estimated
             return None
-        errors = placement_errors(estimated, self.odometry.poses, self.world.poses)  # (N, N)
-        np.fill_diagonal(errors, np.nan)
-        return errors
+        return placement_errors(estimates.rel, estimates.known, self.world.poses)  # (N, N)
 
     # --- rendering --------------------------------------------------------------------------------------------
     def render(self):

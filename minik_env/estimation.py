@@ -764,7 +764,7 @@ class _LsqSolver:
         g, pa, pb = local[self.rows_pair[sel]], self.rows_pa[sel], self.rows_pb[sel]  # (K,), (K, 2), (K, 2)
         w, rot, wr = self.rows_w[sel], self.rows_rot[sel], self.rows_wr[sel]
         groups = pairs.size
-        theta, d = _align(g, pa, pb, w, rot, wr, groups)
+        theta, d, _ = _align(g, pa, pb, w, rot, wr, groups)
         # outliers: normalised residuals beyond max(3 robust scales, 3 nominal sigmas)
         z = np.hypot(*(pa - _rotate_groups(theta, g, pb) - d[g]).T) * np.sqrt(w)  # (K,)
         scale = _group_median(g, z, groups) / _RAYLEIGH_MEDIAN
@@ -773,7 +773,7 @@ class _LsqSolver:
         e = np.abs(wrap_angle(rot - theta[g])) * np.sqrt(wr)  # (K,), 0 where no heading
         scale_r = _group_median(g[has_rot], e[has_rot], groups) / _NORMAL_MAD
         wr = np.where(e <= np.maximum(_OUTLIER_SCALE * np.nan_to_num(scale_r[g]), _OUTLIER_FLOOR), wr, 0.0)
-        theta, d = _align(g, pa, pb, w, rot, wr, groups)
+        theta, d, centre_b = _align(g, pa, pb, w, rot, wr, groups)  # centre_b (G, 2): the data centroid in F^b(0)
         # uncertainty: variance inflation from the residuals, centroid and rotation variances
         r2 = np.sum((pa - _rotate_groups(theta, g, pb) - d[g]) ** 2, axis=1) * w  # (K,) chi^2 terms
         weight = np.bincount(g, w, groups)  # (G,)
@@ -795,7 +795,6 @@ class _LsqSolver:
         # a new fit that places its own data where the old estimate cannot (beyond _FALSIFIED_SIGMAS of both) shows
         # that a robot of the pair moved unseen (a wall slide of encoder odometry): it replaces the old estimate
         # however certain that was, and the pairs' other estimates of both robots age by the jump
-        centre_b = _weighted_mean(g, pb, w, weight)  # (G, 2) the data centroid in F^b(0)
         jump2 = np.sum((rotate(theta, centre_b) + d - rotate(self.theta[pairs], centre_b) - self.d[pairs]) ** 2,
                        axis=1)  # (G,) m^2
         with np.errstate(invalid="ignore"):
@@ -975,12 +974,12 @@ def _spread2(g: np.ndarray, x: np.ndarray, w: np.ndarray, weight: np.ndarray) ->
 
 
 def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np.ndarray, wr: np.ndarray,
-           groups: int) -> tuple[np.ndarray, np.ndarray]:
+           groups: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Weighted 2-D rigid alignment per group: minimise sum w |pa - R pb - d|^2 + sum wr 2 (1 - cos(theta - rot)).
 
     Closed form: with centred points, theta = atan2(sum w (b x a) + sum wr sin rot, sum w (b . a) + sum wr cos rot),
     then d = mean(pa) - R(theta) mean(pb). Shapes: g, w, rot, wr ``(K,)``, g in ``[0, groups)``; pa, pb ``(K, 2)``;
-    returns theta ``(G,)`` and d ``(G, 2)``.
+    returns theta ``(G,)``, d ``(G, 2)`` and mean(pb) ``(G, 2)``.
     """
     weight = np.bincount(g, w, groups)
     ca, cb = _weighted_mean(g, pa, w, weight), _weighted_mean(g, pb, w, weight)  # (G, 2)
@@ -988,7 +987,7 @@ def _align(g: np.ndarray, pa: np.ndarray, pb: np.ndarray, w: np.ndarray, rot: np
     s = np.bincount(g, w * (b[:, 0] * a[:, 1] - b[:, 1] * a[:, 0]) + wr * np.sin(rot), groups)
     c = np.bincount(g, w * (b[:, 0] * a[:, 0] + b[:, 1] * a[:, 1]) + wr * np.cos(rot), groups)
     theta = np.arctan2(s, c)
-    return theta, np.nan_to_num(ca - rotate(theta, cb))
+    return theta, np.nan_to_num(ca - rotate(theta, cb)), cb
 
 
 def _rotate_groups(theta: np.ndarray, g: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -33,18 +33,20 @@ def world_to_body(poses: np.ndarray, points: np.ndarray) -> np.ndarray:
     return rotate(-poses[..., 2], points - poses[..., :2])
 
 
-def placement_errors(estimated: np.ndarray, odometry: np.ndarray, poses: np.ndarray) -> np.ndarray:
-    """Error (m) of where each robot i places each robot j relative to itself, ``(..., N, N)``.
+def placement_errors(placed: np.ndarray, known: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Error (m) of where each robot i places each robot j relative to itself, ``(..., N, N)``, NaN where i does not
+    know j and on the diagonal.
 
-    estimated ``(..., N, N, 2)``: j's position in i's odometry frame, as i estimates it (NaN where unknown);
-    odometry ``(..., N, 3)``: i's odometry pose in that frame; poses ``(..., N, 3)``: the true world poses. Both
-    positions are taken into i's body frame, through i's odometry and through the truth: a jump of i's own odometry
-    (a wall pushing it sideways unseen) moves i and its estimates alike and counts only where it makes the
-    placement wrong. With exact odometry it is the error of j's position in i's initial frame.
+    placed ``(..., N, N, 2)``: j in i's body frame as i estimates it (``Estimates.rel``: its completed position of j
+    taken through i's own odometry); known ``(..., N, N)``; poses ``(..., N, 3)``: the true world poses. A jump of i's
+    own odometry (a wall pushing it sideways unseen) moves i and its estimates alike and counts only where it makes
+    the placement wrong. With exact odometry it is the error of j's position in i's initial frame.
     """
-    placed = world_to_body(odometry[..., :, None, :], estimated)
     truth = world_to_body(poses[..., :, None, :], poses[..., None, :, :2])
-    return np.linalg.norm(placed - truth, axis=-1)
+    errors = np.where(known, np.linalg.norm(placed - truth, axis=-1), np.nan)
+    n = errors.shape[-1]
+    errors[..., np.arange(n), np.arange(n)] = np.nan
+    return errors
 
 
 def body_to_world(poses: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -121,8 +121,12 @@ def test_encoder_and_exact_odometry_agree_in_free_space():
 def test_placement_errors_count_a_jump_of_a_robots_own_odometry_only_where_it_misplaces_the_others():
     """Robot 0's odometry missed a 1 m push. Placed through its odometry, its correct initial-frame estimate of robot 1
     is 1 m off relative to itself, while an estimate refitted in its jumped odometry frame is right; with exact
-    odometry the placement error is the error of the position in the initial frame."""
+    odometry the placement error is the error of the position in the initial frame. Unknown pairs and the diagonal
+    are NaN."""
     from minik_env.geometry import body_to_world, placement_errors
+
+    def placed(estimated, odometry):  # (N, N, 2) in each robot's body frame, as Estimates.rel holds them
+        return world_to_body(odometry[:, None, :], estimated)
 
     rng = np.random.default_rng(0)
     poses = np.column_stack([rng.uniform(-5, 5, (3, 2)), rng.uniform(-np.pi, np.pi, 3)])  # (N, 3) true, now
@@ -130,13 +134,19 @@ def test_placement_errors_count_a_jump_of_a_robots_own_odometry_only_where_it_mi
     truth = world_to_body(starts[:, None, :], poses[None, :, :2])  # (N, N, 2) j in F^i(0)
     exact = np.column_stack([world_to_body(starts, poses[:, :2]), wrap_angle(poses[:, 2] - starts[:, 2])])
     off = np.array([[0.0, 0.05], [0.0, 0.0], [0.02, 0.0]])  # estimate errors in the initial frames
-    np.testing.assert_allclose(placement_errors(truth + off[:, None, :], exact, poses),
-                               np.repeat(np.linalg.norm(off, axis=1)[:, None], 3, axis=1), atol=1e-12)
+    known = ~np.eye(3, dtype=bool)
+    expected = np.repeat(np.linalg.norm(off, axis=1)[:, None], 3, axis=1)
+    np.fill_diagonal(expected, np.nan)
+    np.testing.assert_allclose(placement_errors(placed(truth + off[:, None, :], exact), known, poses), expected,
+                               atol=1e-12)
     jumped = exact.copy()
     jumped[0, :2] += [0.6, 0.8]  # robot 0 thinks it is 1 m from where it is in F^0(0)
-    errors = placement_errors(truth, jumped, poses)
+    errors = placement_errors(placed(truth, jumped), known, poses)
     assert errors[0, 1] == pytest.approx(1.0) and errors[1, 0] == pytest.approx(0.0, abs=1e-12)
     frame = starts[0].copy()  # robot 0's odometry frame after the push: F^0(0) moved by the push
     frame[:2] = body_to_world(starts[0], np.array([-0.6, -0.8]))
     refit = world_to_body(frame, poses[:, :2])  # (N, 2) its estimates refitted in that frame
-    assert placement_errors(refit[None].repeat(3, 0), jumped, poses)[0, 1] == pytest.approx(0.0, abs=1e-12)
+    assert placement_errors(placed(refit[None].repeat(3, 0), jumped), known, poses)[0, 1] == pytest.approx(
+        0.0, abs=1e-12)
+    known[0, 1] = False
+    assert np.isnan(placement_errors(placed(truth, exact), known, poses)[0, 1])

@@ -382,3 +382,21 @@ def test_lost_scan_reports_an_episode_with_no_robot_lost():
     result = scan.lost_in(job)
     assert result["realized"] and result["lost_at"] is None and result["collisions"] == 0
     assert (result["task"], result["layout"]) == ("tree5", 3) and 10.0 < result["time_to_realize"] < 60.0
+
+
+def test_the_episode_trace_ends_where_the_benchmark_episode_ends(capsys):
+    from evaluation.runner import execute, make_job
+    from evaluation.suite import load_suite
+
+    suite = load_suite("reference")
+    job = make_job(suite, suite.task("cycle5"), "discovery+planner", layout=1, seed=0, sensor="onboard", noise=0.05)
+    episode, _ = execute(job)
+    assert load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "10"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] == f"# end at {episode['time_to_realize']:.1f} s: realized"
+    rows = [line.split("|") for line in lines if not line.startswith("#")]
+    assert [float(row[0]) for row in rows] == pytest.approx(10.0 * np.arange(1, len(rows) + 1))
+    median, largest = map(float, rows[-1][1].split("/"))
+    assert 0 < median <= largest < 0.3  # every robot places every other, on board at noise 0.05
+    with pytest.raises(SystemExit):
+        load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "0"])

@@ -1,0 +1,79 @@
+"""Trace one benchmark episode: every few seconds, how well the robots place each other and how close they come.
+
+Runs one episode of a suite task, as ``minik bench`` would (the task's env, on-board sensing at the given noise, the
+suite's episode seed), and prints at every ``--every`` seconds of simulated time: the median and largest placement
+error over the known pairs (``env.estimate_errors()``: where robot i places robot j relative to itself, against the
+truth; NaN before anyone is known), the smallest centre distance of two robots, and the robot and wall contact
+begins so far. The last line gives the outcome: the time to realize, or that the episode ended unrealized.
+
+Usage: ``python scripts/trace_episode.py SUITE TASK [--layout K] [--seed S] [--controller SPEC] [--noise X]
+[--every 5] [--until T]``; SUITE is a shipped suite name or a suite file (e.g. the communication table's
+``OUT/suites/comm-reference.json``). The figures of docs/benchmark.md's communication section (path5 layout 5 at 5 s
+of delay): ``python scripts/trace_episode.py out/comm/suites/comm-reference.json path5-delay-50 --layout 5``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from evaluation.episode import start_episode, step_episode  # noqa: E402
+from evaluation.runner import make_job  # noqa: E402
+from evaluation.suite import load_suite  # noqa: E402
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("suite")
+    parser.add_argument("task")
+    parser.add_argument("--layout", type=int, default=None, help="start layout (tasks with layouts), 1-based")
+    parser.add_argument("--seed", type=int, default=0, help="the suite seed (default 0)")
+    parser.add_argument("--controller", default="discovery+planner")
+    parser.add_argument("--noise", type=float, default=0.05, help="on-board sensor noise level (default 0.05)")
+    parser.add_argument("--every", type=float, default=5.0, help="seconds of simulated time between lines")
+    parser.add_argument("--until", type=float, default=None, help="stop after this many simulated seconds")
+    args = parser.parse_args(argv)
+    if not args.every > 0:
+        parser.error(f"--every must be > 0, got {args.every}")
+    suite = load_suite(args.suite)
+    job = make_job(suite, suite.task(args.task), args.controller, layout=args.layout, seed=args.seed,
+                   sensor="onboard", noise=args.noise)
+    make_controller(job.controller)  # a bad spec fails here, before the env is built
+    env = minik_env.parallel_env(job.A, job.rho, job.collision_distance, **job.env)
+    controller = make_controller(job.controller)
+    observations = start_episode(env, controller, seed=job.episode_seed, initial_poses=job.initial_poses)
+    print(f"# {job.describe()}")
+    print("# time [s] | median / largest placement error [m] | smallest separation [m] | robot / wall contacts")
+    due, terminated, stopped = args.every, False, False
+    for terminations, _, _ in step_episode(env, controller, observations):
+        terminated = any(terminations.values())  # terminated by success: the goal held for the hold time
+        if env.time + 1e-9 < due:
+            continue
+        due += args.every
+        errors = env.estimate_errors()
+        with warnings.catch_warnings():  # nobody known yet: NaN, as printed
+            warnings.simplefilter("ignore", RuntimeWarning)
+            median, largest = np.nanmedian(errors), np.nanmax(errors)
+        xy = env.world.poses[:, :2]
+        distance = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))  # (N, N)
+        np.fill_diagonal(distance, np.inf)
+        print(f"{env.time:7.1f} | {median:6.3f} / {largest:5.2f} | {distance.min():5.2f} | "
+              f"{int(env.world.total_contacts.sum() // 2)} / {int(env.world.wall_contacts.sum())}")
+        if args.until is not None and env.time >= args.until:
+            stopped = True
+            break
+    outcome = "stopped (--until)" if stopped else "realized" if terminated else "not realized"
+    print(f"# end at {env.time:.1f} s: {outcome}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -111,10 +111,6 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
-- ``minik_v6``: on-board, the falsification test takes the pair estimate's variance where the new fit's data lie
-  (at the lever from the estimate's own data centroid), no longer at the rank lever: a push of 0.5 m (a collision)
-  is detected where v5 hid it behind a 0.11 m standard deviation. Observations differ from ``minik_v5`` only after
-  such a jump; dynamics, rewards and the observation layout are unchanged.
 - ``minik_v5``: on-board, a new fit of a pair that places its data more than 5 standard deviations from where the
   pair's estimate places them replaces the estimate however certain that was, and the other estimates of both
   robots age by the jump (``minik_env.estimation._FALSIFIED_SIGMAS``): a robot that a wall pushed sideways unseen
@@ -190,7 +186,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v6",
+        "name": "minik_v5",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

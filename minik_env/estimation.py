@@ -129,8 +129,7 @@ class Message:
 class PairFits:
     """Trusted pair estimates T_ab (F pairs, a < b) as a robot passes them on: ``a``, ``b`` ``(F,)`` int, theta
     ``(F,)``, d ``(F, 2)``, the variances of their data centroid ``(F,)`` (m^2, per axis) and of their
-    rotation ``(F,)`` (rad^2), the times of their newest data ``(F,)`` (s), and their data centroid in F^b(0)
-    ``(F, 2)`` (m: the point the rotation variance is about)."""
+    rotation ``(F,)`` (rad^2), and the times of their newest data ``(F,)`` (s)."""
 
     a: np.ndarray
     b: np.ndarray
@@ -139,22 +138,20 @@ class PairFits:
     var_centroid: np.ndarray
     var_rotation: np.ndarray
     updated: np.ndarray
-    centre: np.ndarray
 
     def __post_init__(self) -> None:
         a, b = np.asarray(self.a), np.asarray(self.b)
         if a.shape != b.shape or a.ndim != 1 or np.any(a >= b) or np.any(a < 0):
             raise ValueError(f"PairFits needs pairs a < b of non-negative indices, got a={a.tolist()}, "
                              f"b={b.tolist()}")
-        for array in (self.a, self.b, self.theta, self.d, self.var_centroid, self.var_rotation, self.updated,
-                      self.centre):
+        for array in (self.a, self.b, self.theta, self.d, self.var_centroid, self.var_rotation, self.updated):
             array.setflags(write=False)  # one message reaches many receivers: none may change it
 
     @classmethod
     def concatenate(cls, fits: list[PairFits]) -> PairFits:
         """The fits of several messages as one, in message order."""
         return cls(*(np.concatenate([getattr(f, name) for f in fits])
-                     for name in ("a", "b", "theta", "d", "var_centroid", "var_rotation", "updated", "centre")))
+                     for name in ("a", "b", "theta", "d", "var_centroid", "var_rotation", "updated")))
 
 
 class MessageBus:
@@ -296,13 +293,6 @@ class Weighting:
     def aging_rate(self) -> float:
         """m^2/s: how fast a fit's ranked variance grows with its age."""
         return float(self.variance(self.drift_rate, self.heading_drift_rate, self.rank_lever))
-
-    def aged_variance(self, var_centroid: np.ndarray, var_rotation: np.ndarray, lever: np.ndarray,
-                      age: np.ndarray) -> np.ndarray:
-        """Position variance (m^2) of a point ``lever`` metres from a fit's data centroid, the fit ``age`` seconds
-        old (it grows with the drift at that lever). Shapes broadcast."""
-        return self.variance(var_centroid, var_rotation, lever) + self.variance(
-            self.drift_rate, self.heading_drift_rate, lever) * age
 
 
 def heading_drift_rate(odometry_noise: float, omega_max: float, dt: float) -> float:
@@ -649,7 +639,6 @@ class _LsqSolver:
         self.d = np.zeros((npairs, 2))
         self.var_centroid = np.full(npairs, np.inf)  # m^2, of the data centroid
         self.var_rotation = np.full(npairs, np.inf)  # rad^2
-        self.centre = np.zeros((npairs, 2))  # the estimate's data centroid in F^b(0): its rotation variance is about it
         self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
         self.trusted_variance = weighting.trusted_variance()
@@ -694,7 +683,7 @@ class _LsqSolver:
         keep = ~pairs[self.rows_pair]
         for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
             setattr(self, name, getattr(self, name)[keep])
-        self.theta[pairs], self.d[pairs], self.centre[pairs] = 0.0, 0.0, 0.0
+        self.theta[pairs], self.d[pairs] = 0.0, 0.0
         self.var_centroid[pairs] = self.var_rotation[pairs] = np.inf
         self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
         self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = self.valid_after[pairs] = -np.inf
@@ -711,7 +700,7 @@ class _LsqSolver:
         """The trusted estimates of the pairs robot ``index`` is in."""
         p = np.flatnonzero(self.trusted & ((self.pair_a == index) | (self.pair_b == index)))  # (F,)
         return PairFits(self.pair_a[p], self.pair_b[p], self.theta[p], self.d[p], self.var_centroid[p],
-                        self.var_rotation[p], self.updated[p], self.centre[p])
+                        self.var_rotation[p], self.updated[p])
 
     def adopt(self, t: float, fits: PairFits) -> None:
         """Take the others' trusted pair estimates where they are more certain than this robot's own (ranked
@@ -736,7 +725,6 @@ class _LsqSolver:
         p, best = p[take], first[take]
         self.theta[p], self.d[p], self.updated[p] = fits.theta[best], fits.d[best], fits.updated[best]
         self.var_centroid[p], self.var_rotation[p] = fits.var_centroid[best], fits.var_rotation[best]
-        self.centre[p] = fits.centre[best]
         self.estimated[p] = self.trusted[p] = True
         self.solved[self.pair_team[p]] = t  # the estimates changed now: chain costs age from here, as after a fit
         self._edges = None
@@ -805,24 +793,18 @@ class _LsqSolver:
         aged_var = self._ranked(pairs) + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never fitted
         fit = (weight > 0) & pinned  # (G,)
         # a new fit that places its own data where the old estimate cannot (beyond _FALSIFIED_SIGMAS of both) shows
-        # that a robot of the pair moved unseen (a wall slide or a push of encoder odometry): it replaces the old
-        # estimate however certain that was, and the pairs' other estimates of both robots age by the jump. The old
-        # estimate's variance there is at the lever from its own data centroid, grown with age (not at the rank
-        # lever, which hid a 0.5 m push behind a 0.11 m standard deviation)
+        # that a robot of the pair moved unseen (a wall slide of encoder odometry): it replaces the old estimate
+        # however certain that was, and the pairs' other estimates of both robots age by the jump
         jump2 = np.sum((rotate(theta, centre_b) + d - rotate(self.theta[pairs], centre_b) - self.d[pairs]) ** 2,
                        axis=1)  # (G,) m^2
-        lever = np.hypot(*(centre_b - self.centre[pairs]).T)  # (G,) m
-        with np.errstate(invalid="ignore"):  # never fitted: inf or NaN, and not estimated
-            old_var = self.weighting.aged_variance(self.var_centroid[pairs], self.var_rotation[pairs], lever,
-                                                   now - self.updated[pairs])  # (G,)
-            falsified = fit & self.estimated[pairs] & (jump2 > _FALSIFIED_SIGMAS**2 * (old_var + var_centroid))
+        with np.errstate(invalid="ignore"):
+            falsified = fit & np.isfinite(aged_var) & (jump2 > _FALSIFIED_SIGMAS**2 * (aged_var + var_centroid))
         good = fit & ((var <= aged_var) | falsified)  # (G,)
         if falsified.any():
             self._age_jumped(pairs[falsified], jump2[falsified], now if np.ndim(now) == 0 else now[falsified])
         p = pairs[good]
         self.theta[p], self.d[p] = theta[good], d[good]
         self.var_centroid[p], self.var_rotation[p] = var_centroid[good], var_rotation[good]
-        self.centre[p] = centre_b[good]
         self.estimated[p] = True
         self.trusted[p] |= gated[good] <= self.trusted_variance
         self.updated[p] = self.newest[p]

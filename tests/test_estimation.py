@@ -501,12 +501,11 @@ def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts(
     from minik_env.estimation import PairFits
 
     with pytest.raises(ValueError, match="pairs a < b"):
-        PairFits(np.array([1]), np.array([1]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1),
-                 np.zeros((1, 2)))
+        PairFits(np.array([1]), np.array([1]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1))
 
     def fits(theta, var_centroid, var_rotation):
         return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([var_centroid]),
-                        np.array([var_rotation]), np.array([1.0]), np.zeros((1, 2)))
+                        np.array([var_rotation]), np.array([1.0]))
 
     # ranked at the rank lever (10 m): the surer rotation wins though its centroid is ten times rougher
     good, better = fits(0.1, 1e-4, 2e-5), fits(0.2, 1e-3, 1e-6)  # at 3 m the first would win
@@ -520,8 +519,7 @@ def test_pair_fits_are_checked_read_only_and_the_most_certain_of_several_counts(
         assert receiver.transforms(root=0)[0][1] == pytest.approx(0.2)
     with pytest.raises(ValueError, match="team has 3"):
         receiver.update(2.1, [Message(0, 2.1, np.zeros(3), empty, np.zeros((0, 2)), np.zeros(0), PairFits(
-            np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1),
-            np.zeros((1, 2))))])
+            np.array([0]), np.array([5]), np.zeros(1), np.zeros((1, 2)), np.ones(1), np.ones(1), np.zeros(1)))])
 
 
 def test_chains_follow_the_surer_rotation_at_the_rank_lever():
@@ -531,7 +529,7 @@ def test_chains_follow_the_surer_rotation_at_the_rank_lever():
 
     def fit(a, b, theta, var_centroid, var_rotation):
         return PairFits(np.array([a]), np.array([b]), np.array([theta]), np.zeros((1, 2)), np.array([var_centroid]),
-                        np.array([var_rotation]), np.array([1.0]), np.zeros((1, 2)))
+                        np.array([var_rotation]), np.array([1.0]))
 
     shared = PairFits.concatenate([fit(0, 2, 0.3, 1e-4, 1e-4), fit(0, 1, 0.1, 9e-4, 1e-6), fit(1, 2, 0.1, 9e-4, 1e-6)])
     empty = np.zeros(0, dtype=int)
@@ -567,7 +565,7 @@ def test_fits_age_with_the_odometry_heading_drift_at_the_rank_lever():
 
     def fit(theta, var_rotation, updated):
         return PairFits(np.array([0]), np.array([1]), np.array([theta]), np.zeros((1, 2)), np.array([1e-4]),
-                        np.array([var_rotation]), np.array([updated]), np.zeros((1, 2)))
+                        np.array([var_rotation]), np.array([updated]))
 
     empty = np.zeros(0, dtype=int)
     for weighting, kept in ((Weighting(), 0.1), (Weighting(heading_drift_rate=drift), 0.2)):
@@ -601,19 +599,14 @@ def test_group_median_is_the_lower_median_of_each_group():
         np.testing.assert_array_equal(_group_median(g, x, groups), expected)
 
 
-@pytest.mark.parametrize("missed", [1.0, 0.3])
 @pytest.mark.parametrize("falsify", [True, False])
-def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_sure_fit(falsify, missed,
-                                                                                        monkeypatch):
-    """Robot 1 circles robot 0 at 1 m; at 30 s it jumps to 3 m and turns in place there, and its odometry misses
-    ``missed`` m of the jump (a wall pushing it sideways under encoder odometry, or a collision). Robot 0 keeps seeing
-    it (it no longer sees robot 0); robots 1 and 2 no longer see each other. The new fit of pair 0-1 places its data
-    that far from the old, sure one: it replaces it, and pair 1-2's fit, which no sighting renews, ages by the jump,
-    so robot 2 follows 2-0-1. Without the test the old fit of pair 0-1 stays, for the one-way sightings at 3 m of a
-    robot turning in place are never as certain, and robot 1 is placed that far off. The 0.3 m case needs the old
-    fit's variance where the new data lie (2.4 m from its own data: 0.006 m standard deviation), not at the rank
-    lever (10 m: 0.025 m): the first new fits still hold rows from before the jump and move the data by only 0.07 m,
-    and with the rank lever robot 1 ended more than 0.1 m off."""
+def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_sure_fit(falsify, monkeypatch):
+    """Robot 1 circles robot 0 at 1 m; at 30 s it jumps to 3 m and turns in place there, and its odometry misses 1 m
+    of the jump (a wall pushing it sideways under encoder odometry). Robot 0 keeps seeing it (it no longer sees robot
+    0); robots 1 and 2 no longer see each other. The new fit of pair 0-1 places its data 1 m from the old, sure one:
+    it replaces it, and pair 1-2's fit, which no sighting renews, ages by the jump, so robot 2 follows 2-0-1. Without
+    the test the old fit of pair 0-1 stays, for the one-way sightings at 3 m of a robot turning in place are never as
+    certain, and robot 1 is placed 1 m off."""
     from minik_env import estimation
 
     if not falsify:
@@ -627,7 +620,7 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     trajectory[:, 2] = np.column_stack([np.full(steps, -1.5), np.zeros(steps), -0.2 * t])
     origins = np.repeat(trajectory[0][None], steps, axis=0)  # (T, N, 3) each robot's odometry origin in the world
     jump = trajectory[jump_step, 1, :2] - trajectory[jump_step - 1, 1, :2]
-    origins[jump_step:, 1, :2] += missed * jump / np.linalg.norm(jump)  # not in robot 1's odometry
+    origins[jump_step:, 1, :2] += jump / np.linalg.norm(jump)  # 1 m of the jump is not in robot 1's odometry
     seen = np.repeat(ALL_SEEN[None], steps, axis=0)
     seen[jump_step:, 1, 2] = seen[jump_step:, 2, 1] = seen[jump_step:, 1, 0] = False
     rng = np.random.default_rng(0)
@@ -641,7 +634,7 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     odo = odometry(origins[-1], trajectory[-1])
     errors = np.array([np.linalg.norm(estimator.positions(odo, root=i)[0] - truth[i], axis=-1) for i in range(3)])
     if not falsify:
-        assert errors[0, 1] > 0.6 * missed and errors[2, 1] > 0.6 * missed
+        assert errors[0, 1] > 0.5 and errors[2, 1] > 0.5
         return
     assert np.nanmax(errors) < 0.1
     # on a lossy link the others' sure fit of pair 1-2 from before the slide is not adopted back
@@ -651,7 +644,7 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     start = trajectory[0]
     theta, d = compose(invert((start[1, 2], start[1, :2])), (start[2, 2], start[2, :2]))  # T_12 before the slide
     stale = PairFits(np.array([1]), np.array([2]), np.array([theta]), np.array([d]), np.array([1e-8]),
-                     np.array([1e-10]), np.array([29.0]), np.zeros((1, 2)))
+                     np.array([1e-10]), np.array([29.0]))
     estimator.update(steps * DT, [Message(1, steps * DT, odo[1], np.zeros(0, dtype=int), np.zeros((0, 2)),
                                           np.zeros(0), stale)])
     assert np.linalg.norm(estimator.positions(odo, root=2)[0][1] - truth[2, 1]) < 0.1

@@ -46,9 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     suite = load_suite(args.suite)
     job = make_job(suite, suite.task(args.task), args.controller, layout=args.layout, seed=args.seed,
                    sensor="onboard", noise=args.noise)
-    make_controller(job.controller)  # a bad spec fails here, before the env is built
+    controller = make_controller(job.controller)  # a bad spec fails here, before the env is built
     env = minik_env.parallel_env(job.A, job.rho, job.collision_distance, **job.env)
-    controller = make_controller(job.controller)
     observations = start_episode(env, controller, seed=job.episode_seed, initial_poses=job.initial_poses)
     print(f"# {job.describe()}")
     print("# time [s] | median / largest placement error [m] | smallest separation [m] | robot / wall contacts")

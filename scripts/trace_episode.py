@@ -28,6 +28,7 @@ from controllers import make_controller  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
+from minik_env.geometry import pairwise_distances  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,8 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():  # nobody known yet: NaN, as printed
             warnings.simplefilter("ignore", RuntimeWarning)
             median, largest = np.nanmedian(errors), np.nanmax(errors)
-        xy = env.world.poses[:, :2]
-        distance = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))  # (N, N)
+        distance = pairwise_distances(env.world.poses[:, :2])  # (N, N)
         np.fill_diagonal(distance, np.inf)
         print(f"{env.time:7.1f} | {median:6.3f} / {largest:5.2f} | {distance.min():5.2f} | "
               f"{int(env.world.total_contacts.sum() // 2)} / {int(env.world.wall_contacts.sum())}")

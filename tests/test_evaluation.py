@@ -131,7 +131,7 @@ def test_shipped_suites_load():
     assert turtle.noise_levels == (0.1, 0.5, 1.0, 2.0) and turtle.controllers == ("law:k=3",)
 
 
-@pytest.mark.parametrize("name", ["holdout", "holdout2", "holdout3", "holdout4", "anywhere"])
+@pytest.mark.parametrize("name", ["holdout", "holdout2", "holdout3", "holdout4", "holdout5", "anywhere"])
 def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     """The holdout suites check the controllers away from the goals and starts the random-N figures were made on."""
     holdout = load_suite(name)
@@ -143,7 +143,7 @@ def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
     # nor a task (a goal at its rho) of another holdout; the same small graph may recur at another rho (holdout's
     # u4-g2 is holdout2's star4)
-    for other in {"holdout", "holdout2", "holdout3", "holdout4", "anywhere"} - {name}:
+    for other in {"holdout", "holdout2", "holdout3", "holdout4", "holdout5", "anywhere"} - {name}:
         tasks = [(t.task.A, t.task.rho) for t in load_suite(other).tasks]
         assert not any(np.array_equal(t.task.A, A) and t.task.rho == rho for t in holdout.tasks for A, rho in tasks)
     # random starts come from the suite seed and the task name: none is a start of a random-N episode
@@ -337,7 +337,7 @@ def test_jobs_run_the_spec_as_given_and_share_seeds(capsys):
     ({"trajectories": -1}, "trajectories must be an integer >= 0"),
     ({"max_steps": 4}, r"hold_steps \(5\) exceeds max_steps \(4\)"),
     ({"controllers": ["law", "nope"]}, "unknown controller 'nope'"),
-    ({"controllers": ["law:k=abc"]}, "controller spec 'law:k=abc': k must be a finite number > 0, got 'abc'"),
+    ({"controllers": ["law:k=abc"]}, "controller spec 'law:k=abc': k must be a finite number > 0 or 'auto', got 'abc'"),
     ({"controllers": ["planner:margin=1.3"]}, "controller spec 'planner:margin=1.3' cannot run task 'pair': margin"),
 ])
 def test_run_suite_refuses_bad_arguments_before_any_episode(tmp_path, tiny_path, kwargs, message):

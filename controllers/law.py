@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from controllers.base import check_bool, check_number, register, to_action
 from controllers.mapping import MAPPINGS, to_unicycle
-from controllers.navigation import initial_slacks, navigation_gradient, realized_from_pair_d2, slack_step
+from controllers.navigation import (
+    REFERENCE_K,
+    initial_slacks,
+    least_exponent,
+    navigation_gradient,
+    realized_from_pair_d2,
+    slack_step,
+)
 from minik_env.observation import unpack_all
 from minik_env.spec import TeamSpec
 
@@ -16,7 +25,11 @@ class RealizationLaw:
     """Each robot descends phi = gamma / (gamma^k + beta)^(1/k) from its own observation (controllers.navigation).
 
     Arguments
-        k: navigation exponent (reference: 6).
+        k: navigation exponent (reference: 6), or ``"auto"``: the larger of 6 and
+            :func:`controllers.navigation.least_exponent` (N), the smallest k above N (N - 1) / 4. At or below that
+            bound phi falls as the team spreads, so far from the goal -grad phi drives the robots apart (from 6
+            robots on, k = 6 is below it: a team that starts spread out flies into the walls); a numeric k there is
+            run as given, with a UserWarning at reset. ``"auto"`` is 6 for N <= 5, so there it is the reference law.
         v_max, omega_max: speed limits of the law in m/s and rad/s; None takes the spec's. Actions are
             normalised by the spec's limits, so a smaller value here makes the law slower.
         mapping: ``"heading"`` (reference: v = v_max cos(delta), omega = omega_max sin(delta), delta the angle of
@@ -33,8 +46,8 @@ class RealizationLaw:
         hold_s: that hold time (reference: 10 s).
         look_ahead: look-ahead distance of the near-identity mapping, m.
 
-    Numbers must be finite (no bools): k, look_ahead, and v_max, omega_max, eta_dt when given, > 0; hold_s >= 0;
-    stop_when_realized True or False.
+    Numbers must be finite (no bools): k (or ``"auto"``), look_ahead, and v_max, omega_max, eta_dt when given,
+    > 0; hold_s >= 0; stop_when_realized True or False.
 
     Reads at ``reset(spec)`` (a :class:`minik_env.spec.TeamSpec`): A, rho, collision_distance, the agents (robot
     index = position), v_max, omega_max, dt and the observation layout. Reads at each call: every agent's own
@@ -53,13 +66,15 @@ class RealizationLaw:
     sensitive).
     """
 
-    def __init__(self, k: float = 6, v_max: float | None = None, omega_max: float | None = None,
+    def __init__(self, k: float | str = REFERENCE_K, v_max: float | None = None, omega_max: float | None = None,
                  mapping: str = "heading", eta_dt: float | None = None, stop_when_realized: bool = True,
                  hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
         # finite and positive: k=inf would freeze the robots, a negative v_max drive them away from the goal
-        self.k = check_number("k", k, low=0.0, strict=True)
+        if isinstance(k, str) and k != "auto":
+            raise ValueError(f"k must be a finite number > 0 or 'auto', got {k!r}")
+        self.k = k if k == "auto" else check_number("k", k, low=0.0, strict=True)
         check_number("v_max", v_max, low=0.0, strict=True, none=True)
         check_number("omega_max", omega_max, low=0.0, strict=True, none=True)
         check_number("eta_dt", eta_dt, low=0.0, strict=True, none=True)
@@ -75,6 +90,11 @@ class RealizationLaw:
         self._n = spec.n
         self._rho = spec.rho
         self._rho_ij = spec.collision_distance
+        self._k = max(REFERENCE_K, least_exponent(self._n)) if self.k == "auto" else self.k
+        if self._k <= self._n * (self._n - 1) / 4:
+            warnings.warn(f"law: k = {self._k:g} is at most N (N - 1) / 4 = {self._n * (self._n - 1) / 4:g} for "
+                          f"{self._n} robots: far from the goal phi falls as the team spreads, so the law drives "
+                          f"a spread-out team apart (law:k=auto takes k = {least_exponent(self._n)})", stacklevel=2)
         self._index = spec.index
         self._layout = spec.layout
         self._env_v_max, self._env_omega_max = spec.v_max, spec.omega_max
@@ -103,7 +123,7 @@ class RealizationLaw:
             moving_idx = idx[sees_all]  # (K,)
             eta = np.stack([self.eta[int(i)] for i in moving_idx])  # (K, N, N)
             # rel (K, N, 2): everyone in each agent's ego frame
-            nav = navigation_gradient(batch.rel[sees_all], eta, self._A, self._rho, self._rho_ij, self.k)
+            nav = navigation_gradient(batch.rel[sees_all], eta, self._A, self._rho, self._rho_ij, self._k)
             own[sees_all] = nav.direction[np.arange(moving_idx.size), moving_idx]
             for i, new in zip(moving_idx, slack_step(eta, nav.grad_eta, self._eta_dt)):
                 self.eta[int(i)] = new

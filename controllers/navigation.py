@@ -56,6 +56,19 @@ from minik_env.task import satisfied_pairs
 
 #: Relative size below which a robot's gradient is treated as rounding noise (zero direction): about 4500 ulp.
 NOISE = 1e-12
+#: The reference's navigation exponent (every published configuration; its robots are five).
+REFERENCE_K = 6
+
+
+def least_exponent(n: int) -> int:
+    """The smallest integer navigation exponent ``k > N (N - 1) / 4`` for ``n`` robots.
+
+    Above it phi rises towards 1 as a team spreads, so -grad phi draws a spread-out team together; at or below it
+    phi falls towards 0 and the descent drives the team further apart. Along ``b -> s b`` (s large) gamma grows as
+    ``s^4`` and beta as ``s^(2P)``, P = N (N - 1) / 2 pairs, so ``beta / gamma^k`` (about k (1 - phi)) vanishes
+    exactly when ``2P < 4k``. The reference's k = 6 passes up to N = 5 (P = 10); N = 6 needs 8, N = 7 11, N = 10 23.
+    """
+    return n * (n - 1) // 4 + 1
 
 
 @lru_cache(maxsize=32)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from importlib import resources
 
 import numpy as np
@@ -13,6 +14,7 @@ from controllers import Controller, RandomController, RealizationLaw, available,
 from controllers.base import Team, build_controller, to_action
 from controllers.mapping import heading_error_mapping, near_identity_mapping, reversible_mapping, to_unicycle
 from controllers.navigation import initial_slacks
+from minik_env import tasks
 from minik_env.geometry import relative_positions, wrap_angle
 from minik_env.observation import Estimates, build_observations, obs_size
 from minik_env.spec import TeamSpec
@@ -168,7 +170,7 @@ def test_make_controller_parses_specs() -> None:
     ("law:k=3,k=4", "given twice"),
     ("law:mapping=spiral", "mapping must be one of"),
     # values of the wrong type, or that run but make no sense: a ValueError naming the spec and the parameter
-    ("law:k=abc", r"controller spec 'law:k=abc': k must be a finite number > 0, got 'abc'"),
+    ("law:k=abc", r"controller spec 'law:k=abc': k must be a finite number > 0 or 'auto', got 'abc'"),
     ("law:k=inf", "k must be a finite number > 0, got inf"),
     ("law:k=true", "k must be a finite number > 0, got True"),
     ("law:hold_s=-5", "hold_s must be a finite number >= 0, got -5"),
@@ -306,3 +308,21 @@ def test_to_action_normalises_clips_and_refuses_mismatched_shapes():
     assert action.dtype == np.float32
     with pytest.raises(ValueError, match="one shape"):
         to_action(np.zeros(3), np.zeros((3, 1)), 0.2, 1.0)
+
+
+def test_law_k_auto_gathers_a_ring_of_seven_that_k_6_drives_apart_and_k_6_warns() -> None:
+    """complete7 from a ring of radius 3 m: with the reference's k = 6 (below N (N - 1) / 4 = 10.5) the descent
+    spreads the team and never realizes it, and reset says so; k="auto" (11) gathers it within 15 s."""
+    A = tasks.goal_by_name("complete7")
+    angles = np.linspace(0.0, 2 * np.pi, 8)[:-1] + 0.3
+    start = 3.0 * np.c_[np.cos(angles), np.sin(angles)] + np.array([0.1, -0.2])  # (7, 2)
+    with pytest.warns(UserWarning, match=r"k = 6 is at most N \(N - 1\) / 4 = 10.5 for 7 robots.*k = 11"):
+        assert run_kinematic(RealizationLaw(), A, start, steps=3000) == (False, pytest.approx(math.nan, nan_ok=True))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning: k = 11 is above the bound
+        success, t = run_kinematic(make_controller("law:k=auto"), A, start, steps=3000)
+    assert success and t < 15.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # five robots: "auto" is the reference's 6, which is above 10 / 4
+        law = RealizationLaw(k="auto")
+        law.reset(fake_env(tasks.cycle(5)))

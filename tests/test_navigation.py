@@ -9,7 +9,16 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from controllers.navigation import initial_slacks, is_realized, navigation_gradient, realized_from_pair_d2, slack_step
+from controllers.navigation import (
+    REFERENCE_K,
+    initial_slacks,
+    is_realized,
+    least_exponent,
+    navigation_gradient,
+    realized_from_pair_d2,
+    slack_step,
+)
+from minik_env import tasks
 
 REF = json.loads(resources.files("minik_env").joinpath("data/reference_scenarios.json").read_text())
 RHO, RHO_IJ, K = 3.0, 0.5, 6
@@ -237,3 +246,23 @@ def test_is_realized() -> None:
     np.testing.assert_array_equal(is_realized(batch, A, 3.0), [True, False])
     nav = navigation_gradient(batch, np.zeros((2, 3, 3)), A, 3.0, 0.5, K)
     np.testing.assert_array_equal(realized_from_pair_d2(nav.pair_d2, A, 3.0), [True, False])
+
+
+def test_least_exponent_is_the_smallest_integer_above_a_quarter_of_n_n_minus_1() -> None:
+    assert [least_exponent(n) for n in range(2, 11)] == [1, 2, 4, 6, 8, 11, 15, 19, 23]
+    assert least_exponent(5) == REFERENCE_K  # the reference's k = 6 is just enough for its five robots
+
+
+@pytest.mark.parametrize("name", ["complete6", "complete7", "path7", "cycle8", "path10"])
+def test_at_or_below_the_least_exponent_the_descent_spreads_a_team_and_above_it_gathers_it(name: str) -> None:
+    """Along b -> s b: with k = 6 from 6 robots on, 1 - phi grows with s (phi falls away from the goal) and -grad
+    phi points outwards on the whole (sum_i -grad_i . (b_i - centroid) > 0); with least_exponent(N) both turn."""
+    A = tasks.goal_by_name(name)
+    n = len(A)
+    b = np.random.default_rng(0).uniform(-1.0, 1.0, (n, 2))  # (N, 2)
+    centred = b - b.mean(axis=0)
+    eta = initial_slacks(A, RHO, RHO_IJ)
+    for k, spreads in ((REFERENCE_K, True), (least_exponent(n), False)):
+        navs = [navigation_gradient(s * b, eta, A, RHO, RHO_IJ, k) for s in (10.0, 40.0)]
+        assert [bool(-(nav.h_positions * centred).sum() > 0) for nav in navs] == [spreads, spreads], k
+        assert (navs[1].one_minus_phi > navs[0].one_minus_phi) == spreads, k

@@ -208,7 +208,8 @@ def _command_line(args: argparse.Namespace) -> str:
     """The ``minik bench`` command that reproduces ``args`` (for the header of summary.md)."""
     options = {"suite": args.suite, "controllers": args.controllers, "sensor": args.sensor,
                "noise-model": args.noise_model, "noise": ",".join(f"{x:g}" for x in args.noise or []) or None,
-               "max-steps": args.max_steps, "limit": args.limit, "jobs": args.jobs,
+               "max-steps": args.max_steps, "limit": args.limit, "tasks": args.tasks, "max-robots": args.max_robots,
+               "jobs": args.jobs,
                "backend": None if args.backend == "process" else args.backend, "address": args.address}
     return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
 
@@ -218,6 +219,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from evaluation.runner import run_suite
 
     suite = load_suite(args.suite)
+    if args.tasks is not None or args.max_robots is not None:
+        names = None if args.tasks is None else [name.strip() for name in args.tasks.split(",") if name.strip()]
+        suite = suite.subset(names, args.max_robots)
     controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
     controllers = resolve_specs(controllers, suite, args.sensor, args.discovery)
     out = Path(args.out or f"out/bench/{suite.name}")
@@ -278,6 +282,9 @@ def add_commands(subparsers) -> None:
     bench.add_argument("--address", help="Ray cluster to run on (auto, HOST:6379, ray://HOST:10001); --backend ray")
     bench.add_argument("--out", help="output folder (default out/bench/SUITE); rerunning resumes")
     bench.add_argument("--limit", type=positive_int, help="only the first K starts of every task (quick checks)")
+    bench.add_argument("--tasks", help="comma-separated task names: only these tasks of the suite")
+    bench.add_argument("--max-robots", type=positive_int,
+                       help="only the tasks of at most M robots (e.g. a padded policy's observation slots)")
     bench.add_argument("--trajectories", type=nonnegative_int, default=4,
                        help="trajectory plots: first start of the first K tasks per controller (default 4)")
     bench.add_argument("--quiet", action="store_true", help="no progress bar")

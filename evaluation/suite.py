@@ -40,7 +40,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -101,6 +101,22 @@ class Suite:
             if t.name == name:
                 return t
         raise ValueError(f"suite {self.name!r} has no task {name!r}; tasks: {[t.name for t in self.tasks]}")
+
+    def subset(self, names: list[str] | None = None, max_robots: int | None = None) -> Suite:
+        """The suite with only the named tasks (None: all), of those only the ones of at most ``max_robots``
+        robots (None: any; e.g. the slots of a padded policy). The name stays, so results files resume across
+        subsets. An unknown name, a bad bound or an empty subset is a ValueError naming it."""
+        if max_robots is not None and not (isinstance(max_robots, int) and not isinstance(max_robots, bool)
+                                           and max_robots >= 1):
+            raise ValueError(f"max_robots must be None or an integer >= 1, got {max_robots!r}")
+        chosen = [self.task(name) for name in dict.fromkeys(names)] if names is not None else list(self.tasks)
+        if names is not None and not chosen:
+            raise ValueError(f"no task names given; suite {self.name!r} has {[t.name for t in self.tasks]}")
+        kept = tuple(t for t in chosen if max_robots is None or len(t.task.A) <= max_robots)
+        if not kept:
+            raise ValueError(f"no task of suite {self.name!r} has at most {max_robots} robots (the fewest: "
+                             f"{min(len(t.task.A) for t in chosen)})")
+        return replace(self, tasks=kept)
 
 
 SUITE_DIR = Path(__file__).with_name("suites")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -727,6 +728,32 @@ def test_cli_bench_and_run(tmp_path, tiny_path, capsys):
     assert video.stat().st_size > 0 and "random start" in capsys.readouterr().out
     # every output of the bench lies under --out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bench", "run.gif", "tiny.json"]
+
+
+def test_suite_subset_keeps_the_named_tasks_of_at_most_m_robots():
+    suite = parse_suite(TINY)
+    assert [t.name for t in suite.subset(max_robots=2).tasks] == ["pair"]
+    assert [t.name for t in suite.subset(["path3", "pair", "path3"]).tasks] == ["path3", "pair"]
+    assert [t.name for t in suite.subset(["path3", "pair"], max_robots=2).tasks] == ["pair"]
+    assert suite.subset(max_robots=3).tasks == suite.tasks and suite.subset(max_robots=2).name == "tiny"
+    for names, max_robots, message in ((["nope"], None, "suite 'tiny' has no task 'nope'"),
+                                       ([], None, "no task names given"),
+                                       (["path3"], 2, "no task of suite 'tiny' has at most 2 robots (the fewest: 3)"),
+                                       (None, 0, "max_robots must be None or an integer >= 1, got 0"),
+                                       (None, True, "max_robots must be None or an integer >= 1, got True")):
+        with pytest.raises(ValueError, match=re.escape(message)):
+            suite.subset(names, max_robots)
+
+
+def test_cli_bench_runs_only_the_chosen_tasks(tmp_path, tiny_path, capsys):
+    out = tmp_path / "bench"
+    assert main(["bench", "--suite", str(tiny_path), "--controllers", "law", "--out", str(out), "--quiet",
+                 "--max-robots", "2", "--trajectories", "0"]) == 0
+    assert {e["task"] for e in load_results(out / "results.json")["episodes"]} == {"pair"}
+    assert "--max-robots 2" in (out / "summary.md").read_text()  # the header's command reruns the subset
+    code, err = run_cli(["bench", "--suite", str(tiny_path), "--tasks", "pair,nope", "--out", str(tmp_path / "b2"),
+                         "--quiet"], capsys)
+    assert code == 2 and "suite 'tiny' has no task 'nope'" in err and not (tmp_path / "b2").exists()
 
 
 def test_trajectory_plots_stay_in_their_folder(tmp_path):

@@ -176,7 +176,7 @@ class LoadedModel:
 
 def save_model(path: Path | str, network: PolicyNetwork, config: dict) -> Path:
     """Write ``config.json`` and ``policy.safetensors`` into the folder ``path`` (each atomically)."""
-    from safetensors.numpy import save_file
+    from safetensors.numpy import save
 
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
@@ -186,7 +186,7 @@ def save_model(path: Path | str, network: PolicyNetwork, config: dict) -> Path:
                                     "input_size": int(network.obs_mean.size),
                                     "hidden": [int(w.shape[0]) for w, _ in network.layers[:-1]]}}
     weights_tmp = path / "policy.safetensors.tmp"
-    save_file(network.tensors(), str(weights_tmp))
+    weights_tmp.write_bytes(save(network.tensors()))  # save_file would make it 0600: unreadable to other users
     weights_tmp.replace(path / "policy.safetensors")
     config_tmp = path / "config.json.tmp"
     config_tmp.write_text(json.dumps(config, indent=2) + "\n")

@@ -326,6 +326,9 @@ def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
                             1e-8)
     save_model(tmp_path / "residual", network, {"observation": {"max_robots": 5, "robots": [5], "goal": True},
                                                 "policy": {"base": "law", "residual_scale": 1.0}})
+    # the weights get the same permissions as any file this process writes (the umask's), as config.json does
+    modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "residual").iterdir()}
+    assert modes == {"config.json": modes["config.json"], "policy.safetensors": modes["config.json"]}, modes
     env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
     law_env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
     residual, _ = run_episode(env, make_controller(f"ppo:{tmp_path / 'residual'}"), seed=3)

@@ -26,10 +26,11 @@ class RealizationLaw:
 
     Arguments
         k: navigation exponent (reference: 6), or ``"auto"``: the larger of 6 and
-            :func:`controllers.navigation.least_exponent` (N), the smallest k above N (N - 1) / 4. At or below that
+            :func:`controllers.navigation.least_exponent` (N), the smallest k above N (N - 1) / 4. Below that
             bound phi falls as the team spreads, so far from the goal -grad phi drives the robots apart (from 6
-            robots on, k = 6 is below it: a team that starts spread out flies into the walls); a numeric k there is
-            run as given, with a UserWarning at reset. ``"auto"`` is 6 for N <= 5, so there it is the reference law.
+            robots on, k = 6 is below it: a team that starts spread out flies into the walls), and at it the way
+            depends on the goal; a numeric k at or below it is run as given, with a UserWarning at reset.
+            ``"auto"`` is 6 for N <= 5, so there it is the reference law.
         v_max, omega_max: speed limits of the law in m/s and rad/s; None takes the spec's. Actions are
             normalised by the spec's limits, so a smaller value here makes the law slower.
         mapping: ``"heading"`` (reference: v = v_max cos(delta), omega = omega_max sin(delta), delta the angle of
@@ -91,10 +92,11 @@ class RealizationLaw:
         self._rho = spec.rho
         self._rho_ij = spec.collision_distance
         self._k = max(REFERENCE_K, least_exponent(self._n)) if self.k == "auto" else self.k
-        if self._k <= self._n * (self._n - 1) / 4:
-            warnings.warn(f"law: k = {self._k:g} is at most N (N - 1) / 4 = {self._n * (self._n - 1) / 4:g} for "
-                          f"{self._n} robots: far from the goal phi falls as the team spreads, so the law drives "
-                          f"a spread-out team apart (law:k=auto takes k = {least_exponent(self._n)})", stacklevel=2)
+        bound = self._n * (self._n - 1) / 4
+        if self._k <= bound:
+            warnings.warn(f"law: k = {self._k:g} is at most N (N - 1) / 4 = {bound:g} for {self._n} robots: far from "
+                          f"the goal phi does not rise towards 1 as the team spreads, so the law may drive a "
+                          f"spread-out team apart (law:k=auto takes k = {least_exponent(self._n)})", stacklevel=2)
         self._index = spec.index
         self._layout = spec.layout
         self._env_v_max, self._env_omega_max = spec.v_max, spec.omega_max

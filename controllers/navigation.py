@@ -63,8 +63,9 @@ REFERENCE_K = 6
 def least_exponent(n: int) -> int:
     """The smallest integer navigation exponent ``k > N (N - 1) / 4`` for ``n`` robots.
 
-    Above it phi rises towards 1 as a team spreads, so -grad phi draws a spread-out team together; at or below it
-    phi falls towards 0 and the descent drives the team further apart. Along ``b -> s b`` (s large) gamma grows as
+    Above it phi rises towards 1 as a team spreads, so -grad phi draws a spread-out team together; below it
+    phi falls towards 0 and the descent drives the team further apart; at ``k = N (N - 1) / 4`` itself ``1 - phi``
+    tends to a constant and the way depends on the goal. Along ``b -> s b`` (s large) gamma grows as
     ``s^4`` and beta as ``s^(2P)``, P = N (N - 1) / 2 pairs, so ``beta / gamma^k`` (about k (1 - phi)) vanishes
     exactly when ``2P < 4k``. The reference's k = 6 passes up to N = 5 (P = 10); N = 6 needs 8, N = 7 11, N = 10 23.
     """

@@ -106,15 +106,18 @@ class Suite:
         """The suite with only the named tasks (None: all), of those only the ones of at most ``max_robots``
         robots (None: any; e.g. the slots of a padded policy). The name stays, so results files resume across
         subsets. An unknown name, a bad bound or an empty subset is a ValueError naming it."""
-        if max_robots is not None and not (isinstance(max_robots, int) and not isinstance(max_robots, bool)
-                                           and max_robots >= 1):
+        if max_robots is not None and not (isinstance(max_robots, (int, np.integer))
+                                           and not isinstance(max_robots, (bool, np.bool_)) and max_robots >= 1):
             raise ValueError(f"max_robots must be None or an integer >= 1, got {max_robots!r}")
+        if isinstance(names, str):  # a bare string would be read letter by letter
+            raise ValueError(f"names must be a list of task names, got the string {names!r}")
         chosen = [self.task(name) for name in dict.fromkeys(names)] if names is not None else list(self.tasks)
         if names is not None and not chosen:
             raise ValueError(f"no task names given; suite {self.name!r} has {[t.name for t in self.tasks]}")
         kept = tuple(t for t in chosen if max_robots is None or len(t.task.A) <= max_robots)
         if not kept:
-            raise ValueError(f"no task of suite {self.name!r} has at most {max_robots} robots (the fewest: "
+            which = f"of suite {self.name!r}" if names is None else f"of {[t.name for t in chosen]}"
+            raise ValueError(f"no task {which} has at most {max_robots} robots (the fewest: "
                              f"{min(len(t.task.A) for t in chosen)})")
         return replace(self, tasks=kept)
 

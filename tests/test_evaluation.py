@@ -738,7 +738,9 @@ def test_suite_subset_keeps_the_named_tasks_of_at_most_m_robots():
     assert suite.subset(max_robots=3).tasks == suite.tasks and suite.subset(max_robots=2).name == "tiny"
     for names, max_robots, message in ((["nope"], None, "suite 'tiny' has no task 'nope'"),
                                        ([], None, "no task names given"),
-                                       (["path3"], 2, "no task of suite 'tiny' has at most 2 robots (the fewest: 3)"),
+                                       (["path3"], 2, "no task of ['path3'] has at most 2 robots (the fewest: 3)"),
+                                       (None, 1, "no task of suite 'tiny' has at most 1 robots (the fewest: 2)"),
+                                       ("pair", None, "names must be a list of task names, got the string 'pair'"),
                                        (None, 0, "max_robots must be None or an integer >= 1, got 0"),
                                        (None, True, "max_robots must be None or an integer >= 1, got True")):
         with pytest.raises(ValueError, match=re.escape(message)):
@@ -751,6 +753,11 @@ def test_cli_bench_runs_only_the_chosen_tasks(tmp_path, tiny_path, capsys):
                  "--max-robots", "2", "--trajectories", "0"]) == 0
     assert {e["task"] for e in load_results(out / "results.json")["episodes"]} == {"pair"}
     assert "--max-robots 2" in (out / "summary.md").read_text()  # the header's command reruns the subset
+    out2 = tmp_path / "named"
+    assert main(["bench", "--suite", str(tiny_path), "--controllers", "law", "--out", str(out2), "--quiet",
+                 "--tasks", " path3, path3", "--limit", "1", "--trajectories", "0"]) == 0
+    assert [e["task"] for e in load_results(out2 / "results.json")["episodes"]] == ["path3"]
+    assert "--tasks path3 " in (out2 / "summary.md").read_text()
     code, err = run_cli(["bench", "--suite", str(tiny_path), "--tasks", "pair,nope", "--out", str(tmp_path / "b2"),
                          "--quiet"], capsys)
     assert code == 2 and "suite 'tiny' has no task 'nope'" in err and not (tmp_path / "b2").exists()

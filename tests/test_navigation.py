@@ -254,7 +254,7 @@ def test_least_exponent_is_the_smallest_integer_above_a_quarter_of_n_n_minus_1()
 
 
 @pytest.mark.parametrize("name", ["complete6", "complete7", "path7", "cycle8", "path10"])
-def test_at_or_below_the_least_exponent_the_descent_spreads_a_team_and_above_it_gathers_it(name: str) -> None:
+def test_below_the_least_exponent_the_descent_spreads_a_team_and_above_it_gathers_it(name: str) -> None:
     """Along b -> s b: with k = 6 from 6 robots on, 1 - phi grows with s (phi falls away from the goal) and -grad
     phi points outwards on the whole (sum_i -grad_i . (b_i - centroid) > 0); with least_exponent(N) both turn."""
     A = tasks.goal_by_name(name)
@@ -266,3 +266,20 @@ def test_at_or_below_the_least_exponent_the_descent_spreads_a_team_and_above_it_
         navs = [navigation_gradient(s * b, eta, A, RHO, RHO_IJ, k) for s in (10.0, 40.0)]
         assert [bool(-(nav.h_positions * centred).sum() > 0) for nav in navs] == [spreads, spreads], k
         assert (navs[1].one_minus_phi > navs[0].one_minus_phi) == spreads, k
+
+
+@pytest.mark.parametrize("name, k, spreads", [("complete8", 14, True), ("path8", 14, False), ("complete4", 3, False),
+                                              ("cycle5", 5, False)])
+def test_at_the_bound_the_way_the_descent_goes_depends_on_the_goal(name: str, k: int, spreads: bool) -> None:
+    """At k = N (N - 1) / 4 itself beta / gamma^k tends to a constant along b -> s b: 1 - phi neither vanishes nor
+    grows to 1, and whether -grad phi points outwards depends on the goal (so the law warns at the bound too)."""
+    A = tasks.goal_by_name(name)
+    n = len(A)
+    assert k == n * (n - 1) / 4 and least_exponent(n) == k + 1
+    b = np.random.default_rng(1).uniform(-1.0, 1.0, (n, 2))  # (N, 2)
+    centred = b - b.mean(axis=0)
+    eta = initial_slacks(A, RHO, RHO_IJ)
+    navs = [navigation_gradient(s * b, eta, A, RHO, RHO_IJ, k) for s in (10.0, 40.0, 160.0)]
+    assert [bool(-(nav.h_positions * centred).sum() > 0) for nav in navs] == [spreads] * 3
+    far = [float(nav.one_minus_phi) for nav in navs[1:]]
+    assert 0.0 < far[1] < 1.0 and far[1] == pytest.approx(far[0], rel=0.5)  # a constant, neither 0 nor 1

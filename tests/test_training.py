@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import os
 import re
 from pathlib import Path
 
@@ -314,6 +315,20 @@ def test_resume_refuses_changed_settings_and_fresh_runs_refuse_a_used_folder(smo
         train(config, resume=True, log=lambda message: None)
 
 
+def test_saved_weights_are_readable_as_the_umask_allows(tmp_path):
+    """policy.safetensors gets the umask's permissions, as config.json does (safetensors' save_file wrote 0600)."""
+    from controllers.ppo import PolicyNetwork, save_model
+
+    network = PolicyNetwork(np.zeros(3), np.ones(3), ((np.ones((2, 3)), np.zeros(2)),), "tanh", 10.0, 1e-8)
+    previous = os.umask(0o022)
+    try:
+        save_model(tmp_path / "model", network, {"observation": {"max_robots": 3, "robots": [3], "goal": False}})
+    finally:
+        os.umask(previous)
+    modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "model").iterdir()}
+    assert modes == {"config.json": 0o644, "policy.safetensors": 0o644}, modes
+
+
 def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
     from controllers.ppo import PolicyNetwork, save_model
     from controllers.ppo import residual_action as combine
@@ -326,9 +341,6 @@ def test_a_residual_model_with_no_correction_acts_as_its_base(tmp_path):
                             1e-8)
     save_model(tmp_path / "residual", network, {"observation": {"max_robots": 5, "robots": [5], "goal": True},
                                                 "policy": {"base": "law", "residual_scale": 1.0}})
-    # the weights get the same permissions as any file this process writes (the umask's), as config.json does
-    modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "residual").iterdir()}
-    assert modes == {"config.json": modes["config.json"], "policy.safetensors": modes["config.json"]}, modes
     env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
     law_env = minik_env.parallel_env(tasks.reference_goal("cycle5"), 3.0, observation="oracle", max_steps=80)
     residual, _ = run_episode(env, make_controller(f"ppo:{tmp_path / 'residual'}"), seed=3)

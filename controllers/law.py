@@ -10,6 +10,7 @@ from controllers.base import check_bool, check_number, register, to_action
 from controllers.mapping import MAPPINGS, to_unicycle
 from controllers.navigation import (
     REFERENCE_K,
+    exponent_bound,
     initial_slacks,
     least_exponent,
     navigation_gradient,
@@ -92,7 +93,7 @@ class RealizationLaw:
         self._rho = spec.rho
         self._rho_ij = spec.collision_distance
         self._k = max(REFERENCE_K, least_exponent(self._n)) if self.k == "auto" else self.k
-        bound = self._n * (self._n - 1) / 4
+        bound = exponent_bound(self._n)
         if self._k <= bound:
             warnings.warn(f"law: k = {self._k:g} is at most N (N - 1) / 4 = {bound:g} for {self._n} robots: far from "
                           f"the goal phi does not rise towards 1 as the team spreads, so the law may drive a "

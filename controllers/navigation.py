@@ -47,6 +47,7 @@ diagonal, entry (i, j) being the derivative with respect to the pair's single sl
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -60,8 +61,14 @@ NOISE = 1e-12
 REFERENCE_K = 6
 
 
+def exponent_bound(n: int) -> float:
+    """``N (N - 1) / 4``: the navigation exponent at which phi stops rising towards 1 as a team of ``n`` spreads
+    (:func:`least_exponent`)."""
+    return n * (n - 1) / 4
+
+
 def least_exponent(n: int) -> int:
-    """The smallest integer navigation exponent ``k > N (N - 1) / 4`` for ``n`` robots.
+    """The smallest integer navigation exponent ``k > N (N - 1) / 4`` (:func:`exponent_bound`) for ``n`` robots.
 
     Above it phi rises towards 1 as a team spreads, so -grad phi draws a spread-out team together; below it
     phi falls towards 0 and the descent drives the team further apart; at ``k = N (N - 1) / 4`` itself ``1 - phi``
@@ -69,7 +76,7 @@ def least_exponent(n: int) -> int:
     ``s^4`` and beta as ``s^(2P)``, P = N (N - 1) / 2 pairs, so ``beta / gamma^k`` (about k (1 - phi)) vanishes
     exactly when ``2P < 4k``. The reference's k = 6 passes up to N = 5 (P = 10); N = 6 needs 8, N = 7 11, N = 10 23.
     """
-    return n * (n - 1) // 4 + 1
+    return math.floor(exponent_bound(n)) + 1
 
 
 @lru_cache(maxsize=32)

@@ -204,19 +204,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _task_names(text: str | None) -> str | None:
-    """``--tasks`` without blanks and repeats: ``" a, b,a"`` -> ``"a,b"``."""
-    if text is None:
-        return None
-    return ",".join(dict.fromkeys(name.strip() for name in text.split(",") if name.strip()))
+def _task_names(text: str | None) -> list[str] | None:
+    """``--tasks`` without blanks and repeats: ``" a, b,a"`` -> ``["a", "b"]``."""
+    return None if text is None else list(dict.fromkeys(name.strip() for name in text.split(",") if name.strip()))
 
 
 def _command_line(args: argparse.Namespace) -> str:
     """The ``minik bench`` command that reproduces ``args`` (for the header of summary.md)."""
     options = {"suite": args.suite, "controllers": args.controllers, "sensor": args.sensor,
                "noise-model": args.noise_model, "noise": ",".join(f"{x:g}" for x in args.noise or []) or None,
-               "max-steps": args.max_steps, "limit": args.limit, "tasks": _task_names(args.tasks),
-               "max-robots": args.max_robots,
+               "max-steps": args.max_steps, "limit": args.limit,
+               "tasks": ",".join(_task_names(args.tasks) or []) or None, "max-robots": args.max_robots,
                "jobs": args.jobs,
                "backend": None if args.backend == "process" else args.backend, "address": args.address}
     return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
@@ -228,8 +226,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     suite = load_suite(args.suite)
     if args.tasks is not None or args.max_robots is not None:
-        names = None if args.tasks is None else [name for name in _task_names(args.tasks).split(",") if name]
-        suite = suite.subset(names, args.max_robots)
+        suite = suite.subset(_task_names(args.tasks), args.max_robots)
     controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
     controllers = resolve_specs(controllers, suite, args.sensor, args.discovery)
     out = Path(args.out or f"out/bench/{suite.name}")

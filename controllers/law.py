@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import warnings
+from typing import Literal
 
 import numpy as np
 
@@ -68,7 +69,7 @@ class RealizationLaw:
     sensitive).
     """
 
-    def __init__(self, k: float | str = REFERENCE_K, v_max: float | None = None, omega_max: float | None = None,
+    def __init__(self, k: float | Literal["auto"] = REFERENCE_K, v_max: float | None = None, omega_max: float | None = None,
                  mapping: str = "heading", eta_dt: float | None = None, stop_when_realized: bool = True,
                  hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
         if mapping not in MAPPINGS:

@@ -70,8 +70,8 @@ class RealizationLaw:
     """
 
     def __init__(self, k: float | Literal["auto"] = REFERENCE_K, v_max: float | None = None,
-                 omega_max: float | None = None, mapping: str = "heading", eta_dt: float | None = None, stop_when_realized: bool = True,
-                 hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
+                 omega_max: float | None = None, mapping: str = "heading", eta_dt: float | None = None,
+                 stop_when_realized: bool = True, hold_s: float = 10.0, look_ahead: float = 0.1) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
         # finite and positive: k=inf would freeze the robots, a negative v_max drive them away from the goal

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
+from evaluation.cli import split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
@@ -103,7 +104,7 @@ def main() -> int:
         sizes = [int(x) for x in args.sizes.split(",")]
     except ValueError:
         parser.error(f"--sizes must be comma-separated integers, got {args.sizes!r}")
-    specs = [s for s in args.controllers.split(",") if s]
+    specs = split_specs(args.controllers)
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs
     if not 0 <= args.goal <= 4 or args.steps < 1 or args.seed < 0 or not all(3 <= n <= 10 for n in sizes):

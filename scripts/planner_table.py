@@ -28,6 +28,7 @@ import numpy as np
 
 import minik_env
 from controllers import make_controller
+from evaluation.cli import split_specs
 from evaluation.episode import run_episode
 from minik_env import tasks
 
@@ -126,7 +127,7 @@ def main() -> int:
     unknown = sorted(set(settings) - set(SETTINGS))
     if unknown:
         parser.error(f"unknown settings {unknown}; choose from {sorted(SETTINGS)}")
-    jobs = [(setting, spec, goal, layout) for setting in settings for spec in args.controllers.split(",")
+    jobs = [(setting, spec, goal, layout) for setting in settings for spec in split_specs(args.controllers)
             for goal in tasks.REFERENCE_GOALS for layout in range(1, 11)]
     with ProcessPoolExecutor(args.jobs) as pool:
         episodes = list(pool.map(episode, jobs))

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
+from evaluation.cli import split_specs  # noqa: E402
 from evaluation.episode import run_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import SENSOR_SETTINGS, make_job, run_suite  # noqa: E402
@@ -118,7 +119,7 @@ def main() -> int:
     args = parser.parse_args()
     if args.jobs < 1 or (args.limit is not None and args.limit < 1):
         parser.error("--jobs and --limit must be >= 1")
-    controllers = [c for c in args.controllers.split(",") if c]
+    controllers = split_specs(args.controllers)
     if not controllers:
         parser.error("--controllers names no controller")
     for spec in controllers:

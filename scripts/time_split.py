@@ -37,6 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers import make_controller  # noqa: E402
 from controllers.discovery import Discovery  # noqa: E402
+from evaluation.cli import split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
@@ -92,7 +93,7 @@ def main() -> int:
     args = parser.parse_args()
     if not (np.isfinite(args.noise) and args.noise >= 0):
         parser.error(f"--noise must be a finite level >= 0, got {args.noise}")
-    specs = [s for s in args.controllers.split(",") if s]
+    specs = split_specs(args.controllers)
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs
     if args.limit is not None and args.limit < 1:

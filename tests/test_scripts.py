@@ -228,6 +228,26 @@ def test_time_split_writes_every_episode_row(tmp_path, monkeypatch):
     assert row[8].strip() == f"{(done[1] + done[2]) / 2:.1f}"
 
 
+@pytest.mark.parametrize("script", ["time_split", "estimate_health"])
+def test_a_spec_with_several_parameters_reaches_the_episodes_whole(script, tmp_path, monkeypatch):
+    """``planner:margin=0.3,slow_radius=0.1`` is one spec (``evaluation.cli.split_specs``), not two."""
+    import sys
+
+    module = load_script(script)
+    seen = []
+
+    def stop(*args):
+        seen.append(args[1])  # split(job, spec), episode(n, spec, ...)
+        raise KeyboardInterrupt  # the first episode is enough
+
+    monkeypatch.setattr(module, "split" if script == "time_split" else "episode", stop)
+    monkeypatch.setattr(sys, "argv", [f"{script}.py", "--controllers", "discovery+planner:margin=0.3,slow_radius=0.1",
+                                      "--out", str(tmp_path / "out.md")])
+    with pytest.raises(KeyboardInterrupt):
+        module.main()
+    assert seen == ["discovery+planner:margin=0.3,slow_radius=0.1"]
+
+
 def test_time_split_refuses_a_bad_noise_level_before_any_episode(monkeypatch, capsys):
     import sys
 

@@ -17,15 +17,19 @@ heading). The planner's drive (:func:`controllers.planner.drive`) and ``SafetyFi
 ``SafetyFilter(controller, safety_distance=1.0, stop_distance=0.7, bias=0.5, look_ahead=0.1)``, registered as
 ``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per
 robot and from its own observation only, the wrapped controller's action ``(v, omega)`` is read as the velocity of
-the point ``look_ahead`` ahead of the robot, ``u = (v, look_ahead omega)`` in its body frame (the inverse of
-:func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against the robot's own
-estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
+the point ``look_ahead`` ahead of the end that leads (the front where ``v >= 0``, the rear where it backs up: a
+reversing robot is filtered as the same robot facing the other way, ``u = (|v|, look_ahead omega)`` in that
+frame; the inverse of :func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against
+the robot's own estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
 :func:`centre_speed_limits` (the same robots); an action that neither changes is sent unchanged. Messages pass
 through (a guided policy's planner keeps talking). A safety layer of this kind is how learned policies are usually
 deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is never
 reported as the bare one.
 
-Version history: ``barrier_filter`` takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan;
+Version history: ``SafetyFilter`` shapes the leading end's point (December 2026; before, the front's for every
+action: the push of a robot that backed up went to the other side of its travel, so a reversing robot and one
+driving at it sidestepped together instead of passing, ``tests/test_safety.py``); ``barrier_filter`` takes a
+``sense`` for moving pairs (December 2026: the planner's, from its plan;
 ``SafetyFilter`` passes none and keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's
 parked neighbours, passed on the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are
 unchanged); ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as
@@ -196,16 +200,21 @@ class SafetyFilter:
         views = [unpack(observations[name], self._layout, i) for name, i in zip(names, own)]
         action = np.stack([np.asarray(actions[name], dtype=float) for name in names])  # (M, 2) normalised
         v, omega = action[:, 0] * self._v_max, action[:, 1] * self._omega_max
-        u = np.stack([v, self.look_ahead * omega], axis=1)  # (M, 2) velocity of the look-ahead point
         rel, known = np.stack([view.rel for view in views]), np.stack([view.known for view in views])  # (M, N, ...)
-        filtered, blocked = barrier_filter(u, rel, own, self._v_max, self.safety_distance, self.stop_distance,
-                                           self.bias, known)
+        # a robot that backs up is filtered as if it faced the other way: its leading end is its rear, so the point
+        # whose velocity the barrier shapes lies behind it. With the point ahead, the sideways push of a reversing
+        # robot only turned it in place, and two robots backing into each other stayed 0.7 m apart for 100 s
+        # (random8-g4 seed 3 behind ppo8-guided: 336 s against the bare policy's 65 s)
+        ends = np.where(v < 0.0, -1.0, 1.0)  # (M,) +1: the front leads, -1: the rear
+        u = np.stack([ends * v, self.look_ahead * omega], axis=1)  # (M, 2) velocity of the leading look-ahead point
+        filtered, blocked = barrier_filter(u, ends[:, None, None] * rel, own, self._v_max, self.safety_distance,
+                                           self.stop_distance, self.bias, known)
         v_safe, omega_safe = v, omega
         if blocked.any():  # map back only what the barrier changed (most steps nothing is near)
             speed = np.linalg.norm(filtered, axis=1)
             filtered = filtered * np.minimum(1.0, self._v_max / np.maximum(speed, 1e-12))[:, None]
             mapped_v, mapped_omega = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
-            v_safe, omega_safe = np.where(blocked, mapped_v, v), np.where(blocked, mapped_omega, omega)
+            v_safe, omega_safe = np.where(blocked, ends * mapped_v, v), np.where(blocked, mapped_omega, omega)
         # the barrier caps the look-ahead point's approach; bound the centre's too, as the planner's drive does
         lo, hi = centre_speed_limits(rel, own, self._v_max, self.safety_distance, self.stop_distance, known)
         bounded = (v_safe < lo) | (v_safe > hi)

@@ -81,6 +81,40 @@ def test_the_safety_layer_stops_a_head_on_collision_and_passes_free_actions():
     assert gaps[10] == pytest.approx(3.0 - 2 * 10 * 0.1 * 0.2, abs=1e-6)  # far apart: full speed, unchanged
 
 
+class Drive:
+    """Robot i drives straight at full speed, forwards where ``ahead[i]``, else backwards."""
+
+    def __init__(self, ahead):
+        self.ahead = ahead
+
+    def reset(self, spec):
+        self.index = spec.index
+
+    def __call__(self, observations):
+        return {name: np.array([1.0 if self.ahead[self.index[name]] else -1.0, 0.0], dtype=np.float32)
+                for name in observations}
+
+
+@pytest.mark.parametrize("ahead", [(True, False), (False, False)])
+def test_the_safety_layer_filters_a_reversing_robot_as_the_same_robot_facing_the_other_way(ahead):
+    """Robots that back into each other drive the centre paths of robots driving head-on into each other: the layer
+    shapes the velocity of the end that leads. Before, it shaped the front's: a reversing robot's push went to the
+    other side of its travel, so a reversing robot and one driving forwards sidestepped together, and two robots
+    backing into each other behind ppo8-guided stayed 0.7 m apart for 100 s (random8-g4 seed 3)."""
+    def centres(ahead):
+        env = minik_env.parallel_env([[0, 0], [0, 0]], 3.0, observation="oracle", arena=None, max_steps=200)
+        headings = [0.0 if ahead[0] else np.pi, np.pi if ahead[1] else 0.0]  # the leading ends face each other
+        poses = [[0.0, 0.0, headings[0]], [3.0, 0.4, headings[1]]]  # slightly offset: they pass round each other
+        record, trace = run_episode(env, Team(lambda: SafetyFilter(Drive(ahead))), seed=0, initial_poses=poses)
+        assert record.collisions == 0
+        return trace.trajectory[:, :, :2]
+
+    forward, reversing = centres((True, True)), centres(ahead)
+    np.testing.assert_allclose(reversing, forward, atol=1e-6)
+    gaps = np.linalg.norm(reversing[:, 0] - reversing[:, 1], axis=1)
+    assert gaps.min() > 0.6 and reversing[-1, 0, 0] > 3.0 and reversing[-1, 1, 0] < 0.0  # they passed each other
+
+
 def test_safe_specs_compose_and_refuse_bad_parameters():
     controller = make_controller("discovery+safe:safety_distance=1.2+law")
     assert controller.spec == "discovery+safe:safety_distance=1.2+law"

@@ -39,16 +39,17 @@ def oracle_observations(poses: np.ndarray, A: np.ndarray, rho: float = 3.0,
 
 
 def run_kinematic(controller: Controller, A: np.ndarray, start: np.ndarray, steps: int = 6000,
-                  hold: int = 100) -> tuple[bool, float]:
+                  hold: int = 100, end: list | None = None) -> tuple[bool, float]:
     """Unicycles at 10 Hz from ``start`` (headings 0), oracle observations, no physics. Success: the true positions
-    realize the goal for ``hold`` consecutive steps. Returns (success, time at which that last hold began)."""
+    realize the goal for ``hold`` consecutive steps. Returns (success, time at which that last hold began); ``end``
+    (a list) gets the positions ``(N, 2)`` where the run stopped."""
     n = len(A)
     task = Task(A, 3.0, 0.5)
     poses = np.zeros((n, 3))
     poses[:, :2] = start
     controller.reset(fake_env(A))
-    held = 0
-    for t in range(steps):
+    held, began = 0, math.nan
+    for step in range(steps):
         actions = controller(oracle_observations(poses, A))
         a = np.stack([actions[f"robot_{i}"] for i in range(n)]).astype(float)  # (N, 2)
         v, omega = a[:, 0] * V_MAX, a[:, 1] * OMEGA_MAX
@@ -57,8 +58,11 @@ def run_kinematic(controller: Controller, A: np.ndarray, start: np.ndarray, step
         poses[:, 2] += omega * DT  # not wrapped: wrapping would round a 1e-17 heading (symmetry breaker) to 0
         held = held + 1 if task.is_realized(poses[:, :2]) else 0
         if held >= hold:
-            return True, (t + 1 - hold) * DT
-    return False, math.nan
+            began = (step + 1 - hold) * DT
+            break
+    if end is not None:
+        end.append(poses[:, :2].copy())
+    return held >= hold, began
 
 
 # --- mappings -------------------------------------------------------------------------------------------------
@@ -312,12 +316,17 @@ def test_to_action_normalises_clips_and_refuses_mismatched_shapes():
 
 def test_law_k_auto_gathers_a_ring_of_seven_that_k_6_drives_apart_and_k_6_warns() -> None:
     """complete7 from a ring of radius 3 m: with the reference's k = 6 (below N (N - 1) / 4 = 10.5) the descent
-    spreads the team and never realizes it, and reset says so; k="auto" (11) gathers it within 15 s."""
+    spreads the team (every robot 62.8 m from the centroid after 300 s) and never realizes it, and reset says so;
+    k="auto" (11) gathers it within 15 s."""
     A = tasks.goal_by_name("complete7")
     angles = np.linspace(0.0, 2 * np.pi, 8)[:-1] + 0.3
     start = 3.0 * np.c_[np.cos(angles), np.sin(angles)] + np.array([0.1, -0.2])  # (7, 2)
+    end: list = []
     with pytest.warns(UserWarning, match=r"k = 6 is at most N \(N - 1\) / 4 = 10.5 for 7 robots.*k = 11"):
-        assert run_kinematic(RealizationLaw(), A, start, steps=3000) == (False, pytest.approx(math.nan, nan_ok=True))
+        assert run_kinematic(RealizationLaw(), A, start, steps=3000, end=end) == (
+            False, pytest.approx(math.nan, nan_ok=True))
+    radius = np.linalg.norm(end[0] - end[0].mean(axis=0), axis=1)  # (7,) from the team's centroid, 3 m at the start
+    assert radius.min() > 3.0 + 0.8 * V_MAX * 300.0  # every robot drove outwards at over 0.8 v_max for the 300 s
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning: k = 11 is above the bound
         success, t = run_kinematic(make_controller("law:k=auto"), A, start, steps=3000)

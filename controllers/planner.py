@@ -777,6 +777,7 @@ class RelabelPlanner:
         self._first_heard_step: int | None = None  # the step at which the first status arrived
         self.poor_link = False  # latched: see the class card
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
+        self.looking = False  # this step: it turns in place to see again a robot its view places on a stale estimate
         self._astray_since: int | None = None  # step since which it has looked, alone or cut off
         self._lost_cut_off = False  # why it is lost: cut off from the anchor (True) or alone
         self._outgoing: np.ndarray | None = None
@@ -828,6 +829,7 @@ class RelabelPlanner:
             self._lead_or_follow(rel, odometry, ready)
         action = np.zeros(2, dtype=np.float32)
         intent = np.zeros(INTENT_SIZE, dtype=np.float32)
+        self.looking = False
         if not self.infeasible and np.isfinite(self.target).all():
             target = rotate(-odometry[2], self.target - odometry[:2])  # own target, F^i(0) -> ego frame
             # robots whose statuses say they stand still: arrived at their targets, or holding the goal
@@ -845,7 +847,7 @@ class RelabelPlanner:
                 else -1.0
             # held, or parked at its target over a poor link, where its view places a near robot on a stale
             # estimate: look round
-            looking = (satisfied or (arrived and self.poor_link)) and self._stale_nearby(view)
+            looking = self.looking = (satisfied or (arrived and self.poor_link)) and self._stale_nearby(view)
             if looking:  # turn in place to see again whom it holds the goal with, or whom the next plan moves
                 action = to_action(np.zeros(1), np.full(1, self.look_omega), self._env_v_max,
                                    self._env_omega_max)[0]

@@ -257,12 +257,13 @@ class PPOController:
     def __init__(self, path: str) -> None:
         self.path = str(path)
         self.model = load_model(path)
+        self._base = None  # the model's base controller, built at reset
 
     @classmethod
     def from_model(cls, model: LoadedModel) -> PPOController:
         """A controller around a model in memory (the trainer's validation runs use it)."""
         controller = cls.__new__(cls)
-        controller.path, controller.model = str(model.path), model
+        controller.path, controller.model, controller._base = str(model.path), model, None
         return controller
 
     def reset(self, spec: TeamSpec) -> None:
@@ -279,6 +280,22 @@ class PPOController:
 
             self._base = build_controller(model.base)
             self._base.reset(spec)
+
+    @property
+    def looking(self) -> bool:
+        """Whether the base controller looks round this step (the planner's ``looking``; a guided policy then
+        sends the planner's action)."""
+        return getattr(self._base, "looking", False)
+
+    @property
+    def lost(self) -> bool:
+        """Whether the base controller is lost (the planner's ``lost``: ``discovery+ppo`` then searches again)."""
+        return getattr(self._base, "lost", False)
+
+    @property
+    def poor_link(self) -> bool:
+        """Whether the base controller judges its link poor (the planner's ``poor_link``)."""
+        return getattr(self._base, "poor_link", False)
 
     def outbox(self) -> dict[str, np.ndarray]:
         """The base controller's messages (the planner of a guided policy talks)."""
@@ -304,5 +321,10 @@ class PPOController:
         actions = self.model.network(policy_features(goal_obs, extra).astype(np.float64))  # (K, 2)
         if self._base is not None and self.model.base_mode == "residual":
             actions = residual_action(base_actions, actions, self.model.residual_scale)
+        if self._base is not None and self.model.base_mode == "target" and self.looking:
+            # the planner decides where the robot goes and when it must look round (turn in place to see again a
+            # robot it holds the goal with on a stale estimate); the network was never shown a look: its intent
+            # says "hold", and robots stood still for 240 s on estimates 2 m off (random3-g4 seed 2, ppo8-guided)
+            actions = base_actions
         actions = actions.astype(np.float32)
         return {name: actions[k] for k, name in enumerate(names)}

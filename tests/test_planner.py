@@ -281,9 +281,11 @@ def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
         assert all(not a.any() for a in held.values()) and planning(ctrl).plans == 1
         return ctrl
 
-    looking = actions(team(), near)
+    ctrl = team()
+    looking = actions(ctrl, near)
     omega = math.pi / 6 / spec.omega_max  # the default look_omega, normalised
     assert np.allclose(looking["robot_0"], [0.0, omega]) and not any(looking[f"robot_{i}"].any() for i in range(1, 5))
+    assert [ctrl.members[f"robot_{i}"].looking for i in range(5)] == [True] + [False] * 4  # what a guided policy reads
     # beyond the camera's range turning would show nothing
     assert not any(a.any() for a in actions(team(f"planner:look_range={0.9 * distance}"), near).values())
     assert not any(a.any() for a in actions(team("planner:look_after_s=none"), near).values())

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from controllers import make_controller
@@ -39,3 +40,34 @@ def test_failed_checks_stop_at_the_scripts_step_count():
     for check_file in CHECKS:
         for check in json.loads(check_file.read_text()):
             assert check["expected"]["realized"] or check["max_steps"] <= module.FAILED_CHECK_STEPS, check_file
+
+
+class LookingPlanner:
+    """A stand-in for a guided policy's planner: it turns in place (its look round) or not, as told."""
+
+    def __init__(self, looking):
+        self.looking, self.lost, self.poor_link = looking, looking, False
+
+    def __call__(self, observations):
+        (name,) = observations
+        self.intent = {name: np.array([1.0, 0.0, 1.0, 1.0], dtype=np.float32)}  # target 1 m ahead, goal held
+        return {name: np.array([0.0, 0.5], dtype=np.float32)}
+
+
+def test_a_guided_policy_sends_its_planners_look_and_passes_on_whether_it_is_lost():
+    """The planner decides where a guided robot goes and when it looks round; the network drives it otherwise."""
+    import minik_env
+    from minik_env import tasks
+
+    env = minik_env.parallel_env(tasks.path(3), 3.0, observation="oracle")
+    observations, _ = env.reset(seed=0)
+    actions = {}
+    for looking in (False, True):
+        team = make_controller("ppo:models/ppo8-guided")
+        team.reset(env.team_spec())
+        member = team.members["robot_0"]
+        member._base = LookingPlanner(looking)
+        actions[looking] = member({"robot_0": observations["robot_0"]})["robot_0"]
+        assert (member.looking, member.lost) == (looking, looking)
+    assert actions[True] == pytest.approx([0.0, 0.5])  # the planner's turn in place
+    assert actions[False] != pytest.approx([0.0, 0.5])  # the network's own action

@@ -20,13 +20,21 @@ so the base is part of the policy. ``base_mode`` says how the network uses it:
 - ``target`` (``--base planner --base-mode target``, a *guided* policy): the network reads the base's ``intent``
   ``(4,)`` (the planner's target for this robot in its ego frame, whether it has one, whether its view holds the
   goal) and acts alone. The planner decides where each robot goes; the network decides how it drives there, from
-  its own estimates of the others (collision avoidance included).
+  its own estimates of the others (collision avoidance included). Where the planner looks round (``looking``: its
+  view holds the goal but places a near robot on a stale estimate, so it turns in place to see it again), the
+  robot sends the planner's action: the intent says only "hold", and the network was never trained to look. The
+  controller passes the planner's ``lost`` and ``poor_link`` on, so ``discovery+ppo`` searches again for a guided
+  robot that the planner finds lost, as ``discovery+planner`` does.
 
 Inference is numpy (no torch needed): the same network as SB3's ``MlpPolicy`` actor, evaluated at the mean action
 (deterministic). Every robot runs the same network on its own observation (parameter sharing); the network's input
 is :func:`policy_features` of the goal layout of :mod:`minik_env.observation`. When the env gives the default layout,
 the controller appends the goal block itself from the :class:`~minik_env.spec.TeamSpec` it was reset with: the same
 facts the law reads at reset, placed where the network expects them.
+
+Version history: a guided policy sends its planner's look round, and passes on ``lost`` and ``poor_link``
+(December 2026; before, the network held still on the planner's "hold": ppo8-guided on random3-g4 seed 2 stood
+240 s on estimates 2.0 m off, unrealized at 600 s, and realizes at 429.4 s with the look).
 """
 
 from __future__ import annotations

@@ -62,7 +62,8 @@ argument is listed in the class docstring.
    a robot whose status says it stands still (arrived at its target, or holding the goal) it passes on the side its
    velocity leans to, at that velocity's speed: sent round a parked robot on the right at half speed, a robot took
    13-14 s to pass (path5 and tree5 from pos1 of the reference suite, whose median time to realize fell from 29.5
-   to 28.7 s). The
+   to 28.7 s). Each step's passes, parked robots and band shifts are its ``pass_hints``
+   (:class:`controllers.safety.PassHints`), which a guided policy hands to ``safe+ppo``'s barrier. The
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.
@@ -125,7 +126,7 @@ import numpy as np
 from controllers.base import check_bool, check_int, check_number, register, to_action
 from controllers.discovery import ANCHOR
 from controllers.mapping import MAPPINGS, to_unicycle
-from controllers.safety import barrier_filter, centre_speed_limits
+from controllers.safety import PassHints, barrier_filter, centre_speed_limits
 from minik_env.geometry import rotate
 from minik_env.observation import ObservationView, unpack
 from minik_env.spec import TeamSpec
@@ -778,6 +779,7 @@ class RelabelPlanner:
         self.poor_link = False  # latched: see the class card
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
         self.looking = False  # this step: it turns in place to see again a robot its view places on a stale estimate
+        self.pass_hints: PassHints | None = None  # this step's, while it drives to a target (a safety layer reads them)
         self._astray_since: int | None = None  # step since which it has looked, alone or cut off
         self._lost_cut_off = False  # why it is lost: cut off from the anchor (True) or alone
         self._outgoing: np.ndarray | None = None
@@ -830,11 +832,14 @@ class RelabelPlanner:
         action = np.zeros(2, dtype=np.float32)
         intent = np.zeros(INTENT_SIZE, dtype=np.float32)
         self.looking = False
+        self.pass_hints = None
         if not self.infeasible and np.isfinite(self.target).all():
             target = rotate(-odometry[2], self.target - odometry[:2])  # own target, F^i(0) -> ego frame
             # robots whose statuses say they stand still: arrived at their targets, or holding the goal
             still = (self._status[:, ARRIVED_STEP] >= 0) | (self._status[:, SATISFIED] > 0)
             still[me] = False
+            shift = np.where(self._others, self._drive.stop_distance - self._band[0], 0.0)  # (N,) its own: none
+            self.pass_hints = PassHints(still, self._sense, shift)
             stale = view.known & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
                                        self._sense[None], (self._band[0][None], self._band[1][None]),

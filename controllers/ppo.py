@@ -24,7 +24,8 @@ so the base is part of the policy. ``base_mode`` says how the network uses it:
   view holds the goal but places a near robot on a stale estimate, so it turns in place to see it again), the
   robot sends the planner's action: the intent says only "hold", and the network was never trained to look. The
   controller passes the planner's ``lost`` and ``poor_link`` on, so ``discovery+ppo`` searches again for a guided
-  robot that the planner finds lost, as ``discovery+planner`` does.
+  robot that the planner finds lost, as ``discovery+planner`` does, and its ``pass_hints``, so ``safe+ppo`` passes
+  robots the way the plan turns them (:class:`controllers.safety.PassHints`).
 
 Inference is numpy (no torch needed): the same network as SB3's ``MlpPolicy`` actor, evaluated at the mean action
 (deterministic). Every robot runs the same network on its own observation (parameter sharing); the network's input
@@ -32,7 +33,8 @@ is :func:`policy_features` of the goal layout of :mod:`minik_env.observation`. W
 the controller appends the goal block itself from the :class:`~minik_env.spec.TeamSpec` it was reset with: the same
 facts the law reads at reset, placed where the network expects them.
 
-Version history: a guided policy sends its planner's look round, and passes on ``lost`` and ``poor_link``
+Version history: a guided policy passes on its planner's ``pass_hints`` (December 2026, for ``safe+ppo``); a
+guided policy sends its planner's look round, and passes on ``lost`` and ``poor_link``
 (December 2026; before, the network held still on the planner's "hold": ppo8-guided on random3-g4 seed 2 stood
 240 s on estimates 2.0 m off, unrealized at 600 s, and realizes at 429.4 s with the look).
 """
@@ -304,6 +306,12 @@ class PPOController:
     def poor_link(self) -> bool:
         """Whether the base controller judges its link poor (the planner's ``poor_link``)."""
         return getattr(self._base, "poor_link", False)
+
+    @property
+    def pass_hints(self):
+        """The base controller's :class:`controllers.safety.PassHints` of this step (the planner's, from its plan:
+        ``safe+ppo`` then passes each robot the way the plan turns the pair), or None."""
+        return getattr(self._base, "pass_hints", None)
 
     def outbox(self) -> dict[str, np.ndarray]:
         """The base controller's messages (the planner of a guided policy talks)."""

@@ -18,26 +18,34 @@ heading). The planner's drive (:func:`controllers.planner.drive`) and ``SafetyFi
 ``"safe"``: ``safe+ppo:models/NAME``, ``safe+law``; with on-board sensing ``discovery+safe+ppo:models/NAME``. Per
 robot and from its own observation only, the wrapped controller's action ``(v, omega)`` is read as the velocity of
 the point ``look_ahead`` ahead of the end that leads (the front where ``v >= 0``, the rear where it backs up: a
-reversing robot is filtered as the same robot facing the other way, ``u = (|v|, look_ahead omega)`` in that
-frame; the inverse of :func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against
-the robot's own estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
-:func:`centre_speed_limits` (the same robots); an action that neither changes is sent unchanged. Messages pass
-through (a guided policy's planner keeps talking). A safety layer of this kind is how learned policies are usually
-deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is never
-reported as the bare one.
+reversing robot is filtered as the same robot facing the other way, ``u = (|v|, look_ahead omega)`` in that frame;
+the inverse of :func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against the
+robot's own estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
+:func:`centre_speed_limits` (the same robots); an action that neither changes is sent unchanged. Where the wrapped
+controller drives its robot to a plan and says so (``pass_hints``, a :class:`PassHints`: a guided policy's planner),
+the barrier passes each robot the way that plan turns the pair, round parked robots on the nearer side, and with the
+band moved in where the plan's targets lie closer, as the planner's own drive does; otherwise on the right. Messages
+pass through (a guided policy's planner keeps talking). A safety layer of this kind is how learned policies are
+usually deployed beside a certified filter; the benchmark names it in the controller spec, so a filtered policy is
+never reported as the bare one.
 
-Version history: ``SafetyFilter`` shapes the leading end's point (December 2026; before, the front's for every
-action: the push of a robot that backed up went to the other side of its travel, so a reversing robot and one
-driving at it sidestepped together instead of passing, ``tests/test_safety.py``); ``barrier_filter`` takes a
-``sense`` for moving pairs (December 2026: the planner's, from its plan;
-``SafetyFilter`` passes none and keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's
-parked neighbours, passed on the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are
-unchanged); ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as
-the planner's drive did before ``f681aba``); ``barrier_filter`` and ``centre_speed_limits`` take a band per pair
+Version history: ``SafetyFilter`` takes the wrapped controller's ``pass_hints`` (December 2026; before, the
+right-hand rule and the fixed band for every controller: behind ``ppo5-guided`` on tree5 pos6 under the
+image-matched sensor two robots whose plan turns them clockwise stood 0.65 m apart until the time-out,
+``tests/test_shipped_models.py``); ``SafetyFilter`` shapes the leading end's point (December 2026; before, the
+front's for every action: the push of a robot that backed up went to the other side of its travel, so a reversing
+robot and one driving at it sidestepped together instead of passing, ``tests/test_safety.py``); ``barrier_filter``
+takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan; ``SafetyFilter`` passes none and
+keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
+the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are unchanged);
+``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as the
+planner's drive did before ``f681aba``); ``barrier_filter`` and ``centre_speed_limits`` take a band per pair
 (December 2026: the planner's ``pair_bands``).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -45,6 +53,19 @@ from controllers.base import Controller, build_controller, check_number, registe
 from controllers.mapping import near_identity_mapping
 from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
+
+
+@dataclass(frozen=True)
+class PassHints:
+    """What a controller with a plan tells a barrier about the others, for the one robot it drives (the planner's
+    ``pass_hints``, which a guided policy passes on): still ``(N,)`` which robots stand still (parked at their targets
+    or holding the goal); sense ``(N,)`` +1 or -1, the way the plan turns this robot and each other round each other
+    (:func:`controllers.planner.pass_senses`); shift ``(N,)`` m, how far the plan moves the band towards each robot in
+    (:func:`controllers.planner.pair_bands`: targets closer than the band allows; 0 elsewhere)."""
+
+    still: np.ndarray
+    sense: np.ndarray
+    shift: np.ndarray
 
 
 def barrier_filter(u: np.ndarray, rel: np.ndarray, own: np.ndarray, v_max: float, safety_distance: float,
@@ -156,6 +177,7 @@ class SafetyFilter:
         self.controller.reset(spec)
         self._index, self._layout = spec.index, spec.layout
         self._v_max, self._omega_max = spec.v_max, spec.omega_max
+        self._collision = spec.collision_distance
         self.blocked_steps = 0
 
     @property
@@ -207,8 +229,9 @@ class SafetyFilter:
         # (random8-g4 seed 3 behind ppo8-guided: 336 s against the bare policy's 65 s)
         ends = np.where(v < 0.0, -1.0, 1.0)  # (M,) +1: the front leads, -1: the rear
         u = np.stack([ends * v, self.look_ahead * omega], axis=1)  # (M, 2) velocity of the leading look-ahead point
-        filtered, blocked = barrier_filter(u, ends[:, None, None] * rel, own, self._v_max, self.safety_distance,
-                                           self.stop_distance, self.bias, known)
+        stop, safety, still, sense = self._band_and_passes(len(names))
+        filtered, blocked = barrier_filter(u, ends[:, None, None] * rel, own, self._v_max, safety, stop, self.bias,
+                                           known, still, sense)
         v_safe, omega_safe = v, omega
         if blocked.any():  # map back only what the barrier changed (most steps nothing is near)
             speed = np.linalg.norm(filtered, axis=1)
@@ -216,7 +239,7 @@ class SafetyFilter:
             mapped_v, mapped_omega = near_identity_mapping(filtered, self.look_ahead, self._v_max, self._omega_max)
             v_safe, omega_safe = np.where(blocked, ends * mapped_v, v), np.where(blocked, mapped_omega, omega)
         # the barrier caps the look-ahead point's approach; bound the centre's too, as the planner's drive does
-        lo, hi = centre_speed_limits(rel, own, self._v_max, self.safety_distance, self.stop_distance, known)
+        lo, hi = centre_speed_limits(rel, own, self._v_max, safety, stop, known)
         bounded = (v_safe < lo) | (v_safe > hi)
         blocked |= bounded
         if blocked.any():
@@ -224,3 +247,18 @@ class SafetyFilter:
             safe = to_action(np.clip(v_safe, lo, hi), omega_safe, self._v_max, self._omega_max)
             action = np.where(blocked[:, None], safe, action)
         return {name: action[k].astype(np.float32) for k, name in enumerate(names)}
+
+    def _band_and_passes(self, m: int) -> tuple:
+        """``(stop, safety, still, sense)`` for the barrier this step: the filter's band and the pass-on-the-right
+        rule, or, where the wrapped controller drives one robot to a plan (``pass_hints``, a guided policy's
+        planner), that plan's passes, parked robots and band moved in (never below the collision distance), as the
+        planner's own drive has them. Why: a guided policy crosses robots the way its plan turns them, and the
+        right-hand rule held two robots whose plan turns them clockwise 0.65 m apart for 550 s (tree5 pos6, the
+        image-matched sensor)."""
+        hints = getattr(self.controller, "pass_hints", None)
+        if hints is None or m != 1:
+            return self.stop_distance, self.safety_distance, None, None
+        floor = min(self.stop_distance, self._collision)
+        stop = np.maximum(self.stop_distance - hints.shift, floor)  # (N,)
+        safety = self.safety_distance - (self.stop_distance - stop)  # the band keeps its width
+        return stop[None], safety[None], hints.still[None], hints.sense[None]

@@ -1,15 +1,17 @@
 """Trace one benchmark episode: every few seconds, how well the robots place each other and how close they come.
 
-Runs one episode of a suite task, as ``minik bench`` would (the task's env, on-board sensing at the given noise, the
-suite's episode seed), and prints at every ``--every`` seconds of simulated time: the median and largest placement
-error over the known pairs (``env.estimate_errors()``: where robot i places robot j relative to itself, against the
-truth; NaN before anyone is known), the smallest centre distance of two robots, and the robot and wall contact
-begins so far. The last line gives the outcome: the time to realize, or that the episode ended unrealized.
+Runs one episode of a suite task, as ``minik bench`` would (the task's env, on-board sensing by the given sensor, the
+fast marker model at the given noise, the suite's episode seed), and prints at every ``--every`` seconds of simulated
+time: the median and largest placement error over the known pairs (``env.estimate_errors()``: where robot i places
+robot j relative to itself, against the truth; NaN before anyone is known), the smallest centre distance of two
+robots, and the robot and wall contact begins so far. The last line gives the outcome: the time to realize, or that
+the episode ended unrealized.
 
 Usage: ``python scripts/trace_episode.py SUITE TASK [--layout K] [--seed S] [--controller SPEC] [--noise X]
-[--every 5] [--until T]``; SUITE is a shipped suite name or a suite file (e.g. the communication table's
-``OUT/suites/comm-reference.json``). The figures of docs/benchmark.md's communication section (path5 layout 5 at 5 s
-of delay): ``python scripts/trace_episode.py out/comm/suites/comm-reference.json path5-delay-50 --layout 5``.
+[--sensor onboard|matched|aruco_image] [--every 5] [--until T]``; SUITE is a shipped suite name or a suite file (e.g.
+the communication table's ``OUT/suites/comm-reference.json``). The figures of docs/benchmark.md's communication
+section (path5 layout 5 at 5 s of delay):
+``python scripts/trace_episode.py out/comm/suites/comm-reference.json path5-delay-50 --layout 5``.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
-from evaluation.runner import make_job  # noqa: E402
+from evaluation.runner import SENSOR_SETTINGS, make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
 from minik_env.geometry import pairwise_distances  # noqa: E402
 
@@ -38,7 +40,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", type=int, default=None, help="start layout (tasks with layouts), 1-based")
     parser.add_argument("--seed", type=int, default=0, help="the suite seed (default 0)")
     parser.add_argument("--controller", default="discovery+planner")
-    parser.add_argument("--noise", type=float, default=0.05, help="on-board sensor noise level (default 0.05)")
+    parser.add_argument("--sensor", choices=[s for s in SENSOR_SETTINGS if s != "oracle"], default="onboard",
+                        help="on-board sensing: the fast marker model (default), the image-matched model or the images")
+    parser.add_argument("--noise", type=float, default=0.05,
+                        help="the fast marker model's noise level (default 0.05; the other sensors have their own)")
     parser.add_argument("--every", type=float, default=5.0, help="seconds of simulated time between lines")
     parser.add_argument("--until", type=float, default=None, help="stop after this many simulated seconds")
     args = parser.parse_args(argv)
@@ -46,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--every must be > 0, got {args.every}")
     suite = load_suite(args.suite)
     job = make_job(suite, suite.task(args.task), args.controller, layout=args.layout, seed=args.seed,
-                   sensor="onboard", noise=args.noise)
+                   sensor=args.sensor, noise=args.noise if args.sensor == "onboard" else None)
     controller = make_controller(job.controller)  # a bad spec fails here, before the env is built
     env = minik_env.parallel_env(job.A, job.rho, job.collision_distance, **job.env)
     observations = start_episode(env, controller, seed=job.episode_seed, initial_poses=job.initial_poses)

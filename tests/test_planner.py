@@ -286,6 +286,11 @@ def test_a_holding_robot_turns_in_place_to_see_a_stale_neighbour_again():
     omega = math.pi / 6 / spec.omega_max  # the default look_omega, normalised
     assert np.allclose(looking["robot_0"], [0.0, omega]) and not any(looking[f"robot_{i}"].any() for i in range(1, 5))
     assert [ctrl.members[f"robot_{i}"].looking for i in range(5)] == [True] + [False] * 4  # what a guided policy reads
+    hints = ctrl.members["robot_1"].pass_hints  # what a safety layer over a guided policy reads: its plan's
+    assert hints.still.tolist() == [True, False, True, True, True]  # everyone else holds the goal
+    plan = planning(ctrl).plan
+    assert np.array_equal(hints.sense, pass_senses(plan.start, plan.targets)[1])
+    assert hints.shift.tolist() == [0.0] * 5  # targets that keep the margin: the full band
     # beyond the camera's range turning would show nothing
     assert not any(a.any() for a in actions(team(f"planner:look_range={0.9 * distance}"), near).values())
     assert not any(a.any() for a in actions(team("planner:look_after_s=none"), near).values())

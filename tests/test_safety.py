@@ -6,7 +6,7 @@ import pytest
 import minik_env
 from controllers import make_controller
 from controllers.base import Team
-from controllers.safety import SafetyFilter, barrier_filter, centre_speed_limits
+from controllers.safety import PassHints, SafetyFilter, barrier_filter, centre_speed_limits
 from evaluation.episode import run_episode
 
 V_MAX, SAFETY, STOP, BIAS = 0.2, 1.0, 0.7, 0.5
@@ -113,6 +113,44 @@ def test_the_safety_layer_filters_a_reversing_robot_as_the_same_robot_facing_the
     np.testing.assert_allclose(reversing, forward, atol=1e-6)
     gaps = np.linalg.norm(reversing[:, 0] - reversing[:, 1], axis=1)
     assert gaps.min() > 0.6 and reversing[-1, 0, 0] > 3.0 and reversing[-1, 1, 0] < 0.0  # they passed each other
+
+
+class PlannedDrive(Drive):
+    """Both robots drive forwards, and say what their plan tells a barrier (``pass_hints``, as a guided policy's
+    planner does): the way round each other, and how far the band towards the other moves in."""
+
+    def __init__(self, sense, shift=0.0):
+        super().__init__((True, True))
+        self.pass_hints = PassHints(np.zeros(2, dtype=bool), np.full(2, float(sense)), np.full(2, float(shift)))
+
+
+def gap_turn(trajectory):
+    """The angle (rad, counter-clockwise > 0) that the gap from robot 0 to robot 1 sweeps over a trajectory."""
+    gap = trajectory[:, 1, :2] - trajectory[:, 0, :2]
+    return float(np.unwrap(np.arctan2(gap[:, 1], gap[:, 0]))[[0, -1]] @ [-1.0, 1.0])
+
+
+def test_the_safety_layer_passes_the_way_the_wrapped_controllers_plan_turns_the_pair():
+    """A controller with a plan (``pass_hints``) has its robots passed round each other the way the plan turns them
+    and its band moved in where the plan needs; without hints, the right-hand rule. The right-hand rule against a
+    guided policy whose plan turned a pair clockwise held the two 0.65 m apart for 550 s (tree5 pos6, the
+    image-matched sensor)."""
+    def episode(controller):
+        env = minik_env.parallel_env([[0, 0], [0, 0]], 3.0, observation="oracle", arena=None, max_steps=250)
+        poses = [[0.0, 0.0, 0.0], [3.0, 0.05, np.pi]]  # head-on, nearly on one line
+        record, trace = run_episode(env, Team(lambda: SafetyFilter(controller())), seed=0, initial_poses=poses)
+        assert record.collisions == 0
+        gaps = np.linalg.norm(trace.trajectory[:, 0, :2] - trace.trajectory[:, 1, :2], axis=1)
+        return gap_turn(trace.trajectory), gaps.min()
+
+    right, right_gap = episode(lambda: Drive((True, True)))
+    counter, counter_gap = episode(lambda: PlannedDrive(+1))
+    clockwise, clockwise_gap = episode(lambda: PlannedDrive(-1))
+    # turned aside they pass each other, each pair its way round (the goal, apart, ends the episode)
+    assert right > 1.5 and counter == pytest.approx(right) and clockwise < -1.5
+    assert clockwise_gap == pytest.approx(right_gap, abs=0.01) and right_gap > 0.6
+    _, moved_in_gap = episode(lambda: PlannedDrive(+1, shift=0.2))  # the band moved in by 0.2 m
+    assert right_gap - 0.25 < moved_in_gap < right_gap - 0.1
 
 
 def test_safe_specs_compose_and_refuse_bad_parameters():

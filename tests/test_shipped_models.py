@@ -47,6 +47,7 @@ class LookingPlanner:
 
     def __init__(self, looking):
         self.looking, self.lost, self.poor_link = looking, looking, False
+        self.pass_hints = object()  # what its plan tells a safety layer (forwarded as it is)
 
     def __call__(self, observations):
         (name,) = observations
@@ -69,5 +70,21 @@ def test_a_guided_policy_sends_its_planners_look_and_passes_on_whether_it_is_los
         member._base = LookingPlanner(looking)
         actions[looking] = member({"robot_0": observations["robot_0"]})["robot_0"]
         assert (member.looking, member.lost) == (looking, looking)
+        assert member.pass_hints is member._base.pass_hints
     assert actions[True] == pytest.approx([0.0, 0.5])  # the planner's turn in place
     assert actions[False] != pytest.approx([0.0, 0.5])  # the network's own action
+
+
+def test_the_safety_layer_passes_a_guided_pair_the_way_its_plan_turns_them(monkeypatch):
+    """tree5 from layout 6 of the reference suite under the image-matched sensor: the guided policy's plan turns
+    robots 0 and 3 round each other clockwise; with the right-hand rule the safety layer held them 0.65 m apart until
+    the 600 s time-out (60% of the pairs right). With the plan's passes it realizes (39.5 s)."""
+    from evaluation.runner import make_job
+    from evaluation.suite import load_suite
+
+    monkeypatch.chdir(ROOT)
+    suite = load_suite("reference")
+    job = make_job(suite, suite.task("tree5"), "discovery+safe+ppo:models/ppo5-guided", layout=6, seed=0,
+                   sensor="matched", max_steps=1000)
+    episode, _ = execute(job)
+    assert episode["realized"] and episode["collisions"] == 0

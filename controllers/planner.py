@@ -779,7 +779,7 @@ class RelabelPlanner:
         self.poor_link = False  # latched: see the class card
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
         self.looking = False  # this step: it turns in place to see again a robot its view places on a stale estimate
-        self.pass_hints: PassHints | None = None  # this step's, while it drives to a target (a safety layer reads them)
+        self.pass_hints: PassHints | None = None  # this step's, while it has a target (a safety layer reads them)
         self._astray_since: int | None = None  # step since which it has looked, alone or cut off
         self._lost_cut_off = False  # why it is lost: cut off from the anchor (True) or alone
         self._outgoing: np.ndarray | None = None

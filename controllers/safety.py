@@ -22,7 +22,8 @@ reversing robot is filtered as the same robot facing the other way, ``u = (|v|, 
 the inverse of :func:`controllers.mapping.near_identity_mapping`), filtered by :func:`barrier_filter` against the
 robot's own estimates of the others (only those it knows), and mapped back, its forward speed then bounded by
 :func:`centre_speed_limits` (the same robots); an action that neither changes is sent unchanged. Where the wrapped
-controller drives its robot to a plan and says so (``pass_hints``, a :class:`PassHints`: a guided policy's planner),
+controller drives its robot to a plan and says so (``pass_hints``, a :class:`PassHints`: a guided policy's planner,
+or the planner itself under ``safe+planner``),
 the barrier passes each robot the way that plan turns the pair, round parked robots on the nearer side, and with the
 band moved in where the plan's targets lie closer, as the planner's own drive does; otherwise on the right. Messages
 pass through (a guided policy's planner keeps talking). A safety layer of this kind is how learned policies are
@@ -35,9 +36,9 @@ image-matched sensor two robots whose plan turns them clockwise stood 0.65 m apa
 ``tests/test_shipped_models.py``); ``SafetyFilter`` shapes the leading end's point (December 2026; before, the
 front's for every action: the push of a robot that backed up went to the other side of its travel, so a reversing
 robot and one driving at it sidestepped together instead of passing, ``tests/test_safety.py``); ``barrier_filter``
-takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan; ``SafetyFilter`` passes none and
-keeps right); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked neighbours, passed on
-the nearer side at the velocity's speed; ``SafetyFilter`` passes none, so its actions are unchanged);
+takes a ``sense`` for moving pairs (December 2026: the planner's, from its plan; ``SafetyFilter`` passed none and
+kept right until ``pass_hints``); ``barrier_filter`` takes a ``still`` mask (December 2026: the planner's parked
+neighbours, passed on the nearer side at the velocity's speed; ``SafetyFilter`` passed none until ``pass_hints``);
 ``SafetyFilter`` bounds the centre's approach too (December 2026; before, the look-ahead point's only, as the
 planner's drive did before ``f681aba``); ``barrier_filter`` and ``centre_speed_limits`` take a band per pair
 (December 2026: the planner's ``pair_bands``).
@@ -55,7 +56,7 @@ from minik_env.observation import unpack
 from minik_env.spec import TeamSpec
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # array fields: no elementwise ==
 class PassHints:
     """What a controller with a plan tells a barrier about the others, for the one robot it drives (the planner's
     ``pass_hints``, which a guided policy passes on): still ``(N,)`` which robots stand still (parked at their targets
@@ -253,8 +254,8 @@ class SafetyFilter:
         rule, or, where the wrapped controller drives one robot to a plan (``pass_hints``, a guided policy's
         planner), that plan's passes, parked robots and band moved in (never below the collision distance), as the
         planner's own drive has them. Why: a guided policy crosses robots the way its plan turns them, and the
-        right-hand rule held two robots whose plan turns them clockwise 0.65 m apart for 550 s (tree5 pos6, the
-        image-matched sensor)."""
+        right-hand rule held two robots whose plan turns them clockwise 0.65 m apart until the 600 s time-out (tree5
+        pos6, the image-matched sensor)."""
         hints = getattr(self.controller, "pass_hints", None)
         if hints is None or m != 1:
             return self.stop_distance, self.safety_distance, None, None

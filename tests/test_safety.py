@@ -133,7 +133,7 @@ def gap_turn(trajectory):
 def test_the_safety_layer_passes_the_way_the_wrapped_controllers_plan_turns_the_pair():
     """A controller with a plan (``pass_hints``) has its robots passed round each other the way the plan turns them
     and its band moved in where the plan needs; without hints, the right-hand rule. The right-hand rule against a
-    guided policy whose plan turned a pair clockwise held the two 0.65 m apart for 550 s (tree5 pos6, the
+    guided policy whose plan turned a pair clockwise held the two 0.65 m apart until the 600 s time-out (tree5 pos6, the
     image-matched sensor)."""
     def episode(controller):
         env = minik_env.parallel_env([[0, 0], [0, 0]], 3.0, observation="oracle", arena=None, max_steps=250)

@@ -812,3 +812,27 @@ def test_minimax_plans_keep_the_violation_and_shorten_the_farthest_travel(layout
     farthest = [np.linalg.norm(p.targets - start, axis=1).max() for p in (plain, placed)]
     assert farthest[1] < 0.9 * farthest[0]
     assert placed.travel >= plain.travel - TIE  # the descent's least summed squared travel, given up for it
+
+
+def test_the_pass_hints_move_the_band_in_where_the_plan_packs_targets_closer_than_the_margin():
+    # a complete 4-robot goal at rho 1.4 m: with the margin every pair wants 0.9-1.0 m, which four points in a plane
+    # cannot have, so the plan misses the margin and puts some targets closer than collision + margin; the hints a
+    # safety layer reads move the band in by what each pair lacks (pair_bands), as the planner's own drive does
+    A, rho = np.ones((4, 4)) - np.eye(4), 1.4
+    start = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [3.0, 3.0, 0.0], [0.0, 3.0, 0.0]])
+    obs = build_observations(np.zeros((4, 3)), Estimates(relative_positions(start), np.ones((4, 4), dtype=bool),
+                                                         np.zeros((4, 4))), A, rho)
+    obs = {f"robot_{i}": obs[i] for i in range(4)}
+    ctrl = make_controller("planner")
+    ctrl.reset(TeamSpec.from_task(Task(A, rho, COLLISION)))
+    for _ in range(3):  # plan and adopt it
+        talk(ctrl, obs)
+    plan = planning(ctrl).plan
+    assert not plan.feasible and 0.0 < plan.violation < MARGIN  # realizable, not with the margin: driven to
+    gap = np.linalg.norm(plan.targets[:, None] - plan.targets[None], axis=2)  # (4, 4)
+    for i, member in enumerate(ctrl.members.values()):
+        stop = member._drive.stop_distance
+        lack = np.clip(COLLISION + MARGIN - gap[i], 0.0, stop - COLLISION)
+        lack[i] = 0.0  # towards itself: none
+        assert lack.max() > 0.05  # this robot's targets put some neighbour closer than the margin
+        np.testing.assert_allclose(member.pass_hints.shift, lack, atol=1e-6)

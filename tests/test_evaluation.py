@@ -132,7 +132,7 @@ def test_shipped_suites_load():
     assert turtle.noise_levels == (0.1, 0.5, 1.0, 2.0) and turtle.controllers == ("law:k=3",)
 
 
-@pytest.mark.parametrize("name", ["holdout", "holdout2", "holdout3", "holdout4", "holdout5", "anywhere"])
+@pytest.mark.parametrize("name", ["holdout", "holdout2", "holdout3", "holdout4", "holdout5", "holdout6", "anywhere"])
 def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     """The holdout suites check the controllers away from the goals and starts the random-N figures were made on."""
     holdout = load_suite(name)
@@ -144,7 +144,7 @@ def test_holdout_suites_share_no_goal_or_start_with_the_random_suites(name):
     assert not set(holdout.seeds) & set(load_suite("random-5").seeds)
     # nor a task (a goal at its rho) of another holdout; the same small graph may recur at another rho (holdout's
     # u4-g2 is holdout2's star4)
-    for other in {"holdout", "holdout2", "holdout3", "holdout4", "holdout5", "anywhere"} - {name}:
+    for other in {"holdout", "holdout2", "holdout3", "holdout4", "holdout5", "holdout6", "anywhere"} - {name}:
         tasks = [(t.task.A, t.task.rho) for t in load_suite(other).tasks]
         assert not any(np.array_equal(t.task.A, A) and t.task.rho == rho for t in holdout.tasks for A, rho in tasks)
     # random starts come from the suite seed and the task name: none is a start of a random-N episode

@@ -14,16 +14,20 @@ on-board, noise 0.05 of ``gaussian_relative``, encoder odometry), step by step:
   fresh one was wrong.
 
 Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers discovery+law,discovery+planner,
-discovery+random:seed=0] [--goal 0] [--seed 0] [--steps 1500] [--trust-floor M] [--lever-arm M] [--out
-out/estimate_health.md]``. ``--trust-floor`` and ``--lever-arm`` are experiments, not env settings
-(``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the estimator's trust gate for this
-run, to see whether the error target still holds under it.
+discovery+random:seed=0] [--goal 0] [--seed 0 | --seed 0-24 | --seed 3,7] [--steps 1500] [--jobs 1] [--trust-floor
+M] [--lever-arm M] [--out out/estimate_health.md] [--plot PATH]``. One row per seed, N and controller, then the
+verdict on the target: how many episodes' teams connected by sight, and which of them broke 0.1 m; the plot
+(``--plot``, by default ``--out`` with ``.png``) shows every connected episode's largest median error against N.
+``--jobs`` runs episodes in that many processes (the rows are the same). ``--trust-floor`` and ``--lever-arm`` are
+experiments, not env settings (``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the
+estimator's trust gate for this run, to see whether the error target still holds under it.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +82,8 @@ def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0) -> dict:
         if (age[wrong] <= window).any():
             fresh_wrong_times.append(env.time)
     medians, ages = np.array(connected_medians), np.array(wrong_ages)
-    return {"n": n, "controller": spec, "steps": env.step_count, "realized": bool(env.hold >= env.config.hold_steps),
+    return {"seed": seed, "goal": goal, "n": n, "controller": spec, "steps": env.step_count,
+            "realized": bool(env.hold >= env.config.hold_steps),
             "connected_steps": len(medians), "max_median": float(medians.max()) if medians.size else None,
             "share_over": float((medians > TARGET).mean()) if medians.size else None,
             "wrong": int(ages.size), "wrong_fresh": int((ages <= window).sum()),
@@ -90,16 +95,85 @@ def fmt(value, pattern: str) -> str:
     return "-" if value is None else format(value, pattern)
 
 
+def parse_seeds(text: str) -> list[int]:
+    """``"4"``, ``"0-24"`` (both ends included) or ``"3,7,10"`` -> the seeds, each >= 0."""
+    seeds: list[int] = []
+    for part in text.split(","):
+        low, dash, high = part.strip().partition("-")
+        if not (low.isdigit() and (high.isdigit() or not dash)):
+            raise ValueError(f"seeds must be S, A-B or comma-separated seeds >= 0, got {text!r}")
+        if int(high or low) < int(low):
+            raise ValueError(f"seed range {part.strip()!r} runs backwards")
+        seeds.extend(range(int(low), int(high or low) + 1))
+    return seeds
+
+
+def verdict(rows: list[dict]) -> list[str]:
+    """The target over all rows: the episodes whose team connected by sight, and those of them over TARGET."""
+    connected = [r for r in rows if r["connected_steps"]]
+    over = [r for r in connected if r["max_median"] > TARGET]
+    lines = [f"Episodes whose team connected by sight: {len(connected)} of {len(rows)}; of them with a median error "
+             f"over {TARGET} m on some connected step: {len(over)}."]
+    lines += [f"- seed {r['seed']}, N = {r['n']}, `{r['controller']}`: {r['max_median']:.3f} m" for r in over]
+    return lines
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """Every connected episode's largest median error against N, one colour per controller, and the target."""
+    from minik_env.rendering import new_figure  # own Agg canvas: the process's matplotlib backend stays as it is
+
+    fig = new_figure(figsize=(7, 4))
+    ax = fig.subplots()
+    specs = list(dict.fromkeys(r["controller"] for r in rows))
+    for k, spec in enumerate(specs):
+        mine = [r for r in rows if r["controller"] == spec]
+        done = [r for r in mine if r["connected_steps"]]
+        x = np.array([r["n"] for r in done]) + 0.25 * (k - (len(specs) - 1) / 2)
+        ax.scatter(x, [r["max_median"] for r in done], s=14, alpha=0.7,
+                   label=f"{spec} ({len(done)} of {len(mine)} connected)")
+    ax.axhline(TARGET, color="k", lw=1, ls="--", label=f"target {TARGET} m")
+    ax.set_xticks(sorted({r["n"] for r in rows}))
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("largest median placement error while connected (m)")
+    seeds = sorted({r["seed"] for r in rows})
+    ax.set_title(f"random-N, goal {rows[0]['goal']}, seeds {seeds[0]}-{seeds[-1]}, on-board 0.05", fontsize=9)
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def _run(job: tuple) -> dict:
+    return episode(*job)
+
+
+def episodes(jobs: list[tuple], processes: int):
+    """:func:`episode` of every job, in order, in ``processes`` processes (1: this one)."""
+    if processes == 1:
+        yield from map(_run, jobs)
+        return
+    with ProcessPoolExecutor(processes) as pool:
+        yield from pool.map(_run, jobs)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="3,5,7,10")
     parser.add_argument("--controllers", default="discovery+law,discovery+planner,discovery+random:seed=0")
     parser.add_argument("--goal", type=int, default=0, help="index of the random-N goal (0..4)")
-    parser.add_argument("--seed", type=int, default=0, help="reset seed: the starts and the sensor noise")
+    parser.add_argument("--seed", default="0",
+                        help="reset seed(s): the starts and the sensor noise; S, A-B or comma-separated")
     parser.add_argument("--steps", type=int, default=1500, help="episode limit (steps of 0.1 s)")
+    parser.add_argument("--jobs", type=int, default=1, help="episodes run in this many processes")
     estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/estimate_health.md"))
+    parser.add_argument("--plot", type=Path, help="the plot (default: --out with .png)")
     args = parser.parse_args()
+    try:
+        seeds = parse_seeds(args.seed)
+    except ValueError as error:
+        parser.error(f"--seed: {error}")
     try:
         sizes = [int(x) for x in args.sizes.split(",")]
     except ValueError:
@@ -107,21 +181,25 @@ def main() -> int:
     specs = split_specs(args.controllers)
     for spec in specs:
         make_controller(spec)  # a bad spec fails before any episode runs
-    if not 0 <= args.goal <= 4 or args.steps < 1 or args.seed < 0 or not all(3 <= n <= 10 for n in sizes):
-        parser.error("--goal in 0..4, --seed >= 0, --steps >= 1, --sizes in 3..10")
+    if not 0 <= args.goal <= 4 or args.steps < 1 or args.jobs < 1 or not all(3 <= n <= 10 for n in sizes):
+        parser.error("--goal in 0..4, --steps >= 1, --jobs >= 1, --sizes in 3..10")
     estimator_knobs.apply(parser, args)
-    lines = [f"| N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
+    lines = [f"| seed | N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
              f"share of them over {TARGET} m | estimates off by > {WRONG} m (robot-pair-steps) | of them fresh "
-             f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 11 + "|"]
-    for n in sizes:
-        for spec in specs:
-            r = episode(n, spec, args.goal, args.steps, args.seed)
-            lines.append(f"| {n} | `{spec}` | {r['steps']} | {'yes' if r['realized'] else 'no'} | "
-                         f"{r['connected_steps']} | {fmt(r['max_median'], '.3f')} | {fmt(r['share_over'], '.2f')} | "
-                         f"{r['wrong']} | {r['wrong_fresh']} | {fmt(r['wrong_median_age'], '.1f')} | "
-                         f"{fmt(r['last_fresh_wrong'], '.1f')} |")
-            print(lines[-1], flush=True)
+             f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 12 + "|"]
+    jobs = [(n, spec, args.goal, args.steps, seed) for seed in seeds for n in sizes for spec in specs]
+    rows = []
+    for r in episodes(jobs, args.jobs):
+        rows.append(r)
+        lines.append(f"| {r['seed']} | {r['n']} | `{r['controller']}` | {r['steps']} | "
+                     f"{'yes' if r['realized'] else 'no'} | {r['connected_steps']} | {fmt(r['max_median'], '.3f')} | "
+                     f"{fmt(r['share_over'], '.2f')} | {r['wrong']} | {r['wrong_fresh']} | "
+                     f"{fmt(r['wrong_median_age'], '.1f')} | {fmt(r['last_fresh_wrong'], '.1f')} |")
+        print(lines[-1], flush=True)
+    lines += [""] + verdict(rows)
+    print("\n".join(lines[-len(verdict(rows)):]), flush=True)
     write_lines(lines, args.out)
+    plot(rows, args.plot or args.out.with_suffix(".png"))
     return 0
 
 

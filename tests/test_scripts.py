@@ -136,13 +136,40 @@ def test_the_gate_experiments_refuse_a_bad_knob_before_any_episode(script, tmp_p
     assert (estimation._TRUST_FLOOR, estimation._LEVER_ARM) == gate
 
 
-def test_estimate_health_refuses_a_negative_seed_before_any_episode(tmp_path, monkeypatch):
+def test_fit_calibration_measures_the_fits_against_the_true_frames(monkeypatch, capsys):
+    # random-3 from seed 13 under the law: the fits' rotation errors are of the size their variances say (rms z
+    # 0.89 over the whole episode); a fit's own variance ten times too small would read rms z near 3
+    calibration = load_script("fit_calibration")
+    result = calibration.rotation_z(3, "discovery+law", seed=13, steps=1000)
+    assert result["z"].size > 20 and 0.5 < np.sqrt(np.mean(result["z"] ** 2)) < 1.5
+    monkeypatch.setattr(sys, "argv", ["fit_calibration.py", "--size", "11"])
+    with pytest.raises(SystemExit) as stop:
+        calibration.main()
+    assert stop.value.code == 2
+
+
+@pytest.mark.parametrize("seed", ["-1", "0-", "a", "3,,4", "", "2.5", "5-3"])
+def test_estimate_health_refuses_a_bad_seed_before_any_episode(tmp_path, monkeypatch, seed):
     health = load_script("estimate_health")
     out = tmp_path / "health.md"
-    monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--seed", "-1", "--out", str(out)])
+    monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--seed", seed, "--out", str(out)])
     with pytest.raises(SystemExit) as stop:
         health.main()
     assert stop.value.code == 2 and not out.exists()
+
+
+def test_estimate_health_reads_seed_ranges_and_gives_its_verdict_over_every_episode(tmp_path):
+    health = load_script("estimate_health")
+    assert health.parse_seeds("4") == [4] and health.parse_seeds("0-3") == [0, 1, 2, 3]
+    assert health.parse_seeds("7, 2-3") == [7, 2, 3]
+    rows = [{"seed": s, "goal": 0, "n": n, "controller": c, "connected_steps": k, "max_median": m}
+            for s, n, c, k, m in ((0, 3, "discovery+law", 200, 0.071), (1, 3, "discovery+law", 150, 0.113),
+                                  (1, 10, "discovery+planner", 0, None), (2, 5, "discovery+planner", 90, 0.099))]
+    lines = health.verdict(rows)
+    assert lines[0].startswith("Episodes whose team connected by sight: 3 of 4;") and lines[0].endswith(": 1.")
+    assert lines[1:] == ["- seed 1, N = 3, `discovery+law`: 0.113 m"]
+    health.plot(rows, tmp_path / "plot" / "health.png")
+    assert (tmp_path / "plot" / "health.png").stat().st_size > 1000
 
 
 def test_the_gate_knobs_set_the_weighting_the_env_builds(monkeypatch):

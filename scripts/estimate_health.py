@@ -196,8 +196,9 @@ def main() -> int:
                      f"{fmt(r['share_over'], '.2f')} | {r['wrong']} | {r['wrong_fresh']} | "
                      f"{fmt(r['wrong_median_age'], '.1f')} | {fmt(r['last_fresh_wrong'], '.1f')} |")
         print(lines[-1], flush=True)
-    lines += [""] + verdict(rows)
-    print("\n".join(lines[-len(verdict(rows)):]), flush=True)
+    summary = verdict(rows)
+    lines += [""] + summary
+    print("\n".join(summary), flush=True)
     write_lines(lines, args.out)
     plot(rows, args.plot or args.out.with_suffix(".png"))
     return 0

@@ -120,6 +120,34 @@ def _floats(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected comma-separated finite numbers >= 0, got {text!r}") from None
 
 
+#: EnvConfig fields that ``--env`` may not set: each has its own option (``--sensor``, ``--noise-model``, ``--noise``
+#: with a suite's noise axis, ``--max-steps``, ``--video``).
+FLAGGED_FIELDS = {"observation": "--sensor", "sensor": "--sensor", "noise_model": "--noise-model",
+                  "noise_level": "--noise", "max_steps": "--max-steps", "render_mode": "--video (minik run)"}
+
+
+def env_setting(text: str) -> tuple[str, object]:
+    """``--env KEY=VALUE``: an EnvConfig field and its value, read as JSON (``0.3``, ``true``, ``null``,
+    ``[-10, 10, -10, 10]``), else as a string (``odometry=exact``). The field must exist and have no option of its
+    own; the value is checked with the suite's settings (:meth:`evaluation.suite.Suite.with_env`)."""
+    import dataclasses
+
+    key, equals, raw = text.partition("=")
+    key = key.strip()
+    if not equals or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE (an EnvConfig field), got {text!r}")
+    fields = sorted(f.name for f in dataclasses.fields(EnvConfig))
+    if key not in fields:
+        raise argparse.ArgumentTypeError(f"unknown EnvConfig field {key!r}; valid fields: {fields}")
+    if key in FLAGGED_FIELDS:
+        raise argparse.ArgumentTypeError(f"set {key} with {FLAGGED_FIELDS[key]}, not --env")
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key, tuple(value) if isinstance(value, list) else value
+
+
 def resolve_task(text: str, rho: float | None = None) -> tuple[Suite, SuiteTask]:
     """``--task``: ``SUITE:TASK`` (suite name or file), a suite or task JSON file, a reference goal (tree5, ...),
     a named goal (cycle6: random starts, rho ``rho``, default 3 m) or a one-task suite name. ``rho`` applies to a
@@ -177,6 +205,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.video is not None:
         check_video_path(args.video)  # before the episode, not after it
     suite, task = resolve_task(args.task, args.rho)
+    if args.env:
+        suite = suite.with_env(dict(args.env))
+        task = suite.task(task.name)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
     [spec] = resolve_specs([args.controller or suite.controllers[0]], suite, args.sensor, args.discovery)
     job = make_job(suite, task, spec, layout=layout, seed=args.seed,
@@ -217,7 +248,8 @@ def _command_line(args: argparse.Namespace) -> str:
                "tasks": ",".join(_task_names(args.tasks) or []) or None, "max-robots": args.max_robots,
                "jobs": args.jobs,
                "backend": None if args.backend == "process" else args.backend, "address": args.address}
-    return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
+    settings = "".join(f" --env {k}={json.dumps(v)}" for k, v in args.env or [])
+    return "minik bench " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None) + settings
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -227,6 +259,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     suite = load_suite(args.suite)
     if args.tasks is not None or args.max_robots is not None:
         suite = suite.subset(_task_names(args.tasks), args.max_robots)
+    suite = suite.with_env(dict(args.env or []))
     controllers = split_specs(args.controllers) if args.controllers else list(suite.controllers)
     controllers = resolve_specs(controllers, suite, args.sensor, args.discovery)
     out = Path(args.out or f"out/bench/{suite.name}")
@@ -304,6 +337,9 @@ def add_commands(subparsers) -> None:
                                  "onboard; a suite's env may say otherwise)")
         parser.add_argument("--noise-model", choices=list(NOISE_MODELS), help="detection noise model")
         parser.add_argument("--max-steps", type=positive_int, help="episode limit in steps (default: the suite's)")
+        parser.add_argument("--env", type=env_setting, action="append", metavar="KEY=VALUE",
+                            help="set an EnvConfig field for every episode, beating the suite's env "
+                                 "(repeatable): --env comm_drop_rate=0.3 --env odometry=exact")
         parser.add_argument("--no-discovery", dest="discovery", action="store_false",
                             help="on on-board sensing, run the specs as given (default: add discovery+ where missing)")
     run.add_argument("--noise", type=level, help="noise level (default: the calibrated one)")

@@ -121,6 +121,27 @@ class Suite:
                              f"{min(len(t.task.A) for t in chosen)})")
         return replace(self, tasks=kept)
 
+    def with_env(self, overrides: dict[str, Any]) -> Suite:
+        """The suite with EnvConfig fields ``overrides`` set for every task, beating the suite's env and the tasks'
+        own. The name stays; a results file still resumes only the episodes of the same settings (a job's key
+        hashes its resolved EnvConfig). An unknown field, a bad value, or a start layout that the new settings
+        refuse (an arena that no longer holds it, bodies that now overlap) is a ValueError naming the task."""
+        if not overrides:
+            return self
+        tasks = []
+        for t in self.tasks:
+            env = {**t.env, **overrides}
+            try:
+                config = EnvConfig.from_kwargs(**{**self.env, **env})
+                config.check_success_possible()
+                for k, layout in enumerate(t.layouts or (), start=1):
+                    check_initial_poses(layout, len(t.task.A), config, name=f"layout {k}")
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"env overrides {overrides} on task {t.name!r} of suite {self.name!r}: {exc}") \
+                    from None
+            tasks.append(replace(t, env=env))
+        return replace(self, env={**self.env, **overrides}, tasks=tuple(tasks))
+
 
 SUITE_DIR = Path(__file__).with_name("suites")
 

@@ -763,6 +763,25 @@ def test_cli_bench_runs_only_the_chosen_tasks(tmp_path, tiny_path, capsys):
     assert code == 2 and "suite 'tiny' has no task 'nope'" in err and not (tmp_path / "b2").exists()
 
 
+def test_env_overrides_beat_the_suite_and_the_task_env_and_key_the_jobs_apart(tmp_path, tiny_path, capsys):
+    data = {**TINY, "tasks": [{**TINY["tasks"][0], "env": {"v_max": 0.3}}, TINY["tasks"][1]]}
+    suite = parse_suite(data)
+    assert suite.with_env({}) is suite
+    changed = suite.with_env({"v_max": 0.25, "odometry": "exact"})
+    for name in ("pair", "path3"):
+        before = make_job(suite, suite.task(name), "law", layout=1, seed=0)
+        after = make_job(changed, changed.task(name), "law", layout=1, seed=0)
+        config = EnvConfig.from_kwargs(**after.env)
+        assert (config.v_max, config.odometry, config.hold_steps) == (0.25, "exact", 5)  # the rest stays
+        assert after.key != before.key and after.episode_seed == before.episode_seed
+    out = tmp_path / "bench"
+    assert main(["bench", "--suite", str(tiny_path), "--controllers", "law", "--out", str(out), "--quiet",
+                 "--tasks", "pair", "--limit", "1", "--trajectories", "0", "--env", "v_max=0.25"]) == 0
+    assert "--env v_max=0.25" in (out / "summary.md").read_text()  # the header's command reruns it
+    code, err = run_cli(["run", "--task", f"{tiny_path}:pair", "--env", "radius=2.0"], capsys)
+    assert code == 2 and "layout 1: robots 0 and 1 overlap" in err
+
+
 def test_trajectory_plots_stay_in_their_folder(tmp_path):
     suite = parse_suite(TINY)
     episode = {"task": "pair", "layout": 1, "seed": 0, "controller": "discovery+ppo:../../../../evil", "sensor": "/x",
@@ -794,6 +813,12 @@ def run_cli(args: list[str], capsys) -> tuple[int, str]:
     (["--jobs", "0"], "argument --jobs: expected an integer >= 1, got '0'"),
     (["--trajectories", "-2"], "argument --trajectories: expected an integer >= 0"),
     (["--max-steps", "4"], "minik bench: error: hold_steps (5) exceeds max_steps (4)"),
+    (["--env", "foo=1"], "argument --env: unknown EnvConfig field 'foo'; valid fields: ['arena',"),
+    (["--env", "hold_steps"], "argument --env: expected KEY=VALUE (an EnvConfig field), got 'hold_steps'"),
+    (["--env", "noise_level=0.1"], "argument --env: set noise_level with --noise, not --env"),
+    (["--env", "dt=-1"], "env overrides {'dt': -1} on task 'pair' of suite 'tiny': dt must be"),
+    (["--env", "hold_steps=80"], "hold_steps (80) exceeds max_steps (50)"),
+    (["--env", "arena=[-1, 1, -1, 1]"], "on task 'pair' of suite 'tiny': layout 1: robots [1] are outside the arena"),
 ])
 def test_cli_bench_refuses_bad_input_before_running(tmp_path, tiny_path, capsys, extra, message):
     out = tmp_path / "bench"

@@ -11,8 +11,9 @@ Six parts (the third in two: sampler and distribution), in one process and one s
 
 1. **peers** (random actions, N = 5): minik on-board (the default) and oracle, the batched env
    (:mod:`minik_env.batch`, 8 and 32 copies on board, 32 with oracle observations: env-steps/s counts every copy's
-   step, as VMAS's vectorised envs do),
-   ``mpe2`` ``simple_spread_v4``
+   step, as VMAS's vectorised envs do), the SB3 slots over the batch (:class:`training.vec_env.BatchedVecEnv`, 64
+   copies in 2 worker processes: the sampler of ``minik train --sampler batched``, timed here beside VMAS rather than
+   only in the sampler part, whose machine load may differ), ``mpe2`` ``simple_spread_v4``
    (continuous actions, N = 5) and VMAS ``navigation`` (5 agents, CPU, 1 and 32 vectorised envs). Repetitions are
    interleaved (one of each, then again), so that every peer sees the same machine load; the table gives the median
    env-steps/s and robot-steps/s (env-steps/s x agents; VMAS: x envs too) and the ratio of minik's to each peer's.
@@ -67,6 +68,7 @@ from minik_env import tasks  # noqa: E402
 
 PEER_N = 5
 BATCH_COPIES = (8, 32)  # copies of the batched env in the peers table
+SLOTS_COPIES = 64  # copies of the SB3 slots over the batch in the peers table (in 2 worker processes)
 PLANNER_MAX_N = 20  # the scaling table times the planner up to this N
 
 
@@ -141,6 +143,26 @@ def vmas_runner(num_envs: int, steps: int):
     return run, PEER_N, num_envs
 
 
+def slots_runner(copies: int, workers: int, steps: int):
+    """The SB3 slots over the batch (:class:`training.vec_env.BatchedVecEnv`, ``copies`` copies of N = 5 on
+    ``tasks.path(5)`` over ``workers`` worker processes) under random actions: (run, agents, envs). The workers live
+    until the process ends."""
+    from training.vec_env import BatchedVecEnv
+
+    venv = BatchedVecEnv(minik_env.Task(tasks.path(PEER_N), 3.0), minik_env.EnvConfig(), copies=copies,
+                         workers=workers)
+    venv.seed(0)
+    venv.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, venv.num_envs, 2)).astype(np.float32)
+
+    def run() -> float:
+        start = time.perf_counter()
+        for step_actions in actions:
+            venv.step(step_actions)
+        return time.perf_counter() - start
+    return run, PEER_N, copies
+
+
 def bench_peers(steps: int, repeats: int) -> list[dict]:
     entries = {"minik on-board (N = 5)": lambda: minik_runner("onboard", steps),
                "minik oracle (N = 5)": lambda: minik_runner("oracle", steps),
@@ -148,6 +170,8 @@ def bench_peers(steps: int, repeats: int) -> list[dict]:
                   for k in BATCH_COPIES},
                f"minik oracle batched (N = 5, {BATCH_COPIES[-1]} copies)": lambda: batched_runner(
                    BATCH_COPIES[-1], steps, "oracle"),
+               f"minik SB3 slots over the batch (N = 5, {SLOTS_COPIES} copies, 2 workers)": lambda: slots_runner(
+                   SLOTS_COPIES, 2, steps),
                "mpe2 simple_spread_v4 (N = 5, continuous)": lambda: mpe2_runner(steps),
                "VMAS navigation (5 agents, CPU, 1 env)": lambda: vmas_runner(1, steps),
                "VMAS navigation (5 agents, CPU, 32 envs)": lambda: vmas_runner(32, steps)}

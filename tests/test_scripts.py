@@ -83,6 +83,15 @@ def test_faults_table_reads_the_fault_from_the_record():
         faults_table.fault_of(episode("tree5-z", "law", True, comm_drop_rate=0.5, dropout_rate=0.3))
 
 
+def test_speed_benchmark_times_the_sb3_slots_over_worker_processes():
+    path = ROOT / "benchmarks" / "speed.py"
+    spec = importlib.util.spec_from_file_location("bench_speed_module", path)
+    speed = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(speed)
+    run, agents, envs = speed.slots_runner(2, 2, 3)  # 2 copies, one in each of 2 worker processes, 3 steps
+    assert (agents, envs) == (speed.PEER_N, 2) and run() > 0.0 and run() > 0.0  # steps on past the first call
+
+
 def test_speed_benchmark_parts_add_up_to_the_step(tmp_path):
     out = tmp_path / "speed.json"
     # one step, so the check does not depend on the machine's load: every part was timed (> 0) and none twice (a

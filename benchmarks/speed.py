@@ -86,6 +86,16 @@ def parallel_runner(env, actions: list[dict]):
     return run
 
 
+def stepping_runner(step, actions):
+    """A callable that calls ``step`` on each of ``actions`` in turn and returns the seconds taken."""
+    def run() -> float:
+        start = time.perf_counter()
+        for step_actions in actions:
+            step(step_actions)
+        return time.perf_counter() - start
+    return run
+
+
 def minik_runner(observation: str, steps: int):
     """minik (N = 5, ``tasks.path(5)``, random starts) under random actions: (run, agents, envs)."""
     env = minik_env.parallel_env(tasks.path(PEER_N), 3.0, observation=observation, max_steps=10**7)
@@ -104,13 +114,7 @@ def batched_runner(copies: int, steps: int, observation: str = "onboard"):
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, (steps, copies, PEER_N, 2)).astype(np.float32)
-
-    def run() -> float:
-        start = time.perf_counter()
-        for step_actions in actions:
-            env.step(step_actions)
-        return time.perf_counter() - start
-    return run, PEER_N, copies
+    return stepping_runner(env.step, actions), PEER_N, copies
 
 
 def mpe2_runner(steps: int):
@@ -134,13 +138,7 @@ def vmas_runner(num_envs: int, steps: int):
     env.reset()
     generator = torch.Generator().manual_seed(0)
     actions = [[torch.rand(num_envs, 2, generator=generator) * 2 - 1 for _ in range(PEER_N)] for _ in range(steps)]
-
-    def run() -> float:
-        start = time.perf_counter()
-        for step in range(steps):
-            env.step(actions[step])
-        return time.perf_counter() - start
-    return run, PEER_N, num_envs
+    return stepping_runner(env.step, actions), PEER_N, num_envs
 
 
 def slots_runner(copies: int, workers: int, steps: int):
@@ -154,13 +152,7 @@ def slots_runner(copies: int, workers: int, steps: int):
     venv.seed(0)
     venv.reset()
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, venv.num_envs, 2)).astype(np.float32)
-
-    def run() -> float:
-        start = time.perf_counter()
-        for step_actions in actions:
-            venv.step(step_actions)
-        return time.perf_counter() - start
-    return run, PEER_N, copies
+    return stepping_runner(venv.step, actions), PEER_N, copies
 
 
 def bench_peers(steps: int, repeats: int) -> list[dict]:

@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -130,8 +131,6 @@ def env_setting(text: str) -> tuple[str, object]:
     """``--env KEY=VALUE``: an EnvConfig field and its value, read as JSON (``0.3``, ``true``, ``null``,
     ``[-10, 10, -10, 10]``), else as a string (``odometry=exact``). The field must exist and have no option of its
     own; the value is checked with the suite's settings (:meth:`evaluation.suite.Suite.with_env`)."""
-    import dataclasses
-
     key, equals, raw = text.partition("=")
     key = key.strip()
     if not equals or not key:
@@ -205,9 +204,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.video is not None:
         check_video_path(args.video)  # before the episode, not after it
     suite, task = resolve_task(args.task, args.rho)
-    if args.env:
-        suite = suite.with_env(dict(args.env))
-        task = suite.task(task.name)
+    suite = suite.with_env(dict(args.env or []))
+    task = suite.task(task.name)
     layout = args.layout if args.layout is not None or task.layouts is None else 1
     [spec] = resolve_specs([args.controller or suite.controllers[0]], suite, args.sensor, args.discovery)
     job = make_job(suite, task, spec, layout=layout, seed=args.seed,

@@ -90,6 +90,13 @@ class EstimatorConfig:
     method: str = "lsq"
     window_s: float = 10.0  # observations older than this are forgotten (reference)
     min_displacement: float = 0.3  # m between the two observations used by the seed's methods
+    # lsq: a pair is trusted only once its variance at max(the gate's lever, this times the mean range of its
+    # sightings) is under the gate (0: the gate's lever alone), so a far pair, whose rotation chains carry farther,
+    # must be surer
+    trust_range_factor: float = 0.0
+    # s, lsq: correspondences of two robots that have both stayed within 5 cm (odometry) since they were made, such as
+    # robots turning in place, outlive window_s up to this age (0: off; else longer than window_s)
+    still_window_s: float = 0.0
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
 
@@ -131,6 +138,8 @@ class EnvConfig:
     estimator: str = EstimatorConfig.method
     window_s: float = EstimatorConfig.window_s
     min_displacement: float = EstimatorConfig.min_displacement
+    trust_range_factor: float = EstimatorConfig.trust_range_factor
+    still_window_s: float = EstimatorConfig.still_window_s
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
     comm_message_size: int = 512  # numbers per env.comm message (float32: 2 KiB)
@@ -157,7 +166,8 @@ class EnvConfig:
                      "proximity_margin"):
             _check_number(name, getattr(self, name), low=0.0, strict=True)
         for name in ("heading_noise", "odometry_noise", "min_displacement", "oracle_noise", "progress_weight",
-                     "collision_penalty", "success_bonus", "outlier_scale", "min_pixel_size", "proximity_penalty"):
+                     "collision_penalty", "success_bonus", "outlier_scale", "min_pixel_size", "proximity_penalty",
+                     "trust_range_factor", "still_window_s"):
             _check_number(name, getattr(self, name), low=None if name in REWARD_WEIGHTS else 0.0)
         for name in ("dropout_rate", "outlier_rate", "comm_drop_rate"):
             _check_number(name, getattr(self, name), low=0.0)
@@ -171,6 +181,9 @@ class EnvConfig:
         if step > self.radius:  # a body that jumps further than its radius per substep tunnels through walls
             raise ValueError(f"dt * v_max / substeps = {step:g} m exceeds the robot radius {self.radius:g} m: a robot "
                              f"would pass through walls and other robots; raise substeps or lower dt or v_max")
+        if 0.0 < self.still_window_s <= self.window_s:
+            raise ValueError(f"still_window_s must be 0 (off) or longer than window_s ({self.window_s:g} s), got "
+                             f"{self.still_window_s!r}")
         if not isinstance(self.goal_in_observation, bool):
             raise ValueError(f"goal_in_observation must be True or False, got {self.goal_in_observation!r}")
         if self.max_robots is not None and not (type(self.max_robots) is int and 2 <= self.max_robots <= 1000):
@@ -232,6 +245,8 @@ class EnvConfig:
             method=self.estimator,
             window_s=self.window_s,
             min_displacement=self.min_displacement,
+            trust_range_factor=self.trust_range_factor,
+            still_window_s=self.still_window_s,
             comm_delay_steps=self.comm_delay_steps,
             comm_drop_rate=self.comm_drop_rate,
         )

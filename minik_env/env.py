@@ -95,6 +95,13 @@ PettingZoo's wrappers read it.
   body's true velocity (a robot always knows its own motion; for tests and ablations). The two agree in free space
   (the world tracks commands exactly there). ``odometry_noise=0``: per-step multiplicative noise on the integrated
   v and omega.
+- ``trust_range_factor=0``, ``still_window_s=0`` (lsq, both off by default): a pair is trusted only once its
+  variance at ``max(3 m, trust_range_factor x the mean range of its sightings)`` is under the trust gate, so a far
+  pair, whose rotation the chains carry farther, must be surer; and the correspondences of two robots that have both
+  stayed within 5 cm (odometry) since they were made, such as robots turning in place, outlive ``window_s`` up to
+  ``still_window_s`` seconds (0, or longer than ``window_s``), so that they go on adding up. With 1 and 60 the
+  median placement error while the team sees itself broke 0.1 m in 4 of 256 connected episodes of
+  ``scripts/estimate_health.py --seed 0-24`` instead of 8 of 255 (docs/estimation.md).
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers
@@ -111,6 +118,8 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v5``, later (December 2026): the opt-in ``trust_range_factor`` and ``still_window_s``; with their
+  defaults (0, off) every episode is the same as before.
 - ``minik_v5``: on-board, a new fit of a pair that places its data more than 5 standard deviations from where the
   pair's estimate places them replaces the estimate however certain that was, and the other estimates of both
   robots age by the jump (``minik_env.estimation._FALSIFIED_SIGMAS``): a robot that a wall pushed sideways unseen

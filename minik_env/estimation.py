@@ -72,6 +72,8 @@ _LEVER_ARM = 3.0
 # 10 m from a pair's data, where a fit's rotation error of 0.026 rad is 0.26 m (random-7, reset(seed=1), whose
 # chains followed such a fit at the gate's 3 m and went 0.3 m wrong; docs/estimation.md)
 _RANK_LEVER = 10.0
+# m: a robot that stays within this of where it stood (odometry) has stayed put, for EstimatorConfig.still_window_s
+_STILL_RADIUS = 0.05
 # a new fit falsifies a pair's old estimate when it places its data centroid farther from the old estimate's
 # placement than this many standard deviations of the two (the old at the rank lever, grown with age)
 _FALSIFIED_SIGMAS = 5.0
@@ -349,6 +351,8 @@ class FrameEstimator:
         self._latest = np.zeros((n, 3))  # latest received odometry of every robot
         self._latest_time = np.full(n, -np.inf)
         self._pending: list[tuple] = []  # sightings waiting for the odometry of the robot seen
+        self._still_at = np.full((n, 2), np.nan)  # where each robot has stayed (odometry), NaN before its first
+        self._still_since = np.full(n, np.inf)  # since when it has stayed within _STILL_RADIUS of it
 
     @property
     def time(self) -> float:
@@ -378,7 +382,8 @@ class FrameEstimator:
         for log in self._odometry:  # keys arrive in time order per sender
             while log and next(iter(log)) < cutoff_key:
                 del log[next(iter(log))]
-        self._solver.update(self._t, matched)
+        self._track_stillness()
+        self._solver.update(self._t, matched, self._still_since)
 
     def update_perfect(self, t: float, odometry: np.ndarray, seen: np.ndarray, rel: np.ndarray,
                        heading: np.ndarray | None = None) -> None:
@@ -411,7 +416,15 @@ class FrameEstimator:
                         else wrap_angle(odometry[a, 2] + np.asarray(heading, dtype=float)[a, b]))  # in F^a(0)
             matched = _Correspondences(at[a], a, b, positions, odometry[b, :2], wrap_angle(measured - odometry[b, 2]),
                                        np.hypot(*(positions - odometry[a, :2]).T))
-        self._solver.update(clock if clock.size > 1 else self._t, matched)
+        self._track_stillness()
+        self._solver.update(clock if clock.size > 1 else self._t, matched, self._still_since)
+
+    def _track_stillness(self) -> None:
+        """A robot whose latest odometry lies beyond _STILL_RADIUS of where it stayed has moved: it stays there from
+        that odometry's time on."""
+        moved = ~(np.hypot(*(self._latest[:, :2] - self._still_at).T) <= _STILL_RADIUS)  # (N,), NaN: moved
+        self._still_at[moved] = self._latest[moved, :2]
+        self._still_since[moved] = self._latest_time[moved]
 
     def forget_team(self, team: int) -> None:
         """Drop everything known of and from team ``team``'s robots: their odometry and every estimate of its pairs
@@ -422,6 +435,7 @@ class FrameEstimator:
             raise ValueError(f"team must be an integer in [0, {self._clock.size}), got {team!r}")
         robots = np.arange(team * self.team_size, (team + 1) * self.team_size)
         self._latest[robots], self._latest_time[robots] = 0.0, -np.inf
+        self._still_at[robots], self._still_since[robots] = np.nan, np.inf
         for r in robots.tolist():
             self._odometry[r].clear()
         gone = set(robots.tolist())
@@ -520,7 +534,8 @@ class _SeedSolver:
         # stored[a][b]: the two newest stored sightings of b by a, (time, P^a_b, P^b_b), oldest first
         self.stored = [[deque(maxlen=2) for _ in range(n)] for _ in range(n)]
 
-    def update(self, t: float, corr: _Correspondences | None) -> None:
+    def update(self, t: float, corr: _Correspondences | None, still_since: np.ndarray | None = None) -> None:
+        """still_since is not used: the seed's method keeps its window."""
         changed = False
         if corr is not None:
             for k in range(corr.time.size):
@@ -608,6 +623,9 @@ def forming_window(window_s: float, drop_rate: float) -> float:
     return window_s / max(1.0 - drop_rate, 1.0 / FORMING_WINDOW_CAP)
 
 
+_ROW_FIELDS = ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr", "rows_range")
+
+
 class _LsqSolver:
     """Weighted rigid alignment per pair over the window, outlier rejection, most-certain chains."""
 
@@ -632,6 +650,7 @@ class _LsqSolver:
         self.rows_pa = np.zeros((0, 2))
         self.rows_pb = np.zeros((0, 2))
         self.rows_w = np.zeros(0)
+        self.rows_range = np.zeros(0)  # m, the sighting's range
         self.rows_rot = np.zeros(0)
         self.rows_wr = np.zeros(0)
         # per-pair estimates
@@ -654,8 +673,10 @@ class _LsqSolver:
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
         self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
 
-    def update(self, t: float | np.ndarray, corr: _Correspondences | None) -> None:
-        """t: the time now, or each team's own ``(K,)``."""
+    def update(self, t: float | np.ndarray, corr: _Correspondences | None,
+               still_since: np.ndarray | None = None) -> None:
+        """t: the time now, or each team's own ``(K,)``; still_since ``(N,)``: since when each robot has stayed put
+        (:meth:`FrameEstimator._track_stillness`; None: no robot has)."""
         if corr is not None:
             self._append(corr)
         t = t if np.ndim(t) == 0 else np.asarray(t)[self.pair_team]  # teams on their own clocks: each pair's (P,)
@@ -664,9 +685,14 @@ class _LsqSolver:
         window = self.config.window_s
         if self.forming_window_s != window:
             window = np.where(self.trusted[self.rows_pair], window, self.forming_window_s)  # (M,)
-        keep = self.rows_time >= (t if np.ndim(t) == 0 else t[self.rows_pair]) - window
+        now = t if np.ndim(t) == 0 else t[self.rows_pair]
+        keep = self.rows_time >= now - window
+        # a row whose two robots have both stayed put since it was made stays up to still_window_s
+        if still_since is not None and self.config.still_window_s > self.config.window_s and not keep.all():
+            since = np.maximum(still_since[self.pair_a], still_since[self.pair_b])[self.rows_pair]  # (M,)
+            keep |= (self.rows_time >= since) & (self.rows_time >= now - self.config.still_window_s)
         if not keep.all():
-            for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
+            for name in _ROW_FIELDS:
                 setattr(self, name, getattr(self, name)[keep])
         # a pair with new data is re-fit at once until trusted, then at most every resolve_interval seconds
         due = self.dirty & (~self.trusted | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
@@ -681,7 +707,7 @@ class _LsqSolver:
         back to the start."""
         pairs = self.pair_team == team  # (P,)
         keep = ~pairs[self.rows_pair]
-        for name in ("rows_pair", "rows_time", "rows_pa", "rows_pb", "rows_w", "rows_rot", "rows_wr"):
+        for name in _ROW_FIELDS:
             setattr(self, name, getattr(self, name)[keep])
         self.theta[pairs], self.d[pairs] = 0.0, 0.0
         self.var_centroid[pairs] = self.var_rotation[pairs] = np.inf
@@ -746,6 +772,7 @@ class _LsqSolver:
         self.rows_pa = np.concatenate([self.rows_pa, pa])
         self.rows_pb = np.concatenate([self.rows_pb, pb])
         self.rows_w = np.concatenate([self.rows_w, w])
+        self.rows_range = np.concatenate([self.rows_range, corr.distance])
         self.rows_rot = np.concatenate([self.rows_rot, np.where(has_rot, rot, 0.0)])
         self.rows_wr = np.concatenate([self.rows_wr, wr])
         np.maximum.at(self.newest, pair, corr.time)
@@ -787,7 +814,11 @@ class _LsqSolver:
         with np.errstate(divide="ignore", invalid="ignore"):
             var_centroid, var_rotation = inflation / weight, 1.0 / rot_info
             var = self.weighting.ranked(var_centroid, var_rotation)
-            gated = self.weighting.variance(var_centroid, var_rotation, self.weighting.lever_arm)
+            lever = self.weighting.lever_arm
+            if self.config.trust_range_factor > 0:  # (G,) at least trust_range_factor times the mean range
+                mean_range = np.bincount(g, self.rows_range[sel] * (w > 0), groups) / np.maximum(count, 1.0)
+                lever = np.maximum(lever, self.config.trust_range_factor * mean_range)
+            gated = self.weighting.variance(var_centroid, var_rotation, lever)
             pinned = (spread2 / weight >= (0.5 * self.config.min_displacement) ** 2) | (heading_info > 0)
         now = t if np.ndim(t) == 0 else t[pairs]
         aged_var = self._ranked(pairs) + self.weighting.aging_rate() * (now - self.updated[pairs])  # inf: never fitted

@@ -14,13 +14,16 @@ on-board, noise 0.05 of ``gaussian_relative``, encoder odometry), step by step:
   fresh one was wrong.
 
 Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers discovery+law,discovery+planner,
-discovery+random:seed=0] [--goal 0] [--seed 0 | --seed 0-24 | --seed 3,7] [--steps 1500] [--jobs 1] [--trust-floor
-M] [--lever-arm M] [--out out/estimate_health.md] [--plot PATH]``. One row per seed, N and controller, then the
-verdict on the target: how many episodes' teams connected by sight, and which of them broke 0.1 m; the plot
-(``--plot``, by default ``--out`` with ``.png``) shows every connected episode's largest median error against N.
-``--jobs`` runs episodes in that many processes (the rows are the same). ``--trust-floor`` and ``--lever-arm`` are
-experiments, not env settings (``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the
-estimator's trust gate for this run, to see whether the error target still holds under it.
+discovery+random:seed=0] [--goal 0] [--seed 0 | --seed 0-24 | --seed 3,7] [--steps 1500] [--jobs 1] [--env
+KEY=VALUE ...] [--trust-floor M] [--lever-arm M] [--out out/estimate_health.md] [--plot PATH]``. One row per seed,
+N and controller, then the verdict on the target: how many episodes' teams connected by sight, and which of them
+broke 0.1 m; the plot (``--plot``, by default ``--out`` with ``.png``) shows every connected episode's largest
+median error against N.
+``--jobs`` runs episodes in that many processes (the rows are the same). ``--env KEY=VALUE`` sets an EnvConfig field
+for every episode, as ``minik bench --env`` does (``--env window_s=30``; not ``noise_level`` or ``max_steps``, which
+the script fixes), and the verdict names the settings. ``--trust-floor`` and ``--lever-arm`` are experiments, not
+env settings (``scripts/estimator_knobs.py``, as in ``scripts/time_split.py``): they loosen the estimator's trust
+gate for this run, to see whether the error target still holds under it.
 """
 
 from __future__ import annotations
@@ -36,14 +39,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from evaluation.cli import split_specs  # noqa: E402
+from evaluation.cli import env_setting, split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
+from minik_env.env import MinikParallelEnv  # noqa: E402
 from scripts import estimator_knobs  # noqa: E402
 
 WRONG = 0.3  # m: an estimate this far off is wrong
 TARGET = 0.1  # m: the median error while connected by sight
+FIXED = {"noise_level": "0.05 (the issue's level)", "max_steps": "set by --steps"}  # fields --env may not set
 
 
 def connected(adjacency: np.ndarray) -> bool:
@@ -57,9 +62,23 @@ def connected(adjacency: np.ndarray) -> bool:
     return bool(reached.all())
 
 
-def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0) -> dict:
+def setting(text: str) -> tuple[str, object]:
+    """``--env KEY=VALUE`` (:func:`evaluation.cli.env_setting`), but not the fields this script fixes itself."""
+    key = text.partition("=")[0].strip()
+    if key in FIXED:
+        raise argparse.ArgumentTypeError(f"{key} is {FIXED[key]} in this script, not an --env setting")
+    return env_setting(text)
+
+
+def make_env(n: int, goal: int, steps: int, settings: tuple = ()) -> MinikParallelEnv:
+    """random-N's goal ``goal`` on board at noise 0.05, with the ``--env`` settings ``((field, value), ...)``."""
     task = load_suite(f"random-{n}").tasks[goal].task
-    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=steps, noise_level=0.05)
+    return minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=steps, noise_level=0.05,
+                                  **dict(settings))
+
+
+def episode(n: int, spec: str, goal: int, steps: int, seed: int = 0, settings: tuple = ()) -> dict:
+    env = make_env(n, goal, steps, settings)
     controller = make_controller(spec)
     obs = start_episode(env, controller, seed=seed)
     last_seen = np.full((n, n), -np.inf)
@@ -118,8 +137,9 @@ def verdict(rows: list[dict]) -> list[str]:
     return lines
 
 
-def plot(rows: list[dict], path: Path) -> None:
-    """Every connected episode's largest median error against N, one colour per controller, and the target."""
+def plot(rows: list[dict], path: Path, settings: tuple = ()) -> None:
+    """Every connected episode's largest median error against N, one colour per controller, and the target; the
+    ``--env`` settings in the title."""
     from minik_env.rendering import new_figure  # own Agg canvas: the process's matplotlib backend stays as it is
 
     fig = new_figure(figsize=(7, 4))
@@ -136,7 +156,8 @@ def plot(rows: list[dict], path: Path) -> None:
     ax.set_xlabel("robots N")
     ax.set_ylabel("largest median placement error while connected (m)")
     seeds = sorted({r["seed"] for r in rows})
-    ax.set_title(f"random-N, goal {rows[0]['goal']}, seeds {seeds[0]}-{seeds[-1]}, on-board 0.05", fontsize=9)
+    extra = "".join(f", {k}={v}" for k, v in settings)
+    ax.set_title(f"random-N, goal {rows[0]['goal']}, seeds {seeds[0]}-{seeds[-1]}, on-board 0.05{extra}", fontsize=9)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -166,6 +187,8 @@ def main() -> int:
                         help="reset seed(s): the starts and the sensor noise; S, A-B or comma-separated")
     parser.add_argument("--steps", type=int, default=1500, help="episode limit (steps of 0.1 s)")
     parser.add_argument("--jobs", type=int, default=1, help="episodes run in this many processes")
+    parser.add_argument("--env", type=setting, action="append", metavar="KEY=VALUE", default=[],
+                        help="set an EnvConfig field for every episode (repeatable): --env window_s=30")
     estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/estimate_health.md"))
     parser.add_argument("--plot", type=Path, help="the plot (default: --out with .png)")
@@ -183,11 +206,17 @@ def main() -> int:
         make_controller(spec)  # a bad spec fails before any episode runs
     if not 0 <= args.goal <= 4 or args.steps < 1 or args.jobs < 1 or not all(3 <= n <= 10 for n in sizes):
         parser.error("--goal in 0..4, --steps >= 1, --jobs >= 1, --sizes in 3..10")
+    settings = tuple(args.env)
+    try:
+        for n in sizes:
+            make_env(n, args.goal, args.steps, settings)  # a bad setting fails before any episode runs
+    except (TypeError, ValueError) as error:
+        parser.error(f"--env: {error}")
     estimator_knobs.apply(parser, args)
     lines = [f"| seed | N | controller | steps | realized | steps connected by sight | largest median error then [m] | "
              f"share of them over {TARGET} m | estimates off by > {WRONG} m (robot-pair-steps) | of them fresh "
              f"(age <= window_s) | their median age [s] | last step with a fresh wrong one [s] |", "|---" * 12 + "|"]
-    jobs = [(n, spec, args.goal, args.steps, seed) for seed in seeds for n in sizes for spec in specs]
+    jobs = [(n, spec, args.goal, args.steps, seed, settings) for seed in seeds for n in sizes for spec in specs]
     rows = []
     for r in episodes(jobs, args.jobs):
         rows.append(r)
@@ -197,10 +226,12 @@ def main() -> int:
                      f"{fmt(r['wrong_median_age'], '.1f')} | {fmt(r['last_fresh_wrong'], '.1f')} |")
         print(lines[-1], flush=True)
     summary = verdict(rows)
+    if settings:
+        summary.append("EnvConfig settings for every episode: " + ", ".join(f"{k}={v!r}" for k, v in settings) + ".")
     lines += [""] + summary
     print("\n".join(summary), flush=True)
     write_lines(lines, args.out)
-    plot(rows, args.plot or args.out.with_suffix(".png"))
+    plot(rows, args.plot or args.out.with_suffix(".png"), settings)
     return 0
 
 

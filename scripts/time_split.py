@@ -17,7 +17,9 @@ benchmark runs it, records:
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
 
 Usage: ``python scripts/time_split.py [--controllers discovery+law,discovery+planner] [--limit K] [--noise S]
-[--trust-floor M] [--lever-arm M] [--out out/time_split.md] [--episodes PATH]``. Medians are over the realized
+[--env KEY=VALUE ...] [--trust-floor M] [--lever-arm M] [--out out/time_split.md] [--episodes PATH]``. ``--env``
+sets an EnvConfig field for every episode, as ``minik bench --env`` does (``--env trust_range_factor=1``; the noise
+level is ``--noise``). Medians are over the realized
 episodes; ``--episodes`` also writes every episode's row (controller, goal, layout and the times above, None where
 an event did not happen) as one JSON line each, to see which episodes set the median. ``--trust-floor`` and
 ``--lever-arm`` are experiments, not env settings (``scripts/estimator_knobs.py``): they loosen the estimator's trust
@@ -37,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers import make_controller  # noqa: E402
 from controllers.discovery import Discovery  # noqa: E402
-from evaluation.cli import split_specs  # noqa: E402
+from evaluation.cli import env_setting, split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
@@ -87,6 +89,8 @@ def main() -> int:
     parser.add_argument("--limit", type=int, help="first K layouts of every goal only")
     parser.add_argument("--noise", type=float, default=0.05,
                         help="the on-board sensor's gaussian_relative level s (0.05, the suite's hardest)")
+    parser.add_argument("--env", type=env_setting, action="append", metavar="KEY=VALUE", default=[],
+                        help="set an EnvConfig field for every episode (repeatable): --env still_window_s=60")
     estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/time_split.md"))
     parser.add_argument("--episodes", type=Path, help="also write every episode's row here (JSON lines)")
@@ -98,8 +102,11 @@ def main() -> int:
         make_controller(spec)  # a bad spec fails before any episode runs
     if args.limit is not None and args.limit < 1:
         parser.error("--limit must be >= 1")
+    try:
+        suite = load_suite("reference").with_env(dict(args.env))  # a bad setting fails before any episode runs
+    except ValueError as error:
+        parser.error(f"--env: {error}")
     estimator_knobs.apply(parser, args)
-    suite = load_suite("reference")
     episodes: list[str] = []
     lines = ["| controller | realized | first known [s] | all known [s] | discovery [s] | travel [s] | hold [s] | "
              "time to realize [s] | travel lower bound [s] |", "|---" * 9 + "|"]
@@ -118,6 +125,8 @@ def main() -> int:
                      f"{fmt(median(done, lambda r: r['done'] - r['first']))} | "
                      f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
         print(lines[-1], flush=True)
+    if args.env:
+        lines += ["", "EnvConfig settings for every episode: " + ", ".join(f"{k}={v!r}" for k, v in args.env) + "."]
     write_lines(lines, args.out)
     if args.episodes is not None:
         write_lines(episodes, args.episodes)

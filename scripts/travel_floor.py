@@ -14,6 +14,10 @@ For each of the 40 reference starts (4 goals x pos1..pos10, the true start posit
   from every relabelling's descent at the thresholds and from the plan at the thresholds: the floor of every
   controller that drives straight at full speed from the start, as far as a local search from 121 starts can tell
   (not a proof either, but below the column before it wherever the descent's pull left travel to spare);
+- *least with the margin*: the same SLSQP search, with every constraint kept by the planner's margin (adjacent pairs
+  at ``<= rho - margin``, the others at ``>= rho + margin``, every pair at ``>= collision_distance + margin``),
+  started from every relabelling's descent of the planner's search and from the plan itself: how much shorter the
+  farthest travel of any plan that keeps the planner's margin can be than the minimax plan's;
 - *pairwise bound* (a proof): every adjacent pair at distance ``d > rho`` must close ``d - rho``, every other pair
   at ``d < rho`` must open ``rho - d``, so one of the two robots travels at least half of it.
 
@@ -63,9 +67,11 @@ def checked_plan(A: np.ndarray, start: np.ndarray, rho: float, collision: float,
     return plan.targets
 
 
-def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: float, guesses: np.ndarray) -> float:
-    """The least ``max_r |y_r - b_r|`` (m) of a configuration y that realizes A with no margin, by SLSQP from each of
-    ``guesses`` ``(B, N, 2)`` (the variables: y and the bound t; minimise t): the best feasible end, inf if none."""
+def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: float, guesses: np.ndarray,
+                   margin: float = 0.0) -> float:
+    """The least ``max_r |y_r - b_r|`` (m) of a configuration y that realizes A with ``margin`` (m), by SLSQP from
+    each of ``guesses`` ``(B, N, 2)`` (the variables: y and the bound t; minimise t): the best feasible end, inf if
+    none."""
     try:
         from scipy.optimize import minimize
     except ImportError as missing:
@@ -78,8 +84,8 @@ def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: floa
         """>= 0 where feasible: each pair on its side of rho and beyond the collision distance, each travel <= t."""
         y, t = x[:-1].reshape(n, 2), x[-1]
         d2 = ((y[i] - y[j]) ** 2).sum(axis=1)  # (P,)
-        side = np.where(adjacent, rho ** 2 - d2, d2 - rho ** 2)
-        return np.concatenate([side, d2 - collision ** 2, t ** 2 - ((y - start) ** 2).sum(axis=1)])
+        side = np.where(adjacent, (rho - margin) ** 2 - d2, d2 - (rho + margin) ** 2)
+        return np.concatenate([side, d2 - (collision + margin) ** 2, t ** 2 - ((y - start) ** 2).sum(axis=1)])
 
     best = np.inf
     for y0 in guesses:
@@ -92,9 +98,8 @@ def least_farthest(A: np.ndarray, start: np.ndarray, rho: float, collision: floa
     return best
 
 
-def threshold_guesses(A: np.ndarray, start: np.ndarray, rho: float, collision: float) -> np.ndarray:
-    """SLSQP's starts ``(N! + 1, N, 2)``: every relabelling's descent at the thresholds, and the plan there."""
-    config = CONFIGS["at the thresholds"]
+def guesses(A: np.ndarray, start: np.ndarray, rho: float, collision: float, config: PlanConfig) -> np.ndarray:
+    """SLSQP's starts ``(N! + 1, N, 2)``: every relabelling's descent under ``config``, and its plan."""
     perms = np.array(list(itertools.permutations(range(len(start)))))
     bent = start + config.perturbation * chiral_bend(start)
     descended = descend(bent[perms], start, A, rho, collision, config)
@@ -112,14 +117,15 @@ def main() -> int:
         for k in range(1, 11):
             start = tasks.reference_layout(k)[:, :2]
             row = [farthest(task.A, start, task.rho, task.collision_distance, c) for c in CONFIGS.values()]
-            guesses = threshold_guesses(task.A, start, task.rho, task.collision_distance)
-            row.append(least_farthest(task.A, start, task.rho, task.collision_distance, guesses))
+            for name, margin in (("at the thresholds", 0.0), ("minimax", PlanConfig().margin)):
+                starts = guesses(task.A, start, task.rho, task.collision_distance, CONFIGS[name])
+                row.append(least_farthest(task.A, start, task.rho, task.collision_distance, starts, margin))
             rows.append(row + [pairwise_bound(task.A, start, task.rho)])
             print(f"{goal} pos{k}: " + ", ".join(f"{v:.2f}" for v in rows[-1]), flush=True)
     medians = np.median(np.array(rows), axis=0)
-    columns = [*CONFIGS, "least at the thresholds", "pairwise bound"]
+    columns = [*CONFIGS, "least at the thresholds", "least with the margin", "pairwise bound"]
     lines = ["| over the 40 reference starts | " + " | ".join(columns) + " |",
-             "|---" * 6 + "|",
+             "|---" * 7 + "|",
              "| median farthest travel (m) | " + " | ".join(f"{m:.2f}" for m in medians) + " |",
              f"| at v_max = {v_max:g} m/s (s) | " + " | ".join(f"{m / v_max:.1f}" for m in medians) + " |"]
     print("\n".join(lines))

@@ -648,3 +648,43 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     estimator.update(steps * DT, [Message(1, steps * DT, odo[1], np.zeros(0, dtype=int), np.zeros((0, 2)),
                                           np.zeros(0), stale)])
     assert np.linalg.norm(estimator.positions(odo, root=2)[0][1] - truth[2, 1]) < 0.1
+
+
+# --- far pairs and robots that stay put (issue 11, section 1) ---------------------------------------------------
+
+def _far_pair(seed: int, **settings) -> tuple[float | None, float]:
+    """Two robots 4.2 m apart turning in place at pi/6 for 60 s, on board at noise 0.05: when robot 0's estimator
+    first trusts the pair (None: never), and robot 0's placement error of robot 1 at the end (m; nan if unknown)."""
+    import minik_env
+
+    env = minik_env.parallel_env(np.array([[0, 1], [1, 0]]), 2.0, 0.5, max_steps=1000, noise_level=0.05, **settings)
+    env.reset(seed=seed, options={"initial_poses": np.array([[0.0, 0.0, 0.0], [4.2, 0.0, 1.0]])})
+    trusted_at = None
+    for _ in range(600):
+        env.step({agent: np.array([0.0, 0.5], dtype=np.float32) for agent in env.agents})
+        if trusted_at is None and env.provider._estimators[0]._solver.trusted[0]:
+            trusted_at = env.time
+    return trusted_at, float(env.estimate_errors()[0, 1])
+
+
+def test_a_far_pair_must_be_surer_and_robots_that_stay_put_keep_their_sightings():
+    # by default the pair is trusted after 5.5 s; at a lever of its 4.2 m range (trust_range_factor=1) it is never
+    # trusted while the 10 s window holds the same few sightings of two turning robots, and with still_window_s the
+    # sightings of robots that stay put add up, so it is trusted after 13 s and placed surer
+    default = [_far_pair(seed) for seed in range(3)]
+    assert all(at == pytest.approx(5.5) for at, _ in default)
+    assert _far_pair(0, trust_range_factor=1.0)[0] is None
+    both = [_far_pair(seed, trust_range_factor=1.0, still_window_s=60.0) for seed in range(3)]
+    assert all(12.0 < at < 15.0 for at, _ in both)
+    assert sum(error for _, error in both) < 0.8 * sum(error for _, error in default)  # 0.065 m against 0.131 m
+
+
+def test_the_far_pair_settings_are_checked():
+    from minik_env.config import EnvConfig
+
+    assert EnvConfig(still_window_s=60.0).estimator_config().still_window_s == 60.0
+    assert EnvConfig(trust_range_factor=1.0).estimator_config().trust_range_factor == 1.0
+    for bad in ({"still_window_s": 5.0}, {"still_window_s": 10.0}, {"still_window_s": -1.0},
+                {"trust_range_factor": -0.5}, {"trust_range_factor": math.nan}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            EnvConfig(**bad)

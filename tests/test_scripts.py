@@ -420,6 +420,11 @@ def test_travel_floor_bounds_and_orders_the_farthest_travels():
     least = floor.least_farthest(task.A, start, task.rho, task.collision_distance, at_thresholds[None])
     # from the plan at the thresholds SLSQP ends below it (3.38 m) and above the pairwise bound
     assert floor.pairwise_bound(task.A, start, task.rho) < least < travel[2] - 0.02
+    plan = floor.checked_plan(task.A, start, task.rho, task.collision_distance, floor.CONFIGS["minimax"])
+    margin = floor.PlanConfig().margin
+    with_margin = floor.least_farthest(task.A, start, task.rho, task.collision_distance, plan[None], margin)
+    # keeping the planner's margin costs travel, and SLSQP from the plan ends at or below the plan's farthest travel
+    assert least < with_margin <= travel[1] + 1e-6
 
 
 def test_planner_table_times_an_episode_and_counts_its_plans():
@@ -456,3 +461,39 @@ def test_the_episode_trace_ends_where_the_benchmark_episode_ends(capsys):
     assert 0 < median <= largest < 0.3  # every robot places every other, on board at noise 0.05
     with pytest.raises(SystemExit):
         load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "0"])
+
+
+def test_estimate_health_sets_env_fields_and_refuses_bad_ones_before_any_episode(tmp_path, monkeypatch):
+    health = load_script("estimate_health")
+    assert health.make_env(3, 0, 10, (("window_s", 30.0), ("odometry", "exact"))).config.window_s == 30.0
+    out = tmp_path / "health.md"
+    ran = []
+    monkeypatch.setattr(health, "episode", lambda *job: ran.append(job))
+    for bad in ("window_s=-1", "bogus=1", "noise_level=0.1", "max_steps=10", "window_s"):
+        monkeypatch.setattr(sys, "argv", ["estimate_health.py", "--env", bad, "--out", str(out)])
+        with pytest.raises(SystemExit) as stop:
+            health.main()
+        assert stop.value.code == 2 and not out.exists() and not ran
+
+
+def test_time_split_refuses_a_bad_env_setting_before_any_episode(tmp_path, monkeypatch):
+    time_split = load_script("time_split")
+    out = tmp_path / "split.md"
+    monkeypatch.setattr(time_split, "split", lambda *job: pytest.fail("an episode ran"))
+    for bad in ("still_window_s=5", "bogus=1", "noise_level=0.1"):
+        monkeypatch.setattr(sys, "argv", ["time_split.py", "--env", bad, "--out", str(out)])
+        with pytest.raises(SystemExit) as stop:
+            time_split.main()
+        assert stop.value.code == 2 and not out.exists()
+
+
+def test_far_pairs_held_to_their_range_and_still_robots_keep_seed_13_under_the_target():
+    # issue 11, section 1: random-3 from reset(seed=13) under the law broke 0.1 m (0.113 m at 57.1 s, two fits
+    # 2 standard deviations off); with a gate at the pair's range and the sightings of robots that stay put,
+    # 0.084 m (scripts/estimate_health.py --seed 0-24 --env trust_range_factor=1 --env still_window_s=60)
+    health = load_script("estimate_health")
+    settings = (("trust_range_factor", 1.0), ("still_window_s", 60.0))
+    before, after = (health.episode(3, "discovery+law", 0, 1000, seed=13, settings=s) for s in ((), settings))
+    assert before["max_median"] > health.TARGET
+    assert after["realized"] and after["connected_steps"] > 100 and after["max_median"] < health.TARGET
+

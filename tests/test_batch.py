@@ -54,6 +54,7 @@ CONFIGS = {
     "dropouts_outliers_exact_odometry": {"dropout_rate": 0.2, "outlier_rate": 0.05, "odometry": "exact"},
     "crowded_with_contacts": {"start_extent": 2.6},
     "oracle_noisy": {"observation": "oracle", "oracle_noise": 0.05, "odometry_noise": 0.01},
+    "far_pair_settings": {"trust_range_factor": 1.0, "still_window_s": 60.0},
 }
 
 

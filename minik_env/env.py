@@ -101,7 +101,8 @@ PettingZoo's wrappers read it.
   stayed within 5 cm (odometry) since they were made, such as robots turning in place, outlive ``window_s`` up to
   ``still_window_s`` seconds (0, or longer than ``window_s``), so that they go on adding up. With 1 and 60 the
   median placement error while the team sees itself broke 0.1 m in 4 of 256 connected episodes of
-  ``scripts/estimate_health.py --seed 0-24`` instead of 8 of 255 (docs/estimation.md).
+  ``scripts/estimate_health.py --seed 0-24`` instead of 8 of 255, with 1.25 and 60 in none of 242; far groups join
+  later (docs/estimation.md).
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers

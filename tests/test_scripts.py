@@ -497,3 +497,14 @@ def test_far_pairs_held_to_their_range_and_still_robots_keep_seed_13_under_the_t
     assert before["max_median"] > health.TARGET
     assert after["realized"] and after["connected_steps"] > 100 and after["max_median"] < health.TARGET
 
+
+
+def test_a_stricter_range_factor_removes_the_tail_of_a_searchers_far_join():
+    # random-3 from reset(seed=0) under the law: at trust_range_factor 1 the searcher's pair, 4.27 m long, is trusted
+    # with a centroid 0.13 m off (3.8 of its standard deviations) and the median error reaches 0.135 m; at 1.25 the
+    # pair waits for more sightings: 0.037 m
+    health = load_script("estimate_health")
+    medians = [health.episode(3, "discovery+law", 0, 1200, seed=0,
+                              settings=(("trust_range_factor", factor), ("still_window_s", 60.0)))["max_median"]
+               for factor in (1.0, 1.25)]
+    assert medians[0] > health.TARGET > medians[1]

@@ -16,7 +16,9 @@ bound (at most 1: every team within its bound); the teams not connected, with th
 their time ran out.
 
 Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s S]
-[--start-extent M | --corners] [--omega W] [--out out/discovery_table.md]``.
+[--start-extent M | --corners] [--omega W] [--env KEY=VALUE ...] [--out out/discovery_table.md]``. ``--env`` sets
+an EnvConfig field for every team, as ``minik bench --env`` does (``--env trust_range_factor=1.25``; not the fields
+the script sets itself: ``max_steps``, ``hold_steps``, ``start_extent``).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E402
+from evaluation.cli import env_setting  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
@@ -40,6 +43,15 @@ from minik_env import tasks  # noqa: E402
 CORNER_M = 3.0  # m, side of the squares in the arena's corners that --corners starts robots in
 LIMIT_FACTOR = 2.0  # a team is given this many times its bound, so that the table shows by how much one exceeds it
 CLOCK_S = 6100.0  # s, the env's clock then (the bound of starts across the 20 m arena: 3,025 s)
+FIXED = ("max_steps", "hold_steps", "start_extent")  # EnvConfig fields the script sets: not --env settings
+
+
+def setting(text: str) -> tuple[str, object]:
+    """``--env KEY=VALUE`` (:func:`evaluation.cli.env_setting`), but not the fields this script sets itself."""
+    key = text.partition("=")[0].strip()
+    if key in FIXED:
+        raise argparse.ArgumentTypeError(f"{key} is set by this script (--limit-s, --start-extent), not by --env")
+    return env_setting(text)
 
 
 def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
@@ -62,13 +74,14 @@ def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
 
 
 def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float | None = None,
-            omega: float = DEFAULT_OMEGA, corners: bool = False) -> dict:
+            omega: float = DEFAULT_OMEGA, corners: bool = False, settings: tuple = ()) -> dict:
     """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or LIMIT_FACTOR times
     its bound where ``limit_s`` is None), its bound [s], and the share of known pairs at the end. ``corners``: the
-    starts of :func:`corner_starts` instead of the env's random ones."""
+    starts of :func:`corner_starts` instead of the env's random ones; ``settings``: the ``--env`` fields and values."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
     steps = max(1, round((CLOCK_S if limit_s is None else limit_s) / minik_env.EnvConfig.dt)) + 1
-    env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent)
+    env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent,
+                                 **dict(settings))
     controller = make_controller(f"discovery:omega={omega!r}+stop")
     starts = corner_starts(n, seed, env.config) if corners else None
     obs = start_episode(env, controller, seed=seed, initial_poses=starts)
@@ -108,6 +121,8 @@ def main() -> int:
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--corners", action="store_true",
                         help="the anchor at the arena's centre, the others in its corners (corner_starts)")
+    parser.add_argument("--env", type=setting, action="append", metavar="KEY=VALUE", default=[],
+                        help="set an EnvConfig field for every team (repeatable): --env still_window_s=60")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
     args = parser.parse_args()
     try:
@@ -120,14 +135,21 @@ def main() -> int:
         parser.error(f"--omega must be a finite non-zero turning rate, got {args.omega}")
     if args.start_extent is not None and not args.start_extent > 0:
         parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
+    settings = tuple(args.env)
+    try:
+        minik_env.EnvConfig.from_kwargs(**dict(settings))  # a bad setting fails before any team runs
+    except (TypeError, ValueError) as error:
+        parser.error(f"--env: {error}")
     lines = ["| N | connected | within its bound | median time to connect [s] | slowest [s] (spread of its starts) | "
              "largest time / bound | not connected: share of known pairs when its time ran out (spread) |",
              "|---|---|---|---|---|---|---|"]
     for n in sizes:
-        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega, args.corners)
+        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega, args.corners, settings)
                 for seed in range(args.seeds)]
         lines.append(row(n, runs))
         print(lines[-1], flush=True)
+    if settings:
+        lines += ["", "EnvConfig settings for every team: " + ", ".join(f"{k}={v!r}" for k, v in settings) + "."]
     write_lines(lines, args.out)
     return 0
 

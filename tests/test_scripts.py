@@ -508,3 +508,18 @@ def test_a_stricter_range_factor_removes_the_tail_of_a_searchers_far_join():
                               settings=(("trust_range_factor", factor), ("still_window_s", 60.0)))["max_median"]
                for factor in (1.0, 1.25)]
     assert medians[0] > health.TARGET > medians[1]
+
+
+def test_discovery_table_sets_env_fields_and_refuses_bad_ones_before_any_team(tmp_path, monkeypatch):
+    table = load_script("discovery_table")
+    # random_feasible(3, 3, 1) from reset(seed=1): connected at 1.7 s by default; its far pair waits at 1.25: 3.0 s
+    times = [table.connect(3, 1, limit_s=30.0, settings=s)["time"]
+             for s in ((), (("trust_range_factor", 1.25), ("still_window_s", 60.0)))]
+    assert times == pytest.approx([1.7, 3.0])
+    monkeypatch.setattr(table, "connect", lambda *args: pytest.fail("a team ran"))
+    out = tmp_path / "discovery.md"
+    for bad in ("still_window_s=5", "bogus=1", "max_steps=10", "start_extent=4"):
+        monkeypatch.setattr(sys, "argv", ["discovery_table.py", "--env", bad, "--out", str(out)])
+        with pytest.raises(SystemExit) as stop:
+            table.main()
+        assert stop.value.code == 2 and not out.exists()

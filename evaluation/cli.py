@@ -15,6 +15,7 @@ import platform
 import re
 import sys
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from controllers.base import with_discovery
@@ -145,6 +146,25 @@ def env_setting(text: str) -> tuple[str, object]:
     except json.JSONDecodeError:
         value = raw
     return key, tuple(value) if isinstance(value, list) else value
+
+
+def env_setting_for(fixed: dict[str, str]) -> Callable[[str], tuple[str, object]]:
+    """The ``--env`` argument type of a script that sets the fields ``fixed`` itself (field -> how it is set, for the
+    message): :func:`env_setting`, refusing those fields too."""
+    def parse(text: str) -> tuple[str, object]:
+        key = text.partition("=")[0].strip()
+        if key in fixed:
+            raise argparse.ArgumentTypeError(f"{key} is {fixed[key]} in this script, not an --env setting")
+        return env_setting(text)
+    return parse
+
+
+def settings_note(settings: Iterable[tuple[str, object]], per: str = "episode") -> list[str]:
+    """The line a results file ends with when ``--env`` settings applied (none: no line)."""
+    settings = list(settings)
+    if not settings:
+        return []
+    return [f"EnvConfig settings for every {per}: " + ", ".join(f"{k}={v!r}" for k, v in settings) + "."]
 
 
 def resolve_task(text: str, rho: float | None = None) -> tuple[Suite, SuiteTask]:

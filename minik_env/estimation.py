@@ -421,7 +421,9 @@ class FrameEstimator:
 
     def _track_stillness(self) -> None:
         """A robot whose latest odometry lies beyond _STILL_RADIUS of where it stayed has moved: it stays there from
-        that odometry's time on."""
+        that odometry's time on. Only where ``still_window_s`` is on (the solver reads no stillness otherwise)."""
+        if not self.config.still_window_s:
+            return
         moved = ~(np.hypot(*(self._latest[:, :2] - self._still_at).T) <= _STILL_RADIUS)  # (N,), NaN: moved
         self._still_at[moved] = self._latest[moved, :2]
         self._still_since[moved] = self._latest_time[moved]

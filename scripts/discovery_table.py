@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E402
-from evaluation.cli import env_setting  # noqa: E402
+from evaluation.cli import env_setting_for, settings_note  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from minik_env import tasks  # noqa: E402
@@ -43,15 +43,8 @@ from minik_env import tasks  # noqa: E402
 CORNER_M = 3.0  # m, side of the squares in the arena's corners that --corners starts robots in
 LIMIT_FACTOR = 2.0  # a team is given this many times its bound, so that the table shows by how much one exceeds it
 CLOCK_S = 6100.0  # s, the env's clock then (the bound of starts across the 20 m arena: 3,025 s)
-FIXED = ("max_steps", "hold_steps", "start_extent")  # EnvConfig fields the script sets: not --env settings
-
-
-def setting(text: str) -> tuple[str, object]:
-    """``--env KEY=VALUE`` (:func:`evaluation.cli.env_setting`), but not the fields this script sets itself."""
-    key = text.partition("=")[0].strip()
-    if key in FIXED:
-        raise argparse.ArgumentTypeError(f"{key} is set by this script (--limit-s, --start-extent), not by --env")
-    return env_setting(text)
+FIXED = {"max_steps": "set by --limit-s", "hold_steps": "set by --limit-s",
+         "start_extent": "set by --start-extent"}  # EnvConfig fields the script sets: not --env settings
 
 
 def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
@@ -121,7 +114,7 @@ def main() -> int:
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--corners", action="store_true",
                         help="the anchor at the arena's centre, the others in its corners (corner_starts)")
-    parser.add_argument("--env", type=setting, action="append", metavar="KEY=VALUE", default=[],
+    parser.add_argument("--env", type=env_setting_for(FIXED), action="append", metavar="KEY=VALUE", default=[],
                         help="set an EnvConfig field for every team (repeatable): --env still_window_s=60")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
     args = parser.parse_args()
@@ -149,7 +142,7 @@ def main() -> int:
         lines.append(row(n, runs))
         print(lines[-1], flush=True)
     if settings:
-        lines += ["", "EnvConfig settings for every team: " + ", ".join(f"{k}={v!r}" for k, v in settings) + "."]
+        lines += ["", *settings_note(settings, per="team")]
     write_lines(lines, args.out)
     return 0
 

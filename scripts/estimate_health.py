@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from evaluation.cli import env_setting, split_specs  # noqa: E402
+from evaluation.cli import env_setting_for, settings_note, split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
@@ -60,14 +60,6 @@ def connected(adjacency: np.ndarray) -> bool:
         reached |= new
         frontier = np.flatnonzero(new).tolist()
     return bool(reached.all())
-
-
-def setting(text: str) -> tuple[str, object]:
-    """``--env KEY=VALUE`` (:func:`evaluation.cli.env_setting`), but not the fields this script fixes itself."""
-    key = text.partition("=")[0].strip()
-    if key in FIXED:
-        raise argparse.ArgumentTypeError(f"{key} is {FIXED[key]} in this script, not an --env setting")
-    return env_setting(text)
 
 
 def make_env(n: int, goal: int, steps: int, settings: tuple = ()) -> MinikParallelEnv:
@@ -187,7 +179,7 @@ def main() -> int:
                         help="reset seed(s): the starts and the sensor noise; S, A-B or comma-separated")
     parser.add_argument("--steps", type=int, default=1500, help="episode limit (steps of 0.1 s)")
     parser.add_argument("--jobs", type=int, default=1, help="episodes run in this many processes")
-    parser.add_argument("--env", type=setting, action="append", metavar="KEY=VALUE", default=[],
+    parser.add_argument("--env", type=env_setting_for(FIXED), action="append", metavar="KEY=VALUE", default=[],
                         help="set an EnvConfig field for every episode (repeatable): --env window_s=30")
     estimator_knobs.add_arguments(parser)
     parser.add_argument("--out", type=Path, default=Path("out/estimate_health.md"))
@@ -225,9 +217,7 @@ def main() -> int:
                      f"{fmt(r['share_over'], '.2f')} | {r['wrong']} | {r['wrong_fresh']} | "
                      f"{fmt(r['wrong_median_age'], '.1f')} | {fmt(r['last_fresh_wrong'], '.1f')} |")
         print(lines[-1], flush=True)
-    summary = verdict(rows)
-    if settings:
-        summary.append("EnvConfig settings for every episode: " + ", ".join(f"{k}={v!r}" for k, v in settings) + ".")
+    summary = verdict(rows) + settings_note(settings)
     lines += [""] + summary
     print("\n".join(summary), flush=True)
     write_lines(lines, args.out)

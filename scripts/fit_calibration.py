@@ -23,17 +23,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
-from evaluation.suite import load_suite  # noqa: E402
 from minik_env.geometry import wrap_angle  # noqa: E402
+from scripts.estimate_health import make_env  # noqa: E402
 
 
 def rotation_z(n: int, spec: str, goal: int = 0, seed: int = 0, steps: int = 1500, every: int = 10) -> dict:
     """z of every trusted pair fit, every ``every`` steps: ``{"z": (K,), "age": (K,) s}``."""
-    task = load_suite(f"random-{n}").tasks[goal].task
-    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=steps, noise_level=0.05)
+    env = make_env(n, goal, steps)
     controller = make_controller(spec)
     obs = start_episode(env, controller, seed=seed)
     z, age = [], []

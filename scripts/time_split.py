@@ -39,7 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controllers import make_controller  # noqa: E402
 from controllers.discovery import Discovery  # noqa: E402
-from evaluation.cli import env_setting, split_specs  # noqa: E402
+from evaluation.cli import env_setting, settings_note, split_specs  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
 from evaluation.runner import make_job  # noqa: E402
@@ -126,7 +126,7 @@ def main() -> int:
                      f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
         print(lines[-1], flush=True)
     if args.env:
-        lines += ["", "EnvConfig settings for every episode: " + ", ".join(f"{k}={v!r}" for k, v in args.env) + "."]
+        lines += ["", *settings_note(args.env)]
     write_lines(lines, args.out)
     if args.episodes is not None:
         write_lines(episodes, args.episodes)

@@ -129,6 +129,17 @@ def verdict(rows: list[dict]) -> list[str]:
     return lines
 
 
+def realized(rows: list[dict], dt: float = 0.1) -> list[str]:
+    """Per controller: its episodes realized within the limit, and their median time to realize (s)."""
+    lines = []
+    for spec in dict.fromkeys(r["controller"] for r in rows):
+        done = [r["steps"] * dt for r in rows if r["controller"] == spec and r["realized"]]
+        total = sum(r["controller"] == spec for r in rows)
+        median = f", median {np.median(done):.1f} s" if done else ""
+        lines.append(f"- `{spec}` realized {len(done)} of {total}{median}")
+    return lines
+
+
 def plot(rows: list[dict], path: Path, settings: tuple = ()) -> None:
     """Every connected episode's largest median error against N, one colour per controller, and the target; the
     ``--env`` settings in the title."""
@@ -217,7 +228,7 @@ def main() -> int:
                      f"{fmt(r['share_over'], '.2f')} | {r['wrong']} | {r['wrong_fresh']} | "
                      f"{fmt(r['wrong_median_age'], '.1f')} | {fmt(r['last_fresh_wrong'], '.1f')} |")
         print(lines[-1], flush=True)
-    summary = verdict(rows) + settings_note(settings)
+    summary = verdict(rows) + ["Realized within --steps:"] + realized(rows) + settings_note(settings)
     lines += [""] + summary
     print("\n".join(summary), flush=True)
     write_lines(lines, args.out)

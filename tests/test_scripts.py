@@ -177,6 +177,10 @@ def test_estimate_health_reads_seed_ranges_and_gives_its_verdict_over_every_epis
     lines = health.verdict(rows)
     assert lines[0].startswith("Episodes whose team connected by sight: 3 of 4;") and lines[0].endswith(": 1.")
     assert lines[1:] == ["- seed 1, N = 3, `discovery+law`: 0.113 m"]
+    for r, steps, done in zip(rows, (400, 500, 1500, 801), (True, True, False, True)):
+        r.update(steps=steps, realized=done)
+    assert health.realized(rows) == ["- `discovery+law` realized 2 of 2, median 45.0 s",
+                                     "- `discovery+planner` realized 1 of 2, median 80.1 s"]
     health.plot(rows, tmp_path / "plot" / "health.png")
     assert (tmp_path / "plot" / "health.png").stat().st_size > 1000
 

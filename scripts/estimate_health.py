@@ -17,8 +17,9 @@ Usage: ``python scripts/estimate_health.py [--sizes 3,5,7,10] [--controllers dis
 discovery+random:seed=0] [--goal 0] [--seed 0 | --seed 0-24 | --seed 3,7] [--steps 1500] [--jobs 1] [--env
 KEY=VALUE ...] [--trust-floor M] [--lever-arm M] [--out out/estimate_health.md] [--plot PATH]``. One row per seed,
 N and controller, then the verdict on the target: how many episodes' teams connected by sight, and which of them
-broke 0.1 m; the plot (``--plot``, by default ``--out`` with ``.png``) shows every connected episode's largest
-median error against N.
+broke 0.1 m; then per controller how many episodes were realized within ``--steps`` and their median time. The
+plot (``--plot``, by default ``--out`` with ``.png``) shows every connected episode's largest median error against
+N.
 ``--jobs`` runs episodes in that many processes (the rows are the same). ``--env KEY=VALUE`` sets an EnvConfig field
 for every episode, as ``minik bench --env`` does (``--env window_s=30``; not ``noise_level`` or ``max_steps``, which
 the script fixes), and the verdict names the settings. ``--trust-floor`` and ``--lever-arm`` are experiments, not

@@ -2,7 +2,8 @@
 
 Card
 ----
-``Discovery(controller="law", omega=None, min_time=None, max_time=None, explore=True, spacing=5.0)``,
+``Discovery(controller="law", omega=None, min_time=None, max_time=None, explore=True, spacing=5.0,
+seen_turns=2)``,
 registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
 ``omega=None`` takes the task controller's ``discovery_omega`` where it has one (the planner's: pi/3 rad/s, the
 reference robots' omega_max, a turn in 6 s), else :data:`DEFAULT_OMEGA` (pi/6, a turn in 12 s: the law and the
@@ -36,8 +37,11 @@ Phases, per robot and from its own observation only:
     within 1 m it turns in place until every such robot is behind it, then drives straight on (its carrot moves on
     at ``v_max`` while it turns, so it gives up a stretch of spiral beyond a gap too narrow to pass);
   - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
-    fit of the pair, fresh, not yet trusted) stops and turns for two turns, since driving on would lose the
-    sightings before they are trusted; once it knows the anchor it is a beacon;
+    fit of the pair, fresh, not yet trusted) stops and turns for two turns (PAUSE_TURNS), since driving on would
+    lose the sightings before they are trusted, and on while that fit still gets data within a turn, up to
+    ``seen_turns`` turns in all (2 by default: two turns whatever happens; 6 beside the estimator's far-pair
+    settings, ``trust_range_factor`` and ``still_window_s``, under which a pair 4 m apart needs 30-60 s of
+    sightings); once it knows the anchor it is a beacon;
   - a spiral SPIRAL_RADIUS (15 m) wide has run along the arena's walls, and there the odometry fails: the wheel
     encoders count on while a wall holds the robot (``odometry="encoder"``), so that a searcher in a corner of the
     arena, sliding round the walls, drifted by metres and never came within the camera range of an anchor at the
@@ -69,7 +73,9 @@ The wrapped controller is called at every step with all observations, so its own
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
-Version history: straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
+Version history: ``seen_turns``, a searcher that stays stopped while it is seen (December 2026; 2, the
+default, is the stop of before: under the far-pair settings the searcher of random-3 from seed 23, found 4.2 m
+from the anchor, drove on after its two turns, before the pair was sure enough, and the team never connected). Straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
 started in a corner with the anchor at the centre never connected, its spiral slid round the walls); a lost task
 controller's robot searches again (December 2026, the ``anywhere`` suite). A robot whose
 task controller judges its link poor turns at the controller's
@@ -110,16 +116,18 @@ SPIRAL_RADIUS = 15.0  # m: a spiral this wide has run along walls, where encoder
 LEG_LENGTH = 10.0  # m of odometry per straight leg beyond the spiral, each in a random direction
 
 
-def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float) -> float:
+def connect_time_bound(distance: float, spacing: float, v_max: float, full_turn: float,
+                       pause_turns: float = PAUSE_TURNS) -> float:
     """Seconds within which a searcher whose start lies ``distance`` metres from a still beacon passes within
     ``spacing / 2`` of it: the turns before the search, the spiral's path to radius ``r = distance + spacing / 2``
     (about ``pi r^2 / spacing`` metres; a point at ``distance`` lies between two turns of the spiral, and the outer
-    one may be the nearer) at ``v_max``, and one stop of PAUSE_TURNS full turns once it is seen. ``distance`` is
+    one may be the nearer) at ``v_max``, and one stop of ``pause_turns`` full turns once it is seen (PAUSE_TURNS;
+    a Discovery's ``seen_turns``, the longest it stops). ``distance`` is
     at most the diagonal of the starts' bounding box, ``sqrt(2)`` times their spread. A bound of the search's
     geometry, not a proof: contacts, walls and odometry drift bend the spiral, and a beacon at the edge of the
     camera's range may see a searcher too rarely to trust it (``scripts/discovery_table.py`` measures it)."""
     radius = distance + spacing / 2
-    return (SEARCH_AFTER_TURNS + PAUSE_TURNS) * full_turn + math.pi * radius**2 / (spacing * v_max)
+    return (SEARCH_AFTER_TURNS + pause_turns) * full_turn + math.pi * radius**2 / (spacing * v_max)
 
 
 def from_task_controller(declaration: Callable[[str], Any], omega: float | None,
@@ -148,14 +156,15 @@ class Discovery:
 
     def __init__(self, controller: Controller | str = "law", omega: float | None = None,
                  min_time: float | None = None, max_time: float | None = None, explore: bool = True,
-                 spacing: float = 5.0) -> None:
+                 spacing: float = 5.0, seen_turns: float = PAUSE_TURNS) -> None:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`; omega: turning
         rate in rad/s (sign = direction, not 0; None: the controller's ``discovery_omega``, else
         :data:`DEFAULT_OMEGA`; a rate beyond the robots' ``omega_max`` turns at ``omega_max``, and the full turn is
         timed at that rate); min_time: stay in discovery at least this long (None: the controller's
         ``discovery_min_time``, else one full turn); max_time: hand over after this many seconds regardless;
         explore: search when a full turns did not find the anchor; spacing: metres between the turns of a
-        searcher's spiral (> 0). Numbers must be finite, not bools."""
+        searcher's spiral (> 0); seen_turns: the most full turns a searcher stays stopped while it is being seen
+        (>= PAUSE_TURNS, the least; :meth:`_pause`). Numbers must be finite, not bools."""
         controller = build_controller(controller) if isinstance(controller, str) else controller
         taken = from_task_controller(lambda name: getattr(controller, name, None), omega, min_time)
         omega, min_time = taken["omega"], taken["min_time"]
@@ -167,11 +176,12 @@ class Discovery:
         if max_time is not None and check_number("max_time", max_time, none=True) < bound:
             raise ValueError(f"max_time must be None or >= min_time ({bound}), got {max_time!r}")
         check_number("spacing", spacing, low=0.0, strict=True)
+        check_number("seen_turns", seen_turns, low=PAUSE_TURNS)
         explore = check_bool("explore", explore)
         self.controller = controller
         self.omega, self.max_time = float(omega), max_time
         self._min_time = None if min_time is None else float(min_time)
-        self.explore, self.spacing = explore, float(spacing)
+        self.explore, self.spacing, self.seen_turns = explore, float(spacing), float(seen_turns)
         self.full_turn, self.min_time = self._timing(abs(self.omega))
         self.phases: dict[str, str] = {}
 
@@ -267,21 +277,29 @@ class Discovery:
             self.controller.inbox(messages)
 
     def _pause(self, agent: str, view, elapsed: float, full_turn: float) -> bool:
-        """Whether a searcher stops and turns. It stops when some robot it does not know has an estimate forming (a
-        fit of the pair, fresh but not yet trusted: the unknown slot's age is at most FORMING_S), so it is being
-        seen and passing on would lose the sightings before they are trusted; it stays for PAUSE_TURNS full turns
-        (the cameras sweep past each other once a turn), unless it comes to know the anchor, then drives on for
-        at least a full turn before it stops again."""
+        """Whether a searcher stops and turns. It stops when it is being seen by some robot it does not know (a fit
+        of the pair is forming: fresh, not yet trusted, :meth:`_seen` within FORMING_S), since passing on would lose
+        the sightings before they are trusted; it stays for PAUSE_TURNS full turns (the cameras sweep past each other
+        once a turn), and on while it is still being seen (a forming fit with data from the last full turn), up to
+        ``seen_turns`` full turns in all, unless it comes to know the anchor; then it drives on for at least a full
+        turn before it stops again."""
         if agent in self._paused_at:
-            if elapsed - self._paused_at[agent] < PAUSE_TURNS * full_turn:
+            held = elapsed - self._paused_at[agent]
+            if held < PAUSE_TURNS * full_turn or (held < self.seen_turns * full_turn and self._seen(view, full_turn)):
                 return True
             del self._paused_at[agent]
             self._drive_until[agent] = elapsed + full_turn
             return False
-        if elapsed >= self._drive_until[agent] and bool(np.any(~view.known & (view.age <= FORMING_S))):
+        if elapsed >= self._drive_until[agent] and self._seen(view, FORMING_S):
             self._paused_at[agent] = elapsed
             return True
         return False
+
+    @staticmethod
+    def _seen(view, within: float) -> bool:
+        """Whether a fit of the pair with some robot the searcher does not know has data at most ``within`` seconds
+        old (the unknown slot's age: a robot being seen but not yet known)."""
+        return bool(np.any(~view.known & (view.age <= within)))
 
     def _spiral_point(self, agent: str, angle: float) -> np.ndarray:
         """The point of ``agent``'s spiral at ``angle`` (rad from the initial heading), in the robot's F^i(0)."""

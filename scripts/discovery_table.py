@@ -16,7 +16,9 @@ bound (at most 1: every team within its bound); the teams not connected, with th
 their time ran out.
 
 Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s S]
-[--start-extent M | --corners] [--omega W] [--env KEY=VALUE ...] [--out out/discovery_table.md]``. ``--env`` sets
+[--start-extent M | --corners] [--omega W] [--seen-turns T] [--env KEY=VALUE ...] [--out out/discovery_table.md]``.
+``--seen-turns`` is the discovery's ``seen_turns`` (``discovery:seen_turns=T``; 2, the least, by default); each
+team's bound then counts one stop of that many turns. ``--env`` sets
 an EnvConfig field for every team, as ``minik bench --env`` does (``--env trust_range_factor=1.25``; not the fields
 the script sets itself: ``max_steps``, ``hold_steps``, ``start_extent``).
 """
@@ -34,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from controllers.discovery import DEFAULT_OMEGA, connect_time_bound  # noqa: E402
+from controllers.discovery import DEFAULT_OMEGA, PAUSE_TURNS, connect_time_bound  # noqa: E402
 from evaluation.cli import env_setting_for, settings_note  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
@@ -67,20 +69,23 @@ def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
 
 
 def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float | None = None,
-            omega: float = DEFAULT_OMEGA, corners: bool = False, settings: tuple = ()) -> dict:
+            omega: float = DEFAULT_OMEGA, corners: bool = False, settings: tuple = (),
+            seen_turns: float = PAUSE_TURNS) -> dict:
     """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or LIMIT_FACTOR times
     its bound where ``limit_s`` is None), its bound [s], and the share of known pairs at the end. ``corners``: the
-    starts of :func:`corner_starts` instead of the env's random ones; ``settings``: the ``--env`` fields and values."""
+    starts of :func:`corner_starts` instead of the env's random ones; ``settings``: the ``--env`` fields and values;
+    ``seen_turns``: the discovery's (its bound counts a stop of that many turns)."""
     A, _ = tasks.random_feasible(n, 3.0, seed)
     steps = max(1, round((CLOCK_S if limit_s is None else limit_s) / minik_env.EnvConfig.dt)) + 1
     env = minik_env.parallel_env(A, 3.0, max_steps=steps, hold_steps=steps + 1, start_extent=start_extent,
                                  **dict(settings))
-    controller = make_controller(f"discovery:omega={omega!r}+stop")
+    controller = make_controller(f"discovery:omega={omega!r},seen_turns={seen_turns!r}+stop")
     starts = corner_starts(n, seed, env.config) if corners else None
     obs = start_episode(env, controller, seed=seed, initial_poses=starts)
     spread = float(np.ptp(env.world.poses[:, :2], axis=0).max())
     search = next(iter(controller.members.values()))  # one robot's Discovery (the team runs one per robot)
-    bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn)
+    bound = connect_time_bound(math.sqrt(2) * spread, search.spacing, env.config.v_max, search.full_turn,
+                               search.seen_turns)
     limit = LIMIT_FACTOR * bound if limit_s is None else limit_s
     if limit > steps * env.config.dt:
         raise ValueError(f"team of {n}, seed {seed}: its time, {limit:.0f} s, exceeds the {CLOCK_S:.0f} s clock")
@@ -114,6 +119,8 @@ def main() -> int:
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--corners", action="store_true",
                         help="the anchor at the arena's centre, the others in its corners (corner_starts)")
+    parser.add_argument("--seen-turns", type=float, default=float(PAUSE_TURNS),
+                        help="the discovery's seen_turns (>= 2): the most turns a searcher stops while seen")
     parser.add_argument("--env", type=env_setting_for(FIXED), action="append", metavar="KEY=VALUE", default=[],
                         help="set an EnvConfig field for every team (repeatable): --env still_window_s=60")
     parser.add_argument("--out", type=Path, default=Path("out/discovery_table.md"))
@@ -128,6 +135,10 @@ def main() -> int:
         parser.error(f"--omega must be a finite non-zero turning rate, got {args.omega}")
     if args.start_extent is not None and not args.start_extent > 0:
         parser.error(f"--start-extent must be > 0 m, got {args.start_extent}")
+    try:
+        make_controller(f"discovery:seen_turns={args.seen_turns!r}+stop")  # a bad value fails before any team runs
+    except ValueError as error:
+        parser.error(f"--seen-turns: {error}")
     settings = tuple(args.env)
     try:
         minik_env.EnvConfig.from_kwargs(**dict(settings))  # a bad setting fails before any team runs
@@ -137,7 +148,8 @@ def main() -> int:
              "largest time / bound | not connected: share of known pairs when its time ran out (spread) |",
              "|---|---|---|---|---|---|---|"]
     for n in sizes:
-        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega, args.corners, settings)
+        runs = [connect(n, seed, args.limit_s, args.start_extent, args.omega, args.corners, settings,
+                        args.seen_turns)
                 for seed in range(args.seeds)]
         lines.append(row(n, runs))
         print(lines[-1], flush=True)

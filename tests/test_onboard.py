@@ -313,6 +313,30 @@ def test_discovery_searches_with_one_robot_per_group_that_does_not_know_the_anch
     assert ctrl.phases["robot_2"] == "turn"
 
 
+@pytest.mark.parametrize("seen_turns, seen_for, stopped", [(2, 600, 240), (4, 600, 480), (4, 300, 415)],
+                         ids=["default", "seen-throughout", "seen-no-more"])
+def test_a_searcher_stays_stopped_while_it_is_seen_up_to_seen_turns(seen_turns, seen_for, stopped):
+    # robot_2 searches (it knows nobody after two turns of 12 s); a fit of it and robot_0 forming stops it. It turns
+    # for two turns, then on while the fit has data from the last turn (12 s), up to seen_turns turns: seen for
+    # 600 calls it stays 2 or 4 turns; seen for 300 calls it drives on once that data is more than a turn old
+    n = 3
+    spec = TeamSpec.from_task(Task(np.ones((n, n), dtype=int) - np.eye(n, dtype=int), 3.0),
+                              EnvConfig(omega_max=math.pi / 3, v_max=0.2, dt=DT))
+    ctrl = Discovery(_Forward(), seen_turns=seen_turns)
+    ctrl.reset(spec)
+    known, odo = np.zeros((n, n), dtype=bool), np.zeros((n, 3))
+    for _ in range(241):
+        ctrl({f"robot_{i}": _view_obs(known, odo, i) for i in range(n)})
+    assert ctrl.phases["robot_2"] == "explore"
+    turning = []
+    for call in range(700):
+        age = np.where(known | np.eye(n, dtype=bool), 0.0, MAX_AGE)
+        age[2, 0] = 0.5 if call < seen_for else 0.5 + (call - seen_for + 1) * DT  # its data ages once unseen
+        act = ctrl({f"robot_{i}": _view_obs(known, odo, i, age) for i in range(n)})
+        turning.append(bool(np.allclose(act["robot_2"], [0.0, 0.5])))
+    assert abs(turning.index(False) - stopped) <= 1  # to a call: the times are sums of dt
+
+
 def test_a_robot_whose_task_controller_is_lost_searches_again_around_where_it_is():
     # robot_1 has handed over to its task (it knows everyone); when its task controller says it is lost (the
     # planner's ``lost``: it looked and saw nobody) it drives a new spiral centred where it stands, and hands back

@@ -228,6 +228,9 @@ def test_discovery_table_times_teams_within_their_bound():
     # the planner's turn, pi/3: the same team connects sooner, within its own (shorter) bound
     fast = discovery.connect(3, 3, 120.0, omega=math.pi / 3)
     assert fast["bound"] < split["bound"] and fast["time"] is not None and fast["time"] <= fast["bound"]
+    # a searcher that may stay six turns while it is seen: its bound counts that stop, 4 turns of 12 s longer
+    patient = discovery.connect(3, 3, 120.0, seen_turns=6.0)
+    assert patient["bound"] == pytest.approx(split["bound"] + 4 * 12.0) and patient["time"] <= patient["bound"]
 
 
 def test_time_split_adds_up_to_the_time_to_realize():
@@ -514,6 +517,18 @@ def test_a_stricter_range_factor_removes_the_tail_of_a_searchers_far_join():
     assert medians[0] > health.TARGET > medians[1]
 
 
+def test_a_searcher_that_stays_while_it_is_seen_joins_a_far_pair_under_the_far_pair_settings():
+    # random-3 from reset(seed=23), the planner, trust_range_factor 1.25 and still_window_s 60: the searcher, found
+    # 4.2 m from the anchor, drives on after its two turns before the pair is sure enough and never comes back
+    # within 150 s; staying while it is seen (seen_turns=6) the pair is trusted, and the team realizes the goal
+    health = load_script("estimate_health")
+    settings = (("trust_range_factor", 1.25), ("still_window_s", 60.0))
+    two, six = (health.episode(3, spec, 0, 1500, seed=23, settings=settings)
+                for spec in ("discovery+planner", "discovery:seen_turns=6+planner"))
+    assert two["connected_steps"] == 0 and not two["realized"]
+    assert six["realized"] and six["max_median"] < health.TARGET
+
+
 def test_discovery_table_sets_env_fields_and_refuses_bad_ones_before_any_team(tmp_path, monkeypatch):
     table = load_script("discovery_table")
     # random_feasible(3, 3, 1) from reset(seed=1): connected at 1.7 s by default; its far pair waits at 1.25: 3.0 s
@@ -522,8 +537,9 @@ def test_discovery_table_sets_env_fields_and_refuses_bad_ones_before_any_team(tm
     assert times == pytest.approx([1.7, 3.0])
     monkeypatch.setattr(table, "connect", lambda *args: pytest.fail("a team ran"))
     out = tmp_path / "discovery.md"
-    for bad in ("still_window_s=5", "bogus=1", "max_steps=10", "start_extent=4"):
-        monkeypatch.setattr(sys, "argv", ["discovery_table.py", "--env", bad, "--out", str(out)])
+    for bad in (["--env", "still_window_s=5"], ["--env", "bogus=1"], ["--env", "max_steps=10"],
+                ["--env", "start_extent=4"], ["--seen-turns", "1"], ["--seen-turns", "nan"]):
+        monkeypatch.setattr(sys, "argv", ["discovery_table.py", *bad, "--out", str(out)])
         with pytest.raises(SystemExit) as stop:
             table.main()
         assert stop.value.code == 2 and not out.exists()

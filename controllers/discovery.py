@@ -3,7 +3,7 @@
 Card
 ----
 ``Discovery(controller="law", omega=None, min_time=None, max_time=None, explore=True, spacing=5.0,
-seen_turns=2)``,
+seen_turns=6)``,
 registered as ``"discovery"``; compose it with a spec: ``discovery+law``, ``discovery:omega=0.4+law:k=3``.
 ``omega=None`` takes the task controller's ``discovery_omega`` where it has one (the planner's: pi/3 rad/s, the
 reference robots' omega_max, a turn in 6 s), else :data:`DEFAULT_OMEGA` (pi/6, a turn in 12 s: the law and the
@@ -39,9 +39,9 @@ Phases, per robot and from its own observation only:
   - a searcher that is being seen (the slot of a robot it does not know shows the age of an estimate forming: a
     fit of the pair, fresh, not yet trusted) stops and turns for two turns (PAUSE_TURNS), since driving on would
     lose the sightings before they are trusted, and on while that fit still gets data within a turn, up to
-    ``seen_turns`` turns in all (2 by default: two turns whatever happens; 6 beside the estimator's far-pair
-    settings, ``trust_range_factor`` and ``still_window_s``, under which a pair 4 m apart needs 30-60 s of
-    sightings); once it knows the anchor it is a beacon;
+    ``seen_turns`` turns in all (SEEN_TURNS, 6, by default: under the estimator's far-pair defaults,
+    ``trust_range_factor`` and ``still_window_s``, a pair 4 m apart needs 30-60 s of sightings; 2 is the stop of
+    ``minik_v5``, two turns whatever happens); once it knows the anchor it is a beacon;
   - a spiral SPIRAL_RADIUS (15 m) wide has run along the arena's walls, and there the odometry fails: the wheel
     encoders count on while a wall holds the robot (``odometry="encoder"``), so that a searcher in a corner of the
     arena, sliding round the walls, drifted by metres and never came within the camera range of an anchor at the
@@ -73,7 +73,8 @@ The wrapped controller is called at every step with all observations, so its own
 on as usual; its actions are replaced for robots still in discovery. ``reset(spec)`` resets both and reads the
 spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
-Version history: ``seen_turns``, a searcher that stays stopped while it is seen (December 2026; 2, the
+Version history: ``seen_turns=6`` by default with the env's far-pair defaults (``minik_v6``, December 2026).
+``seen_turns``, a searcher that stays stopped while it is seen (December 2026; 2, the
 default, is the stop of before: under the far-pair settings the searcher of random-3 from seed 23, found 4.2 m
 from the anchor, drove on after its two turns, before the pair was sure enough, and the team never connected). Straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
 started in a corner with the anchor at the centre never connected, its spiral slid round the walls); a lost task
@@ -110,6 +111,7 @@ ANCHOR = 0  # index of the robot the search is anchored on
 SEARCH_AFTER_TURNS = 2  # full turns before a robot that does not know the anchor searches
 FORMING_S = 1.0  # s: an unknown robot's estimate this fresh is forming (the searcher is being seen)
 PAUSE_TURNS = 2  # full turns a searcher stops for a forming estimate
+SEEN_TURNS = 6  # full turns a searcher stays at most while it is still being seen (Discovery's seen_turns)
 CLEARANCE = 1.0  # m: a searcher keeps this far from the robots it knows, and so does its carrot
 LOOKAHEAD = 0.5  # m: a searcher steers to the first point of its spiral at least this far from it
 SPIRAL_RADIUS = 15.0  # m: a spiral this wide has run along walls, where encoder odometry fails; legs follow
@@ -156,7 +158,7 @@ class Discovery:
 
     def __init__(self, controller: Controller | str = "law", omega: float | None = None,
                  min_time: float | None = None, max_time: float | None = None, explore: bool = True,
-                 spacing: float = 5.0, seen_turns: float = PAUSE_TURNS) -> None:
+                 spacing: float = 5.0, seen_turns: float = SEEN_TURNS) -> None:
         """controller: the task controller, or a spec for :func:`controllers.base.make_controller`; omega: turning
         rate in rad/s (sign = direction, not 0; None: the controller's ``discovery_omega``, else
         :data:`DEFAULT_OMEGA`; a rate beyond the robots' ``omega_max`` turns at ``omega_max``, and the full turn is

@@ -91,12 +91,12 @@ class EstimatorConfig:
     window_s: float = 10.0  # observations older than this are forgotten (reference)
     min_displacement: float = 0.3  # m between the two observations used by the seed's methods
     # lsq: a pair is trusted only once its variance at max(the gate's lever, this times the mean range of its
-    # sightings) is under the gate (0: the gate's lever alone), so a far pair, whose rotation chains carry farther,
-    # must be surer
-    trust_range_factor: float = 0.0
+    # sightings) is under the gate (0: the gate's lever alone, minik_v5), so a far pair, whose rotation chains carry
+    # farther, must be surer
+    trust_range_factor: float = 1.25
     # s, lsq: correspondences of two robots that have both stayed within 5 cm (odometry) since they were made, such as
-    # robots turning in place, outlive window_s up to this age (0: off; else longer than window_s)
-    still_window_s: float = 0.0
+    # robots turning in place, outlive window_s up to this age (0: off, minik_v5; else longer than window_s)
+    still_window_s: float = 60.0
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
 
@@ -183,7 +183,7 @@ class EnvConfig:
                              f"would pass through walls and other robots; raise substeps or lower dt or v_max")
         if 0.0 < self.still_window_s <= self.window_s:
             raise ValueError(f"still_window_s must be 0 (off) or longer than window_s ({self.window_s:g} s), got "
-                             f"{self.still_window_s!r}")
+                             f"{self.still_window_s!r}: with a window_s that long, set still_window_s=0 or above it")
         if not isinstance(self.goal_in_observation, bool):
             raise ValueError(f"goal_in_observation must be True or False, got {self.goal_in_observation!r}")
         if self.max_robots is not None and not (type(self.max_robots) is int and 2 <= self.max_robots <= 1000):

@@ -95,7 +95,7 @@ PettingZoo's wrappers read it.
   body's true velocity (a robot always knows its own motion; for tests and ablations). The two agree in free space
   (the world tracks commands exactly there). ``odometry_noise=0``: per-step multiplicative noise on the integrated
   v and omega.
-- ``trust_range_factor=0``, ``still_window_s=0`` (lsq, both off by default): a pair is trusted only once its
+- ``trust_range_factor=1.25``, ``still_window_s=60`` (lsq; 0 turns either off, as in ``minik_v5``): a pair is trusted only once its
   variance at ``max(3 m, trust_range_factor x the mean range of its sightings)`` is under the trust gate, so a far
   pair, whose rotation the chains carry farther, must be surer; and the correspondences of two robots that have both
   stayed within 5 cm (odometry) since they were made, such as robots turning in place, outlive ``window_s`` up to
@@ -119,6 +119,10 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v6`` (December 2026): ``trust_range_factor=1.25`` and ``still_window_s=60`` by default (both 0 in
+  ``minik_v5``: ``minik_env.parallel_env(A, rho, trust_range_factor=0, still_window_s=0)`` runs its episodes);
+  the discovery motion's searcher stays while it is seen (``controllers.discovery.Discovery(seen_turns=6)``, 2
+  before). Dynamics, rewards and the observation layout are unchanged.
 - ``minik_v5``, later (December 2026): the opt-in ``trust_range_factor`` and ``still_window_s``; with their
   defaults (0, off) every episode is the same as before.
 - ``minik_v5``: on-board, a new fit of a pair that places its data more than 5 standard deviations from where the
@@ -196,7 +200,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v5",
+        "name": "minik_v6",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

@@ -17,7 +17,7 @@ their time ran out.
 
 Usage: ``python scripts/discovery_table.py [--sizes 3,5,7,10,15,20] [--seeds 25] [--limit-s S]
 [--start-extent M | --corners] [--omega W] [--seen-turns T] [--env KEY=VALUE ...] [--out out/discovery_table.md]``.
-``--seen-turns`` is the discovery's ``seen_turns`` (``discovery:seen_turns=T``; 2, the least, by default); each
+``--seen-turns`` is the discovery's ``seen_turns`` (``discovery:seen_turns=T``; its default, 6; 2 is the least); each
 team's bound then counts one stop of that many turns. ``--env`` sets
 an EnvConfig field for every team, as ``minik bench --env`` does (``--env trust_range_factor=1.25``; not the fields
 the script sets itself: ``max_steps``, ``hold_steps``, ``start_extent``).
@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
-from controllers.discovery import DEFAULT_OMEGA, PAUSE_TURNS, connect_time_bound  # noqa: E402
+from controllers.discovery import DEFAULT_OMEGA, SEEN_TURNS, connect_time_bound  # noqa: E402
 from evaluation.cli import env_setting_for, settings_note  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.metrics import write_lines  # noqa: E402
@@ -70,7 +70,7 @@ def corner_starts(n: int, seed: int, config: minik_env.EnvConfig) -> np.ndarray:
 
 def connect(n: int, seed: int, limit_s: float | None = None, start_extent: float | None = None,
             omega: float = DEFAULT_OMEGA, corners: bool = False, settings: tuple = (),
-            seen_turns: float = PAUSE_TURNS) -> dict:
+            seen_turns: float = SEEN_TURNS) -> dict:
     """One team: spread of the starts [m], time to connect [s] (None: not within ``limit_s``, or LIMIT_FACTOR times
     its bound where ``limit_s`` is None), its bound [s], and the share of known pairs at the end. ``corners``: the
     starts of :func:`corner_starts` instead of the env's random ones; ``settings``: the ``--env`` fields and values;
@@ -119,7 +119,7 @@ def main() -> int:
     parser.add_argument("--omega", type=float, default=DEFAULT_OMEGA, help="turning rate [rad/s], not 0")
     parser.add_argument("--corners", action="store_true",
                         help="the anchor at the arena's centre, the others in its corners (corner_starts)")
-    parser.add_argument("--seen-turns", type=float, default=float(PAUSE_TURNS),
+    parser.add_argument("--seen-turns", type=float, default=float(SEEN_TURNS),
                         help="the discovery's seen_turns (>= 2): the most turns a searcher stops while seen")
     parser.add_argument("--env", type=env_setting_for(FIXED), action="append", metavar="KEY=VALUE", default=[],
                         help="set an EnvConfig field for every team (repeatable): --env still_window_s=60")

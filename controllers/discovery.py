@@ -75,9 +75,10 @@ spec's agents, observation layout, ``omega_max``, ``v_max`` and ``dt``.
 
 Version history: ``seen_turns``, a searcher that stays stopped while it is seen (December 2026; 2, the
 default, is the stop of before: under the far-pair settings the searcher of random-3 from seed 23, found 4.2 m
-from the anchor, drove on after its two turns, before the pair was sure enough, and the team never connected). Straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher
-started in a corner with the anchor at the centre never connected, its spiral slid round the walls); a lost task
-controller's robot searches again (December 2026, the ``anywhere`` suite). A robot whose
+from the anchor, drove on after its two turns, before the pair was sure enough, and the team never connected).
+Straight legs in random directions beyond a spiral of SPIRAL_RADIUS (December 2026: a searcher started in a corner
+with the anchor at the centre never connected, its spiral slid round the walls); a lost task controller's robot
+searches again (December 2026, the ``anywhere`` suite). A robot whose
 task controller judges its link poor turns at the controller's
 ``discovery_poor_link_omega`` (December 2026: the planner's pi/3 turn had missed 3 of the communication table's 520
 episodes, at drop 0.9 and 5 s of delay, that realize at pi/6). ``omega=None`` takes the task controller's

@@ -95,14 +95,14 @@ PettingZoo's wrappers read it.
   body's true velocity (a robot always knows its own motion; for tests and ablations). The two agree in free space
   (the world tracks commands exactly there). ``odometry_noise=0``: per-step multiplicative noise on the integrated
   v and omega.
-- ``trust_range_factor=1.25``, ``still_window_s=60`` (lsq; 0 turns either off, as in ``minik_v5``): a pair is trusted only once its
-  variance at ``max(3 m, trust_range_factor x the mean range of its sightings)`` is under the trust gate, so a far
-  pair, whose rotation the chains carry farther, must be surer; and the correspondences of two robots that have both
-  stayed within 5 cm (odometry) since they were made, such as robots turning in place, outlive ``window_s`` up to
-  ``still_window_s`` seconds (0, or longer than ``window_s``), so that they go on adding up. With 1 and 60 the
-  median placement error while the team sees itself broke 0.1 m in 4 of 256 connected episodes of
-  ``scripts/estimate_health.py --seed 0-24`` instead of 8 of 255, with 1.25 and 60 in none of 242; far groups join
-  later (docs/estimation.md).
+- ``trust_range_factor=1.25``, ``still_window_s=60`` (lsq; 0 turns either off, as in ``minik_v5``): a pair is
+  trusted only once its variance at ``max(3 m, trust_range_factor x the mean range of its sightings)`` is under the
+  trust gate, so a far pair, whose rotation the chains carry farther, must be surer; and the correspondences of two
+  robots that have both stayed within 5 cm (odometry) since they were made, such as robots turning in place,
+  outlive ``window_s`` up to ``still_window_s`` seconds (0, or longer than ``window_s``), so that they go on adding
+  up. With both, and the discovery's searcher that stays while it is seen, the median placement error while the
+  team sees itself broke 0.1 m in none of the 246 connected episodes of ``scripts/estimate_health.py --seed
+  0-24``; with both off (``minik_v5``) in 8 of 255; far groups join later (docs/estimation.md).
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers

@@ -414,12 +414,13 @@ def test_a_far_first_sighting_is_not_trusted_until_the_fit_is_certain():
     assert Weighting(0.3, 0.0).trusted_variance() == pytest.approx(0.09 / 2)  # scales with the noise model
     assert Weighting(trust_sightings=None).trusted_variance() == math.inf
     assert Weighting(heading_sigma=None).trusted_variance() == math.inf
-    gated = run(traj[:1], seen, EstimatorConfig(method="lsq"), weighting, noise=0.2, seed=3)
+    config = EstimatorConfig(method="lsq", trust_range_factor=0.0)  # the gate at its own lever (3 m)
+    gated = run(traj[:1], seen, config, weighting, noise=0.2, seed=3)
     assert not gated[1].transforms()[2][0]
-    ungated = run(traj[:1], seen, EstimatorConfig(method="lsq"), Weighting(0.02, 0.05, heading_sigma=0.19,
-                                                                             trust_sightings=None), noise=0.2, seed=3)
+    ungated = run(traj[:1], seen, config, Weighting(0.02, 0.05, heading_sigma=0.19, trust_sightings=None), noise=0.2,
+                  seed=3)
     assert ungated[1].transforms()[2][0]
-    gated = run(traj, seen, EstimatorConfig(method="lsq"), weighting, noise=0.2, seed=3)
+    gated = run(traj, seen, config, weighting, noise=0.2, seed=3)
     assert gated[1].transforms()[2][0] and max_error(gated[1:], traj) < 0.15
     for bad in (0, -1.0, math.inf, True, "2"):
         with pytest.raises(ValueError, match="trust_sightings"):
@@ -606,7 +607,9 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     0); robots 1 and 2 no longer see each other. The new fit of pair 0-1 places its data 1 m from the old, sure one:
     it replaces it, and pair 1-2's fit, which no sighting renews, ages by the jump, so robot 2 follows 2-0-1. Without
     the test the old fit of pair 0-1 stays, for the one-way sightings at 3 m of a robot turning in place are never as
-    certain, and robot 1 is placed 1 m off."""
+    certain, and robot 1 is placed 1 m off. Both with the far-pair settings off (minik_v5): with the still window
+    the new sightings of robot 1 turning in place add up until they are surer than the old fit, which places it
+    without the test too."""
     from minik_env import estimation
 
     if not falsify:
@@ -624,7 +627,8 @@ def test_a_robot_that_slides_unseen_is_placed_by_the_new_sightings_not_the_old_s
     seen = np.repeat(ALL_SEEN[None], steps, axis=0)
     seen[jump_step:, 1, 2] = seen[jump_step:, 2, 1] = seen[jump_step:, 1, 0] = False
     rng = np.random.default_rng(0)
-    estimator = FrameEstimator(0, 3, EstimatorConfig(), Weighting(), all_roots=True)
+    estimator = FrameEstimator(0, 3, EstimatorConfig(trust_range_factor=0.0, still_window_s=0.0), Weighting(),
+                               all_roots=True)
     for k in range(steps):
         rel = relative_positions(trajectory[k])
         rel = rel + 0.02 * np.linalg.norm(rel, axis=-1, keepdims=True) * rng.standard_normal((3, 3, 2))
@@ -668,12 +672,13 @@ def _far_pair(seed: int, **settings) -> tuple[float | None, float]:
 
 
 def test_a_far_pair_must_be_surer_and_robots_that_stay_put_keep_their_sightings():
-    # by default the pair is trusted after 5.5 s; at a lever of its 4.2 m range (trust_range_factor=1) it is never
-    # trusted while the 10 s window holds the same few sightings of two turning robots, and with still_window_s the
-    # sightings of robots that stay put add up, so it is trusted after 13 s and placed surer
-    default = [_far_pair(seed) for seed in range(3)]
+    # with both settings off (minik_v5) the pair is trusted after 5.5 s; at a lever of its 4.2 m range
+    # (trust_range_factor=1) it is never trusted while the 10 s window holds the same few sightings of two turning
+    # robots, and with still_window_s the sightings of robots that stay put add up, so it is trusted after 13 s and
+    # placed surer
+    default = [_far_pair(seed, trust_range_factor=0.0, still_window_s=0.0) for seed in range(3)]
     assert all(at == pytest.approx(5.5) for at, _ in default)
-    assert _far_pair(0, trust_range_factor=1.0)[0] is None
+    assert _far_pair(0, trust_range_factor=1.0, still_window_s=0.0)[0] is None
     both = [_far_pair(seed, trust_range_factor=1.0, still_window_s=60.0) for seed in range(3)]
     assert all(12.0 < at < 15.0 for at, _ in both)
     assert sum(error for _, error in both) < 0.8 * sum(error for _, error in default)  # 0.065 m against 0.131 m

@@ -18,6 +18,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = sorted([*(ROOT / "scripts").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")])
 
 
+# the estimator settings of minik_v5 (both off), before the far-pair defaults
+V5 = (("trust_range_factor", 0.0), ("still_window_s", 0.0))
+
 def argparse_defaults(path: Path) -> dict[str, str]:
     """``{option: source of its default}`` of every ``add_argument(..., default=...)`` call in a script."""
     defaults = {}
@@ -228,9 +231,10 @@ def test_discovery_table_times_teams_within_their_bound():
     # the planner's turn, pi/3: the same team connects sooner, within its own (shorter) bound
     fast = discovery.connect(3, 3, 120.0, omega=math.pi / 3)
     assert fast["bound"] < split["bound"] and fast["time"] is not None and fast["time"] <= fast["bound"]
-    # a searcher that may stay six turns while it is seen: its bound counts that stop, 4 turns of 12 s longer
-    patient = discovery.connect(3, 3, 120.0, seen_turns=6.0)
-    assert patient["bound"] == pytest.approx(split["bound"] + 4 * 12.0) and patient["time"] <= patient["bound"]
+    # a searcher that may stay six turns while it is seen (the default): its bound counts that stop, 4 turns of 12 s
+    # longer than the two turns of seen_turns=2
+    brief = discovery.connect(3, 3, 120.0, seen_turns=2.0)
+    assert split["bound"] == pytest.approx(brief["bound"] + 4 * 12.0) and brief["time"] <= brief["bound"]
 
 
 def test_time_split_adds_up_to_the_time_to_realize():
@@ -500,7 +504,7 @@ def test_far_pairs_held_to_their_range_and_still_robots_keep_seed_13_under_the_t
     # 0.084 m (scripts/estimate_health.py --seed 0-24 --env trust_range_factor=1 --env still_window_s=60)
     health = load_script("estimate_health")
     settings = (("trust_range_factor", 1.0), ("still_window_s", 60.0))
-    before, after = (health.episode(3, "discovery+law", 0, 1000, seed=13, settings=s) for s in ((), settings))
+    before, after = (health.episode(3, "discovery+law", 0, 1000, seed=13, settings=s) for s in (V5, settings))
     assert before["max_median"] > health.TARGET
     assert after["realized"] and after["connected_steps"] > 100 and after["max_median"] < health.TARGET
 
@@ -520,20 +524,20 @@ def test_a_stricter_range_factor_removes_the_tail_of_a_searchers_far_join():
 def test_a_searcher_that_stays_while_it_is_seen_joins_a_far_pair_under_the_far_pair_settings():
     # random-3 from reset(seed=23), the planner, trust_range_factor 1.25 and still_window_s 60: the searcher, found
     # 4.2 m from the anchor, drives on after its two turns before the pair is sure enough and never comes back
-    # within 150 s; staying while it is seen (seen_turns=6) the pair is trusted, and the team realizes the goal
+    # within 150 s; staying while it is seen (seen_turns=6, the default) the pair is trusted, and the team realizes
+    # the goal
     health = load_script("estimate_health")
-    settings = (("trust_range_factor", 1.25), ("still_window_s", 60.0))
-    two, six = (health.episode(3, spec, 0, 1500, seed=23, settings=settings)
-                for spec in ("discovery+planner", "discovery:seen_turns=6+planner"))
+    two, six = (health.episode(3, spec, 0, 1500, seed=23)
+                for spec in ("discovery:seen_turns=2+planner", "discovery+planner"))
     assert two["connected_steps"] == 0 and not two["realized"]
     assert six["realized"] and six["max_median"] < health.TARGET
 
 
 def test_discovery_table_sets_env_fields_and_refuses_bad_ones_before_any_team(tmp_path, monkeypatch):
     table = load_script("discovery_table")
-    # random_feasible(3, 3, 1) from reset(seed=1): connected at 1.7 s by default; its far pair waits at 1.25: 3.0 s
-    times = [table.connect(3, 1, limit_s=30.0, settings=s)["time"]
-             for s in ((), (("trust_range_factor", 1.25), ("still_window_s", 60.0)))]
+    # random_feasible(3, 3, 1) from reset(seed=1): connected at 1.7 s in minik_v5; its far pair waits at the
+    # default trust_range_factor, 1.25: 3.0 s
+    times = [table.connect(3, 1, limit_s=30.0, settings=s, seen_turns=t)["time"] for s, t in ((V5, 2.0), ((), 6.0))]
     assert times == pytest.approx([1.7, 3.0])
     monkeypatch.setattr(table, "connect", lambda *args: pytest.fail("a team ran"))
     out = tmp_path / "discovery.md"

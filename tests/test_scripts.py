@@ -149,11 +149,14 @@ def test_the_gate_experiments_refuse_a_bad_knob_before_any_episode(script, tmp_p
 
 
 def test_fit_calibration_measures_the_fits_against_the_true_frames(monkeypatch, capsys):
-    # random-3 from seed 13 under the law: the fits' rotation errors are of the size their variances say (rms z
-    # 0.89 over the whole episode); a fit's own variance ten times too small would read rms z near 3
+    # random-3 from seeds 0-5 and 13 under the law: pooled, the fits' rotation errors are of the size their variances
+    # say (rms z 1.18 over 459 samples; 0.89 in minik_v5); a fit's own variance ten times too small would read rms z
+    # near 3. One episode can read far from 1: at seed 13 the first fit of pair 0-2, at 66 s, is 2.3 degrees off at
+    # a standard deviation of 0.68 (3.3) and is kept for 14 s of samples (rms z 1.78 for the episode)
     calibration = load_script("fit_calibration")
-    result = calibration.rotation_z(3, "discovery+law", seed=13, steps=1000)
-    assert result["z"].size > 20 and 0.5 < np.sqrt(np.mean(result["z"] ** 2)) < 1.5
+    z = np.concatenate([calibration.rotation_z(3, "discovery+law", seed=seed, steps=1000)["z"]
+                        for seed in (0, 1, 2, 3, 4, 5, 13)])
+    assert z.size > 200 and 0.5 < np.sqrt(np.mean(z**2)) < 1.5
     monkeypatch.setattr(sys, "argv", ["fit_calibration.py", "--size", "11"])
     with pytest.raises(SystemExit) as stop:
         calibration.main()

@@ -543,3 +543,22 @@ def test_discovery_table_sets_env_fields_and_refuses_bad_ones_before_any_team(tm
         with pytest.raises(SystemExit) as stop:
             table.main()
         assert stop.value.code == 2 and not out.exists()
+
+
+def test_rerun_results_refuses_an_unknown_step_runs_one_and_skips_it_once_done(tmp_path):
+    import os
+
+    script, root = str(ROOT / "scripts" / "rerun_results.sh"), tmp_path / "results"
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}  # this python
+
+    def rerun(*steps: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["bash", script, str(root), *steps], capture_output=True, text=True, env=env,
+                              timeout=300)
+
+    bad = rerun("hashes", "bogus")
+    assert bad.returncode == 2 and "no step 'bogus'" in bad.stderr and not root.exists()
+    first = rerun("hashes")  # the episode-hash check: 15 short episodes, its verdict in the log
+    assert "random-5-oracle" in (root / "hashes.log").read_text()  # one line per case
+    assert (root / "hashes.done").exists() == ("hashes: done (" in first.stdout)
+    (root / "hashes.done").touch()
+    assert "hashes: done before" in rerun("hashes").stdout

@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# Rerun the README's result tables on this checkout's code, in order of the README, into ROOT (default out/results).
+#
+# Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
+# Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its
+# episodes from its --out folder. Each step logs to ROOT/STEP.log. Runs with the python on PATH (activate the
+# venv first) and imports this checkout's packages (the CLI through `python -c`, not an installed `minik`).
+# Times: each step's is given where the docs cite its command; several hours in all on the 2-core AMD EPYC.
+set -uo pipefail
+cd "$(dirname "$0")/.."
+ROOT=${1:-out/results}
+shift || true
+minik() { python -c 'import sys, minik_cli; sys.exit(minik_cli.main())' "$@"; }
+PI3=1.0471975511965976
+RANDOM_N="random-3 random-4 random-5 random-6 random-7 random-8 random-9 random-10 random-15 random-20"
+
+step() {  # step NAME: run the function of that name unless it is done or not asked for
+  local name=$1
+  if [ ${#WANTED[@]} -gt 0 ] && [[ ! " ${WANTED[*]} " =~ " $name " ]]; then return; fi
+  if [ -e "$ROOT/$name.done" ]; then echo "$name: done before"; return; fi
+  echo "$name: running ($(date -u +%H:%M:%S), log $ROOT/$name.log)"
+  if "run_$name" > "$ROOT/$name.log" 2>&1; then touch "$ROOT/$name.done"; echo "$name: done ($(date -u +%H:%M:%S))"
+  else echo "$name: FAILED, see $ROOT/$name.log"; fi
+}
+
+run_hashes() { python scripts/episode_hashes.py --check docs/data/episode_hashes.json; }  # which cases changed
+run_health() { python scripts/estimate_health.py --seed 0-24 --jobs 2 --out "$ROOT/estimate_health.md"; }
+run_time_split() { python scripts/time_split.py --out "$ROOT/time_split.md"; }
+run_reference() {
+  python scripts/reference_table.py --jobs 2 --out "$ROOT/bench" &&
+    python scripts/reference_table.py --jobs 2 --out "$ROOT/bench" --controller planner
+}
+run_random_n() {
+  for s in $RANDOM_N; do
+    minik bench --suite "$s" --controllers planner --sensor onboard --noise 0.05 --jobs 2 --out "$ROOT/random-n/$s" ||
+      return 1
+  done
+}
+run_discovery() {
+  python scripts/discovery_table.py --out "$ROOT/discovery_pi6.md" &&
+    python scripts/discovery_table.py --omega $PI3 --out "$ROOT/discovery_pi3.md" &&
+    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent 17 --out "$ROOT/discovery_17m.md" &&
+    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent 20 --out "$ROOT/discovery_20m.md" &&
+    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --corners --out "$ROOT/discovery_corners.md"
+}
+run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md"; }
+run_holdouts() {
+  for s in holdout holdout2 holdout3 holdout4 holdout5 holdout6 anywhere; do
+    minik bench --suite "$s" --controllers planner --sensor onboard --noise 0.05 --jobs 2 --out "$ROOT/holdouts/$s" ||
+      return 1
+  done
+}
+run_holdouts_law() {
+  for s in holdout holdout2 holdout5 holdout6; do
+    minik bench --suite "$s" --controllers law --sensor onboard --noise 0.05 --jobs 2 --out "$ROOT/holdouts-law/$s" ||
+      return 1
+  done
+}
+run_faults() { python scripts/faults_table.py --jobs 2 --out "$ROOT/faults"; }
+run_comm() { python scripts/comm_table.py --jobs 2 --out "$ROOT/comm"; }
+run_learned() { python scripts/learned_table.py --jobs 2 --out "$ROOT/learned"; }
+run_sensing() { python scripts/sensor_match.py --jobs 2 --out "$ROOT/sensor_match"; }
+run_noise_study() { python scripts/onboard_noise_study.py --out "$ROOT/figures"; }
+
+STEPS=(hashes health time_split reference random_n discovery travel_floor holdouts faults holdouts_law comm learned
+       sensing noise_study)
+WANTED=("$@")
+for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
+  if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi
+done
+mkdir -p "$ROOT"
+for name in "${STEPS[@]}"; do
+  step "$name"
+done

@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Rerun the README's result tables (all but Speed and the soak; issue 11's first) on this checkout's code, into ROOT (default out/results).
+# Rerun the README's result tables (all but Speed and the soak; issue 11's first) on this checkout's code, into
+# ROOT (default out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
 # Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its

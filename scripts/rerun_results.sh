@@ -1,16 +1,16 @@
 #!/usr/bin/env bash
-# Rerun the README's result tables on this checkout's code, in order of the README, into ROOT (default out/results).
+# Rerun the README's result tables (all but Speed and the soak; issue 11's first) on this checkout's code, into
+# ROOT (default out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
 # Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its
 # episodes from its --out folder. Each step logs to ROOT/STEP.log. Runs with the python on PATH (activate the
 # venv first) and imports this checkout's packages (the CLI through `python -c`, not an installed `minik`).
-# Times: the 2-core AMD EPYC machine; the whole list takes about 4-5 hours.
+# Times: each step's is given where the docs cite its command; several hours in all on the 2-core AMD EPYC.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 ROOT=${1:-out/results}
 shift || true
-mkdir -p "$ROOT"
 minik() { python -c 'import sys, minik_cli; sys.exit(minik_cli.main())' "$@"; }
 PI3=1.0471975511965976
 RANDOM_N="random-3 random-4 random-5 random-6 random-7 random-8 random-9 random-10 random-15 random-20"
@@ -63,8 +63,13 @@ run_learned() { python scripts/learned_table.py --jobs 2 --out "$ROOT/learned"; 
 run_sensing() { python scripts/sensor_match.py --jobs 2 --out "$ROOT/sensor_match"; }
 run_noise_study() { python scripts/onboard_noise_study.py --out "$ROOT/figures"; }
 
+STEPS=(hashes health time_split reference random_n discovery travel_floor holdouts faults holdouts_law comm learned
+       sensing noise_study)
 WANTED=("$@")
-for name in hashes health time_split reference random_n discovery travel_floor holdouts faults \
-            holdouts_law comm learned sensing noise_study; do
+for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
+  if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi
+done
+mkdir -p "$ROOT"
+for name in "${STEPS[@]}"; do
   step "$name"
 done

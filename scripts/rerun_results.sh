@@ -37,12 +37,20 @@ run_random_n() {
       return 1
   done
 }
-run_discovery() {
-  python scripts/discovery_table.py --out "$ROOT/discovery_pi6.md" &&
-    python scripts/discovery_table.py --omega $PI3 --out "$ROOT/discovery_pi3.md" &&
-    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent 17 --out "$ROOT/discovery_17m.md" &&
-    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent 20 --out "$ROOT/discovery_20m.md" &&
-    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --corners --out "$ROOT/discovery_corners.md"
+run_discovery_pi6() { python scripts/discovery_table.py --out "$ROOT/discovery_pi6.md"; }
+run_discovery_pi3() { python scripts/discovery_table.py --omega $PI3 --out "$ROOT/discovery_pi3.md"; }
+run_discovery_wide() {  # starts over a 17 m square and over the whole arena, at both turns
+  for extent in 17 20; do
+    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent $extent \
+      --out "$ROOT/discovery_${extent}m_pi6.md" &&
+      python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent $extent --omega $PI3 \
+        --out "$ROOT/discovery_${extent}m_pi3.md" || return 1
+  done
+}
+run_discovery_corners() {  # the anchor at the centre, the others in the corners, at both turns
+  python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --out "$ROOT/discovery_corners_pi6.md" &&
+    python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --omega $PI3 \
+      --out "$ROOT/discovery_corners_pi3.md"
 }
 run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md"; }
 run_holdouts() {
@@ -63,8 +71,8 @@ run_learned() { python scripts/learned_table.py --jobs 2 --out "$ROOT/learned"; 
 run_sensing() { python scripts/sensor_match.py --jobs 2 --out "$ROOT/sensor_match"; }
 run_noise_study() { python scripts/onboard_noise_study.py --out "$ROOT/figures"; }
 
-STEPS=(hashes health time_split reference random_n discovery travel_floor holdouts faults holdouts_law comm learned
-       sensing noise_study)
+STEPS=(hashes health time_split reference random_n discovery_pi6 discovery_pi3 travel_floor holdouts faults
+       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study)
 WANTED=("$@")
 for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
   if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi

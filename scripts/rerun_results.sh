@@ -47,9 +47,10 @@ run_discovery_wide() {  # starts over a 17 m square and over the whole arena, at
         --out "$ROOT/discovery_${extent}m_pi3.md" || return 1
   done
 }
-run_discovery_corners() {  # the anchor at the centre, the others in the corners, at both turns
-  python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --out "$ROOT/discovery_corners_pi6.md" &&
-    python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --omega $PI3 \
+run_discovery_corners() {  # the anchor at the centre, the others in the corners, at both turns, 3,000 s each
+  python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000 \
+    --out "$ROOT/discovery_corners_pi6.md" &&
+    python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000 --omega $PI3 \
       --out "$ROOT/discovery_corners_pi3.md"
 }
 run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md"; }

@@ -10,14 +10,18 @@ from __future__ import annotations
 
 import argparse
 import platform
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-import minik_env
-from controllers import make_controller
-from controllers.base import receive_messages, send_messages
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from controllers.base import receive_messages, send_messages  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 SETTINGS = {"oracle": {"observation": "oracle"}, "onboard (marker, lsq)": {"observation": "onboard"},
             "onboard (marker, seed)": {"observation": "onboard", "estimator": "seed"},

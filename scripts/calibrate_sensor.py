@@ -43,11 +43,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from minik_env.config import CameraConfig, SensorConfig
-from minik_env.geometry import wrap_angle
-from minik_env.rendering import new_figure
-from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view
-from minik_env.sensing.noise import logistic, perspective_cue
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from minik_env.config import CameraConfig, SensorConfig  # noqa: E402
+from minik_env.geometry import wrap_angle  # noqa: E402
+from minik_env.rendering import new_figure  # noqa: E402
+from minik_env.sensing.aruco_image import detect_image, detect_markers, render_camera_view  # noqa: E402
+from minik_env.sensing.noise import logistic, perspective_cue  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DISTANCES = np.arange(0.5, 6.0 + 1e-9, 0.25)

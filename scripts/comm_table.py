@@ -19,14 +19,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
-from evaluation.cli import split_specs
-from evaluation.metrics import summarize
-from evaluation.runner import load_results
-from evaluation.suite import reference_env
-from minik_cli import main as minik
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from evaluation.cli import split_specs  # noqa: E402
+from evaluation.metrics import summarize  # noqa: E402
+from evaluation.runner import load_results  # noqa: E402
+from evaluation.suite import reference_env  # noqa: E402
+from minik_cli import main as minik  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 DROPS = (0.1, 0.3, 0.5, 0.9)
 DELAYS = (5, 20, 50)

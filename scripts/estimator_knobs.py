@@ -15,8 +15,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
-from minik_env import estimation
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from minik_env import estimation  # noqa: E402
 
 KNOBS = {"trust_floor": ("_TRUST_FLOOR", "m: the estimator's trust floor for this run (0.07 m)"),
          "lever_arm": ("_LEVER_ARM", "m: the estimator's lever arm of the rotation variance for this run (3 m)")}

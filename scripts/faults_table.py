@@ -17,12 +17,15 @@ Usage: ``python scripts/faults_table.py [--jobs 1] [--out out/faults] [--limit 3
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from statistics import median
 
-from evaluation.cli import split_specs
-from evaluation.runner import load_results
-from minik_cli import main as minik
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from evaluation.cli import split_specs  # noqa: E402
+from evaluation.runner import load_results  # noqa: E402
+from minik_cli import main as minik  # noqa: E402
 
 #: The fault fields of ``settings`` and their labels, in table order; an episode with none of them set is "none".
 FAULTS = {"dropout_rate": "detection dropout", "outlier_rate": "detection outliers", "comm_drop_rate": "message drop",

@@ -18,11 +18,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 
-from evaluation.metrics import summarize
-from evaluation.runner import load_results
-from minik_cli import main as minik
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from evaluation.metrics import summarize  # noqa: E402
+from evaluation.runner import load_results  # noqa: E402
+from minik_cli import main as minik  # noqa: E402
 
 #: The policies per N: from scratch, warm-started by DAgger from the planner, the residual over the law, (3 robots)
 #: from scratch on the batched sampler, and (5 robots) the policy guided by the planner's targets.

@@ -19,10 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-import minik_env
-from controllers import make_controller
-from evaluation.episode import run_episode
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from evaluation.episode import run_episode  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 ESTIMATORS = ("seed", "lsq")
 

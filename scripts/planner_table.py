@@ -20,17 +20,20 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-import minik_env
-from controllers import make_controller
-from evaluation.cli import split_specs
-from evaluation.episode import run_episode
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from controllers import make_controller  # noqa: E402
+from evaluation.cli import split_specs  # noqa: E402
+from evaluation.episode import run_episode  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 SETTINGS = {"oracle": {"observation": "oracle"}, "oracle-0.05": {"observation": "oracle", "oracle_noise": 0.05},
             "onboard": {"observation": "onboard"},

@@ -13,11 +13,14 @@ Usage: ``python scripts/reference_table.py [--jobs 2] [--out out/bench] [--contr
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
-from evaluation.runner import load_results
-from minik_cli import main as minik
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from evaluation.runner import load_results  # noqa: E402
+from minik_cli import main as minik  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 LEVELS = (0.0, 0.01, 0.05)  # the reference's noise00, noise01, noise05
 

@@ -25,8 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-import minik_env
-from minik_env import tasks
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import minik_env  # noqa: E402
+from minik_env import tasks  # noqa: E402
 
 
 def peak_rss_mib() -> float:

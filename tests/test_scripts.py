@@ -7,6 +7,7 @@ import ast
 import importlib.util
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -42,6 +43,29 @@ def test_the_scan_sees_output_defaults():
 def test_no_script_writes_into_docs_by_default(path):
     into_docs = {name: source for name, source in argparse_defaults(path).items() if "docs" in source}
     assert not into_docs, f"{path.name}: defaults point into docs/ (use out/): {into_docs}"
+
+
+PROJECT_PACKAGES = ("minik_env", "controllers", "evaluation", "training", "minik_cli")
+
+
+@pytest.fixture(scope="module")
+def shadow_packages(tmp_path_factory) -> Path:
+    """A folder of same-named packages that refuse to import: another checkout's installed copy, say."""
+    folder = tmp_path_factory.mktemp("shadow")
+    for name in PROJECT_PACKAGES:
+        (folder / name).mkdir()
+        (folder / name / "__init__.py").write_text(f"raise ImportError('the shadow {name}, not the checkout')\n")
+    return folder
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: p.name)
+def test_every_script_runs_the_code_of_its_own_checkout(path, shadow_packages):
+    # a script run as `python scripts/X.py` has scripts/ first on sys.path, not the checkout: without its own
+    # sys.path entry it imports whatever minik is installed (the rerun of a worktree once ran main's code so)
+    env = {**os.environ, "PYTHONPATH": str(shadow_packages)}
+    ran = subprocess.run([sys.executable, str(path), "--help"], cwd=shadow_packages, env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert ran.returncode == 0 and "shadow" not in ran.stderr, f"{path.name}: {ran.stderr[-500:]}"
 
 
 def load_script(name: str):

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Rerun the README's result tables (all but Speed and the soak; issue 11's first) on this checkout's code, into
-# ROOT (default out/results).
+# Rerun the README's result tables (all but Speed and the soak; issue 11's first), then docs/controllers.md's
+# planner table, on this checkout's code, into ROOT (default out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
 # Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its
@@ -71,9 +71,13 @@ run_comm() { python scripts/comm_table.py --jobs 2 --out "$ROOT/comm"; }
 run_learned() { python scripts/learned_table.py --jobs 2 --out "$ROOT/learned"; }
 run_sensing() { python scripts/sensor_match.py --jobs 2 --out "$ROOT/sensor_match"; }
 run_noise_study() { python scripts/onboard_noise_study.py --out "$ROOT/figures"; }
+run_planner_table() {  # docs/controllers.md; its per-call times need a quiet machine
+  python scripts/planner_table.py --jobs 2 --controllers planner,law --json "$ROOT/planner_table.json" \
+    > "$ROOT/planner_table.md"
+}
 
 STEPS=(hashes health time_split reference random_n discovery_pi6 discovery_pi3 travel_floor holdouts faults
-       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study)
+       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table)
 WANTED=("$@")
 for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
   if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi

@@ -32,10 +32,11 @@ Methods (``EstimatorConfig.method``)
   that was, and the other estimates of both robots age by the jump (their centroid variance grows by its square).
 
 Lossy links: every message also carries the sender's trusted estimates of its own pairs (:class:`PairFits`), which a
-receiver adopts where they are more certain than its own (both grown with age); with a drop rate p a robot outside a
-pair then needs one of the pair's messages (rate 1 - p), not a sighting and the matching odometry record (rate
-(1 - p)^2); and until a pair is trusted it keeps ``window_s / (1 - p)`` of correspondences (:func:`forming_window`),
-as many as ``window_s`` gives on a perfect link. On a perfect link nothing changes: every robot has every message.
+receiver adopts where they are more certain than its own (both grown with age) or its own is not trusted; with a
+drop rate p a robot outside a pair then needs one of the pair's messages (rate 1 - p), not a sighting and the
+matching odometry record (rate (1 - p)^2); and until a pair is trusted it keeps ``window_s / (1 - p)`` of
+correspondences (:func:`forming_window`), as many as ``window_s`` gives on a perfect link. On a perfect link
+nothing changes: every robot has every message.
 
 Cost: each update matches the new sightings (Python, a few per robot); the least-squares fit runs only for pairs
 with new correspondences (untrusted pairs at once, trusted ones at most every ``resolve_interval``), all such pairs in
@@ -732,9 +733,9 @@ class _LsqSolver:
 
     def adopt(self, t: float, fits: PairFits) -> None:
         """Take the others' trusted pair estimates where they are more certain than this robot's own (ranked
-        variances, both grown with their age: the rule by which a new fit replaces an old one); an adopted pair is
-        trusted. Of several estimates of one pair the most certain counts (the first of equals), as if adopted one
-        after another."""
+        variances, both grown with their age: the rule by which a new fit replaces an old one), or where its own is
+        not trusted; an adopted pair is trusted. Of several estimates of one pair the most certain counts (the first
+        of equals), as if adopted one after another."""
         if not fits.a.size:
             return
         if fits.b.max() >= self.n:
@@ -746,7 +747,11 @@ class _LsqSolver:
         order = np.lexsort((aged, p))  # by pair, the most certain first (stable: the first of equals)
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]  # (G,) the best estimate of each pair
         p = p[first]
-        take = aged[first] < self._ranked(p) + drift * (t - self.updated[p])  # own: inf where never estimated
+        own = self._ranked(p) + drift * (t - self.updated[p])  # inf where never estimated
+        # an own estimate that is not trusted never blocks a trusted one, however certain it ranks: under the range-
+        # scaled gate a fit can rank surer (at the rank lever) and still miss the gate (at its longer range), and it
+        # would keep the others' trusted estimate out for good (random5-delay-20-g1 from seed 1, 2 s of delay)
+        take = (aged[first] < own) | ~self.trusted[p]
         take &= fits.updated[first] >= self.valid_after[p]
         if not take.any():
             return

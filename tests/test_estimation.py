@@ -472,6 +472,31 @@ def test_a_robot_adopts_a_more_certain_shared_pair_fit_and_trusts_it():
     np.testing.assert_array_equal(outsider.transforms(root=0)[0][1], want[0][1])
 
 
+def test_an_own_estimate_that_is_not_trusted_does_not_keep_out_a_trusted_shared_one():
+    # under the range-scaled gate a robot's own fit of a far pair can rank surer than the pair's own trusted fit and
+    # still miss the gate: random5-delay-20-g1 from seed 1 (2 s of delay) stood for 600 s, three robots never
+    # knowing a fourth, until an untrusted own estimate stopped blocking the adoption
+    traj = driving(THREE, 60, seed=3)
+    seen = np.zeros((3, 3), dtype=bool)
+    seen[0, 1] = seen[1, 0] = True
+    fits = run(traj, seen, EstimatorConfig())[0].shared_fits()  # robot 0's trusted fit of (0, 1)
+    outsider = FrameEstimator(2, 3, EstimatorConfig())
+    solver, t = outsider._solver, 6.0
+    p = solver.pair_id[0, 1]  # the outsider's own estimate of the pair: ten times surer, not trusted
+    solver.estimated[p], solver.trusted[p], solver.updated[p] = True, False, t
+    solver.var_centroid[p], solver.var_rotation[p] = fits.var_centroid[0] / 10, fits.var_rotation[0] / 10
+    outsider.update(t, [Message(0, t, np.zeros(3), np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0), fits)])
+    assert solver.trusted[p] and outsider.transforms(root=0)[2][1]
+    np.testing.assert_array_equal(solver.theta[p], fits.theta[0])
+    # a trusted own estimate that ranks surer is kept, as before
+    kept = solver.theta[p].copy()
+    solver.var_centroid[p], solver.var_rotation[p] = fits.var_centroid[0] / 10, fits.var_rotation[0] / 10
+    worse = dataclasses.replace(fits, theta=fits.theta + 1.0)
+    outsider.update(t + 0.1, [Message(1, t, np.zeros(3), np.zeros(0, dtype=int), np.zeros((0, 2)), np.zeros(0),
+                                      worse)])
+    np.testing.assert_array_equal(solver.theta[p], kept)
+
+
 @pytest.mark.parametrize("noise_level", [None, 0.05])  # calibrated; the comm suites' noisier sensor
 def test_a_team_connects_when_nine_in_ten_messages_are_lost(noise_level):
     import minik_env

@@ -120,7 +120,8 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 **Version history**
 
 - ``minik_v6`` (December 2026): ``trust_range_factor=1.25`` and ``still_window_s=60`` by default (both 0 in
-  ``minik_v5``: ``minik_env.parallel_env(A, rho, trust_range_factor=0, still_window_s=0)`` runs its episodes);
+  ``minik_v5``: ``minik_env.parallel_env(A, rho, trust_range_factor=0, still_window_s=0)`` runs its
+  perfect-link episodes);
   the discovery motion's searcher stays while it is seen (``controllers.discovery.Discovery(seen_turns=6)``, 2
   before). On a lossy link a trusted pair estimate passed on replaces a receiver's own one that is not trusted.
   Dynamics, rewards and the observation layout are unchanged.

@@ -516,8 +516,9 @@ def test_a_team_connects_when_nine_in_ten_messages_are_lost(noise_level):
         receive_messages(controller, infos)
     # with sightings and odometry alone a robot outside a pair matched about 1 % of them (52 % known after 600 s);
     # with the pairs' fits passed on but a 10 s window, at noise 0.05 no pair was ever trusted, even by its robots.
-    # Everyone knows everyone after 19.5 s (calibrated) and 64.3 s (noise 0.05) since the planner's robots turn at
-    # pi/6 on a poor link (at pi/3: 16.8 and 47.5 s, with larger errors, 0.038 and 0.065 m against 0.021 and 0.049)
+    # Everyone knows everyone after 19.5 s (calibrated) and 58.5 s (noise 0.05; 64.3 s before a trusted estimate
+    # replaced an untrusted own one), median errors 0.025 and 0.047 m, since the planner's robots turn at pi/6 on a
+    # poor link (at pi/3, measured in minik_v5: 16.8 and 47.5 s, with larger errors, 0.038 and 0.065 m)
     assert env.known_matrix().all() and env.time < 90.0
     errors = env.estimate_errors()
     assert np.nanmedian(errors) < 0.1

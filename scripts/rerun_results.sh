@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Rerun the README's result tables (all but Speed and the soak; issue 11's first), then docs/controllers.md's
-# planner table, on this checkout's code, into ROOT (default out/results).
+# planner table and docs/learning.md's ppo8-guided runs, on this checkout's code, into ROOT (default out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
 # Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its
@@ -71,13 +71,28 @@ run_comm() { python scripts/comm_table.py --jobs 2 --out "$ROOT/comm"; }
 run_learned() { python scripts/learned_table.py --jobs 2 --out "$ROOT/learned"; }
 run_sensing() { python scripts/sensor_match.py --jobs 2 --out "$ROOT/sensor_match"; }
 run_noise_study() { python scripts/onboard_noise_study.py --out "$ROOT/figures"; }
+run_ppo8() {  # docs/learning.md, "One policy for 3 to 8 robots": bare and behind the safety layer, the holdouts,
+  # random-6 over noise, and the communication faults
+  local spec=ppo:models/ppo8-guided s
+  for s in reference random-3 random-4 random-5 random-6 random-7 random-8; do
+    minik bench --suite "$s" --controllers "$spec,safe+$spec" --sensor onboard --noise 0.05 --jobs 2 \
+      --out "$ROOT/ppo8/$s" || return 1
+  done
+  for s in holdout holdout2 holdout3 holdout4 holdout5 holdout6; do
+    minik bench --suite "$s" --max-robots 8 --controllers "$spec,planner" --sensor onboard --noise 0.05 --jobs 2 \
+      --out "$ROOT/ppo8/$s" || return 1
+  done
+  minik bench --suite random-6 --controllers "$spec,planner" --sensor onboard --noise 0.02,0.05,0.1,0.15 --jobs 2 \
+    --out "$ROOT/ppo8/random-6-noise" &&
+    python scripts/comm_table.py --jobs 2 --controllers "discovery+$spec" --out "$ROOT/ppo8/comm"
+}
 run_planner_table() {  # docs/controllers.md; its per-call times need a quiet machine
   python scripts/planner_table.py --jobs 2 --controllers planner,law --json "$ROOT/planner_table.json" \
     > "$ROOT/planner_table.md"
 }
 
 STEPS=(hashes health time_split reference random_n discovery_pi6 discovery_pi3 travel_floor holdouts faults
-       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table)
+       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table ppo8)
 WANTED=("$@")
 for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
   if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi

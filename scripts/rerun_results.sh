@@ -39,19 +39,17 @@ run_random_n() {
 }
 run_discovery_pi6() { python scripts/discovery_table.py --out "$ROOT/discovery_pi6.md"; }
 run_discovery_pi3() { python scripts/discovery_table.py --omega $PI3 --out "$ROOT/discovery_pi3.md"; }
-run_discovery_wide() {  # starts over a 17 m square and over the whole arena, at both turns
-  for extent in 17 20; do
-    python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent $extent \
-      --out "$ROOT/discovery_${extent}m_pi6.md" &&
-      python scripts/discovery_table.py --sizes 3,5,8,12 --seeds 10 --start-extent $extent --omega $PI3 \
-        --out "$ROOT/discovery_${extent}m_pi3.md" || return 1
-  done
+discovery_both_turns() {  # discovery_both_turns NAME ARG...: the table at pi/6 and at pi/3, ROOT/NAME_pi6.md, _pi3.md
+  local name=$1; shift
+  python scripts/discovery_table.py "$@" --out "$ROOT/${name}_pi6.md" &&
+    python scripts/discovery_table.py "$@" --omega $PI3 --out "$ROOT/${name}_pi3.md"
 }
-run_discovery_corners() {  # the anchor at the centre, the others in the corners, at both turns, 3,000 s each
-  python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000 \
-    --out "$ROOT/discovery_corners_pi6.md" &&
-    python scripts/discovery_table.py --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000 --omega $PI3 \
-      --out "$ROOT/discovery_corners_pi3.md"
+run_discovery_wide() {  # starts over a 17 m square and over the whole arena
+  discovery_both_turns discovery_17m --sizes 3,5,8,12 --seeds 10 --start-extent 17 &&
+    discovery_both_turns discovery_20m --sizes 3,5,8,12 --seeds 10 --start-extent 20
+}
+run_discovery_corners() {  # the anchor at the centre, the others in the corners, 3,000 s each
+  discovery_both_turns discovery_corners --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000
 }
 run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md"; }
 run_holdouts() {

@@ -26,7 +26,7 @@ step() {  # step NAME: run the function of that name unless it is done or not as
 
 run_hashes() { python scripts/episode_hashes.py --check docs/data/episode_hashes.json; }  # which cases changed
 run_health() { python scripts/estimate_health.py --seed 0-24 --jobs 2 --out "$ROOT/estimate_health.md"; }
-run_time_split() { python scripts/time_split.py --out "$ROOT/time_split.md"; }
+run_time_split() { python scripts/time_split.py --out "$ROOT/time_split.md" --episodes "$ROOT/time_split.jsonl"; }
 run_reference() {
   python scripts/reference_table.py --jobs 2 --out "$ROOT/bench" &&
     python scripts/reference_table.py --jobs 2 --out "$ROOT/bench" --controller planner
@@ -51,7 +51,7 @@ run_discovery_wide() {  # starts over a 17 m square and over the whole arena
 run_discovery_corners() {  # the anchor at the centre, the others in the corners, 3,000 s each
   discovery_both_turns discovery_corners --corners --sizes 2,3,5,8 --seeds 10 --limit-s 3000
 }
-run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md"; }
+run_travel_floor() { python scripts/travel_floor.py --out "$ROOT/travel_floor.md" --split "$ROOT/time_split.jsonl"; }
 run_holdouts() {
   for s in holdout holdout2 holdout3 holdout4 holdout5 holdout6 anywhere; do
     minik bench --suite "$s" --controllers planner --sensor onboard --noise 0.05 --jobs 2 --out "$ROOT/holdouts/$s" ||

@@ -22,14 +22,22 @@ For each of the 40 reference starts (4 goals x pos1..pos10, the true start posit
   at ``d < rho`` must open ``rho - d``, so one of the two robots travels at least half of it.
 
 Divided by v_max (0.2 m/s) each is the time the team needs at full speed, the travel part of the time to realize
-(``scripts/time_split.py``). Usage: ``python scripts/travel_floor.py [--out out/travel_floor.md]`` (about 3 min;
-the SLSQP column needs scipy, which the ``bench`` extra installs).
+(``scripts/time_split.py``). Usage: ``python scripts/travel_floor.py [--out out/travel_floor.md] [--split PATH]``
+(about 3 min; the SLSQP column needs scipy, which the ``bench`` extra installs).
+
+``--split PATH`` reads ``scripts/time_split.py --episodes PATH``'s rows and adds, per controller, the *know-then-go
+floor* of its realized episodes: episode by episode, the time every robot first knew every other, plus the least
+travel at the thresholds of its start at v_max, plus the hold (``(hold_steps - 1) dt``, 9.9 s: the step that
+realizes the goal is the hold's first). It is what a controller would take that waits to know everyone, as every
+controller here does, and then drives the least farthest travel at full speed, with no turn, no margin and no
+latency; its median set against the controller's median time to realize.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import sys
 from pathlib import Path
 
@@ -106,12 +114,51 @@ def guesses(A: np.ndarray, start: np.ndarray, rho: float, collision: float, conf
     return np.concatenate([descended, checked_plan(A, start, rho, collision, config)[None]])
 
 
+def know_then_go(split_rows: list[dict], floors: dict[tuple[str, int], float], config: EnvConfig) -> list[str]:
+    """Markdown rows, one per controller of ``split_rows`` (``time_split.py --episodes``' rows), over its realized
+    episodes: the median all-known time, the median know-then-go floor (all known + ``floors[(goal, layout)]`` (m)
+    / v_max + the hold) and the median time to realize."""
+    hold = (config.hold_steps - 1) * config.dt
+    lines = ["| controller | realized | all known [s] | know-then-go floor [s] | time to realize [s] |",
+             "|---" * 5 + "|"]
+    for controller in dict.fromkeys(row["controller"] for row in split_rows):
+        done = [r for r in split_rows if r["controller"] == controller and r["realized"]]
+        bound = [r["known"] + floors[(r["task"], r["layout"])] / config.v_max + hold for r in done]
+        lines.append(f"| `{controller}` | {len(done)} | {np.median([r['known'] for r in done]):.1f} | "
+                     f"{np.median(bound):.2f} | {np.median([r['done'] for r in done]):.1f} |")
+    return lines
+
+
+def read_split(path: Path) -> list[dict]:
+    """``time_split.py --episodes``' rows, refused with a clear error before any search runs."""
+    try:
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    except (OSError, json.JSONDecodeError) as error:
+        raise SystemExit(f"--split: cannot read {path}: {error}") from error
+    keys = {"controller", "task", "layout", "realized", "known", "done"}
+    if not rows:
+        raise SystemExit(f"--split: {path} has no rows")
+    bad = [k for k, row in enumerate(rows, 1) if not isinstance(row, dict) or not keys <= row.keys()
+           or (row["realized"] and not isinstance(row["known"], (int, float)))]
+    if bad:
+        raise SystemExit(f"--split: {path} is not time_split.py --episodes output: rows {bad[:5]} lack one of "
+                         f"{sorted(keys)}, or a realized one its all-known time")
+    starts = {(goal, k) for goal in tasks.REFERENCE_GOALS for k in range(1, 11)}
+    foreign = sorted({f"{r['task']} pos{r['layout']}" for r in rows if (r["task"], r["layout"]) not in starts})
+    if foreign:
+        raise SystemExit(f"--split: {path} has episodes of no reference start: {', '.join(foreign[:5])}")
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("out/travel_floor.md"))
+    parser.add_argument("--split", type=Path, help="time_split.py --episodes rows: add the know-then-go floor")
     args = parser.parse_args()
-    v_max = EnvConfig().v_max
-    rows = []
+    split_rows = read_split(args.split) if args.split else None
+    config = EnvConfig()
+    v_max = config.v_max
+    rows, floors = [], {}
     for goal in tasks.REFERENCE_GOALS:
         task = tasks.reference_task(goal)
         for k in range(1, 11):
@@ -121,6 +168,7 @@ def main() -> int:
                 starts = guesses(task.A, start, task.rho, task.collision_distance, CONFIGS[name])
                 row.append(least_farthest(task.A, start, task.rho, task.collision_distance, starts, margin))
             rows.append(row + [pairwise_bound(task.A, start, task.rho)])
+            floors[(goal, k)] = row[3]  # least at the thresholds
             print(f"{goal} pos{k}: " + ", ".join(f"{v:.2f}" for v in rows[-1]), flush=True)
     medians = np.median(np.array(rows), axis=0)
     columns = [*CONFIGS, "least at the thresholds", "least with the margin", "pairwise bound"]
@@ -128,6 +176,8 @@ def main() -> int:
              "|---" * 7 + "|",
              "| median farthest travel (m) | " + " | ".join(f"{m:.2f}" for m in medians) + " |",
              f"| at v_max = {v_max:g} m/s (s) | " + " | ".join(f"{m / v_max:.1f}" for m in medians) + " |"]
+    if split_rows is not None:
+        lines += ["", *know_then_go(split_rows, floors, config)]
     print("\n".join(lines))
     write_lines(lines, args.out)
     return 0

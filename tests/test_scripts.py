@@ -465,6 +465,28 @@ def test_travel_floor_bounds_and_orders_the_farthest_travels():
     assert least < with_margin <= travel[1] + 1e-6
 
 
+def test_know_then_go_floor_adds_the_all_known_time_the_least_travel_and_the_hold(tmp_path):
+    floor = load_script("travel_floor")
+    rows = [{"controller": "p", "task": "cycle5", "layout": 1, "realized": True, "known": 6.0, "done": 28.5},
+            {"controller": "p", "task": "cycle5", "layout": 2, "realized": True, "known": 5.0, "done": 30.0},
+            {"controller": "p", "task": "tree5", "layout": 3, "realized": False, "known": None, "done": None},
+            {"controller": "q", "task": "cycle5", "layout": 1, "realized": True, "known": 12.0, "done": 55.0}]
+    floors = {("cycle5", 1): 2.0, ("cycle5", 2): 3.0}  # m: 10 s and 15 s at 0.2 m/s
+    lines = floor.know_then_go(rows, floors, floor.EnvConfig())
+    # p: 6 + 10 + 9.9 and 5 + 15 + 9.9, the median 27.9 s; the unrealized episode is left out; q: 12 + 10 + 9.9
+    assert lines[2] == "| `p` | 2 | 5.5 | 27.90 | 29.2 |" and lines[3] == "| `q` | 1 | 12.0 | 31.90 | 55.0 |"
+    path = tmp_path / "split.jsonl"
+    path.write_text("\n".join(json.dumps(r) for r in rows))
+    assert floor.read_split(path) == rows
+    for text, message in (("", "has no rows"), ('{"controller": "p"}', "is not time_split.py --episodes output"),
+                          (json.dumps({**rows[0], "known": None}), "its all-known time"),
+                          (json.dumps({**rows[0], "layout": 11}), "of no reference start: cycle5 pos11"),
+                          ("{", "cannot read")):
+        path.write_text(text)
+        with pytest.raises(SystemExit, match=message):
+            floor.read_split(path)
+
+
 def test_planner_table_times_an_episode_and_counts_its_plans():
     table = load_script("planner_table")
     row = table.episode(("oracle", "planner", "tree5", 3))

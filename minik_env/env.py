@@ -51,18 +51,19 @@ not O(N^3): copy it before changing it; a new array every step, so one kept from
 sensing ``estimate_error`` (mean error of where this robot places the robots it knows relative to itself, m;
 ``None`` while it knows nobody, so that infos compare equal across identically seeded runs, which NaN never does).
 
-**Read-only state** (what the benchmark harness measures, so that it never reaches into ``world`` or
-``provider``; public methods, so wrappers that forward attributes pass them through; each returns a copy, as of the
-last reset/step): ``true_poses()`` ``(N, 3)`` true x, y, theta (float64, unlike ``state()``); ``contacts()``
-``(N, N)`` robot-robot contact begins since reset (symmetric, zero diagonal); ``wall_contacts()`` ``(N,)``
-robot-wall contact begins since reset; ``known_matrix()`` ``(N, N)`` bool, whether robot i knows robot j (diagonal
-True); ``estimated_views()`` ``(N, N, 2)``, where robot i believes robot j is, in i's current body frame (zeros
-where unknown and on the diagonal); ``estimate_errors()`` ``(N, N)`` error of where i places j relative to itself
-(m, NaN where unknown; None with oracle observations; :func:`minik_env.geometry.placement_errors`: i's completed
-position of j taken into i's body frame through i's odometry, against the truth). Attributes: ``realized``,
-``step_count``, ``time``, ``hold``, ``time_first_realized``, ``path_length`` ``(N,)``, ``min_separation``.
-``np_random`` is the generator that ``reset(seed=...)`` re-seeds (start poses, sensor and odometry noise);
-PettingZoo's wrappers read it.
+**Read-only state** (what the benchmark harness measures, so that it never reaches into ``world`` or ``provider``;
+public methods, so wrappers that forward attributes pass them through; each returns a copy, as of the last
+reset/step): ``true_poses()`` ``(N, 3)`` true x, y, theta (float64, unlike ``state()``); ``contacts()`` ``(N, N)``
+robot-robot contact begins since reset (symmetric, zero diagonal); ``wall_contacts()`` ``(N,)`` robot-wall contact
+begins since reset; ``odometry_errors()`` ``(N,)`` how far each robot's odometry position is from the truth in its
+initial frame (m: what an uncounted push or wall slide has left); ``known_matrix()`` ``(N, N)`` bool, whether robot
+i knows robot j (diagonal True); ``estimated_views()`` ``(N, N, 2)``, where robot i believes robot j is, in i's
+current body frame (zeros where unknown and on the diagonal); ``estimate_errors()`` ``(N, N)`` error of where i
+places j relative to itself (m, NaN where unknown; None with oracle observations;
+:func:`minik_env.geometry.placement_errors`: i's completed position of j taken into i's body frame through i's
+odometry, against the truth). Attributes: ``realized``, ``step_count``, ``time``, ``hold``, ``time_first_realized``,
+``path_length`` ``(N,)``, ``min_separation``. ``np_random`` is the generator that ``reset(seed=...)`` re-seeds
+(start poses, sensor and odometry noise); PettingZoo's wrappers read it.
 
 **Arguments** of ``parallel_env(A, rho, collision_distance=0.5, **config)``, all fields of
 :class:`minik_env.config.EnvConfig`:
@@ -119,6 +120,7 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v6``, later (December 2026): the read-only ``odometry_errors()``; every episode is the same.
 - ``minik_v6`` (December 2026): ``trust_range_factor=1.25`` and ``still_window_s=60`` by default (both 0 in
   ``minik_v5``: ``minik_env.parallel_env(A, rho, trust_range_factor=0, still_window_s=0)`` runs its
   perfect-link episodes);
@@ -179,7 +181,7 @@ from pettingzoo.utils import parallel_to_aec
 
 from minik_env.comm import CommChannel
 from minik_env.config import EnvConfig
-from minik_env.geometry import pairwise_distances, placement_errors, wrap_angle
+from minik_env.geometry import pairwise_distances, placement_errors, rotate, wrap_angle
 from minik_env.observation import (
     BOUND,
     Estimates,
@@ -358,6 +360,14 @@ class MinikParallelEnv(ParallelEnv):
     def wall_contacts(self) -> np.ndarray:
         """``(N,)`` robot-wall contact begins since reset."""
         return self.world.wall_contacts
+
+    def odometry_errors(self) -> np.ndarray:
+        """``(N,)`` how far (m) each robot's odometry position is from its true one, both in its own initial frame
+        F^i(0): what a push or a slide along a wall that the encoders did not count has left (0 with exact odometry
+        and no odometry noise)."""
+        self._current_estimates()  # the same error before the first reset as the other accessors
+        truth = rotate(-self.initial_poses[:, 2], self.world.poses[:, :2] - self.initial_poses[:, :2])  # (N, 2)
+        return np.hypot(*(self.odometry.poses[:, :2] - truth).T)
 
     def known_matrix(self) -> np.ndarray:
         """``(N, N)`` bool: whether robot i knows robot j now (the diagonal is True: a robot knows itself)."""

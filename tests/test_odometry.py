@@ -101,6 +101,24 @@ def test_encoder_odometry_drifts_when_a_wall_blocks_the_robot(source):
         assert odometry_x == pytest.approx(200 * 0.1 * env.config.v_max)  # counts every commanded wheel turn
     else:
         assert odometry_x == pytest.approx(travelled, abs=1e-6)
+    assert env.odometry_errors() == pytest.approx([abs(odometry_x - travelled), 0.0], abs=1e-6)
+
+
+def test_odometry_errors_are_taken_in_each_robots_initial_frame():
+    import minik_env
+
+    # robot 0 faces the wall at y = 10 from 1 m away (heading pi/2) and drives on for 10 s: its odometry counts 2 m
+    # along its own x axis, the world lets it move about 0.7 m along the world's y axis
+    env = minik_env.parallel_env(np.ones((2, 2)) - np.eye(2), 3.0, observation="oracle")
+    with pytest.raises(RuntimeError, match="reset"):
+        env.odometry_errors()
+    env.reset(seed=0, options={"initial_poses": [[0.0, 9.0, np.pi / 2], [-5.0, 0.0, 1.0]]})
+    assert env.odometry_errors() == pytest.approx([0.0, 0.0])
+    for _ in range(100):
+        env.step({"robot_0": np.array([1.0, 0.0], dtype=np.float32), "robot_1": np.zeros(2, dtype=np.float32)})
+    moved = env.true_poses()[0, 1] - 9.0
+    assert 0.6 < moved < 0.8
+    assert env.odometry_errors() == pytest.approx([2.0 - moved, 0.0], abs=1e-6)
 
 
 def test_encoder_and_exact_odometry_agree_in_free_space():

@@ -123,6 +123,9 @@ def know_then_go(split_rows: list[dict], floors: dict[tuple[str, int], float], c
              "|---" * 5 + "|"]
     for controller in dict.fromkeys(row["controller"] for row in split_rows):
         done = [r for r in split_rows if r["controller"] == controller and r["realized"]]
+        if not done:
+            lines.append(f"| `{controller}` | 0 | - | - | - |")
+            continue
         bound = [r["known"] + floors[(r["task"], r["layout"])] / config.v_max + hold for r in done]
         lines.append(f"| `{controller}` | {len(done)} | {np.median([r['known'] for r in done]):.1f} | "
                      f"{np.median(bound):.2f} | {np.median([r['done'] for r in done]):.1f} |")

@@ -475,6 +475,7 @@ def test_know_then_go_floor_adds_the_all_known_time_the_least_travel_and_the_hol
     lines = floor.know_then_go(rows, floors, floor.EnvConfig())
     # p: 6 + 10 + 9.9 and 5 + 15 + 9.9, the median 27.9 s; the unrealized episode is left out; q: 12 + 10 + 9.9
     assert lines[2] == "| `p` | 2 | 5.5 | 27.90 | 29.2 |" and lines[3] == "| `q` | 1 | 12.0 | 31.90 | 55.0 |"
+    assert floor.know_then_go(rows[2:3], floors, floor.EnvConfig())[2] == "| `p` | 0 | - | - | - |"
     path = tmp_path / "split.jsonl"
     path.write_text("\n".join(json.dumps(r) for r in rows))
     assert floor.read_split(path) == rows

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Rerun the README's result tables (all but Speed and the soak; issue 11's first), then docs/controllers.md's
-# planner table and docs/learning.md's ppo8-guided runs, on this checkout's code, into ROOT (default out/results).
+# planner table, docs/learning.md's ppo8-guided runs and guided policies on images, the law's exponent
+# (docs/controllers.md) and the lost scan (docs/benchmark.md), on this checkout's code, into ROOT (default
+# out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
 # Resumable: a step that finished leaves ROOT/STEP.done and is skipped; an interrupted `minik bench` resumes its
@@ -80,9 +82,29 @@ run_ppo8() {  # docs/learning.md, "One policy for 3 to 8 robots": bare and behin
     minik bench --suite "$s" --max-robots 8 --controllers "$spec,planner" --sensor onboard --noise 0.05 --jobs 2 \
       --out "$ROOT/ppo8/$s" || return 1
   done
+  minik bench --suite holdout6 --max-robots 8 --controllers "safe+$spec" --sensor onboard --noise 0.05 --jobs 2 \
+    --out "$ROOT/ppo8/holdout6-safe" || return 1
   minik bench --suite random-6 --controllers "$spec,planner" --sensor onboard --noise 0.02,0.05,0.1,0.15 --jobs 2 \
     --out "$ROOT/ppo8/random-6-noise" &&
     python scripts/comm_table.py --jobs 2 --controllers "discovery+$spec" --out "$ROOT/ppo8/comm"
+}
+run_learned_images() {  # docs/learning.md, "On rendered images"
+  local guided=ppo:models/ppo5-guided
+  minik bench --suite reference --controllers "$guided,safe+$guided,ppo:models/ppo8-guided" --sensor aruco_image \
+    --jobs 2 --out "$ROOT/ppo-image/aruco_image" &&
+    minik bench --suite reference --controllers "$guided,safe+$guided" --sensor matched --jobs 2 \
+      --out "$ROOT/ppo-image/matched"
+}
+run_kauto() {  # docs/controllers.md, the law's exponent: its on-board columns
+  local s
+  for s in random-7 random-10; do
+    minik bench --suite "$s" --controllers law,law:k=auto --sensor onboard --noise 0.05 --limit 2 --jobs 2 \
+      --out "$ROOT/kauto/$s" || return 1
+  done
+}
+run_lost() {  # docs/benchmark.md, the lost scan
+  python scripts/lost_scan.py anywhere reference holdout holdout2 holdout3 holdout4 random-3 random-4 random-5 \
+    random-6 random-7 random-8 random-9 random-10 --jobs 2 --out "$ROOT/lost_scan.jsonl"
 }
 run_planner_table() {  # docs/controllers.md; its per-call times need a quiet machine
   python scripts/planner_table.py --jobs 2 --controllers planner,law --json "$ROOT/planner_table.json" \
@@ -90,7 +112,8 @@ run_planner_table() {  # docs/controllers.md; its per-call times need a quiet ma
 }
 
 STEPS=(hashes health time_split reference random_n discovery_pi6 discovery_pi3 travel_floor holdouts faults
-       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table ppo8)
+       discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table ppo8
+       learned_images kauto lost)
 WANTED=("$@")
 for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
   if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi

@@ -4,9 +4,10 @@ Runs one episode of a suite task, as ``minik bench`` would (the task's env, on-b
 fast marker model at the given noise, the suite's episode seed), and prints at every ``--every`` seconds of simulated
 time: the median and largest placement error over the known pairs (``env.estimate_errors()``: where robot i places
 robot j relative to itself, against the truth; NaN before anyone is known), the smallest centre distance of two
-robots, the robot and wall contact begins so far, and the largest odometry error with its robot
+robots, the robot and wall contact begins so far, the largest odometry error with its robot
 (``env.odometry_errors()``: how far a robot's odometry has left its true position, which a push or a slide along a
-wall that the encoders did not count does). The last line gives the outcome: the time to realize, or that
+wall that the encoders did not count does), and the fraction of ordered robot pairs (i, j) in which i knows j
+(``env.known_matrix()``: 1 once the team is connected). The last line gives the outcome: the time to realize, or that
 the episode ended unrealized.
 
 Usage: ``python scripts/trace_episode.py SUITE TASK [--layout K] [--seed S] [--controller SPEC] [--noise X]
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     observations = start_episode(env, controller, seed=job.episode_seed, initial_poses=job.initial_poses)
     print(f"# {job.describe()}")
     print("# time [s] | median / largest placement error [m] | smallest separation [m] | robot / wall contacts | "
-          "largest odometry error [m] (robot)")
+          "largest odometry error [m] (robot) | known")
     due, terminated, stopped = args.every, False, False
     for terminations, _, _ in step_episode(env, controller, observations):
         terminated = any(terminations.values())  # terminated by success: the goal held for the hold time
@@ -73,9 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         distance = pairwise_distances(env.world.poses[:, :2])  # (N, N)
         np.fill_diagonal(distance, np.inf)
         drift = env.odometry_errors()  # (N,)
+        known = env.known_matrix()  # (N, N), the diagonal True
+        n = len(known)
         print(f"{env.time:7.1f} | {median:6.3f} / {largest:5.2f} | {distance.min():5.2f} | "
               f"{int(env.world.total_contacts.sum() // 2)} / {int(env.world.wall_contacts.sum())} | "
-              f"{drift.max():5.2f} ({int(drift.argmax())})")
+              f"{drift.max():5.2f} ({int(drift.argmax())}) | {(known.sum() - n) / (n * (n - 1)):.2f}")
         if args.until is not None and env.time >= args.until:
             stopped = True
             break

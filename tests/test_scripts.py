@@ -521,6 +521,7 @@ def test_the_episode_trace_ends_where_the_benchmark_episode_ends(capsys):
     median, largest = map(float, rows[-1][1].split("/"))
     assert 0 < median <= largest < 0.3  # every robot places every other, on board at noise 0.05
     assert rows[-1][3].strip() == "0 / 0" and float(rows[-1][4].split("(")[0]) < 0.01  # no contact, no odometry error
+    assert float(rows[-1][5]) == 1.0  # realized: everyone knows everyone
     with pytest.raises(SystemExit):
         load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "0"])
 

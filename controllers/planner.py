@@ -689,6 +689,7 @@ class RelabelPlanner:
 
     discovery_min_time = 0.0
     discovery_omega = math.pi / 3
+    reads_provisional = True
     discovery_poor_link_omega = math.pi / 6
     intent_size = INTENT_SIZE
 
@@ -821,7 +822,8 @@ class RelabelPlanner:
         me = self._me
         view = unpack(obs, self._layout, me)
         rel, odometry = view.rel, view.odometry  # (N, 2) everyone in its ego frame, (3,) own pose in F^i(0)
-        ready = bool(view.known.all())
+        placed = view.known | view.provisional  # (N,) provisional estimates too, where the env gives them
+        ready = bool(placed.all())
         satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
         status = self._status[me]
         status[READY], status[SATISFIED] = ready, satisfied
@@ -840,7 +842,7 @@ class RelabelPlanner:
             still[me] = False
             shift = np.where(self._others, self._drive.stop_distance - self._band[0], 0.0)  # (N,) its own: none
             self.pass_hints = PassHints(still, self._sense, shift)
-            stale = view.known & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
+            stale = placed & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
                                        self._sense[None], (self._band[0][None], self._band[1][None]),
                                        blind_behind(rel[None], stale[None], self.blind_range))
@@ -920,7 +922,7 @@ class RelabelPlanner:
         if self.look_after_s is None:
             return False
         near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
-        return bool((near & view.known & (view.age > self.look_after_s)).any())
+        return bool((near & (view.known | view.provisional) & (view.age > self.look_after_s)).any())
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

@@ -197,6 +197,11 @@ class SafetyFilter:
         return getattr(self.controller, "discovery_poor_link_omega", None)
 
     @property
+    def reads_provisional(self) -> bool:
+        """Whether the wrapped controller plans on provisional estimates (the planner), likewise."""
+        return getattr(self.controller, "reads_provisional", False)
+
+    @property
     def poor_link(self) -> bool:
         """Whether the wrapped controller judges its link poor (the planner's ``poor_link``)."""
         return getattr(self.controller, "poor_link", False)

@@ -503,12 +503,19 @@ class FrameEstimator:
         positions[~known] = np.nan
         return positions, known, age
 
-    def positions_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def positions_of_roots(self, roots: np.ndarray,
+                           provisional: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`positions` with the latest received odometry for several roots at once, ``(R,)`` ->
         positions ``(R, N, 2)``, known ``(R, N)``, age ``(R, N)``: the same numbers, with one transform of all
-        roots' odometry instead of one per root. With teams, each root's team: ``(R, M, ...)``."""
+        roots' odometry instead of one per root. With teams, each root's team: ``(R, M, ...)``.
+
+        provisional (lsq): through the provisional pairs too (``EstimatorConfig.provisional_lever``); known then
+        says which robots those chains reach, and the age is that of a chain's stalest link."""
         roots = np.asarray(roots)
-        theta, d, known, updated = self._solver.transforms_of_roots(roots)
+        if provisional and self.config.method != "lsq":
+            raise ValueError(f"provisional estimates need the lsq estimator, not {self.config.method!r}")
+        solver = self._solver.provisional_of_roots if provisional else self._solver.transforms_of_roots
+        theta, d, known, updated = solver(roots)
         columns = roots[:, None] - roots[:, None] % self.team_size + np.arange(self.team_size)  # (R, M) robots
         now = self._clock[roots // self.team_size][:, None]  # (R, 1) each root's team's time
         age = now - updated  # inf where updated is -inf (never estimated)
@@ -663,6 +670,9 @@ class _LsqSolver:
         self.var_rotation = np.full(npairs, np.inf)  # rad^2
         self.estimated = np.zeros(npairs, dtype=bool)  # has a fit (trusted or not)
         self.trusted = np.zeros(npairs, dtype=bool)  # fitted at or below the trusted variance once: in the chains
+        # fitted at or below the trusted variance at EstimatorConfig.provisional_lever once (a plan's first guess,
+        # not knowledge: only the provisional chains follow such a pair that is not trusted)
+        self.provisional = np.zeros(npairs, dtype=bool)
         self.trusted_variance = weighting.trusted_variance()
         self.forming_window_s = forming_window(config.window_s, config.comm_drop_rate)
         self.updated = np.full(npairs, -np.inf)
@@ -675,6 +685,7 @@ class _LsqSolver:
         self._edges: tuple | None = None  # dense directed edges of the known pairs, built on demand after a solve
         self._chains: dict[int, tuple] = {}  # root -> transforms, valid until the next solve
         self._all_chains: tuple | None = None  # all_roots: every root's transforms, (N, N, ...) arrays, likewise
+        self._provisional_chains: tuple | None = None  # every root's chains through provisional pairs too, likewise
 
     def update(self, t: float | np.ndarray, corr: _Correspondences | None,
                still_since: np.ndarray | None = None) -> None:
@@ -701,9 +712,7 @@ class _LsqSolver:
         due = self.dirty & (~self.trusted | (t - self.fitted >= self.resolve_interval - 0.5 * _TIME_QUANTUM))
         if due.any():
             self._solve(t, due)
-            self._edges = None
-            self._chains.clear()
-            self._all_chains = None
+            self._forget_chains()
 
     def forget_team(self, team: int) -> None:
         """Every pair of team ``team`` back to never estimated, its correspondences dropped, its clock of chain costs
@@ -714,12 +723,17 @@ class _LsqSolver:
             setattr(self, name, getattr(self, name)[keep])
         self.theta[pairs], self.d[pairs] = 0.0, 0.0
         self.var_centroid[pairs] = self.var_rotation[pairs] = np.inf
-        self.estimated[pairs] = self.trusted[pairs] = self.dirty[pairs] = False
+        self.estimated[pairs] = self.trusted[pairs] = self.provisional[pairs] = self.dirty[pairs] = False
         self.updated[pairs] = self.newest[pairs] = self.fitted[pairs] = self.valid_after[pairs] = -np.inf
         self.solved[team] = -np.inf
+        self._forget_chains()
+
+    def _forget_chains(self) -> None:
+        """The estimates changed: every cached edge and chain is recomputed on demand."""
         self._edges = None
         self._chains.clear()
         self._all_chains = None
+        self._provisional_chains = None
 
     def _ranked(self, pairs: np.ndarray) -> np.ndarray:
         """The ranked variances of ``pairs`` (m^2; inf where never fitted): they rank fits and chains."""
@@ -760,9 +774,7 @@ class _LsqSolver:
         self.var_centroid[p], self.var_rotation[p] = fits.var_centroid[best], fits.var_rotation[best]
         self.estimated[p] = self.trusted[p] = True
         self.solved[self.pair_team[p]] = t  # the estimates changed now: chain costs age from here, as after a fit
-        self._edges = None
-        self._chains.clear()
-        self._all_chains = None
+        self._forget_chains()
 
     def _append(self, corr: _Correspondences) -> None:
         """Log correspondences in the canonical orientation (a < b): when b sees a, P^a is a's odometry."""
@@ -845,6 +857,9 @@ class _LsqSolver:
         self.var_centroid[p], self.var_rotation[p] = var_centroid[good], var_rotation[good]
         self.estimated[p] = True
         self.trusted[p] |= gated[good] <= self.trusted_variance
+        if self.config.provisional_lever is not None:  # the looser gate: the pair's data alone, no range factor
+            provisional = self.weighting.variance(var_centroid, var_rotation, self.config.provisional_lever)
+            self.provisional[p] |= provisional[good] <= self.trusted_variance
         self.updated[p] = self.newest[p]
         self.dirty[pairs] = False
         self.fitted[pairs] = now
@@ -901,15 +916,26 @@ class _LsqSolver:
         forming = (pid >= 0) & ~reached & self.estimated[p]  # a trusted direct pair is reached
         return theta, d, reached, np.where(forming, self.updated[p], updated)
 
-    def _directed_edges(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Dense directed edges of the trusted pairs, both directions, one block per team (robots by their index in
-        the team): cost ``(K, M, M)`` (inf where no edge), theta_uv ``(K, M, M)``, d_uv ``(K, M, M, 2)`` and the time
-        of the newest data ``(K, M, M)``.
+    def provisional_of_roots(self, roots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`transforms_of_roots` through the trusted *and* the provisional pairs (the most certain chains of
+        both, ranked alike): ``(R, M)``, ``(R, M, 2)``, reached ``(R, M)``, updated ``(R, M)``. Every root's at once,
+        until the next solve; the trusted chains where ``EstimatorConfig.provisional_lever`` is None."""
+        if self._provisional_chains is None:
+            usable = self.trusted | self.provisional
+            self._provisional_chains = _chains(*self._directed_edges(usable), np.arange(self.n))
+        return tuple(x[roots] for x in self._provisional_chains)
+
+    def _directed_edges(self, pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                        np.ndarray]:
+        """Dense directed edges of the trusted pairs (or of the pairs ``(P,)`` bool), both directions, one block per
+        team (robots by their index in the team): cost ``(K, M, M)`` (inf where no edge), theta_uv ``(K, M, M)``,
+        d_uv ``(K, M, M, 2)`` and the time of the newest data ``(K, M, M)``.
 
         cost: the pair's ranked variance grown with its age at its team's last solve or adoption
         (:meth:`Weighting.aging_rate`).
         """
-        k, m, p = self.teams, self.team_size, np.flatnonzero(self.trusted)
+        k, m = self.teams, self.team_size
+        p = np.flatnonzero(self.trusted if pairs is None else pairs)
         team, a, b = self.pair_team[p], self.pair_a[p] % m, self.pair_b[p] % m
         inv_theta, inv_d = invert((self.theta[p], self.d[p]))
         cost = np.full((k, m, m), np.inf)

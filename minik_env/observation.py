@@ -7,13 +7,20 @@ slice                 content
 ====================  ==========================================================================
 ``[0:4]``             own odometry pose in F^i(0): x, y, cos(theta), sin(theta)
 ``[4+6k : 10+6k]``    k-th other robot j (index order, skipping i): x_j, y_j in i's current body
-                      frame, distance / rho, known flag (0/1), age of the estimate (s), a_ij
+                      frame, distance / rho, known flag (0/1; 0.5: provisional, below), age of the estimate
+                      (s), a_ij
 ``[-1]``              rho
 ====================  ==========================================================================
 
 Unknown slots hold zeros for position and distance, known = 0, and the age since the last estimate
 (``MAX_AGE`` if there never was one). A provider turns world truth into :class:`Estimates`; only the
 oracle provider reads true poses for the estimates themselves.
+
+**Provisional estimates** (the env's ``provisional_lever``, off by default): a robot that i does not know but reaches
+through pair fits that pass the trust gate at that shorter lever has its slot filled as a known one, with the flag
+0.5 and the age of that chain. It is a plan's first guess, not knowledge (its error can be tenths of a metre,
+docs/estimation.md): :func:`unpack` reads it as unknown (``known`` False) and says so in ``provisional``, so that a
+controller that does not ask for provisional estimates acts as without them.
 
 **Goal layout** (``ObservationLayout(n, goal=True, max_robots=M)``, the env's ``goal_in_observation=True``): what a
 robot is told before the start, in its own frame of reference, so that one network can read the whole task and
@@ -120,13 +127,15 @@ def observation_space(n: int) -> spaces.Box:
 class Estimates:
     """What every robot currently believes about every other robot.
 
-    rel: ``(N, N, 2)`` position of j in i's current body frame; known: ``(N, N)`` bool; age: ``(N, N)`` seconds.
-    Diagonal entries are ignored.
+    rel: ``(N, N, 2)`` position of j in i's current body frame; known: ``(N, N)`` bool; age: ``(N, N)`` seconds;
+    provisional: ``(N, N)`` bool, j placed by a provisional estimate (never where known), or None (off). Diagonal
+    entries are ignored.
     """
 
     rel: np.ndarray
     known: np.ndarray
     age: np.ndarray
+    provisional: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -139,6 +148,7 @@ class ObservationView:
     age: np.ndarray  # (N,)
     adjacency_row: np.ndarray  # (N,) a_ij
     rho: float
+    provisional: np.ndarray  # (N,) bool: placed by a provisional estimate (flag 0.5), not known
 
 
 def goal_block_size(max_robots: int) -> int:
@@ -155,10 +165,13 @@ def build_observations(odometry: np.ndarray, estimates: Estimates, adjacency: np
     lead, n = odometry.shape[:-2], odometry.shape[-2]
     others = ~np.eye(n, dtype=bool)
     known = estimates.known & others
-    rel = np.where(known[..., None], estimates.rel, 0.0)
+    flag = known.astype(float)
+    if estimates.provisional is not None:
+        flag += 0.5 * (estimates.provisional & ~known & others)
+    rel = np.where((flag > 0)[..., None], estimates.rel, 0.0)
     dist = np.hypot(rel[..., 0], rel[..., 1]) / rho
     age = np.clip(estimates.age, 0.0, MAX_AGE)
-    per_other = np.stack([rel[..., 0], rel[..., 1], dist, known.astype(float), age,
+    per_other = np.stack([rel[..., 0], rel[..., 1], dist, flag, age,
                           np.broadcast_to(adjacency.astype(float), known.shape)], axis=-1)  # (..., N, N, 6)
     per_other = per_other[..., others, :].reshape(lead + (n, n - 1, PER_OTHER))
     own = np.stack([odometry[..., 0], odometry[..., 1], np.cos(odometry[..., 2]), np.sin(odometry[..., 2])],
@@ -215,15 +228,17 @@ def unpack(obs: np.ndarray, layout: ObservationLayout | int, i: int) -> Observat
     idx = _others(n)[i]  # (N - 1,)
     rel = np.zeros((n, 2))
     known = np.ones(n, dtype=bool)
+    provisional = np.zeros(n, dtype=bool)
     age = np.zeros(n)
     a_row = np.zeros(n)
     rel[idx] = per_other[:, 0:2]
-    known[idx] = per_other[:, 3] > 0.5
+    known[idx] = per_other[:, 3] > 0.75
+    provisional[idx] = (per_other[:, 3] > 0.25) & ~known[idx]
     age[idx] = per_other[:, 4]
     a_row[idx] = per_other[:, 5]
     theta = float(np.arctan2(obs[3], obs[2]))
     return ObservationView(np.array([obs[0], obs[1], theta]), rel, known, age, a_row,
-                           float(obs[obs_size(layout.slots) - 1]))
+                           float(obs[obs_size(layout.slots) - 1]), provisional)
 
 
 @dataclass(frozen=True)
@@ -259,7 +274,7 @@ def unpack_all(observations: dict[str, np.ndarray], index: dict[str, int],
     rel = np.zeros((len(names), n, 2))
     known = np.ones((len(names), n), dtype=bool)
     rel[rows, slots] = per_other[..., 0:2]
-    known[rows, slots] = per_other[..., 3] > 0.5
+    known[rows, slots] = per_other[..., 3] > 0.75  # 0.5: provisional, not known
     odometry = np.stack([obs[:, 0], obs[:, 1], np.arctan2(obs[:, 3], obs[:, 2])], axis=-1)  # (M, 3)
     return ObservationBatch(names, idx, rel, known, odometry)
 

@@ -14,8 +14,10 @@ Card
 
 ``estimates()`` places every robot j in i's current body frame from i's estimate of j in F^i(0) (seed eq. 25 with
 the latest odometry of j that i received) and i's own odometry; ``initial_frame_positions()`` gives those F^i(0)
-positions themselves (NaN where unknown). ``reset`` starts empty buses and estimators; the env's first ``update``
-(t = 0, all odometry at the origin) senses the initial layout.
+positions themselves (NaN where unknown). With ``EstimatorConfig.provisional_lever`` set, ``estimates()`` also
+places the robots that i does not know but reaches through provisional pairs (``Estimates.provisional``).
+``reset`` starts empty buses and estimators; the env's first ``update`` (t = 0, all odometry at the origin) senses the
+initial layout.
 
 With a perfect bus (delay 0, no drops) every robot receives the same messages, so one estimator serves all robots
 (``transforms(root=i)``); the results are those of N separate estimators (tests/test_onboard.py checks this), and it
@@ -79,6 +81,7 @@ class OnboardProvider(ObservationProvider):
         self._detector = detector
         self._share = share_estimators
         self._estimates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._provisional: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self, poses: np.ndarray, rng: np.random.Generator | list[np.random.Generator]) -> None:
         """rng: the episode's generator, or with teams one generator per team."""
@@ -96,7 +99,7 @@ class OnboardProvider(ObservationProvider):
                             for i in range(count)]
         if self._detector is None:
             self._detector = _DETECTORS[self.sensor]
-        self._estimates = None
+        self._estimates = self._provisional = None
 
     def restart_team(self, team: int, rng: np.random.Generator) -> None:
         """Start team ``team`` afresh with the generator of its new episode (teams only): its estimates are
@@ -105,7 +108,7 @@ class OnboardProvider(ObservationProvider):
         self._team_rngs[team] = rng.spawn(2)[0]
         self._rng = StackedGenerators(self._team_rngs, axis=0)
         self._estimators[0].forget_team(team)
-        self._estimates = None
+        self._estimates = self._provisional = None
 
     def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: np.ndarray) -> None:
         """Sense team ``team`` alone (its start after :meth:`restart_team`); poses ``(N, 3)`` its robots; odometry
@@ -118,7 +121,7 @@ class OnboardProvider(ObservationProvider):
             block[team] = x
             blocks.append(_block_diagonal(block))
         self._estimators[0].update_perfect(t, odometry, *blocks)
-        self._estimates = None
+        self._estimates = self._provisional = None
 
     def _check_team(self, team: int) -> None:
         if self.teams is None:
@@ -132,7 +135,7 @@ class OnboardProvider(ObservationProvider):
         return detect_teams(poses, config, rng) if poses.ndim == 3 else detect_all(poses, config, rng)
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
-        self._estimates = None
+        self._estimates = self._provisional = None
         if self.teams is not None:
             size = self.n // self.teams
             batch = self._detect(np.asarray(poses, dtype=float).reshape(self.teams, size, 3), self._rng)
@@ -155,30 +158,44 @@ class OnboardProvider(ObservationProvider):
     def _estimator(self, i: int) -> FrameEstimator:
         return self._estimators[i if len(self._estimators) > 1 else 0]
 
-    def _positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _positions(self, provisional: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per robot i: positions of j in F^i(0) ``(N, N, 2)`` (NaN if unknown), known ``(N, N)``, age ``(N, N)``;
-        with teams ``(K, N, N, ...)``, each team's block."""
-        if self._estimates is None:
+        with teams ``(K, N, N, ...)``, each team's block. provisional: through the provisional pairs too (known:
+        reached by those chains)."""
+        cached = self._provisional if provisional else self._estimates
+        if cached is None:
             if len(self._estimators) == 1:  # one estimator serves every root: all of them in one pass
-                self._estimates = self._estimators[0].positions_of_roots(np.arange(self.n))
+                cached = self._estimators[0].positions_of_roots(np.arange(self.n), provisional)
                 if self.teams is not None:  # rows (R, M, ...) of each root's own team -> (K, M, M, ...)
                     size = self.n // self.teams
-                    self._estimates = tuple(x.reshape((self.teams, size) + x.shape[1:]) for x in self._estimates)
+                    cached = tuple(x.reshape((self.teams, size) + x.shape[1:]) for x in cached)
             else:
-                rows = [self._estimator(i).positions(root=i) for i in range(self.n)]
-                self._estimates = tuple(np.stack(x) for x in zip(*rows))
-        return self._estimates
+                rows = [self._estimator(i).positions_of_roots(np.array([i]), provisional) for i in range(self.n)]
+                cached = tuple(np.concatenate(x) for x in zip(*rows))
+            if provisional:
+                self._provisional = cached
+            else:
+                self._estimates = cached
+        return cached
 
     def estimates(self) -> Estimates:
         positions, known, age = self._positions()
+        provisional = None
+        if self.estimator_config.provisional_lever is not None:  # the robots only provisional chains reach
+            usable_positions, usable, usable_age = self._positions(provisional=True)
+            provisional = usable & ~known
+            positions = np.where(provisional[..., None], usable_positions, positions)
+            age = np.where(provisional, usable_age, age)
         if len(self._estimators) == 1:
             own = self._estimators[0].latest_odometry()[0]  # (n, 3): robot i's own pose in F^i(0)
         else:
             own = np.stack([self._estimator(i).latest_odometry()[0][i] for i in range(self.n)])
         own = own.reshape(known.shape[:-1] + (3,))  # (N, 3), with teams (K, N, 3)
-        rel = world_to_body(own[..., :, None, :], np.where(known[..., None], positions, 0.0))  # (..., N, N, 2)
-        rel[~known] = 0.0
-        return Estimates(rel, known.copy(), np.minimum(age, MAX_AGE))  # unknown: the age of a forming estimate
+        placed = known if provisional is None else known | provisional
+        rel = world_to_body(own[..., :, None, :], np.where(placed[..., None], positions, 0.0))  # (..., N, N, 2)
+        rel[~placed] = 0.0
+        # unknown: the age of a forming estimate (provisional: of its chain)
+        return Estimates(rel, known.copy(), np.minimum(age, MAX_AGE), provisional)
 
     def initial_frame_positions(self) -> np.ndarray:
         return self._positions()[0].copy()

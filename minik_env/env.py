@@ -26,7 +26,9 @@ camera and their ArUco marker cubes (fast marker model, or the rendered-image Ar
 ``sensor="aruco_image"``), knows its own motion by odometry, and estimates the transforms between the robots'
 initial frames from its detections, its odometry and the messages of the others (``minik_env.estimation``); j is
 "known" once a chain of trusted pair estimates joins i to j (a pair is trusted once its fit is certain enough,
-``Weighting.trust_sightings``: a second or more of sightings, not the first one).
+``Weighting.trust_sightings``: a second or more of sightings, not the first one); with the opt-in
+``provisional_lever`` a robot reached only through pair fits that pass a looser gate fills its slot with the flag 0.5
+(provisional, not known).
 ``observation="oracle"``: complete information from the true poses (the reference's overhead-camera mode).
 ``goal_in_observation=True`` appends what the robot is told before the start (the goal A relabelled to its own
 order, its one-hot index, N / M, the collision distance), padded to ``max_robots = M`` robot slots, so one network
@@ -104,6 +106,15 @@ odometry, against the truth). Attributes: ``realized``, ``step_count``, ``time``
   up. With both, and the discovery's searcher that stays while it is seen, the median placement error while the
   team sees itself broke 0.1 m in none of the 246 connected episodes of ``scripts/estimate_health.py --seed
   0-24``; with both off (``minik_v5``) in 8 of 255; far groups join later (docs/estimation.md).
+- ``provisional_lever=None`` (m; lsq; off by default): observe *provisional* estimates. A pair whose variance at
+  this lever (no range factor) has once been under the trust gate, as at ``trust_range_factor=0`` and a lever of
+  ``provisional_lever`` instead of 3 m, may place a robot before the pair is trusted: each robot j that robot i does
+  not know but reaches through such pairs and trusted ones gets its slot filled (position, distance, the age of
+  that chain) with the known flag 0.5. ``minik_env.observation.unpack`` reads it as unknown and sets
+  ``provisional``; knowledge (``known_matrix()``, ``estimate_errors()``, the ``known`` info) is the trusted gate's
+  alone and does not change. 1.5 places everyone about 2.5 s sooner on the reference suite, with first guesses up to
+  tenths of a metre off (docs/estimation.md); the planner plans on them (``RelabelPlanner.reads_provisional``,
+  docs/benchmark.md), the law and the learned policies were not made for them and wait for knowledge.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers
@@ -120,7 +131,8 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
-- ``minik_v6``, later (December 2026): the read-only ``odometry_errors()``; every episode is the same.
+- ``minik_v6``, later (December 2026): the read-only ``odometry_errors()``; the opt-in ``provisional_lever``, with
+  whose default (None, off) every episode is the same.
 - ``minik_v6`` (December 2026): ``trust_range_factor=1.25`` and ``still_window_s=60`` by default (both 0 in
   ``minik_v5``: ``minik_env.parallel_env(A, rho, trust_range_factor=0, still_window_s=0)`` runs its
   perfect-link episodes);
@@ -390,12 +402,17 @@ class MinikParallelEnv(ParallelEnv):
             raise RuntimeError("no estimates before the first reset(); call reset() first")
         return self._estimates
 
-    def estimate_errors(self) -> np.ndarray | None:
+    def estimate_errors(self, provisional: bool = False) -> np.ndarray | None:
         """``(N, N)`` error (m) of where each robot places each other robot relative to itself, NaN where unknown
-        (:func:`minik_env.geometry.placement_errors`).
+        (:func:`minik_env.geometry.placement_errors`); ``provisional=True``: of the provisional placements instead
+        (``provisional_lever``; NaN elsewhere, all NaN where it is off).
 
         None for providers without initial-frame estimates (oracle). Evaluated once per reset/step.
         """
+        if provisional and self._errors is not None:
+            estimates = self._current_estimates()
+            placed = np.zeros_like(estimates.known) if estimates.provisional is None else estimates.provisional
+            return placement_errors(estimates.rel, placed, self.world.poses)
         return None if self._errors is None else self._errors.copy()
 
     def _compute_estimate_errors(self, estimates: Estimates) -> np.ndarray | None:

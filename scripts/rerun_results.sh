@@ -106,8 +106,8 @@ run_lost() {  # docs/benchmark.md, the lost scan
   python scripts/lost_scan.py anywhere reference holdout holdout2 holdout3 holdout4 random-3 random-4 random-5 \
     random-6 random-7 random-8 random-9 random-10 --jobs 2 --out "$ROOT/lost_scan.jsonl"
 }
-run_provisional() {  # docs/benchmark.md, "Provisional estimates": the planner on the opt-in provisional_lever=1.5
-  local env="--env provisional_lever=1.5" s out="$ROOT/provisional"
+run_provisional() {  # docs/benchmark.md, "Provisional estimates": the planner on the opt-in provisional_lever=2
+  local env="--env provisional_lever=2" s out="$ROOT/provisional"
   mkdir -p "$out"
   python scripts/time_split.py $env --out "$out/time_split.md" --episodes "$out/time_split.jsonl" &&
     python scripts/travel_floor.py --out "$out/travel_floor.md" --split "$out/time_split.jsonl" || return 1

@@ -12,6 +12,9 @@ benchmark runs it, records:
   (``RelabelPlanner.discovery_min_time``), longer where the team must explore;
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
+- with the env's ``provisional_lever`` (``--env provisional_lever=1.5``): *placed*, the first time every robot
+  places every other (known, or provisionally), and the largest error of a provisional placement then and in the
+  whole episode (``env.estimate_errors(provisional=True)``), in the episode rows and in a note under the table;
 - for the planner, the *travel lower bound*: the largest displacement of the first plan (the leader's view at
   planning time) divided by v_max: the time its farthest robot needs to reach its target. The goal can be realized
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.
@@ -52,7 +55,9 @@ def split(job, spec: str) -> dict:
     env = parallel_env(np.array(job.A), job.rho, job.collision_distance, **job.env)
     team = make_controller(spec)
     obs = start_episode(env, team, seed=job.episode_seed, initial_poses=np.array(job.initial_poses))
-    first_known = known = discovery = first_plan = None
+    first_known = known = discovery = first_plan = placed = None
+    provisional_error = None  # m, the largest error of a provisional placement (the env's provisional_lever)
+    placed_error = None  # m, the same at the first step every robot placed every other
     planners = [getattr(m, "controller", m) for m in team.members.values()]
     terms: dict = {}
     for terms, _, _ in step_episode(env, team, obs):  # noqa: B007 (terms: read after the loop)
@@ -61,12 +66,19 @@ def split(job, spec: str) -> dict:
             first_known = env.time
         if known is None and known_now.all():
             known = env.time
+        errors = env.estimate_errors(provisional=True)  # (N, N), NaN but where j is placed provisionally
+        if placed is None and (known_now | ~np.isnan(errors)).all():
+            placed = env.time
+            placed_error = float(np.nanmax(errors)) if not np.isnan(errors).all() else None
+        if not np.isnan(errors).all():
+            provisional_error = max(provisional_error or 0.0, float(np.nanmax(errors)))
         if first_plan is None:
             first_plan = next((c.plan for c in planners if getattr(c, "plan", None) is not None), None)
         if discovery is None and all(isinstance(m, Discovery) and m.phases.get(a) == "task"
                                      for a, m in team.members.items()):
             discovery = env.time
-    row = {"realized": any(terms.values()), "first known": first_known, "known": known, "discovery": discovery,
+    row = {"realized": any(terms.values()), "first known": first_known, "known": known, "placed": placed,
+           "placed error": placed_error, "provisional error": provisional_error, "discovery": discovery,
            "first": env.time_first_realized, "done": env.time if any(terms.values()) else None, "bound": None}
     if first_plan is not None:  # the first plan: the largest displacement of the travel, at full speed
         row["bound"] = float(np.max(np.linalg.norm(first_plan.targets - first_plan.start, axis=1)) / env.config.v_max)
@@ -108,6 +120,7 @@ def main() -> int:
         parser.error(f"--env: {error}")
     estimator_knobs.apply(parser, args)
     episodes: list[str] = []
+    notes: list[str] = []
     lines = ["| controller | realized | first known [s] | all known [s] | discovery [s] | travel [s] | hold [s] | "
              "time to realize [s] | travel lower bound [s] |", "|---" * 9 + "|"]
     for spec in specs:
@@ -125,6 +138,17 @@ def main() -> int:
                      f"{fmt(median(done, lambda r: r['done'] - r['first']))} | "
                      f"{fmt(median(done, lambda r: r['done']))} | {fmt(median(done, lambda r: r['bound']))} |")
         print(lines[-1], flush=True)
+        guesses = [r["provisional error"] for r in rows if r["provisional error"] is not None]
+        if guesses:  # the env's provisional_lever: when everyone was placed, how far off the first guesses were
+            placed = fmt(median(done, lambda r: r["placed"]))
+            at_placed = [r["placed error"] for r in rows if r["placed error"] is not None]
+            notes.append(f"`{spec}`: every robot placed (known or provisional) after {placed} s (median of the "
+                         f"realized), the largest error of a provisional placement then: median "
+                         f"{np.median(at_placed):.2f} m, largest {max(at_placed):.2f} m; the largest error of one "
+                         f"in an episode: median {np.median(guesses):.2f} m, 90th percentile "
+                         f"{np.percentile(guesses, 90):.2f} m, largest {max(guesses):.2f} m ({len(guesses)} episodes)")
+    if notes:
+        lines += ["", *notes]
     if args.env:
         lines += ["", *settings_note(args.env)]
     write_lines(lines, args.out)

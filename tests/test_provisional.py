@@ -51,7 +51,7 @@ def test_provisional_estimates_need_the_lsq_estimator():
 
 
 def test_provisional_estimates_place_everyone_sooner_and_leave_the_known_ones_unchanged():
-    off, on = _turn_in_place(None), _turn_in_place(1.5)
+    off, on = _turn_in_place(None), _turn_in_place(2.0)
     placed_at = known_at = None
     for k, ((plain, _), (est, truth)) in enumerate(zip(off, on)):
         assert plain.provisional is None
@@ -59,7 +59,7 @@ def test_provisional_estimates_place_everyone_sooner_and_leave_the_known_ones_un
         np.testing.assert_array_equal(est.rel[est.known], plain.rel[est.known])
         np.testing.assert_array_equal(est.age[est.known], plain.age[est.known])
         assert not (est.provisional & est.known).any()
-        if est.provisional.any():  # a first guess: within tenths of a metre (the gate at 1.5 m, not 3 m)
+        if est.provisional.any():  # a first guess: within tenths of a metre (the gate at 2 m, not 3 m)
             assert np.linalg.norm(est.rel - truth, axis=-1)[est.provisional].max() < 0.5
         unplaced = ~(est.known | est.provisional)
         assert (est.rel[unplaced] == 0).all()
@@ -68,7 +68,7 @@ def test_provisional_estimates_place_everyone_sooner_and_leave_the_known_ones_un
         if known_at is None and est.known.all():
             known_at = k
     assert placed_at is not None and known_at is not None
-    assert placed_at * DT <= known_at * DT - 1.5  # 3.0 s against 5.4 s from this start
+    assert placed_at * DT <= known_at * DT - 1.5  # 3.1 s against 5.4 s from this start
 
 
 def test_a_provisional_slot_reads_as_unknown_unless_asked_for():
@@ -121,7 +121,26 @@ def _run(env_kwargs: dict) -> tuple[bool, float | None]:
 
 
 def test_the_planner_on_provisional_estimates_plans_sooner_and_realizes_the_goal():
-    realized, planned_at = _run({"provisional_lever": 1.5})
+    realized, planned_at = _run({"provisional_lever": 2.0})
     realized_plain, planned_plain = _run({})
     assert realized and realized_plain
     assert planned_at <= planned_plain - 1.5
+
+
+def test_the_env_measures_the_errors_of_its_provisional_placements_apart_from_the_known_ones():
+    task = tasks.reference_task("tree5")
+    for lever in (None, 2.0):
+        env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, noise_level=0.05,
+                                     provisional_lever=lever)
+        env.reset(seed=0, options={"initial_poses": tasks.reference_layout("pos1")})
+        turn = {agent: np.array([0.0, 1.0], dtype=np.float32) for agent in env.agents}
+        seen_provisional = False
+        for _ in range(40):  # 4 s of turning in place: placed provisionally, not yet all known
+            env.step(turn)
+            provisional = env.estimate_errors(provisional=True)
+            known = env.estimate_errors()
+            assert not (~np.isnan(provisional) & ~np.isnan(known)).any()  # a robot is one or the other
+            seen_provisional |= bool((~np.isnan(provisional)).any())
+            assert np.nanmax(provisional, initial=0.0) < 0.6  # first guesses: 0.50 m at most from this start
+        assert seen_provisional == (lever is not None)
+        assert not env.known_matrix().all()

@@ -670,6 +670,13 @@ class RelabelPlanner:
     (its judgement of the link, below). Until its first
     plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
 
+    ``reads_provisional`` (True): with the env's opt-in ``provisional_lever`` it treats a robot that its observation
+    places provisionally (known flag 0.5, ``ObservationView.provisional``) as placed: its robot is ready, plans and
+    drives on such first guesses (tenths of a metre off; its targets keep the margin, and it replans after settling
+    where a refined view does not realize the goal), and ``discovery+planner`` hands it over on them. On the reference
+    suite at noise 0.05 everyone is placed after 3.4 s instead of known after 6.0 s, and the median time to realize
+    is 26.6 s instead of 28.7 s (docs/benchmark.md, "Provisional estimates").
+
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
     hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
     the planner does not need: its targets clear every threshold by ``margin``, and it replans after settling where

@@ -26,10 +26,11 @@ Divided by v_max (0.2 m/s) each is the time the team needs at full speed, the tr
 (about 3 min; the SLSQP column needs scipy, which the ``bench`` extra installs).
 
 ``--split PATH`` reads ``scripts/time_split.py --episodes PATH``'s rows and adds, per controller, the *know-then-go
-floor* of its realized episodes: episode by episode, the time every robot first knew every other, plus the least
+floor* of its realized episodes: episode by episode, the time every robot first knew every other (or placed it,
+known or provisionally: the rows' *placed*, where the run had the env's ``provisional_lever``), plus the least
 travel at the thresholds of its start at v_max, plus the hold (``(hold_steps - 1) dt``, 9.9 s: the step that
-realizes the goal is the hold's first). It is what a controller would take that waits to know everyone, as every
-controller here does, and then drives the least farthest travel at full speed, with no turn, no margin and no
+realizes the goal is the hold's first). It is what a controller would take that waits to know (or place) everyone,
+as every controller here does, and then drives the least farthest travel at full speed, with no turn, no margin and no
 latency; its median set against the controller's median time to realize.
 """
 
@@ -116,20 +117,26 @@ def guesses(A: np.ndarray, start: np.ndarray, rho: float, collision: float, conf
 
 def know_then_go(split_rows: list[dict], floors: dict[tuple[str, int], float], config: EnvConfig) -> list[str]:
     """Markdown rows, one per controller of ``split_rows`` (``time_split.py --episodes``' rows), over its realized
-    episodes: the median all-known time, the median know-then-go floor (all known + ``floors[(goal, layout)]`` (m)
-    / v_max + the hold) and the median time to realize."""
+    episodes: the median all-known time (all placed, where the rows have it), the median know-then-go floor (that
+    time + ``floors[(goal, layout)]`` (m) / v_max + the hold) and the median time to realize."""
     hold = (config.hold_steps - 1) * config.dt
-    lines = ["| controller | realized | all known [s] | know-then-go floor [s] | time to realize [s] |",
+    lines = ["| controller | realized | all known (or placed) [s] | know-then-go floor [s] | time to realize [s] |",
              "|---" * 5 + "|"]
     for controller in dict.fromkeys(row["controller"] for row in split_rows):
         done = [r for r in split_rows if r["controller"] == controller and r["realized"]]
         if not done:
             lines.append(f"| `{controller}` | 0 | - | - | - |")
             continue
-        bound = [r["known"] + floors[(r["task"], r["layout"])] / config.v_max + hold for r in done]
-        lines.append(f"| `{controller}` | {len(done)} | {np.median([r['known'] for r in done]):.1f} | "
+        start = [_start(r) for r in done]  # s
+        bound = [t + floors[(r["task"], r["layout"])] / config.v_max + hold for t, r in zip(start, done)]
+        lines.append(f"| `{controller}` | {len(done)} | {np.median(start):.1f} | "
                      f"{np.median(bound):.2f} | {np.median([r['done'] for r in done]):.1f} |")
     return lines
+
+
+def _start(row: dict) -> float | None:
+    """When a split row's team could first plan: every robot placed (known or provisionally), else all known."""
+    return row["known"] if row.get("placed") is None else row["placed"]
 
 
 def read_split(path: Path) -> list[dict]:
@@ -142,10 +149,10 @@ def read_split(path: Path) -> list[dict]:
     if not rows:
         raise SystemExit(f"--split: {path} has no rows")
     bad = [k for k, row in enumerate(rows, 1) if not isinstance(row, dict) or not keys <= row.keys()
-           or (row["realized"] and not isinstance(row["known"], (int, float)))]
+           or (row["realized"] and not isinstance(_start(row), (int, float)))]
     if bad:
         raise SystemExit(f"--split: {path} is not time_split.py --episodes output: rows {bad[:5]} lack one of "
-                         f"{sorted(keys)}, or a realized one its all-known time")
+                         f"{sorted(keys)}, or a realized one its all-known (or all-placed) time")
     starts = {(goal, k) for goal in tasks.REFERENCE_GOALS for k in range(1, 11)}
     foreign = sorted({f"{r['task']} pos{r['layout']}" for r in rows if (r["task"], r["layout"]) not in starts})
     if foreign:

@@ -476,11 +476,14 @@ def test_know_then_go_floor_adds_the_all_known_time_the_least_travel_and_the_hol
     # p: 6 + 10 + 9.9 and 5 + 15 + 9.9, the median 27.9 s; the unrealized episode is left out; q: 12 + 10 + 9.9
     assert lines[2] == "| `p` | 2 | 5.5 | 27.90 | 29.2 |" and lines[3] == "| `q` | 1 | 12.0 | 31.90 | 55.0 |"
     assert floor.know_then_go(rows[2:3], floors, floor.EnvConfig())[2] == "| `p` | 0 | - | - | - |"
+    # a run on provisional estimates: the team could plan once everyone was placed, before all were known (or never)
+    placed = [{**rows[0], "placed": 3.0, "known": None}, {**rows[1], "placed": 3.5, "known": 21.0}]
+    assert floor.know_then_go(placed, floors, floor.EnvConfig())[2] == "| `p` | 2 | 3.2 | 25.65 | 29.2 |"
     path = tmp_path / "split.jsonl"
     path.write_text("\n".join(json.dumps(r) for r in rows))
     assert floor.read_split(path) == rows
     for text, message in (("", "has no rows"), ('{"controller": "p"}', "is not time_split.py --episodes output"),
-                          (json.dumps({**rows[0], "known": None}), "its all-known time"),
+                          (json.dumps({**rows[0], "known": None}), "its all-known"),
                           (json.dumps({**rows[0], "layout": 11}), "of no reference start: cycle5 pos11"),
                           ("{", "cannot read")):
         path.write_text(text)

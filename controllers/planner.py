@@ -849,7 +849,7 @@ class RelabelPlanner:
             still[me] = False
             shift = np.where(self._others, self._drive.stop_distance - self._band[0], 0.0)  # (N,) its own: none
             self.pass_hints = PassHints(still, self._sense, shift)
-            stale = placed & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
+            stale = view.known & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
                                        self._sense[None], (self._band[0][None], self._band[1][None]),
                                        blind_behind(rel[None], stale[None], self.blind_range))
@@ -904,7 +904,9 @@ class RelabelPlanner:
         if not (looking or self.lost):  # the usual step: nothing to judge
             self._astray_since = None
             return
-        fresh = view.age <= self.look_after_s  # (N,) the robots its view places on fresh estimates, itself included
+        # (N,) the robots its view places on fresh estimates, itself included; a provisional placement is made of
+        # the forming window's sightings (its slot's age is that of a forming estimate, or none)
+        fresh = (view.age <= self.look_after_s) | view.provisional
         alone = not fresh[self._others].any()
         # a group whose fresh estimates do not reach the anchor (a team split for good, each group holding the goal
         # on stale estimates of the other): its lowest-indexed robot searches, the anchor's group waits as beacons
@@ -929,7 +931,7 @@ class RelabelPlanner:
         if self.look_after_s is None:
             return False
         near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
-        return bool((near & (view.known | view.provisional) & (view.age > self.look_after_s)).any())
+        return bool((near & view.known & (view.age > self.look_after_s)).any())
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

@@ -109,12 +109,13 @@ odometry, against the truth). Attributes: ``realized``, ``step_count``, ``time``
 - ``provisional_lever=None`` (m; lsq; off by default): observe *provisional* estimates. A pair whose variance at
   this lever (no range factor) has once been under the trust gate, as at ``trust_range_factor=0`` and a lever of
   ``provisional_lever`` instead of 3 m, may place a robot before the pair is trusted: each robot j that robot i does
-  not know but reaches through such pairs and trusted ones gets its slot filled (position, distance, the age of
-  that chain) with the known flag 0.5. ``minik_env.observation.unpack`` reads it as unknown and sets
-  ``provisional``; knowledge (``known_matrix()``, ``estimate_errors()``, the ``known`` info) is the trusted gate's
-  alone and does not change. 1.5 places everyone about 2.5 s sooner on the reference suite, with first guesses up to
-  tenths of a metre off (docs/estimation.md); the planner plans on them (``RelabelPlanner.reads_provisional``,
-  docs/benchmark.md), the law and the learned policies were not made for them and wait for knowledge.
+  not know but reaches through such pairs and trusted ones gets its position and distance filled in, with the
+  known flag 0.5 (the age stays that of a forming estimate, as without the setting). ``minik_env.observation.unpack``
+  reads it as unknown and sets ``provisional``; knowledge (``known_matrix()``, ``estimate_errors()``, the ``known``
+  info) is the trusted gate's alone and does not change. 2 places everyone after 3.4 s instead of knowing them after
+  6.0 s on the reference suite, with first guesses tenths of a metre off (docs/estimation.md); the planner plans on
+  them (``RelabelPlanner.reads_provisional``, docs/benchmark.md); the law, which reads only the flags above 0.5 and
+  the ages, acts as without them; the learned policies read the raw vector and were not trained on them.
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers

@@ -510,7 +510,8 @@ class FrameEstimator:
         roots' odometry instead of one per root. With teams, each root's team: ``(R, M, ...)``.
 
         provisional (lsq): through the provisional pairs too (``EstimatorConfig.provisional_lever``); known then
-        says which robots those chains reach, and the age is that of a chain's stalest link."""
+        says which robots those chains reach, and the age is that of a chain's stalest link (the env observes only
+        the positions of these, :class:`minik_env.onboard.OnboardProvider`)."""
         roots = np.asarray(roots)
         if provisional and self.config.method != "lsq":
             raise ValueError(f"provisional estimates need the lsq estimator, not {self.config.method!r}")

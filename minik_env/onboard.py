@@ -182,10 +182,11 @@ class OnboardProvider(ObservationProvider):
         positions, known, age = self._positions()
         provisional = None
         if self.estimator_config.provisional_lever is not None:  # the robots only provisional chains reach
-            usable_positions, usable, usable_age = self._positions(provisional=True)
+            usable_positions, usable, _ = self._positions(provisional=True)
             provisional = usable & ~known
+            # their age stays that of a forming estimate, as without provisional estimates: a controller that does
+            # not read them (the discovery's searcher reads the ages) sees the same observation but for the flag
             positions = np.where(provisional[..., None], usable_positions, positions)
-            age = np.where(provisional, usable_age, age)
         if len(self._estimators) == 1:
             own = self._estimators[0].latest_odometry()[0]  # (n, 3): robot i's own pose in F^i(0)
         else:
@@ -194,7 +195,7 @@ class OnboardProvider(ObservationProvider):
         placed = known if provisional is None else known | provisional
         rel = world_to_body(own[..., :, None, :], np.where(placed[..., None], positions, 0.0))  # (..., N, N, 2)
         rel[~placed] = 0.0
-        # unknown: the age of a forming estimate (provisional: of its chain)
+        # unknown (provisional too): the age of a forming estimate
         return Estimates(rel, known.copy(), np.minimum(age, MAX_AGE), provisional)
 
     def initial_frame_positions(self) -> np.ndarray:

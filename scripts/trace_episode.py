@@ -10,8 +10,13 @@ wall that the encoders did not count does), and the fraction of ordered robot pa
 (``env.known_matrix()``: 1 once the team is connected). The last line gives the outcome: the time to realize, or that
 the episode ended unrealized.
 
+With the env's ``provisional_lever`` (``--env provisional_lever=2``) a last column gives the fraction of ordered
+pairs that i places (knows, or places provisionally) and the largest error of a provisional placement
+(``env.estimate_errors(provisional=True)``).
+
 Usage: ``python scripts/trace_episode.py SUITE TASK [--layout K] [--seed S] [--controller SPEC] [--noise X]
-[--sensor onboard|matched|aruco_image] [--every 5] [--until T]``; SUITE is a shipped suite name or a suite file (e.g.
+[--sensor onboard|matched|aruco_image] [--env KEY=VALUE ...] [--every 5] [--until T]``;
+SUITE is a shipped suite name or a suite file (e.g.
 the communication table's ``OUT/suites/comm-reference.json``). The figures of docs/benchmark.md's communication
 section (path5 layout 5 at 5 s of delay):
 ``python scripts/trace_episode.py out/comm/suites/comm-reference.json path5-delay-50 --layout 5``.
@@ -30,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import minik_env  # noqa: E402
 from controllers import make_controller  # noqa: E402
+from evaluation.cli import env_setting  # noqa: E402
 from evaluation.episode import start_episode, step_episode  # noqa: E402
 from evaluation.runner import SENSOR_SETTINGS, make_job  # noqa: E402
 from evaluation.suite import load_suite  # noqa: E402
@@ -47,12 +53,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="on-board sensing: the fast marker model (default), the image-matched model or the images")
     parser.add_argument("--noise", type=float, default=0.05,
                         help="the fast marker model's noise level (default 0.05; the other sensors have their own)")
+    parser.add_argument("--env", type=env_setting, action="append", metavar="KEY=VALUE", default=[],
+                        help="set an EnvConfig field, as minik bench --env does (repeatable)")
     parser.add_argument("--every", type=float, default=5.0, help="seconds of simulated time between lines")
     parser.add_argument("--until", type=float, default=None, help="stop after this many simulated seconds")
     args = parser.parse_args(argv)
     if not args.every > 0:
         parser.error(f"--every must be > 0, got {args.every}")
-    suite = load_suite(args.suite)
+    try:
+        suite = load_suite(args.suite).with_env(dict(args.env))  # a bad setting fails before the episode runs
+    except ValueError as error:
+        parser.error(f"--env: {error}")
     job = make_job(suite, suite.task(args.task), args.controller, layout=args.layout, seed=args.seed,
                    sensor=args.sensor, noise=args.noise if args.sensor == "onboard" else None)
     controller = make_controller(job.controller)  # a bad spec fails here, before the env is built
@@ -60,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     observations = start_episode(env, controller, seed=job.episode_seed, initial_poses=job.initial_poses)
     print(f"# {job.describe()}")
     print("# time [s] | median / largest placement error [m] | smallest separation [m] | robot / wall contacts | "
-          "largest odometry error [m] (robot) | known")
+          "largest odometry error [m] (robot) | known" + (" | placed, largest provisional error [m]"
+                                                          if env.config.provisional_lever is not None else ""))
     due, terminated, stopped = args.every, False, False
     for terminations, _, _ in step_episode(env, controller, observations):
         terminated = any(terminations.values())  # terminated by success: the goal held for the hold time
@@ -76,9 +88,15 @@ def main(argv: list[str] | None = None) -> int:
         drift = env.odometry_errors()  # (N,)
         known = env.known_matrix()  # (N, N), the diagonal True
         n = len(known)
-        print(f"{env.time:7.1f} | {median:6.3f} / {largest:5.2f} | {distance.min():5.2f} | "
-              f"{int(env.world.total_contacts.sum() // 2)} / {int(env.world.wall_contacts.sum())} | "
-              f"{drift.max():5.2f} ({int(drift.argmax())}) | {(known.sum() - n) / (n * (n - 1)):.2f}")
+        line = (f"{env.time:7.1f} | {median:6.3f} / {largest:5.2f} | {distance.min():5.2f} | "
+                f"{int(env.world.total_contacts.sum() // 2)} / {int(env.world.wall_contacts.sum())} | "
+                f"{drift.max():5.2f} ({int(drift.argmax())}) | {(known.sum() - n) / (n * (n - 1)):.2f}")
+        if env.config.provisional_lever is not None:
+            provisional = env.estimate_errors(provisional=True)  # (N, N), NaN but where placed provisionally
+            placed = known | ~np.isnan(provisional)
+            guess = np.nanmax(provisional) if not np.isnan(provisional).all() else np.nan
+            line += f" | {(placed.sum() - n) / (n * (n - 1)):.2f}, {guess:5.2f}"
+        print(line)
         if args.until is not None and env.time >= args.until:
             stopped = True
             break

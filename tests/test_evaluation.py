@@ -438,8 +438,8 @@ def test_job_key_and_episode_seed_are_stable():
     suite = parse_suite(TINY)
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
-    assert (job.key, job.episode_seed) == ("995bb4f08fc42de9", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("d36cc21307931471", 2884663425)
+    assert (job.key, job.episode_seed) == ("e72585b1e6c4efc2", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("0834ed7c7f493f42", 2884663425)
 
 
 def test_job_key_follows_what_the_discovery_takes_from_its_task_controller(monkeypatch):

@@ -11,6 +11,7 @@ import minik_env
 from controllers import make_controller
 from controllers.discovery import Discovery
 from evaluation.episode import start_episode, step_episode
+from evaluation.runner import episode_settings
 from minik_env import tasks
 from minik_env.config import EnvConfig, EstimatorConfig, SensorConfig
 from minik_env.geometry import world_to_body, wrap_angle
@@ -44,6 +45,11 @@ def test_a_bad_provisional_lever_is_refused_by_name(bad):
         EnvConfig(provisional_lever=bad)
 
 
+def test_an_episode_record_says_when_it_ran_on_provisional_estimates():
+    assert "provisional_lever" not in episode_settings(EnvConfig())
+    assert episode_settings(EnvConfig(provisional_lever=2.0))["provisional_lever"] == 2.0
+
+
 def test_provisional_estimates_need_the_lsq_estimator():
     with pytest.raises(ValueError, match="provisional_lever needs the lsq estimator"):
         EnvConfig(provisional_lever=1.5, estimator="seed")
@@ -57,7 +63,7 @@ def test_provisional_estimates_place_everyone_sooner_and_leave_the_known_ones_un
         assert plain.provisional is None
         np.testing.assert_array_equal(est.known, plain.known)  # knowledge is the trusted gate's alone
         np.testing.assert_array_equal(est.rel[est.known], plain.rel[est.known])
-        np.testing.assert_array_equal(est.age[est.known], plain.age[est.known])
+        np.testing.assert_array_equal(est.age, plain.age)  # a provisional slot keeps the age it had without
         assert not (est.provisional & est.known).any()
         if est.provisional.any():  # a first guess: within tenths of a metre (the gate at 2 m, not 3 m)
             assert np.linalg.norm(est.rel - truth, axis=-1)[est.provisional].max() < 0.5
@@ -144,3 +150,21 @@ def test_the_env_measures_the_errors_of_its_provisional_placements_apart_from_th
             assert np.nanmax(provisional, initial=0.0) < 0.6  # first guesses: 0.50 m at most from this start
         assert seen_provisional == (lever is not None)
         assert not env.known_matrix().all()
+
+
+def test_the_law_runs_the_same_episode_with_provisional_estimates_as_without():
+    """The law and its discovery read no flag of 0.5 and the same ages: their actions, and so the episode, are the
+    same (layout pos9: two groups beyond the cameras' range, so the searcher's stops, which read the ages, act)."""
+    task = tasks.reference_task("cycle5")
+    poses = []
+    for lever in (None, 2.0):
+        env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, noise_level=0.05, max_steps=450,
+                                     provisional_lever=lever)
+        team = make_controller("discovery+law")
+        observations = start_episode(env, team, seed=0, initial_poses=tasks.reference_layout("pos9"))
+        trace = [env.true_poses()]
+        for _ in step_episode(env, team, observations):
+            trace.append(env.true_poses())
+        poses.append(np.array(trace))
+    assert poses[0].shape == poses[1].shape and poses[0].shape[0] > 400
+    np.testing.assert_array_equal(poses[0], poses[1])

@@ -696,8 +696,8 @@ class RelabelPlanner:
 
     discovery_min_time = 0.0
     discovery_omega = math.pi / 3
-    reads_provisional = True
     discovery_poor_link_omega = math.pi / 6
+    reads_provisional = True
     intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,

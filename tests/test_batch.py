@@ -55,6 +55,7 @@ CONFIGS = {
     "crowded_with_contacts": {"start_extent": 2.6},
     "oracle_noisy": {"observation": "oracle", "oracle_noise": 0.05, "odometry_noise": 0.01},
     "far_pair_settings": {"trust_range_factor": 1.0, "still_window_s": 60.0},
+    "provisional_estimates": {"provisional_lever": 2.0},
 }
 
 

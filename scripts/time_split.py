@@ -12,7 +12,7 @@ benchmark runs it, records:
   (``RelabelPlanner.discovery_min_time``), longer where the team must explore;
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
-- with the env's ``provisional_lever`` (``--env provisional_lever=1.5``): *placed*, the first time every robot
+- with the env's ``provisional_lever`` (``--env provisional_lever=2``): *placed*, the first time every robot
   places every other (known, or provisionally), and the largest error of a provisional placement then and in the
   whole episode (``env.estimate_errors(provisional=True)``), in the episode rows and in a note under the table;
 - for the planner, the *travel lower bound*: the largest displacement of the first plan (the leader's view at

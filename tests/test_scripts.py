@@ -527,6 +527,15 @@ def test_the_episode_trace_ends_where_the_benchmark_episode_ends(capsys):
     assert float(rows[-1][5]) == 1.0  # realized: everyone knows everyone
     with pytest.raises(SystemExit):
         load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "0"])
+    # on provisional estimates: a column of the placed fraction and the largest provisional error, from the first
+    # lines (everyone placed after about 3 s, before everyone is known)
+    args = ["reference", "cycle5", "--layout", "1", "--every", "1", "--until", "4", "--env", "provisional_lever=2"]
+    assert load_script("trace_episode").main(args) == 0
+    rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if not line.startswith("#")]
+    placed, guess = rows[-1][6].split(",")
+    assert float(placed) == 1.0 > float(rows[-1][5]) and 0 < float(guess) < 0.6
+    with pytest.raises(SystemExit):
+        load_script("trace_episode").main(["reference", "cycle5", "--env", "provisional_lever=0"])
 
 
 def test_estimate_health_sets_env_fields_and_refuses_bad_ones_before_any_episode(tmp_path, monkeypatch):

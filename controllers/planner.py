@@ -849,7 +849,9 @@ class RelabelPlanner:
             still[me] = False
             shift = np.where(self._others, self._drive.stop_distance - self._band[0], 0.0)  # (N,) its own: none
             self.pass_hints = PassHints(still, self._sense, shift)
-            stale = view.known & (view.age > self.blind_after_s)  # (N,); never where blind_after_s is None (inf)
+            # (N,); never where blind_after_s is None (inf). A provisional placement carries the age of a forming
+            # estimate: one no robot of the pair sees now is as unsure as a stale one
+            stale = placed & (view.age > self.blind_after_s)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
                                        self._sense[None], (self._band[0][None], self._band[1][None]),
                                        blind_behind(rel[None], stale[None], self.blind_range))
@@ -931,7 +933,7 @@ class RelabelPlanner:
         if self.look_after_s is None:
             return False
         near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
-        return bool((near & view.known & (view.age > self.look_after_s)).any())
+        return bool((near & (view.known | view.provisional) & (view.age > self.look_after_s)).any())
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

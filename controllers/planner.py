@@ -673,7 +673,10 @@ class RelabelPlanner:
     ``reads_provisional`` (True): with the env's opt-in ``provisional_lever`` it treats a robot that its observation
     places provisionally (known flag 0.5, ``ObservationView.provisional``) as placed: its robot is ready, plans and
     drives on such first guesses (tenths of a metre off; its targets keep the margin, and it replans after settling
-    where a refined view does not realize the goal), and ``discovery+planner`` hands it over on them. On the reference
+    where a refined view does not realize the goal), and ``discovery+planner`` hands it over on them. A provisional
+    slot keeps the age of a forming estimate, so one that no fresh fit of the pair backs is stale to the blind and
+    look rules (it turns to face such a robot behind it, and looks round for a near one while it holds), and
+    counts as fresh to the lost rule (it places the robot now). On the reference
     suite at noise 0.05 everyone is placed after 3.4 s instead of known after 6.0 s, and the median time to realize
     is 26.6 s instead of 28.7 s (docs/benchmark.md, "Provisional estimates").
 

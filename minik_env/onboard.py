@@ -81,7 +81,6 @@ class OnboardProvider(ObservationProvider):
         self._detector = detector
         self._share = share_estimators
         self._estimates: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._provisional: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def reset(self, poses: np.ndarray, rng: np.random.Generator | list[np.random.Generator]) -> None:
         """rng: the episode's generator, or with teams one generator per team."""
@@ -99,7 +98,7 @@ class OnboardProvider(ObservationProvider):
                             for i in range(count)]
         if self._detector is None:
             self._detector = _DETECTORS[self.sensor]
-        self._estimates = self._provisional = None
+        self._estimates = None
 
     def restart_team(self, team: int, rng: np.random.Generator) -> None:
         """Start team ``team`` afresh with the generator of its new episode (teams only): its estimates are
@@ -108,7 +107,7 @@ class OnboardProvider(ObservationProvider):
         self._team_rngs[team] = rng.spawn(2)[0]
         self._rng = StackedGenerators(self._team_rngs, axis=0)
         self._estimators[0].forget_team(team)
-        self._estimates = self._provisional = None
+        self._estimates = None
 
     def update_team(self, team: int, poses: np.ndarray, odometry: np.ndarray, t: np.ndarray) -> None:
         """Sense team ``team`` alone (its start after :meth:`restart_team`); poses ``(N, 3)`` its robots; odometry
@@ -121,7 +120,7 @@ class OnboardProvider(ObservationProvider):
             block[team] = x
             blocks.append(_block_diagonal(block))
         self._estimators[0].update_perfect(t, odometry, *blocks)
-        self._estimates = self._provisional = None
+        self._estimates = None
 
     def _check_team(self, team: int) -> None:
         if self.teams is None:
@@ -135,7 +134,7 @@ class OnboardProvider(ObservationProvider):
         return detect_teams(poses, config, rng) if poses.ndim == 3 else detect_all(poses, config, rng)
 
     def update(self, poses: np.ndarray, odometry: np.ndarray, t: float) -> None:
-        self._estimates = self._provisional = None
+        self._estimates = None
         if self.teams is not None:
             size = self.n // self.teams
             batch = self._detect(np.asarray(poses, dtype=float).reshape(self.teams, size, 3), self._rng)
@@ -158,31 +157,30 @@ class OnboardProvider(ObservationProvider):
     def _estimator(self, i: int) -> FrameEstimator:
         return self._estimators[i if len(self._estimators) > 1 else 0]
 
-    def _positions(self, provisional: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _positions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per robot i: positions of j in F^i(0) ``(N, N, 2)`` (NaN if unknown), known ``(N, N)``, age ``(N, N)``;
-        with teams ``(K, N, N, ...)``, each team's block. provisional: through the provisional pairs too (known:
-        reached by those chains)."""
-        cached = self._provisional if provisional else self._estimates
-        if cached is None:
-            if len(self._estimators) == 1:  # one estimator serves every root: all of them in one pass
-                cached = self._estimators[0].positions_of_roots(np.arange(self.n), provisional)
-                if self.teams is not None:  # rows (R, M, ...) of each root's own team -> (K, M, M, ...)
-                    size = self.n // self.teams
-                    cached = tuple(x.reshape((self.teams, size) + x.shape[1:]) for x in cached)
-            else:
-                rows = [self._estimator(i).positions_of_roots(np.array([i]), provisional) for i in range(self.n)]
-                cached = tuple(np.concatenate(x) for x in zip(*rows))
-            if provisional:
-                self._provisional = cached
-            else:
-                self._estimates = cached
-        return cached
+        with teams ``(K, N, N, ...)``, each team's block. Cached until the next update."""
+        if self._estimates is None:
+            self._estimates = self._place_all()
+        return self._estimates
+
+    def _place_all(self, provisional: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_positions`, computed; provisional: through the provisional pairs too (known: reached by those
+        chains), which only :meth:`estimates` reads, once per update."""
+        if len(self._estimators) == 1:  # one estimator serves every root: all of them in one pass
+            placed = self._estimators[0].positions_of_roots(np.arange(self.n), provisional)
+            if self.teams is not None:  # rows (R, M, ...) of each root's own team -> (K, M, M, ...)
+                size = self.n // self.teams
+                placed = tuple(x.reshape((self.teams, size) + x.shape[1:]) for x in placed)
+            return placed
+        rows = [self._estimator(i).positions_of_roots(np.array([i]), provisional) for i in range(self.n)]
+        return tuple(np.concatenate(x) for x in zip(*rows))
 
     def estimates(self) -> Estimates:
         positions, known, age = self._positions()
         provisional = None
         if self.estimator_config.provisional_lever is not None:  # the robots only provisional chains reach
-            usable_positions, usable, _ = self._positions(provisional=True)
+            usable_positions, usable, _ = self._place_all(provisional=True)
             provisional = usable & ~known
             # their age stays that of a forming estimate, as without provisional estimates: a controller that does
             # not read them (the discovery's searcher reads the ages) sees the same observation but for the flag

@@ -184,9 +184,6 @@ class Discovery:
         check_number("seen_turns", seen_turns, low=PAUSE_TURNS)
         explore = check_bool("explore", explore)
         self.controller = controller
-        # a robot placed by a provisional estimate (the env's provisional_lever) counts as found where the task
-        # controller plans on such estimates (the planner); the others, the law among them, wait until it is known
-        self._reads_provisional = bool(getattr(controller, "reads_provisional", False))
         self.omega, self.max_time = float(omega), max_time
         self._min_time = None if min_time is None else float(min_time)
         self.explore, self.spacing, self.seen_turns = explore, float(spacing), float(seen_turns)
@@ -249,7 +246,11 @@ class Discovery:
                     self._centre[agent] = None
                 continue
             full_turn, min_time = self._timing(self._agent_rate(agent))
-            found = view.known | view.provisional if self._reads_provisional else view.known  # (N,)
+            # a robot placed by a provisional estimate (the env's provisional_lever) counts as found where the task
+            # controller plans on such estimates now (the planner, unless it judges its link poor); the others, the
+            # law among them, wait until it is known
+            reads_provisional = getattr(self.controller, "reads_provisional", False)
+            found = view.known | view.provisional if reads_provisional else view.known  # (N,)
             if timed_out or (elapsed >= min_time and found.all()):
                 self.phases[agent] = "task"
                 self._handed_over.add(agent)

@@ -67,12 +67,14 @@ argument is listed in the class docstring.
    result is mapped to (v, omega) by the reversible mapping (the default: forwards or backwards, whichever end
    of the robot faces that velocity, turning at omega_max while it moves;
    :func:`controllers.mapping.reversible_mapping`), the near-identity (look-ahead point) or the heading mapping.
-   A robot whose view places a robot behind it, within ``blind_range`` (2 m), on an estimate older than
-   ``blind_after_s`` (60 s) does not back up (:func:`blind_behind`): it turns to face its way, so that its camera
-   sees what it approaches. At ``f8f2b4b`` two robots of random20-g5 seed 1 met at 0.42 m, one backing towards the
-   other, each placing the other 1.3 m away on an estimate 134 s old (a searcher's wall slide had spoiled a pair
-   fit); with the rule every random-20 episode is contact-free, at a cost of 141.4 -> 150.1 s in random-20's median
-   time to realize (with 30 s: 162.6 s).
+   A robot whose view places a robot behind it nearer than ``blind_range * min(1, age / blind_after_s)`` (2 m and
+   20 s: 1 m on an estimate 10 s old, 2 m from 20 s on) does not back up (:func:`blind_behind`): it turns to face
+   its way, so that its camera sees what it approaches; an estimate nobody refreshed is the more wrong the older it
+   is. At ``f8f2b4b`` two robots of random20-g5 seed 1 met at 0.42 m, one backing towards the other, each placing the
+   other 1.3 m away on an estimate 134 s old (a searcher's wall slide had spoiled a pair fit): the rule was then 2 m
+   beyond 60 s. On provisional estimates (``minik_v7``) random20-g4 seed 3 had robots 14 and 15 back into each other,
+   each placing the other 0.46 m off through a 9-link chain 19 s old; with the reach growing with the age that
+   episode passes at 0.66 m and every random-20 episode is contact-free (docs/benchmark.md).
    A robot stops when its centre is within ``tolerance`` of its target, and holds still while its own view realizes the
    goal with ``hold_margin`` -- or, where that view places some robot within ``look_range`` on an estimate older than
    ``look_after_s``, turns in place (``look_omega``) until it is seen again: a view can hold the goal on a stale
@@ -596,12 +598,16 @@ def drive(target: np.ndarray, rel: np.ndarray, own: np.ndarray, config: DriveCon
     return np.where(arrived, 0.0, v), np.where(arrived, 0.0, omega), distance
 
 
-def blind_behind(rel: np.ndarray, stale: np.ndarray, reach: float) -> np.ndarray:
-    """``(M,)`` whether each robot's view places a robot on a stale estimate behind it (ego x < 0) within ``reach``
-    (m): backing up, its camera would face away from what it may run into. rel: ``(M, N, 2)`` everyone in each
-    robot's ego frame; stale: ``(M, N)`` bool (a robot's own slot, at the origin, is never behind it)."""
-    behind = (rel[..., 0] < 0.0) & (np.hypot(rel[..., 0], rel[..., 1]) <= reach)  # (M, N)
-    return (behind & stale).any(axis=-1)
+def blind_behind(rel: np.ndarray, age: np.ndarray, placed: np.ndarray, after_s: float, reach: float) -> np.ndarray:
+    """``(M,)`` whether each robot's view places a robot behind it (ego x < 0) nearer than that estimate's age allows:
+    within ``reach * min(1, age / after_s)`` (m). Backing up, its camera faces away from what it may run into, and an
+    estimate nobody refreshed is the more wrong the older it is (its chain's odometry drifts), so the older, the
+    farther off a robot behind stops it backing. rel: ``(M, N, 2)`` everyone in each robot's ego frame; age:
+    ``(M, N)`` s; placed: ``(M, N)`` bool, the robots its view places (a robot's own slot, at the origin, is never
+    behind it); after_s: the age at which the full ``reach`` applies (inf: never)."""
+    allowed = reach * np.minimum(1.0, age / after_s)  # (M, N) m
+    behind = (rel[..., 0] < 0.0) & (np.hypot(rel[..., 0], rel[..., 1]) <= allowed)
+    return (behind & placed).any(axis=-1)
 
 
 @register("planner")
@@ -643,9 +649,9 @@ class RelabelPlanner:
         progress: the progress that counts (m).
         silence_s: a robot not heard for this long no longer leads (the next lowest index takes over); it should
             exceed the link's delay.
-        blind_after_s, blind_range: a robot whose view places a robot behind it, within ``blind_range``, on an
-            estimate older than ``blind_after_s`` does not back up (the reversible mapping turns it to face its way,
-            so that its camera sees what it approaches; None: it always may).
+        blind_after_s, blind_range: a robot whose view places a robot behind it within ``blind_range * min(1, age /
+            blind_after_s)`` of it (``age``: that estimate's) does not back up (the reversible mapping turns it to face
+            its way, so that its camera sees what it approaches; None: it always may).
         minimax: move each plan's targets rigidly to where the farthest robot travels least
             (:func:`minimax_placement`; False: the descent's least summed squared travel, as before December 2026).
         v_max, omega_max: speed limits (m/s, rad/s); None takes the spec's. Actions are normalised by
@@ -700,7 +706,6 @@ class RelabelPlanner:
     discovery_min_time = 0.0
     discovery_omega = math.pi / 3
     discovery_poor_link_omega = math.pi / 6
-    reads_provisional = True
     intent_size = INTENT_SIZE
 
     def __init__(self, margin: float = 0.4, iterations: int = 600, step: float = 0.05, travel_weight: float = 0.02,
@@ -710,7 +715,7 @@ class RelabelPlanner:
                  hold_margin: float = 0.1, look_after_s: float | None = 10.0, look_range: float = 4.0,
                  look_omega: float = math.pi / 6, replan_s: float | None = 10.0, settle_s: float = 1.0,
                  progress: float = 0.05, silence_s: float = 10.0, minimax: bool = True,
-                 blind_after_s: float | None = 60.0, blind_range: float = 2.0,
+                 blind_after_s: float | None = 20.0, blind_range: float = 2.0,
                  v_max: float | None = None, omega_max: float | None = None) -> None:
         if mapping not in MAPPINGS:
             raise ValueError(f"mapping must be one of {list(MAPPINGS)}, got {mapping!r}")
@@ -800,6 +805,12 @@ class RelabelPlanner:
         self.intent: dict[str, np.ndarray] = {}
 
     # --- messages --------------------------------------------------------------------------------------------------
+    @property
+    def reads_provisional(self) -> bool:
+        """Whether it plans and drives on provisional estimates now: unless it judges its link poor (see the class
+        card)."""
+        return not getattr(self, "poor_link", False)
+
     def outbox(self) -> dict[str, np.ndarray]:
         return {} if self._outgoing is None else {self.agent: self._outgoing}
 
@@ -832,13 +843,14 @@ class RelabelPlanner:
         me = self._me
         view = unpack(obs, self._layout, me)
         rel, odometry = view.rel, view.odometry  # (N, 2) everyone in its ego frame, (3,) own pose in F^i(0)
-        placed = view.known | view.provisional  # (N,) provisional estimates too, where the env gives them
+        if not self.poor_link:
+            self.poor_link = self._judge_link()
+        # (N,) provisional estimates too, where the env gives them, unless it judges its link poor
+        placed = view.known | view.provisional if self.reads_provisional else view.known
         ready = bool(placed.all())
         satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
         status = self._status[me]
         status[READY], status[SATISFIED] = ready, satisfied
-        if not self.poor_link:
-            self.poor_link = self._judge_link()
         if not self.infeasible:
             self._lead_or_follow(rel, odometry, ready)
         action = np.zeros(2, dtype=np.float32)
@@ -852,12 +864,11 @@ class RelabelPlanner:
             still[me] = False
             shift = np.where(self._others, self._drive.stop_distance - self._band[0], 0.0)  # (N,) its own: none
             self.pass_hints = PassHints(still, self._sense, shift)
-            # (N,); never where blind_after_s is None (inf). A provisional placement carries the age of a forming
+            # never where blind_after_s is None (inf). A provisional placement carries the age of a forming
             # estimate: one no robot of the pair sees now is as unsure as a stale one
-            stale = placed & (view.age > self.blind_after_s)
+            forward_only = blind_behind(rel[None], view.age[None], placed[None], self.blind_after_s, self.blind_range)
             v, omega, distance = drive(target[None], rel[None], np.array([me]), self._plan_drive, still[None],
-                                       self._sense[None], (self._band[0][None], self._band[1][None]),
-                                       blind_behind(rel[None], stale[None], self.blind_range))
+                                       self._sense[None], (self._band[0][None], self._band[1][None]), forward_only)
             if distance[0] < self.best_distance - self.progress:  # the broadcast progress
                 self.best_distance = float(distance[0])
                 status[PROGRESS_STEP] = self.step
@@ -936,7 +947,8 @@ class RelabelPlanner:
         if self.look_after_s is None:
             return False
         near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
-        return bool((near & (view.known | view.provisional) & (view.age > self.look_after_s)).any())
+        placed = view.known | view.provisional if self.reads_provisional else view.known
+        return bool((near & placed & (view.age > self.look_after_s)).any())
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

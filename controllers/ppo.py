@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.base import register
-from minik_env.observation import OWN, PER_OTHER, ObservationLayout, goal_block, obs_size
+from minik_env.observation import OWN, PER_OTHER, ObservationLayout, goal_block, hide_provisional, obs_size
 from minik_env.spec import TeamSpec
 
 MODEL_FORMAT = "minik-ppo"
@@ -329,11 +329,14 @@ class PPOController:
         if obs.shape[1] != self._layout.size:
             raise ValueError(f"observations of size {obs.shape[1]} do not match the layout the controller was reset "
                              f"with ({self._layout.describe()})")
+        # trained without provisional estimates (minik train turns them off), so the network and its base read
+        # the observation as it was then
+        obs = hide_provisional(obs, self._layout)
         index = np.array([self._index[name] for name in names])
         goal_obs = to_goal_layout(obs, self._layout, index, self._goal_rows, self.model.slots)
         base_actions = extra = None
         if self._base is not None:
-            base_actions, extra = base_features(self._base, observations, names, self.model.base_mode)
+            base_actions, extra = base_features(self._base, dict(zip(names, obs)), names, self.model.base_mode)
         actions = self.model.network(policy_features(goal_obs, extra).astype(np.float64))  # (K, 2)
         if self._base is not None and self.model.base_mode == "residual":
             actions = residual_action(base_actions, actions, self.model.residual_scale)

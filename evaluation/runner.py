@@ -146,17 +146,15 @@ def episode_settings(config: EnvConfig) -> dict[str, Any]:
     not by a task name. The camera model's settings (``noise_model`` .. ``outlier_rate``) act under on-board marker
     sensing only, ``oracle_noise`` under oracle observations only; they are recorded whatever the sensing (under
     ``aruco_image`` and ``marker_matched`` the noise figures are the estimator's weights; the matched model's own
-    terms are ``minik_env.sensing.fast.IMAGE_MATCHED``). ``provisional_lever`` is recorded where it is set (what a
-    record of an episode on provisional estimates says it was)."""
+    terms are ``minik_env.sensing.fast.IMAGE_MATCHED``). ``provisional_lever`` (None: off) says whether the
+    observations held provisional estimates (records of before ``minik_v7`` have it only where it was set)."""
     camera = config.sensor_config()
     settings = {"observation": config.observation, "sensor": config.sensor, "noise_model": camera.noise_model,
                 "noise_level": camera.noise_level, "heading_noise": camera.heading_noise,
                 "dropout_rate": camera.dropout_rate, "outlier_rate": camera.outlier_rate,
                 "odometry_noise": config.odometry_noise, "comm_delay_steps": config.comm_delay_steps,
                 "comm_drop_rate": config.comm_drop_rate, "oracle_noise": config.oracle_noise,
-                "estimator": config.estimator}
-    if config.provisional_lever is not None:
-        settings["provisional_lever"] = config.provisional_lever
+                "estimator": config.estimator, "provisional_lever": config.provisional_lever}
     return settings
 
 

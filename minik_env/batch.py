@@ -63,6 +63,7 @@ even then, since every autoreset starts at random); returns ``(observations, inf
 
 **Version history**
 
+- ``minik_batch_v4``: observations of ``minik_v7`` (provisional estimates by default, ``provisional_lever=2``).
 - ``minik_batch_v3``: observations of ``minik_v6`` (the far-pair defaults ``trust_range_factor=1.25``,
   ``still_window_s=60``).
 - ``minik_batch_v2``: observations of ``minik_v5`` (a new fit that falsifies a pair's estimate replaces it); the
@@ -97,7 +98,7 @@ EpisodeSource = Callable[[int], tuple[np.ndarray, np.random.Generator]]
 class BatchedEnv:
     """K copies of one task, stepped as arrays (see the module card)."""
 
-    metadata = {"name": "minik_batch_v3", "render_modes": []}
+    metadata = {"name": "minik_batch_v4", "render_modes": []}
 
     def __init__(self, task: Task, config: EnvConfig | None = None, num_envs: int = 8,
                  episodes: EpisodeSource | None = None) -> None:

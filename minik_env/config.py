@@ -98,7 +98,8 @@ class EstimatorConfig:
     # robots turning in place, outlive window_s up to this age (0: off, minik_v5; else longer than window_s)
     still_window_s: float = 60.0
     # m, lsq: a pair whose variance at this lever (no range factor) has once been under the trust gate is
-    # *provisional*: the provisional chains follow it before it is trusted (None: off; OnboardProvider(provisional))
+    # *provisional*: the provisional chains follow it before it is trusted (None: off, the estimator's default; the
+    # env's is 2, EnvConfig.provisional_lever)
     provisional_lever: float | None = None
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
@@ -144,7 +145,7 @@ class EnvConfig:
     trust_range_factor: float = EstimatorConfig.trust_range_factor
     still_window_s: float = EstimatorConfig.still_window_s
     # m: observe provisional estimates, made through pairs trusted at this lever (None: off; the env card)
-    provisional_lever: float | None = EstimatorConfig.provisional_lever
+    provisional_lever: float | None = 2.0  # m, lsq only (the seed estimator places no robot provisionally)
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
     comm_message_size: int = 512  # numbers per env.comm message (float32: 2 KiB)
@@ -201,8 +202,6 @@ class EnvConfig:
             _check_number("noise_level", self.noise_level, low=0.0)
         if self.provisional_lever is not None:
             _check_number("provisional_lever", self.provisional_lever, low=0.0, strict=True)
-            if self.estimator != "lsq":  # (under the oracle every robot is known: nothing is provisional)
-                raise ValueError(f"provisional_lever needs the lsq estimator, got estimator={self.estimator!r}")
         if self.sensor == "aruco_image" and (self.noise_level is not None or self.dropout_rate or self.outlier_rate):
             # the image pipeline's errors come from the rendered images; a noise model would be silently unused
             raise ValueError("noise_level, dropout_rate and outlier_rate apply to the fast marker sensor only, "
@@ -256,7 +255,7 @@ class EnvConfig:
             min_displacement=self.min_displacement,
             trust_range_factor=self.trust_range_factor,
             still_window_s=self.still_window_s,
-            provisional_lever=self.provisional_lever,
+            provisional_lever=self.provisional_lever if self.estimator == "lsq" else None,
             comm_delay_steps=self.comm_delay_steps,
             comm_drop_rate=self.comm_drop_rate,
         )

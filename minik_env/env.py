@@ -106,16 +106,18 @@ odometry, against the truth). Attributes: ``realized``, ``step_count``, ``time``
   up. With both, and the discovery's searcher that stays while it is seen, the median placement error while the
   team sees itself broke 0.1 m in none of the 246 connected episodes of ``scripts/estimate_health.py --seed
   0-24``; with both off (``minik_v5``) in 8 of 255; far groups join later (docs/estimation.md).
-- ``provisional_lever=None`` (m; lsq; off by default): observe *provisional* estimates. A pair whose variance at
-  this lever (no range factor) has once been under the trust gate, as at ``trust_range_factor=0`` and a lever of
-  ``provisional_lever`` instead of 3 m, may place a robot before the pair is trusted: each robot j that robot i does
-  not know but reaches through such pairs and trusted ones gets its position and distance filled in, with the
-  known flag 0.5 (the age stays that of a forming estimate, as without the setting). ``minik_env.observation.unpack``
-  reads it as unknown and sets ``provisional``; knowledge (``known_matrix()``, ``estimate_errors()``, the ``known``
-  info) is the trusted gate's alone and does not change. 2 places everyone after 3.4 s instead of knowing them after
-  6.0 s on the reference suite, with first guesses tenths of a metre off (docs/estimation.md); the planner plans on
-  them (``RelabelPlanner.reads_provisional``, docs/benchmark.md); the law, which reads only the flags above 0.5 and
-  the ages, acts as without them; the learned policies read the raw vector and were not trained on them.
+- ``provisional_lever=2`` (m; lsq only; None turns it off, as in ``minik_v6``): observe *provisional* estimates. A
+  pair whose variance at this lever (no range factor) has once been under the trust gate, as at
+  ``trust_range_factor=0`` and a lever of ``provisional_lever`` instead of 3 m, may place a robot before the pair is
+  trusted: each robot j that robot i does not know but reaches through such pairs and trusted ones gets its position
+  and distance filled in, with the known flag 0.5 (the age stays that of a forming estimate, as without the setting).
+  ``minik_env.observation.unpack`` reads it as unknown and sets ``provisional``; knowledge (``known_matrix()``,
+  ``estimate_errors()``, the ``known`` info) is the trusted gate's alone and does not change. 2 places everyone after
+  3.4 s instead of knowing them after 6.0 s on the reference suite, with first guesses tenths of a metre off
+  (docs/estimation.md); the planner plans on them (``RelabelPlanner.reads_provisional``, docs/benchmark.md); the law,
+  which reads only the flags above 0.5 and the ages, acts as without them; the learned policies, trained without them,
+  read the observation with them hidden (``minik_env.observation.hide_provisional``; ``minik train`` trains with the
+  setting off).
 - ``estimator="lsq" | "seed"``; ``window_s=10``; ``min_displacement=0.3``; ``comm_delay_steps=0`` (at most
   10_000); ``comm_drop_rate=0``: the link of the estimator's messages and of ``env.comm``, the controllers' radio
   (``env.comm.send(agent, payload)``, received in ``infos[agent]["messages"]``; ``comm_message_size=512`` numbers
@@ -132,6 +134,11 @@ ignored with a warning (PettingZoo's API tests pass ``options={"options": 1}``).
 
 **Version history**
 
+- ``minik_v7`` (December 2026): ``provisional_lever=2`` by default (None, off, in ``minik_v6``:
+  ``minik_env.parallel_env(A, rho, provisional_lever=None)`` runs its episodes): the planner realizes the reference
+  suite in 26.6 s instead of 28.7 s. Episodes of the law, of the random policy and of the learned policies (which
+  read the observation without provisional estimates, ``minik_env.observation.hide_provisional``) are those of
+  ``minik_v6``.
 - ``minik_v6``, later (December 2026): the read-only ``odometry_errors()``; the opt-in ``provisional_lever``, with
   whose default (None, off) every episode is the same.
 - ``minik_v6`` (December 2026): ``trust_range_factor=1.25`` and ``still_window_s=60`` by default (both 0 in
@@ -217,7 +224,7 @@ class MinikParallelEnv(ParallelEnv):
     """The minik realization environment (see the module docstring for the full card)."""
 
     metadata = {
-        "name": "minik_v6",
+        "name": "minik_v7",
         "render_modes": ["rgb_array", "human"],
         "render_fps": 10,
         "is_parallelizable": True,

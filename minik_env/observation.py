@@ -205,6 +205,18 @@ def goal_block(adjacency: np.ndarray, max_robots: int, collision_distance: float
                            np.full(lead + (n, 1), collision_distance)], axis=-1)
 
 
+def hide_provisional(obs: np.ndarray, layout: ObservationLayout) -> np.ndarray:
+    """Observations ``(K, layout.size)`` as without provisional estimates: each slot flagged 0.5 gets zeros for its
+    position, distance and flag (its age and a_ij are those of an unknown slot already). For a reader trained before
+    them (the PPO policies of ``models/``); a copy, float32."""
+    obs = np.array(obs, dtype=np.float32)
+    per_other = obs[:, OWN:OWN + PER_OTHER * (layout.slots - 1)].reshape(len(obs), layout.slots - 1, PER_OTHER)
+    flag = per_other[..., 3]  # (K, slots - 1) a view: the writes below land in obs
+    provisional = (flag > 0.25) & (flag <= 0.75)  # as unpack reads it
+    per_other[..., 0:4][provisional] = 0.0
+    return obs
+
+
 @functools.lru_cache(maxsize=64)
 def _others(n: int) -> np.ndarray:
     """``(N, N - 1)``: row i lists the robots other than i in index order (the order of i's per-other slots)."""

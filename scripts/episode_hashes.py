@@ -10,7 +10,8 @@ step, every agent's observation (float32 bytes), reward, the integer and boolean
 true poses, the contact counts and the estimate-error matrix. Cases: on-board and oracle at N = 5, the law and the
 planner on the reference task tree5 from layout pos2 at noise 0.05, ``discovery+planner`` on cycle5 from pos7 (its
 turn at pi/3, and robots that pass within the barrier's band, where the centre bound acts; and the same under
-``minik_v5``'s settings, which must give ``minik_v5``'s hash of it), a lossy delayed link
+``minik_v5``'s settings, which must give ``minik_v5``'s hash of it; the planner's case under ``minik_v6``'s, which
+must give ``minik_v6``'s), a lossy delayed link
 at N = 7, the law at N = 10, N = 20 and 50, the image pipeline, the image-matched model (also at N = 20 with
 dropout and outliers), the stereo and uniform noise models at N = 20, and odometry noise with dropout and outliers.
 
@@ -91,7 +92,11 @@ def cases() -> dict[str, dict]:
         # minik_v5's settings must keep minik_v5's episode (its hash is that case's of before minik_v6)
         "discovery-planner-cycle5-pos7-v5": dict(A=cycle5.A, rho=cycle5.rho, steps=400,
                                                  spec="discovery:seen_turns=2+planner", poses=tasks.reference_layout(7),
-                                                 noise_level=0.05, trust_range_factor=0.0, still_window_s=0.0),
+                                                 noise_level=0.05, trust_range_factor=0.0, still_window_s=0.0,
+                                                 provisional_lever=None),
+        # and minik_v6's minik_v6's (the hash of planner-tree5-pos2 before minik_v7)
+        "planner-tree5-pos2-v6": dict(A=tree5.A, rho=tree5.rho, steps=900, spec="planner", poses=pos2,
+                                      noise_level=0.05, provisional_lever=None),
         "random-7-lossy": dict(A=tasks.path(7), rho=3.0, steps=500, comm_drop_rate=0.3, comm_delay_steps=3),
         "law-10": dict(A=tasks.path(10), rho=3.0, steps=500, spec="discovery+law"),
         "random-20": dict(A=tasks.path(20), rho=3.0, steps=200),

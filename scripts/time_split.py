@@ -8,13 +8,15 @@ benchmark runs it, records:
   places any other robot (unknown slots hold zeros), so no controller can move towards anyone;
 - *known*: the first time every robot knows every other;
 - *discovery*: the first time every robot has left the discovery motion (its ``Discovery.phases`` entry is
-  ``"task"``): for the law at least one full turn (12 s), for the planner as soon as it knows every other robot
-  (``RelabelPlanner.discovery_min_time``), longer where the team must explore;
+  ``"task"``): for the law at least one full turn (12 s), for the planner as soon as it places every other robot
+  (knows it, or places it provisionally: ``RelabelPlanner.discovery_min_time``, ``reads_provisional``), longer where
+  the team must explore;
 - *travel*: from there to the first time the true positions realize the goal;
 - *hold*: from there to success (the goal held for ``hold_steps``, 10 s, unless it breaks and is realized again);
-- with the env's ``provisional_lever`` (``--env provisional_lever=2``): *placed*, the first time every robot
-  places every other (known, or provisionally), and the largest error of a provisional placement then and in the
-  whole episode (``env.estimate_errors(provisional=True)``), in the episode rows and in a note under the table;
+- with the env's ``provisional_lever`` (the default, 2 m; ``--env provisional_lever=null`` turns it off): *placed*,
+  the first time every robot places every other (known, or provisionally), and the largest error of a provisional
+  placement then and in the whole episode (``env.estimate_errors(provisional=True)``), in the episode rows and in a
+  note under the table;
 - for the planner, the *travel lower bound*: the largest displacement of the first plan (the leader's view at
   planning time) divided by v_max: the time its farthest robot needs to reach its target. The goal can be realized
   before the targets are reached (they clear every threshold by the plan's margin), so travel may be shorter.

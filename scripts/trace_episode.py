@@ -10,9 +10,9 @@ wall that the encoders did not count does), and the fraction of ordered robot pa
 (``env.known_matrix()``: 1 once the team is connected). The last line gives the outcome: the time to realize, or that
 the episode ended unrealized.
 
-With the env's ``provisional_lever`` (``--env provisional_lever=2``) a last column gives the fraction of ordered
-pairs that i places (knows, or places provisionally) and the largest error of a provisional placement
-(``env.estimate_errors(provisional=True)``).
+With the env's ``provisional_lever`` (the default, 2 m; ``--env provisional_lever=null`` turns it off) a last
+column gives the fraction of ordered pairs that i places (knows, or places provisionally) and the largest error of a
+provisional placement (``env.estimate_errors(provisional=True)``).
 
 Usage: ``python scripts/trace_episode.py SUITE TASK [--layout K] [--seed S] [--controller SPEC] [--noise X]
 [--sensor onboard|matched|aruco_image] [--env KEY=VALUE ...] [--every 5] [--until T]``;

@@ -438,8 +438,8 @@ def test_job_key_and_episode_seed_are_stable():
     suite = parse_suite(TINY)
     job = make_job(suite, suite.tasks[0], "law", layout=1, seed=0)
     onboard = make_job(suite, suite.tasks[1], "discovery+law", layout=2, seed=3, sensor="onboard", noise=0.05)
-    assert (job.key, job.episode_seed) == ("e72585b1e6c4efc2", 596523194)
-    assert (onboard.key, onboard.episode_seed) == ("0834ed7c7f493f42", 2884663425)
+    assert (job.key, job.episode_seed) == ("b259e6061f5de20f", 596523194)
+    assert (onboard.key, onboard.episode_seed) == ("2a87ae1f125bb072", 2884663425)
 
 
 def test_job_key_follows_what_the_discovery_takes_from_its_task_controller(monkeypatch):
@@ -539,7 +539,8 @@ def test_records_carry_the_resolved_fault_and_noise_settings():
     job = make_job(suite, task, "discovery+law", layout=1, seed=0, sensor="onboard", max_steps=20)
     episode, _ = execute(job)
     assert episode["settings"] == {"observation": "onboard", "sensor": "marker", "noise_model": "gaussian_relative",
-                                   "noise_level": 0.016, **faults, "oracle_noise": 0.0, "estimator": "lsq"}
+                                   "noise_level": 0.016, **faults, "oracle_noise": 0.0, "estimator": "lsq",
+                                   "provisional_lever": 2.0}
     oracle, _ = execute(make_job(suite, suite.tasks[0], "law", layout=1, seed=0, sensor="oracle", noise=0.05))
     assert (oracle["settings"]["observation"], oracle["settings"]["oracle_noise"]) == ("oracle", 0.05)
     assert oracle["settings"]["dropout_rate"] == 0.0

@@ -157,19 +157,26 @@ def test_the_reversible_drive_backs_towards_a_target_behind_instead_of_turning_r
 
 def test_a_robot_does_not_back_up_towards_a_robot_it_has_long_not_seen():
     """random20-g5 seed 1 at f8f2b4b: a robot backed towards one its view placed 1.3 m away on a 134 s old estimate
-    (truly 0.4 m: a searcher's wall slide had spoiled a pair fit), its camera facing away, and they touched."""
+    (truly 0.4 m: a searcher's wall slide had spoiled a pair fit), its camera facing away, and they touched; on
+    provisional estimates random20-g4 seed 3 had two robots back into each other on a chain 19 s old and 0.46 m off.
+    The older the estimate, the farther off a robot behind stops it backing: 2 m * min(1, age / 20 s)."""
     rel = np.array([[[0.0, 0.0], [-1.5, 0.3]], [[0.0, 0.0], [1.5, 0.3]], [[0.0, 0.0], [-2.5, 0.0]]])  # (3, 2, 2)
-    stale = np.array([[False, True]] * 3)
-    np.testing.assert_array_equal(blind_behind(rel, stale, 2.0), [True, False, False])  # behind / ahead / too far
-    assert not blind_behind(rel[:1], ~stale[:1], 2.0)[0]  # a fresh estimate behind: it may back up
+    placed = np.array([[True, True]] * 3)
+    old = np.array([[0.0, 134.0]] * 3)
+    np.testing.assert_array_equal(blind_behind(rel, old, placed, 20.0, 2.0), [True, False, False])  # behind / ahead
+    # / too far
+    for age, blind in ((19.0, True), (10.0, False), (15.0, False), (16.0, True)):  # 1.53 m away: 1.9 m, 1 m ... reach
+        assert blind_behind(rel[:1], np.array([[0.0, age]]), placed[:1], 20.0, 2.0)[0] == blind, age
+    assert not blind_behind(rel[:1], old[:1], ~placed[:1], 20.0, 2.0)[0]  # a robot its view does not place
+    assert not blind_behind(rel[:1], old[:1], placed[:1], math.inf, 2.0)[0]  # blind_after_s=None: never
     config = DriveConfig(0.2, math.pi / 3, "reversible", 0.1, 0.1, 0.3, 1.0, 0.7, 0.5)
     target = np.array([[-1.0, -1.0]])  # behind-right, clear of the robot behind
     v_free, _, _ = drive(target, rel[:1], np.array([0]), config)
-    v_blind, omega_blind, _ = drive(target, rel[:1], np.array([0]), config, forward_only=blind_behind(rel[:1],
-                                                                                                   stale[:1], 2.0))
+    v_blind, omega_blind, _ = drive(target, rel[:1], np.array([0]), config,
+                                    forward_only=blind_behind(rel[:1], old[:1], placed[:1], 20.0, 2.0))
     assert v_free[0] < 0 and v_blind[0] == 0.0 and omega_blind[0] < 0  # turns right, its camera round to the target
 
-    assert RelabelPlanner().blind_after_s == 60.0 and RelabelPlanner(blind_after_s=None).blind_after_s == math.inf
+    assert RelabelPlanner().blind_after_s == 20.0 and RelabelPlanner(blind_after_s=None).blind_after_s == math.inf
     with pytest.raises(ValueError, match="blind_range"):
         RelabelPlanner(blind_range=0.0)
     with pytest.raises(ValueError, match="blind_after_s"):

@@ -15,7 +15,7 @@ from evaluation.runner import episode_settings
 from minik_env import tasks
 from minik_env.config import EnvConfig, EstimatorConfig, SensorConfig
 from minik_env.geometry import world_to_body, wrap_angle
-from minik_env.observation import Estimates, build_observations, unpack, unpack_all
+from minik_env.observation import Estimates, ObservationLayout, build_observations, hide_provisional, unpack, unpack_all
 from minik_env.onboard import OnboardProvider
 from minik_env.spec import TeamSpec
 from minik_env.task import Task
@@ -45,14 +45,23 @@ def test_a_bad_provisional_lever_is_refused_by_name(bad):
         EnvConfig(provisional_lever=bad)
 
 
-def test_an_episode_record_says_when_it_ran_on_provisional_estimates():
-    assert "provisional_lever" not in episode_settings(EnvConfig())
-    assert episode_settings(EnvConfig(provisional_lever=2.0))["provisional_lever"] == 2.0
+def test_provisional_estimates_are_on_by_default_and_an_episode_record_says_so():
+    assert EnvConfig().provisional_lever == 2.0 and EnvConfig().estimator_config().provisional_lever == 2.0
+    assert minik_env.MinikParallelEnv.metadata["name"] == "minik_v7"
+    assert episode_settings(EnvConfig())["provisional_lever"] == 2.0
+    assert episode_settings(EnvConfig(provisional_lever=None))["provisional_lever"] is None
 
 
-def test_provisional_estimates_need_the_lsq_estimator():
-    with pytest.raises(ValueError, match="provisional_lever needs the lsq estimator"):
-        EnvConfig(provisional_lever=1.5, estimator="seed")
+def test_only_the_lsq_estimator_places_robots_provisionally():
+    assert EnvConfig(estimator="seed").estimator_config().provisional_lever is None  # it has no such chains
+    task = tasks.reference_task("tree5")
+    env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, estimator="seed", noise_level=0.05)
+    env.reset(seed=0, options={"initial_poses": tasks.reference_layout("pos1")})
+    flags = set()
+    for _ in range(40):
+        observations, *_ = env.step({agent: np.array([0.0, 1.0], dtype=np.float32) for agent in env.agents})
+        flags |= set(np.stack(list(observations.values()))[:, 4:-1].reshape(5, 4, 6)[..., 3].ravel().tolist())
+    assert flags == {0.0, 1.0}  # robots unknown, then known, none ever provisional
     EnvConfig(provisional_lever=1.5, observation="oracle")  # every robot known there: nothing is provisional
 
 
@@ -96,6 +105,25 @@ def test_a_provisional_slot_reads_as_unknown_unless_asked_for():
     assert not unpack(plain[0], n, 0).provisional.any() and (unpack(plain[0], n, 0).rel[2] == 0).all()
 
 
+def test_hiding_the_provisional_estimates_gives_the_observation_without_them():
+    n = 4
+    known = np.eye(n, dtype=bool)
+    known[0, 1] = known[2, 3] = True
+    provisional = ~known
+    rel = np.arange(n * n * 2, dtype=float).reshape(n, n, 2) / 10
+    age = np.full((n, n), 7.5)
+    for layout in (ObservationLayout(n), ObservationLayout(n, goal=True, max_robots=6)):
+        args = (np.ones((n, 3)), np.ones((n, n)) - np.eye(n), 3.0, layout, 0.5)
+        with_them = build_observations(args[0], Estimates(rel, known, age, provisional), *args[1:])
+        without = build_observations(args[0], Estimates(rel, known, age), *args[1:])
+        assert not np.array_equal(with_them, without)
+        hidden = hide_provisional(with_them, layout)
+        assert hidden.dtype == np.float32
+        np.testing.assert_array_equal(hidden, without)
+        np.testing.assert_array_equal(hide_provisional(without, layout), without)  # nothing to hide: unchanged
+        assert not np.array_equal(with_them, hidden)  # a copy: the input is left as it was
+
+
 def _provisional_obs(n: int, i: int) -> np.ndarray:
     """Robot i places every other robot provisionally and knows none."""
     est = Estimates(np.ones((n, n, 2)), np.eye(n, dtype=bool), np.zeros((n, n)), ~np.eye(n, dtype=bool))
@@ -127,8 +155,8 @@ def _run(env_kwargs: dict) -> tuple[bool, float | None]:
 
 
 def test_the_planner_on_provisional_estimates_plans_sooner_and_realizes_the_goal():
-    realized, planned_at = _run({"provisional_lever": 2.0})
-    realized_plain, planned_plain = _run({})
+    realized, planned_at = _run({})  # the default: provisional_lever=2
+    realized_plain, planned_plain = _run({"provisional_lever": None})
     assert realized and realized_plain
     assert planned_at <= planned_plain - 1.5
 

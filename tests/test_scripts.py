@@ -275,10 +275,13 @@ def test_time_split_adds_up_to_the_time_to_realize():
     for spec in ("discovery+planner", "discovery+law"):
         job = make_job(suite, task, spec, layout=2, seed=0, sensor="onboard", noise=0.05)
         rows[spec] = row = time_split.split(job, spec)
-        assert row["realized"] and row["first known"] <= row["known"] <= row["discovery"] < row["first"] < row["done"]
+        assert row["realized"] and row["first known"] <= row["known"] and row["placed"] <= row["known"]
+        assert row["placed"] <= row["discovery"] < row["first"] < row["done"]
         assert abs((row["done"] - row["first"]) - 9.9) < 1e-6  # the 10 s hold: 100 steps, counted from the first
     planner, law = rows["discovery+planner"], rows["discovery+law"]
-    assert planner["known"] < 12.0 and planner["discovery"] <= planner["known"] + 0.1 + 1e-9  # hands over at once
+    # the planner hands over once everyone is placed (provisional estimates, the default), the law once known
+    assert planner["placed"] < planner["known"] and planner["discovery"] <= planner["placed"] + 0.1 + 1e-9
+    assert law["known"] <= law["discovery"]
     assert law["discovery"] >= 12.0 - 1e-9  # the law turns at least one full turn at pi/6 rad/s
     assert 0.0 < planner["bound"] < 60.0 and law["bound"] is None  # metres of planned displacement at 0.2 m/s
 
@@ -524,15 +527,18 @@ def test_the_episode_trace_ends_where_the_benchmark_episode_ends(capsys):
     median, largest = map(float, rows[-1][1].split("/"))
     assert 0 < median <= largest < 0.3  # every robot places every other, on board at noise 0.05
     assert rows[-1][3].strip() == "0 / 0" and float(rows[-1][4].split("(")[0]) < 0.01  # no contact, no odometry error
-    assert float(rows[-1][5]) == 1.0  # realized: everyone knows everyone
+    assert float(rows[-1][6].split(",")[0]) == 1.0  # realized: everyone places everyone (knows, or provisionally)
     with pytest.raises(SystemExit):
         load_script("trace_episode").main(["reference", "cycle5", "--layout", "1", "--every", "0"])
-    # on provisional estimates: a column of the placed fraction and the largest provisional error, from the first
-    # lines (everyone placed after about 3 s, before everyone is known)
-    args = ["reference", "cycle5", "--layout", "1", "--every", "1", "--until", "4", "--env", "provisional_lever=2"]
-    assert load_script("trace_episode").main(args) == 0
-    rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if not line.startswith("#")]
-    placed, guess = rows[-1][6].split(",")
+    # on provisional estimates (the default): the placed fraction and the largest provisional error, from the first
+    # lines (everyone placed after about 3 s, before everyone is known); without them no such column
+    for env, columns in (("provisional_lever=2", 7), ("provisional_lever=null", 6)):
+        args = ["reference", "cycle5", "--layout", "1", "--every", "1", "--until", "4", "--env", env]
+        assert load_script("trace_episode").main(args) == 0
+        rows = [line.split("|") for line in capsys.readouterr().out.splitlines() if not line.startswith("#")]
+        assert len(rows[-1]) == columns
+        if env == "provisional_lever=2":
+            placed, guess = rows[-1][6].split(",")
     assert float(placed) == 1.0 > float(rows[-1][5]) and 0 < float(guess) < 0.6
     with pytest.raises(SystemExit):
         load_script("trace_episode").main(["reference", "cycle5", "--env", "provisional_lever=0"])
@@ -589,9 +595,10 @@ def test_a_searcher_that_stays_while_it_is_seen_joins_a_far_pair_under_the_far_p
     # random-3 from reset(seed=23), the planner, trust_range_factor 1.25 and still_window_s 60: the searcher, found
     # 4.2 m from the anchor, drives on after its two turns before the pair is sure enough and never comes back
     # within 150 s; staying while it is seen (seen_turns=6, the default) the pair is trusted, and the team realizes
-    # the goal
+    # the goal. Measured without provisional estimates (minik_v6): on them the planner hands over and drives before
+    # the far pair is trusted, and this team connects with two turns as well
     health = load_script("estimate_health")
-    two, six = (health.episode(3, spec, 0, 1500, seed=23)
+    two, six = (health.episode(3, spec, 0, 1500, seed=23, settings=(("provisional_lever", None),))
                 for spec in ("discovery:seen_turns=2+planner", "discovery+planner"))
     assert two["connected_steps"] == 0 and not two["realized"]
     assert six["realized"] and six["max_median"] < health.TARGET

@@ -161,7 +161,7 @@ class TaskDistribution:
         return {"radius": radius, "observation": self.observation,
                 "max_steps": max(1, round(self.episode_s / minik_env.EnvConfig.dt)), "goal_in_observation": True,
                 "max_robots": self.slots, "start_extent": extent, "proximity_penalty": float(self.proximity_penalty),
-                noise_key: noise}
+                "provisional_lever": None, noise_key: noise}
 
     def episode_env(self, episode: EpisodeDraw) -> minik_env.MinikParallelEnv:
         """The env of a drawn episode (reset it with ``seed=episode.seed``)."""

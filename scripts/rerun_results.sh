@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Rerun the README's result tables (all but Speed and the soak; issue 11's first), then docs/controllers.md's
 # planner table, docs/learning.md's ppo8-guided runs and guided policies on images, the law's exponent
-# (docs/controllers.md), the lost scan and the planner on provisional estimates (docs/benchmark.md), on this
+# (docs/controllers.md), the lost scan and the planner without provisional estimates (docs/benchmark.md), on this
 # checkout's code, into ROOT (default out/results).
 #
 # Usage: bash scripts/rerun_results.sh [ROOT] [STEP ...]   (STEP: names below; none: every step)
@@ -106,16 +106,15 @@ run_lost() {  # docs/benchmark.md, the lost scan
   python scripts/lost_scan.py anywhere reference holdout holdout2 holdout3 holdout4 random-3 random-4 random-5 \
     random-6 random-7 random-8 random-9 random-10 --jobs 2 --out "$ROOT/lost_scan.jsonl"
 }
-run_provisional() {  # docs/benchmark.md, "Provisional estimates": the planner on the opt-in provisional_lever=2
-  local env="--env provisional_lever=2" s out="$ROOT/provisional"
+run_without_provisional() {  # docs/benchmark.md, "Provisional estimates": the planner without them (minik_v6's env)
+  local env="--env provisional_lever=null" s out="$ROOT/without_provisional"
   mkdir -p "$out"
-  python scripts/time_split.py $env --out "$out/time_split.md" --episodes "$out/time_split.jsonl" &&
-    python scripts/travel_floor.py --out "$out/travel_floor.md" --split "$out/time_split.jsonl" || return 1
+  python scripts/time_split.py $env --controllers discovery+planner --out "$out/time_split.md" \
+    --episodes "$out/time_split.jsonl" || return 1
   for s in reference $RANDOM_N holdout holdout2 holdout3 holdout4 holdout5 holdout6 anywhere; do
     minik bench --suite "$s" --controllers planner --sensor onboard --noise 0.05 --jobs 2 $env --out "$out/$s" ||
       return 1
   done
-  python scripts/estimate_health.py --seed 0-24 --jobs 2 $env --out "$out/estimate_health.md"
 }
 run_planner_table() {  # docs/controllers.md; its per-call times need a quiet machine
   python scripts/planner_table.py --jobs 2 --controllers planner,law --json "$ROOT/planner_table.json" \
@@ -124,7 +123,7 @@ run_planner_table() {  # docs/controllers.md; its per-call times need a quiet ma
 
 STEPS=(hashes health time_split reference random_n discovery_pi6 discovery_pi3 travel_floor holdouts faults
        discovery_wide discovery_corners holdouts_law comm learned sensing noise_study planner_table ppo8
-       learned_images kauto lost provisional)
+       learned_images kauto lost without_provisional)
 WANTED=("$@")
 for name in "${WANTED[@]}"; do  # a step not in the list is refused before anything runs
   if [[ ! " ${STEPS[*]} " =~ " $name " ]]; then echo "rerun_results.sh: no step '$name'; steps: ${STEPS[*]}" >&2; exit 2; fi

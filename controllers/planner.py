@@ -676,15 +676,17 @@ class RelabelPlanner:
     (its judgement of the link, below). Until its first
     plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
 
-    ``reads_provisional`` (True): with the env's opt-in ``provisional_lever`` it treats a robot that its observation
-    places provisionally (known flag 0.5, ``ObservationView.provisional``) as placed: its robot is ready, plans and
-    drives on such first guesses (tenths of a metre off; its targets keep the margin, and it replans after settling
-    where a refined view does not realize the goal), and ``discovery+planner`` hands it over on them. A provisional
-    slot keeps the age of a forming estimate, so one that no fresh fit of the pair backs is stale to the blind and
-    look rules (it turns to face such a robot behind it, and looks round for a near one while it holds), and
-    counts as fresh to the lost rule (it places the robot now). On the reference
-    suite at noise 0.05 everyone is placed after 3.4 s instead of known after 6.0 s, and the median time to realize
-    is 26.6 s instead of 28.7 s (docs/benchmark.md, "Provisional estimates").
+    ``reads_provisional`` (True unless it judges its link poor, below): with the env's ``provisional_lever`` (on by
+    default since ``minik_v7``) it treats a robot that its observation places provisionally (known flag 0.5,
+    ``ObservationView.provisional``) as placed: its robot is ready, plans and drives on such first guesses (tenths
+    of a metre off; its targets keep the margin, and it replans after settling where a refined view does not realize
+    the goal), and ``discovery+planner`` hands it over on them. A provisional slot keeps the age of a forming
+    estimate, so one that no fresh fit of the pair backs is stale to the blind and look rules (it turns to face such
+    a robot behind it, and looks round for a near one while it holds), and counts as fresh to the lost rule (it
+    places the robot now). On the reference suite at noise 0.05 everyone is placed after 3.4 s instead of known
+    after 6.0 s, and the median time to realize is 26.6 s instead of 28.7 s (docs/benchmark.md, "Provisional
+    estimates"). Over a link it judges poor it waits for knowledge, as without them: with 90 % of the messages lost
+    a team that drove on first guesses never came to know itself (docs/controllers.md).
 
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
     hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
@@ -845,8 +847,7 @@ class RelabelPlanner:
         rel, odometry = view.rel, view.odometry  # (N, 2) everyone in its ego frame, (3,) own pose in F^i(0)
         if not self.poor_link:
             self.poor_link = self._judge_link()
-        # (N,) provisional estimates too, where the env gives them, unless it judges its link poor
-        placed = view.known | view.provisional if self.reads_provisional else view.known
+        placed = self._placed(view)
         ready = bool(placed.all())
         satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
         status = self._status[me]
@@ -947,8 +948,11 @@ class RelabelPlanner:
         if self.look_after_s is None:
             return False
         near = np.hypot(view.rel[:, 0], view.rel[:, 1]) <= self.look_range  # (N,), itself included (age 0)
-        placed = view.known | view.provisional if self.reads_provisional else view.known
-        return bool((near & placed & (view.age > self.look_after_s)).any())
+        return bool((near & self._placed(view) & (view.age > self.look_after_s)).any())
+
+    def _placed(self, view: ObservationView) -> np.ndarray:
+        """``(N,)`` the robots its view places: known, or provisionally where it reads provisional estimates now."""
+        return view.known | view.provisional if self.reads_provisional else view.known
 
     def _lead_or_follow(self, rel: np.ndarray, odometry: np.ndarray, ready: bool) -> None:
         """Elect the leader; the leader plans (and replans on a deadlock), the others adopt its latest plan."""

@@ -144,8 +144,9 @@ class EnvConfig:
     min_displacement: float = EstimatorConfig.min_displacement
     trust_range_factor: float = EstimatorConfig.trust_range_factor
     still_window_s: float = EstimatorConfig.still_window_s
-    # m: observe provisional estimates, made through pairs trusted at this lever (None: off; the env card)
-    provisional_lever: float | None = 2.0  # m, lsq only (the seed estimator places no robot provisionally)
+    # m: observe provisional estimates, made through pairs trusted at this lever (None: off, minik_v6; lsq only, the
+    # seed estimator places no robot provisionally; the env card)
+    provisional_lever: float | None = 2.0
     comm_delay_steps: int = 0
     comm_drop_rate: float = 0.0
     comm_message_size: int = 512  # numbers per env.comm message (float32: 2 KiB)

@@ -89,9 +89,12 @@ def cases() -> dict[str, dict]:
                                    noise_level=0.05),
         "discovery-planner-cycle5-pos7": dict(A=cycle5.A, rho=cycle5.rho, steps=400, spec="discovery+planner",
                                               poses=tasks.reference_layout(7), noise_level=0.05),
-        # minik_v5's settings must keep minik_v5's episode (its hash is that case's of before minik_v6)
+        # minik_v5's settings must keep minik_v5's episode (its hash is that case's of before minik_v6); the
+        # planner's blind rule, whose reach has grown with the estimate's age since minik_v7, acted only on
+        # estimates older than 60 s then, which this 27 s episode never holds: off, it drives as it did
         "discovery-planner-cycle5-pos7-v5": dict(A=cycle5.A, rho=cycle5.rho, steps=400,
-                                                 spec="discovery:seen_turns=2+planner", poses=tasks.reference_layout(7),
+                                                 spec="discovery:seen_turns=2+planner:blind_after_s=none",
+                                                 poses=tasks.reference_layout(7),
                                                  noise_level=0.05, trust_range_factor=0.0, still_window_s=0.0,
                                                  provisional_lever=None),
         # and minik_v6's minik_v6's (the hash of planner-tree5-pos2 before minik_v7)

@@ -16,12 +16,13 @@ Unknown slots hold zeros for position and distance, known = 0, and the age since
 (``MAX_AGE`` if there never was one). A provider turns world truth into :class:`Estimates`; only the
 oracle provider reads true poses for the estimates themselves.
 
-**Provisional estimates** (the env's ``provisional_lever``, off by default): a robot that i does not know but reaches
-through pair fits that pass the trust gate at that shorter lever has its position and distance filled in as a known
-one's, with the flag 0.5; its age stays that of a forming estimate, as without them. It is a plan's first guess, not
-knowledge (its error can be tenths of a metre, docs/estimation.md): :func:`unpack` reads it as unknown (``known``
-False) and says so in ``provisional``, so that a controller that does not ask for provisional estimates acts as
-without them.
+**Provisional estimates** (the env's ``provisional_lever``, 2 m by default since ``minik_v7``): a robot that i does
+not know but reaches through pair fits that pass the trust gate at that shorter lever has its position and distance
+filled in as a known one's, with the flag 0.5; its age stays that of a forming estimate, as without them. It is a
+plan's first guess, not knowledge (its error can be tenths of a metre, docs/estimation.md): :func:`unpack` reads it
+as unknown (``known`` False) and says so in ``provisional``, so that a controller that does not ask for provisional
+estimates acts as without them; :func:`hide_provisional` gives the vectors as without them (for a network trained
+before them).
 
 **Goal layout** (``ObservationLayout(n, goal=True, max_robots=M)``, the env's ``goal_in_observation=True``): what a
 robot is told before the start, in its own frame of reference, so that one network can read the whole task and

@@ -676,7 +676,8 @@ class RelabelPlanner:
     (its judgement of the link, below). Until its first
     plan a robot outputs zero (with ``discovery+`` the wrapper turns the ones that still miss someone).
 
-    ``reads_provisional`` (True unless it judges its link poor, below): with the env's ``provisional_lever`` (on by
+    ``reads_provisional`` (True while its link has lost no status and it does not judge it poor, below; ``lossy_link``
+    latches once more statuses are missing than one step brings): with the env's ``provisional_lever`` (on by
     default since ``minik_v7``) it treats a robot that its observation places provisionally (known flag 0.5,
     ``ObservationView.provisional``) as placed: its robot is ready, plans and drives on such first guesses (tenths
     of a metre off; its targets keep the margin, and it replans after settling where a refined view does not realize
@@ -685,8 +686,11 @@ class RelabelPlanner:
     a robot behind it, and looks round for a near one while it holds), and counts as fresh to the lost rule (it
     places the robot now). On the reference suite at noise 0.05 everyone is placed after 3.4 s instead of known
     after 6.0 s, and the median time to realize is 26.6 s instead of 28.7 s (docs/benchmark.md, "Provisional
-    estimates"). Over a link it judges poor it waits for knowledge, as without them: with 90 % of the messages lost
-    a team that drove on first guesses never came to know itself (docs/controllers.md).
+    estimates"). Over a link that loses messages it waits for knowledge, as without them: there only trusted pair
+    estimates are passed on, so the robots' provisional chains differ, and on path5 from pos8 at a drop of 0.1 the
+    robots that placed everyone stood still while the others never placed them; with 90 % of the messages lost a
+    team that drove on first guesses never came to know itself (docs/controllers.md). A link that only delays keeps
+    them.
 
     ``discovery_min_time`` (0 s): what ``discovery+planner`` waits at least before a robot that knows every other
     hands over (:class:`controllers.discovery.Discovery`; the law's one full turn refines the first estimates, which
@@ -795,6 +799,7 @@ class RelabelPlanner:
         self._statuses_heard = 0
         self._first_heard_step: int | None = None  # the step at which the first status arrived
         self.poor_link = False  # latched: see the class card
+        self.lossy_link = False  # latched: it missed statuses (reads_provisional)
         self.lost = False  # latched while it sees nobody, or only a group cut off from the anchor: the class card
         self.looking = False  # this step: it turns in place to see again a robot its view places on a stale estimate
         self.pass_hints: PassHints | None = None  # this step's, while it has a target (a safety layer reads them)
@@ -809,9 +814,9 @@ class RelabelPlanner:
     # --- messages --------------------------------------------------------------------------------------------------
     @property
     def reads_provisional(self) -> bool:
-        """Whether it plans and drives on provisional estimates now: unless it judges its link poor (see the class
-        card)."""
-        return not getattr(self, "poor_link", False)
+        """Whether it plans and drives on provisional estimates now: while its link has lost no status and it does
+        not judge it poor (see the class card)."""
+        return not (getattr(self, "poor_link", False) or getattr(self, "lossy_link", False))
 
     def outbox(self) -> dict[str, np.ndarray]:
         return {} if self._outgoing is None else {self.agent: self._outgoing}
@@ -847,6 +852,8 @@ class RelabelPlanner:
         rel, odometry = view.rel, view.odometry  # (N, 2) everyone in its ego frame, (3,) own pose in F^i(0)
         if not self.poor_link:
             self.poor_link = self._judge_link()
+        if not self.lossy_link:
+            self.lossy_link = self._statuses_lost()
         placed = self._placed(view)
         ready = bool(placed.all())
         satisfied = bool(realized_with(rel[None], self._A, self._rho, self.hold_margin)[0]) and ready
@@ -903,6 +910,13 @@ class RelabelPlanner:
         if inboxes * self._dt < POOR_LINK_SAMPLE_S:
             return False
         return self._statuses_heard < POOR_LINK_HEARD * (self._n - 1) * inboxes
+
+    def _statuses_lost(self) -> bool:
+        """Whether more statuses than one step brings are missing since the first arrived (a link that loses
+        messages; on a perfect or merely delayed one every inbox since then brings n - 1)."""
+        if self._first_heard_step is None:
+            return False
+        return self._statuses_heard < (self._n - 1) * (self.step - self._first_heard_step)
 
     def _judge_lost(self, view: ObservationView, looking: bool) -> None:
         """``lost``: it has looked (turned in place where its view places a robot within ``look_range`` on a stale

@@ -196,3 +196,20 @@ def test_the_law_runs_the_same_episode_with_provisional_estimates_as_without():
         poses.append(np.array(trace))
     assert poses[0].shape == poses[1].shape and poses[0].shape[0] > 400
     np.testing.assert_array_equal(poses[0], poses[1])
+
+
+def test_over_a_link_that_loses_messages_the_planner_waits_for_knowledge():
+    """Over a lossy link only trusted pair estimates are passed on, so the provisional chains of different robots
+    differ: on path5 from pos8 at a message drop of 0.1 the robots that placed everyone stood still while the others
+    never placed them (600 s, the goal missed). A robot that misses statuses reads provisional estimates no more, and
+    the team realizes the goal as without them; over a perfect link it reads them."""
+    task = tasks.reference_task("path5")
+    for drop, expected in ((0.0, True), (0.1, False)):
+        env = minik_env.parallel_env(task.A, task.rho, task.collision_distance, max_steps=600, noise_level=0.05,
+                                     comm_drop_rate=drop)
+        team = make_controller("discovery+planner")
+        observations = start_episode(env, team, seed=0, initial_poses=tasks.reference_layout("pos8"))
+        for _ in step_episode(env, team, observations):
+            pass
+        assert env.realized and env.hold >= env.config.hold_steps, drop
+        assert all(m.controller.reads_provisional == expected for m in team.members.values()), drop

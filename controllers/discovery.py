@@ -55,9 +55,10 @@ Phases, per robot and from its own observation only:
   own start, had moving robots look for moving robots and left some teams split for good.
 - ``"task"``: the wrapped controller's action. A robot enters it at the first call at which its observation marks
   every other robot as known (``minik_env.observation.unpack(obs, n, i).known``; or as placed provisionally, with the
-  env's opt-in ``provisional_lever``, where the task controller declares ``reads_provisional``, as the planner
-  does: the law waits for knowledge) and at least ``min_time`` seconds have passed, or once ``max_time`` seconds have
-  passed (None: never by time, as in the seed). ``min_time=None``
+  env's ``provisional_lever`` (on by default since ``minik_v7``), where the task controller's ``reads_provisional``
+  is True at that call, as the planner's is over a link that has lost no message: the law waits for knowledge)
+  and at least ``min_time`` seconds have passed, or once ``max_time`` seconds have passed (None: never by time, as
+  in the seed). ``min_time=None``
   takes the task controller's ``discovery_min_time`` where it has one, else one full turn, ``2 pi / |omega|``, so
   that the first estimates are refined from every direction before anyone moves: the law acts on them at once. The
   planner's is 0 (:class:`controllers.planner.RelabelPlanner`): it plans as soon as its robot knows every other and

@@ -180,11 +180,14 @@ class OnboardProvider(ObservationProvider):
         positions, known, age = self._positions()
         provisional = None
         if self.estimator_config.provisional_lever is not None:  # the robots only provisional chains reach
-            usable_positions, usable, _ = self._place_all(provisional=True)
-            provisional = usable & ~known
-            # their age stays that of a forming estimate, as without provisional estimates: a controller that does
-            # not read them (the discovery's searcher reads the ages) sees the same observation but for the flag
-            positions = np.where(provisional[..., None], usable_positions, positions)
+            provisional = np.zeros_like(known)
+            if not known.all():  # once everyone knows everyone there is nobody left for those chains to place
+                usable_positions, usable, _ = self._place_all(provisional=True)
+                provisional = usable & ~known
+                # their age stays that of a forming estimate, as without provisional estimates: a controller that
+                # does not read them (the discovery's searcher reads the ages) sees the same observation but for the
+                # flag
+                positions = np.where(provisional[..., None], usable_positions, positions)
         if len(self._estimators) == 1:
             own = self._estimators[0].latest_odometry()[0]  # (n, 3): robot i's own pose in F^i(0)
         else:
